@@ -1,0 +1,287 @@
+"""``pirem`` command line: thin commands that parse, call :mod:`pirem`, and print.
+
+Exit codes (DESIGN section 7): 0 done; 1 the run failed; 2 bad input (spec, path,
+arguments) with one line per problem and no traceback.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterator, List, Optional
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Data-efficient model-based RL: PILCO, PIREM and belief-space iLQR.")
+out = Console()
+err = Console(stderr=True)
+
+
+class InputError(Exception):
+    """Bad user input: reported line by line, exit code 2."""
+
+    def __init__(self, lines: list[str]):
+        self.lines = lines
+        super().__init__("\n".join(lines))
+
+
+@contextmanager
+def exit_codes() -> Iterator[None]:
+    """Turn known errors into messages and exit codes, never tracebacks."""
+    from pirem.spec import SpecError
+    from pirem.store import StoreError
+
+    try:
+        yield
+    except SpecError as e:
+        err.print(f"[bold red]error:[/] invalid spec {e.source or ''}".rstrip(), highlight=False)
+        for line in e.lines:
+            err.print(f"  {line}", markup=False, highlight=False)
+        raise typer.Exit(2)
+    except (StoreError, InputError, FileNotFoundError) as e:
+        for line in str(e).splitlines():
+            err.print(f"error: {line}", markup=False, highlight=False)
+        raise typer.Exit(2)
+    except KeyboardInterrupt:
+        err.print("interrupted: finished iterations are kept; continue with --resume")
+        raise typer.Exit(1)
+    except (typer.Exit, typer.Abort):
+        raise
+    except Exception as e:  # the run itself failed: say what, keep what is stored
+        err.print(f"run failed: {type(e).__name__}: {e}", markup=False, highlight=False)
+        err.print("finished iterations are kept in the run folder; continue with --resume", highlight=False)
+        raise typer.Exit(1)
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-4"`` -> [0..4], ``"1,3,5"`` -> [1, 3, 5]."""
+    seeds: list[int] = []
+    try:
+        for part in text.split(","):
+            part = part.strip()
+            if "-" in part:
+                lo, hi = (int(v) for v in part.split("-", 1))
+                if hi < lo:
+                    raise ValueError
+                seeds.extend(range(lo, hi + 1))
+            else:
+                seeds.append(int(part))
+    except ValueError:
+        raise InputError([f"--seeds: expected a range like 0-4 or a list like 0,2,5 (got {text!r})"]) from None
+    return seeds
+
+
+def _progress_bar() -> Progress:
+    return Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                    TimeElapsedColumn(), console=err, transient=False)
+
+
+def _fmt_state(x: list[float]) -> str:
+    return "[" + ", ".join(f"{v:.3f}" for v in x) + "]"
+
+
+def _train_one(spec, writer) -> bool:
+    from pirem.algorithms import build_experiment, train
+    from pirem.algorithms.build import scene_function
+
+    exp = build_experiment(spec)
+    try:
+        with _progress_bar() as bar:
+            task = bar.add_task(f"{spec.name} seed {spec.seed}", total=spec.stop.max_rollouts if exp.algorithm.learns else 1)
+
+            def progress(event: dict) -> None:
+                k = event["iteration"]
+                bar.update(task, total=event["max_iterations"],
+                           description=f"{spec.name} seed {spec.seed}: iteration {k} {event['stage']}")
+                if event["stage"] == "done":
+                    bar.update(task, completed=k + 1)
+                    if event["summary"]["success"]:
+                        bar.update(task, total=k + 1)
+
+            summaries = train(exp, writer, progress, scene_function(spec))
+    finally:
+        exp.plant.close()
+    table = Table(title=f"{spec.name} ({spec.algorithm}, seed {spec.seed})")
+    for col in ("iteration", "rollouts", "policy search [s]", "final state", "final cost", "status", "success"):
+        table.add_column(col)
+    for s in summaries:
+        table.add_row(str(s.iteration), str(s.real_rollouts), f"{s.policy_search_s:.3f}", _fmt_state(s.final_state),
+                      f"{s.final_cost:.4g}", s.status, "yes" if s.success else "no")
+    out.print(table)
+    out.print(f"run folder: {writer.run_dir}", highlight=False)
+    return bool(summaries and summaries[-1].success)
+
+
+@app.command()
+def train(
+    specs: List[Path] = typer.Argument(None, help="experiment YAML files", show_default=False),
+    out_dir: Path = typer.Option(Path("runs"), "--out", help="folder for run folders"),
+    seed: Optional[int] = typer.Option(None, "--seed", help="override the spec's seed"),
+    seeds: Optional[str] = typer.Option(None, "--seeds", help="several seeds, e.g. 0-4 or 0,2,5"),
+    resume: Optional[Path] = typer.Option(None, "--resume", help="continue a stopped run folder"),
+    strict: bool = typer.Option(False, "--strict", help="exit 1 when a run misses its success criterion"),
+) -> None:
+    """Run experiments: learn (or plan) and execute on the real plant, storing everything."""
+    from pirem.spec import load_spec, parse_spec
+    from pirem.store import RunWriter
+
+    with exit_codes():
+        results = []
+        if resume is not None:
+            if specs:
+                raise InputError(["--resume takes a run folder and no spec files"])
+            writer = RunWriter.open(resume)
+            spec = parse_spec(writer.spec, f"stored in {resume}")
+            results.append(_train_one(spec, writer))
+        else:
+            if not specs:
+                raise InputError(["give at least one spec file (or --resume RUN)"])
+            if seed is not None and seeds is not None:
+                raise InputError(["use either --seed or --seeds, not both"])
+            seed_list = parse_seeds(seeds) if seeds is not None else [seed] if seed is not None else [None]
+            loaded = [load_spec(p) for p in specs]  # validate every spec before running any
+            for spec in loaded:
+                for s in seed_list:
+                    run_spec = spec if s is None else spec.model_copy(update={"seed": s})
+                    writer = RunWriter.create(out_dir, run_spec.model_dump(mode="json"), run_spec.seed)
+                    results.append(_train_one(run_spec, writer))
+        if strict and not all(results):
+            raise typer.Exit(1)
+
+
+@app.command()
+def rollout(
+    run: Path = typer.Argument(..., help="run folder"),
+    iteration: Optional[int] = typer.Option(None, "--iteration", help="policy of this iteration (default: last)"),
+    episodes: int = typer.Option(1, "--episodes", min=1, help="how many executions"),
+) -> None:
+    """Execute a stored policy again from fresh start states and store those rollouts."""
+    from pirem.algorithms import build_experiment
+    from pirem.algorithms.build import scene_function
+    from pirem.algorithms.loop import execute, rollout_cost
+    from pirem.control.policies import policy_from_dict
+    from pirem.spec import parse_spec
+    from pirem.store import RunReader, RunWriter
+
+    with exit_codes():
+        writer = RunWriter.open(run)
+        spec = parse_spec(writer.spec, f"stored in {run}")
+        reader = RunReader(run)
+        done = reader.iterations()
+        if not done:
+            raise InputError([f"{run} holds no finished iteration"])
+        k = done[-1] if iteration is None else iteration
+        if k not in done:
+            raise InputError([f"--iteration {k}: the run holds iterations {done}"])
+        policies = [m.data for m in reader.messages("/policy", iteration=k)]
+        policy = policy_from_dict(policies[-1])
+        exp = build_experiment(spec)
+        scene_of = scene_function(spec)
+        table = Table(title=f"policy of iteration {k}")
+        for col in ("episode", "final state", "total cost", "status"):
+            table.add_column(col)
+        try:
+            with writer.extra_rollouts() as it:
+                base = np.random.SeedSequence([spec.seed, 1_000_000 + len(list(Path(run).glob("rollouts_*.mcap")))])
+                for j, child in enumerate(base.spawn(episodes)):
+                    r = execute(exp, policy, np.random.default_rng(child))
+                    costs = rollout_cost(exp, r)
+                    it.write_rollout(r, kind="eval", episode=j, cost=costs, scene=scene_of(r) if scene_of else None)
+                    table.add_row(str(j), _fmt_state(r.x[-1].tolist()), f"{costs.sum():.4g}", r.status)
+        finally:
+            exp.plant.close()
+        out.print(table)
+
+
+@app.command()
+def replay(
+    target: Path = typer.Argument(..., help="run folder or a single .mcap file"),
+    as_json: bool = typer.Option(False, "--json", help="print JSON instead of tables"),
+) -> None:
+    """Show what a run holds: channels, rollouts, the iLQR trace, step by step."""
+    from pirem.store import RunReader
+
+    with exit_codes():
+        reader = RunReader(target)
+        channels = reader.channel_summary()
+        rollouts = reader.rollouts()
+        traces = [m.data | {"iteration_of_run": m.iteration} for m in reader.messages("/ilqr/iteration")]
+        summaries = reader.summaries()
+        if as_json:
+            rolls = [{"iteration": r["iteration"], "episode": r["episode"], "kind": r["kind"], "status": r["status"],
+                      "steps": int(np.asarray(r["u"]).shape[0]), "final_state": np.asarray(r["x"])[-1].tolist(),
+                      "total_cost": None if r["cost"] is None else float(np.nansum(r["cost"]))} for r in rollouts]
+            doc = {"metadata": reader.metadata(), "channels": [{**c, "file": str(c["file"])} for c in channels],
+                   "rollouts": rolls, "ilqr_trace": traces, "summaries": summaries}
+            sys.stdout.write(json.dumps(doc, indent=2, default=_json_default) + "\n")
+            return
+        table = Table(title=f"channels of {target}")
+        for col in ("file", "topic", "schema", "messages"):
+            table.add_column(col)
+        for c in channels:
+            table.add_row(Path(c["file"]).name, c["topic"], c["schema"], str(c["count"]))
+        out.print(table)
+        table = Table(title="rollouts")
+        for col in ("iteration", "episode", "kind", "steps", "final state", "total cost", "status"):
+            table.add_column(col)
+        for r in rollouts:
+            cost = "" if r["cost"] is None else f"{np.nansum(r['cost']):.4g}"
+            table.add_row(str(r["iteration"]), str(r["episode"]), r["kind"], str(np.asarray(r["u"]).shape[0]),
+                          _fmt_state(np.asarray(r["x"])[-1].tolist()), cost, r["status"])
+        out.print(table)
+        if traces:
+            table = Table(title="iLQR trace")
+            for col in ("iteration", "cost", "alpha", "reg", "grad norm"):
+                table.add_column(col)
+            for t in traces:
+                table.add_row(str(t.get("iteration")), _num(t.get("cost")), _num(t.get("alpha")),
+                              _num(t.get("reg")), _num(t.get("grad_norm")))
+            out.print(table)
+
+
+def _num(v) -> str:
+    return "" if v is None else f"{v:.4g}" if isinstance(v, (int, float)) else str(v)
+
+
+def _json_default(o):
+    if isinstance(o, (np.ndarray, np.generic)):
+        return o.tolist()
+    return str(o)
+
+
+@app.command()
+def report(
+    runs_dir: Path = typer.Argument(..., help="folder holding run folders"),
+    out_dir: Optional[Path] = typer.Option(None, "--out", help="write the report (and figures) here"),
+    fmt: str = typer.Option("md", "--format", help="md, csv or json"),
+) -> None:
+    """Thesis tables over stored runs (mean ± std over seeds, beside the thesis' values)."""
+    from pirem.report.tables import collect, render
+
+    with exit_codes():
+        if fmt not in ("md", "csv", "json"):
+            raise InputError([f"--format: expected md, csv or json (got {fmt!r})"])
+        if not runs_dir.is_dir():
+            raise InputError([f"runs folder not found: {runs_dir}"])
+        text = render(collect(runs_dir), fmt)
+        if out_dir is None:
+            sys.stdout.write(text)
+            return
+        out_dir.mkdir(parents=True, exist_ok=True)
+        path = out_dir / f"report.{fmt}"
+        path.write_text(text)
+        out.print(f"wrote {path}", highlight=False)
+
+
+def main() -> None:  # pragma: no cover - console entry point
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    app()

@@ -1,0 +1,250 @@
+"""Experiment specifications: the Pydantic models of an experiment YAML.
+
+``load_spec(path)`` reads and validates a YAML file and raises :class:`SpecError` with
+one readable line per problem (``ilqr.max_iter: Input should be a valid integer (got
+'ten')``).  Unknown keys are errors everywhere, so a misspelt key never silently falls
+back to a default.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+ALGORITHMS = ("ilqr", "pilco", "pirem", "pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-closed")
+
+
+class SpecError(ValueError):
+    """A spec that cannot be used; ``lines`` holds one message per problem."""
+
+    def __init__(self, lines: list[str], source: str | None = None):
+        self.lines = list(lines)
+        self.source = source
+        head = f"invalid spec {source}" if source else "invalid spec"
+        super().__init__(head + ":\n" + "\n".join("  " + line for line in self.lines))
+
+
+class Strict(BaseModel):
+    """Base model: unknown keys are errors, values are validated on assignment."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+# ---------------------------------------------------------------- systems
+class PendulumParams(Strict):
+    """Physical parameters of the pendulum (thesis eq. 3.1, DESIGN section 5)."""
+
+    friction: float = Field(0.7, ge=0.0, description="viscous friction b [N m s]")
+    mass: float = Field(1.0, gt=0.0)
+    length: float = Field(1.0, gt=0.0)
+    gravity: float = Field(9.82, gt=0.0)
+    substeps: int = Field(10, ge=1, description="RK4 substeps per control step (zero-order hold)")
+
+
+class PendulumSystem(Strict):
+    kind: Literal["pendulum"] = "pendulum"
+    real: PendulumParams = PendulumParams(friction=0.7)
+    approx: PendulumParams = PendulumParams(friction=0.1)
+    measurement_noise_std: float = Field(0.0, ge=0.0, description="std of Gaussian noise on measured states")
+
+
+class ActuatorSpec(Strict):
+    """How the plate tilt follows the command: first-order lag and/or pure delay (thesis fig. 3.9)."""
+
+    lag_s: float = Field(0.05, ge=0.0, description="time constant of the first-order lag [s]")
+    delay_steps: int = Field(0, ge=0, description="pure delay in control steps")
+
+
+class BallPlateSystem(Strict):
+    """Ball on a tilting plate (thesis 3.2): approximate model and PyBullet plant."""
+
+    kind: Literal["ball_plate"] = "ball_plate"
+    dims: Literal[1, 2] = 2
+    approx_model: Literal["rolling", "tanh_friction"] = "rolling"
+    friction_threshold_deg: float = Field(3.0, ge=0.0, description="tilt below which the ball stays put (tanh model)")
+    rate_limit_deg_s: float = Field(6.0, gt=0.0, description="maximum tilt rate per axis [deg/s]")
+    ball: Literal["rigid", "sponge", "water", "rice"] = "sponge"
+    ball_radius: float = Field(0.10, gt=0.0)
+    mount: Literal["plate", "kuka"] = "plate"
+    plate_half_extent: float = Field(1.0, gt=0.0, description="half side length of the square plate [m]")
+    fence_height: float = Field(0.05, ge=0.0)
+    actuator: ActuatorSpec = ActuatorSpec()
+    position_noise_std: float = Field(0.002, ge=0.0, description="std of the measured ball position [m]")
+    physics_hz: int = Field(1000, ge=40, description="physics steps per second")
+
+
+SystemSpec = Annotated[Union[PendulumSystem, BallPlateSystem], Field(discriminator="kind")]
+
+
+# ---------------------------------------------------------------- task
+class StartSpec(Strict):
+    """Gaussian start-state distribution; ``std`` is a scalar or one value per state."""
+
+    mean: list[float]
+    std: float | list[float] = 0.0
+
+    def std_vector(self) -> list[float]:
+        return list(self.std) if isinstance(self.std, list) else [float(self.std)] * len(self.mean)
+
+    @model_validator(mode="after")
+    def _lengths(self) -> "StartSpec":
+        if isinstance(self.std, list) and len(self.std) != len(self.mean):
+            raise ValueError(f"std has {len(self.std)} entries but mean has {len(self.mean)}")
+        if any(v < 0 for v in self.std_vector()):
+            raise ValueError("std must be non-negative")
+        return self
+
+
+class QuadraticCostSpec(Strict):
+    """``(x-z)^T Q (x-z) + u^T R u`` per step and ``(x_T-z)^T Qf (x_T-z)`` at the end (diagonals)."""
+
+    kind: Literal["quadratic"] = "quadratic"
+    Q: list[float]
+    R: list[float]
+    Qf: list[float]
+
+
+class SaturatingCostSpec(Strict):
+    """``1 - exp(-(x-z)^T W (x-z)/2)`` with ``W = diag(weights)/width^2`` (eq. 2.48)."""
+
+    kind: Literal["saturating"] = "saturating"
+    width: float = Field(0.25, gt=0.0, description="sigma_c of eq. 2.48")
+    weights: list[float] | None = Field(None, description="diagonal of W before division by width^2")
+    variance_weight: float = Field(0.0, ge=0.0, description="weight of the trace of the state covariance (belief iLQR)")
+    control_weight: float = Field(0.0, ge=0.0, description="quadratic control penalty (iLQR)")
+
+
+CostSpec = Annotated[Union[QuadraticCostSpec, SaturatingCostSpec], Field(discriminator="kind")]
+
+
+class IlqrSpec(Strict):
+    """Settings of control-limited iLQR (thesis 2.5)."""
+
+    max_iter: int = Field(100, ge=1)
+    tol: float = Field(1e-7, gt=0.0, description="relative cost change that stops the iteration")
+    grad_tol: float = Field(1e-4, gt=0.0)
+    reg_init: float = Field(1.0, gt=0.0)
+    reg_factor: float = Field(1.6, gt=1.0)
+    reg_min: float = Field(1e-6, gt=0.0)
+    reg_max: float = Field(1e10, gt=0.0)
+    init_control: float | list[float] = Field(0.0, description="initial control sequence value(s)")
+
+
+class GPSpec(Strict):
+    """Gaussian-process settings: evidence maximisation and the switch to FITC."""
+
+    restarts: int = Field(2, ge=0)
+    max_iter: int = Field(300, ge=1)
+    sparse_above: int = Field(400, ge=1, description="use FITC with pseudo-inputs above this many data points")
+    n_inducing: int = Field(100, ge=1)
+
+
+class PolicySpec(Strict):
+    kind: Literal["rbf", "linear"] = "rbf"
+    n_basis: int = Field(50, ge=1)
+    max_iter: int = Field(100, ge=1, description="L-BFGS iterations per policy improvement")
+
+
+class SuccessSpec(Strict):
+    """Success: the last ``last_steps`` states of the real rollout within ``tolerance`` of the target."""
+
+    last_steps: int = Field(5, ge=1)
+    dims: list[int] = Field(default_factory=list, description="state indices checked (empty: all)")
+    tolerance: float | list[float] = Field(0.2, gt=0.0)
+
+
+class StopSpec(Strict):
+    max_rollouts: int = Field(10, ge=1)
+    initial_random_rollouts: int = Field(1, ge=0)
+    success: SuccessSpec = SuccessSpec()
+
+
+class ExperimentSpec(Strict):
+    """One experiment: system, task, algorithm and its settings."""
+
+    name: str = "experiment"
+    seed: int = 0
+    algorithm: Literal[ALGORITHMS] = "ilqr"  # type: ignore[valid-type]
+    system: SystemSpec
+    dt: float = Field(gt=0.0)
+    horizon: int = Field(ge=1)
+    start: StartSpec
+    target: list[float]
+    u_max: list[float] | None = Field(None, description="symmetric control limits; default from the system")
+    cost: CostSpec
+    ilqr: IlqrSpec = IlqrSpec()
+    gp: GPSpec = GPSpec()
+    policy: PolicySpec = PolicySpec()
+    stop: StopSpec = StopSpec()
+
+    @field_validator("target", "u_max")
+    @classmethod
+    def _finite(cls, v: list[float] | None) -> list[float] | None:
+        if v is not None and not all(math.isfinite(x) for x in v):
+            raise ValueError("values must be finite numbers")
+        return v
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "ExperimentSpec":
+        n = len(self.target)
+        if len(self.start.mean) != n:
+            raise ValueError(f"start.mean has {len(self.start.mean)} entries but target has {n}")
+        if isinstance(self.cost, QuadraticCostSpec):
+            for key in ("Q", "Qf"):
+                if len(getattr(self.cost, key)) != n:
+                    raise ValueError(f"cost.{key} needs {n} entries (one per state)")
+        if isinstance(self.cost, SaturatingCostSpec) and self.cost.weights is not None and len(self.cost.weights) != n:
+            raise ValueError(f"cost.weights needs {n} entries (one per state)")
+        if any(d < 0 or d >= n for d in self.stop.success.dims):
+            raise ValueError(f"stop.success.dims must be state indices in [0, {n})")
+        return self
+
+
+def _describe(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _format_errors(err: ValidationError) -> list[str]:
+    lines = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"] if not (isinstance(p, str) and p in ("pendulum", "ball_plate", "quadratic", "saturating")))
+        msg = e["msg"].removeprefix("Value error, ")
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key (misspelt?)"
+        elif e["type"] != "missing" and "input" in e and not isinstance(e["input"], (dict, list)):
+            msg += f" (got {_describe(e['input'])})"
+        lines.append(f"{loc or '<root>'}: {msg}")
+    return lines
+
+
+def parse_spec(data: Any, source: str | None = None) -> ExperimentSpec:
+    """Validate an already-parsed mapping; raise :class:`SpecError` on problems."""
+    if not isinstance(data, dict):
+        raise SpecError([f"the spec must be a mapping of keys to values, got {type(data).__name__}"], source)
+    try:
+        return ExperimentSpec.model_validate(data)
+    except ValidationError as err:
+        raise SpecError(_format_errors(err), source) from None
+
+
+def load_spec(path: str | Path, overrides: dict[str, Any] | None = None) -> ExperimentSpec:
+    """Read, validate and resolve an experiment YAML (``overrides`` replace top-level keys)."""
+    path = Path(path)
+    if not path.is_file():
+        raise SpecError([f"spec file not found: {path}"], str(path))
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "unknown position"
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise SpecError([f"YAML syntax error at {where}: {problem}"], str(path)) from None
+    except UnicodeDecodeError:
+        raise SpecError([f"not a text file: {path}"], str(path)) from None
+    if isinstance(data, dict) and overrides:
+        data = {**data, **overrides}
+    return parse_spec(data, str(path))

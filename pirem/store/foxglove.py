@@ -1,0 +1,113 @@
+"""Foxglove 3D scene of the ball-and-plate system (``foxglove.SceneUpdate`` / ``FrameTransform``).
+
+The plate frame ``"plate"`` is the child of the world frame: its origin is the plate's
+pivot at the centre of its top surface, and its orientation is the rotation about world
+x by ``theta_x`` followed by the rotation about world y by ``theta_y``
+(``R = R_y(theta_y) R_x(theta_x)``, PyBullet's Euler convention).  Plate and fence are
+drawn in the plate frame and follow it; the ball is drawn at its world position.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+#: Name of the child frame published on /tf.
+PLATE_FRAME = "plate"
+
+_IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+_PLATE_COLOR = {"r": 0.55, "g": 0.57, "b": 0.6, "a": 1.0}
+_FENCE_COLOR = {"r": 0.3, "g": 0.32, "b": 0.36, "a": 1.0}
+_BALL_COLOR = {"r": 0.95, "g": 0.5, "b": 0.1, "a": 1.0}
+
+
+@dataclass
+class BallPlateScene:
+    """Geometry (m) and per-step poses of one ball-and-plate rollout.
+
+    ``ball_position`` holds world positions ``(T+1, 3)``, ``plate_tilt`` the tilts
+    ``[theta_x, theta_y]`` in rad ``(T+1, 2)``.
+    """
+
+    ball_radius: float
+    plate_half_extents: tuple[float, float]
+    fence_height: float
+    ball_position: np.ndarray
+    plate_tilt: np.ndarray
+    frame_id: str = "world"
+    plate_thickness: float = 0.01
+    fence_thickness: float = 0.01
+
+    @property
+    def steps(self) -> int:
+        """Number of poses, T+1."""
+        return int(np.asarray(self.ball_position).shape[0])
+
+
+def stamp(timestamp_ns: int) -> dict[str, int]:
+    """Foxglove ``time`` ``{sec, nsec}`` of a non-negative time in nanoseconds."""
+    sec, nsec = divmod(int(timestamp_ns), 1_000_000_000)
+    return {"sec": sec, "nsec": nsec}
+
+
+def tilt_quaternion(theta_x: float, theta_y: float) -> dict[str, float]:
+    """Quaternion of ``R_y(theta_y) R_x(theta_x)`` as ``{x, y, z, w}``."""
+    sx, cx = np.sin(theta_x / 2.0), np.cos(theta_x / 2.0)
+    sy, cy = np.sin(theta_y / 2.0), np.cos(theta_y / 2.0)
+    return {"x": float(sx * cy), "y": float(cx * sy), "z": float(-sx * sy), "w": float(cx * cy)}
+
+
+def _vec(x: float, y: float, z: float) -> dict[str, float]:
+    return {"x": float(x), "y": float(y), "z": float(z)}
+
+
+def _cube(center: tuple[float, float, float], size: tuple[float, float, float],
+          color: dict[str, float]) -> dict[str, Any]:
+    return {"pose": {"position": _vec(*center), "orientation": dict(_IDENTITY)},
+            "size": _vec(*size), "color": dict(color)}
+
+
+def _entity(entity_id: str, frame_id: str, time: dict[str, int], frame_locked: bool,
+            cubes: list | None = None, spheres: list | None = None) -> dict[str, Any]:
+    return {"timestamp": time, "frame_id": frame_id, "id": entity_id,
+            "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": frame_locked, "metadata": [],
+            "arrows": [], "cubes": cubes or [], "spheres": spheres or [], "cylinders": [],
+            "lines": [], "triangles": [], "texts": [], "models": []}
+
+
+def scene_update(scene: BallPlateScene, step: int, timestamp: int) -> dict[str, Any]:
+    """``foxglove.SceneUpdate`` of ``step`` at ``timestamp`` (ns): plate, fence and ball.
+
+    A non-finite ball position deletes the ball entity instead of drawing it.
+    """
+    time = stamp(timestamp)
+    hx, hy = (float(h) for h in scene.plate_half_extents)
+    th, ft, fh = scene.plate_thickness, scene.fence_thickness, scene.fence_height
+    plate = _cube((0.0, 0.0, -th / 2.0), (2 * hx, 2 * hy, th), _PLATE_COLOR)
+    fence = [
+        _cube((hx + ft / 2.0, 0.0, fh / 2.0), (ft, 2 * (hy + ft), fh), _FENCE_COLOR),
+        _cube((-hx - ft / 2.0, 0.0, fh / 2.0), (ft, 2 * (hy + ft), fh), _FENCE_COLOR),
+        _cube((0.0, hy + ft / 2.0, fh / 2.0), (2 * hx, ft, fh), _FENCE_COLOR),
+        _cube((0.0, -hy - ft / 2.0, fh / 2.0), (2 * hx, ft, fh), _FENCE_COLOR),
+    ]
+    entities = [_entity("plate", PLATE_FRAME, time, True, cubes=[plate]),
+                _entity("fence", PLATE_FRAME, time, True, cubes=fence)]
+    deletions = []
+    ball = np.asarray(scene.ball_position[step], dtype=float)
+    if np.all(np.isfinite(ball)):
+        d = 2.0 * scene.ball_radius
+        sphere = {"pose": {"position": _vec(*ball), "orientation": dict(_IDENTITY)},
+                  "size": _vec(d, d, d), "color": dict(_BALL_COLOR)}
+        entities.append(_entity("ball", scene.frame_id, time, False, spheres=[sphere]))
+    else:
+        deletions.append({"timestamp": time, "type": 0, "id": "ball"})
+    return {"deletions": deletions, "entities": entities}
+
+
+def frame_transform(scene: BallPlateScene, step: int, timestamp: int) -> dict[str, Any]:
+    """``foxglove.FrameTransform`` world -> plate of ``step`` at ``timestamp`` (ns)."""
+    theta_x, theta_y = (float(a) for a in np.asarray(scene.plate_tilt[step], dtype=float))
+    return {"timestamp": stamp(timestamp), "parent_frame_id": scene.frame_id,
+            "child_frame_id": PLATE_FRAME, "translation": _vec(0.0, 0.0, 0.0),
+            "rotation": tilt_quaternion(theta_x, theta_y)}

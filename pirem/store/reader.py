@@ -1,0 +1,220 @@
+"""Reading run folders and single MCAP files written by :mod:`pirem.store.writer`."""
+from __future__ import annotations
+
+import json
+import re
+from collections import Counter
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import McapReader, make_reader
+
+from .schemas import StoreError
+
+META_FILE = "meta.mcap"
+TMP_SUFFIX = ".tmp"
+ITER_RE = re.compile(r"^iter_(\d+)\.mcap$")
+ROLLOUTS_RE = re.compile(r"^rollouts_(\d+)\.mcap$")
+
+
+def iter_file_name(k: int) -> str:
+    """File name of iteration ``k``: ``iter_000.mcap``."""
+    return f"iter_{k:03d}.mcap"
+
+
+def rollouts_file_name(k: int) -> str:
+    """File name of the ``k``-th set of extra rollouts: ``rollouts_000.mcap``."""
+    return f"rollouts_{k:03d}.mcap"
+
+
+def indexed_files(run_dir: Path, pattern: re.Pattern) -> dict[int, Path]:
+    """Complete files of ``run_dir`` whose name matches ``pattern``, by index."""
+    found = {}
+    for path in run_dir.iterdir():
+        match = pattern.match(path.name)
+        if match and path.is_file():
+            found[int(match.group(1))] = path
+    return dict(sorted(found.items()))
+
+
+@dataclass
+class Message:
+    """One decoded message and where it came from."""
+
+    topic: str
+    schema_name: str
+    data: dict[str, Any]
+    log_time_ns: int
+    file: Path
+    iteration: int | None
+
+
+def _float_array(values: list) -> np.ndarray:
+    """Nested lists with ``None`` for non-finite values -> float64 array (None -> NaN)."""
+    return np.asarray(values, dtype=np.float64)
+
+
+def _stack(values: list) -> np.ndarray:
+    """Stack per-step JSON values; numbers with nulls become float64 with NaN."""
+    arr = np.asarray(values)
+    if arr.dtype == object:
+        try:
+            return _float_array(values)
+        except (TypeError, ValueError):
+            return arr
+    return arr
+
+
+class RunReader:
+    """Read a run folder (``meta.mcap``, ``iter_*.mcap``, ``rollouts_*.mcap``) or one MCAP file.
+
+    Only complete files count: leftover ``*.mcap.tmp`` files are ignored.
+    """
+
+    def __init__(self, path: Path | str):
+        self.path = Path(path)
+        if self.path.is_dir():
+            if not (self.path / META_FILE).is_file():
+                raise StoreError(f"{self.path} is not a pirem run folder (no {META_FILE})")
+        elif not self.path.is_file():
+            raise StoreError(f"{self.path}: no such run folder or MCAP file")
+        elif self.path.suffix != ".mcap":
+            raise StoreError(f"{self.path} is not an MCAP file (expected a .mcap suffix)")
+
+    def files(self) -> list[Path]:
+        """The complete MCAP files: meta first, then ``iter_*`` and ``rollouts_*`` by index."""
+        if self.path.is_file():
+            return [self.path]
+        return ([self.path / META_FILE] + list(indexed_files(self.path, ITER_RE).values())
+                + list(indexed_files(self.path, ROLLOUTS_RE).values()))
+
+    def iterations(self) -> list[int]:
+        """Indices of the complete iteration files."""
+        if self.path.is_file():
+            match = ITER_RE.match(self.path.name)
+            return [int(match.group(1))] if match else []
+        return list(indexed_files(self.path, ITER_RE))
+
+    def metadata(self) -> dict[str, dict]:
+        """``{"spec": {...}, "run": {...}}`` from ``meta.mcap`` (empty for a single data file).
+
+        A metadata record holding only a ``"json"`` key is returned parsed.
+        """
+        if self.path.is_file() and self.path.name != META_FILE:
+            return {}
+        meta_path = self.path if self.path.is_file() else self.path / META_FILE
+        out: dict[str, dict] = {}
+        with _open_mcap(meta_path) as reader:
+            for record in reader.iter_metadata():
+                out[record.name] = (json.loads(record.metadata["json"])
+                                    if set(record.metadata) == {"json"} else dict(record.metadata))
+        if "seed" in out.get("run", {}):
+            out["run"]["seed"] = int(out["run"]["seed"])
+        return out
+
+    def _file_iteration(self, path: Path) -> int | None:
+        match = ITER_RE.match(path.name)
+        return int(match.group(1)) if match else None
+
+    def _selected_files(self, iteration: int | None) -> list[Path]:
+        if iteration is None:
+            return self.files()
+        return [f for f in self.files() if self._file_iteration(f) == iteration]
+
+    def messages(self, topic: str | None = None, iteration: int | None = None) -> Iterator[Message]:
+        """Decoded messages, file by file in :meth:`files` order, by log time within a file."""
+        for path in self._selected_files(iteration):
+            file_iteration = self._file_iteration(path)
+            with _open_mcap(path) as reader:
+                for schema, channel, message in reader.iter_messages(topics=topic):
+                    try:
+                        data = json.loads(message.data)
+                    except ValueError as exc:
+                        raise StoreError(f"{path}: message on {channel.topic} is not JSON: {exc}") from exc
+                    yield Message(channel.topic, schema.name if schema else "", data,
+                                  message.log_time, path, file_iteration)
+
+    def channel_summary(self) -> list[dict]:
+        """One row per channel and file: ``{"file", "topic", "schema", "count"}``."""
+        rows = []
+        for path in self.files():
+            with _open_mcap(path) as reader:
+                summary = reader.get_summary()
+                if summary is None:
+                    counts: Counter = Counter()
+                    channels = {}
+                    for schema, channel, _ in reader.iter_messages(log_time_order=False):
+                        counts[channel.id] += 1
+                        channels[channel.id] = (channel, schema)
+                else:
+                    stats = summary.statistics
+                    counts = Counter(stats.channel_message_counts if stats else {})
+                    channels = {cid: (ch, summary.schemas.get(ch.schema_id))
+                                for cid, ch in summary.channels.items()}
+            for cid, (channel, schema) in sorted(channels.items()):
+                rows.append({"file": path, "topic": channel.topic,
+                             "schema": schema.name if schema else "", "count": counts[cid]})
+        return rows
+
+    def rollouts(self, iteration: int | None = None, kind: str | None = None) -> list[dict]:
+        """Rollouts reassembled from ``/rollout/step`` and ``/rollout/summary``, in file order.
+
+        Each is ``{"iteration", "episode", "kind", "status", "message", "t", "x", "u",
+        "cost", "extras", "policy_iteration", "file"}``; null values come back as NaN.
+        """
+        steps: dict[tuple[Path, int], list[dict]] = {}
+        out = []
+        for msg in self.messages(iteration=iteration):
+            if msg.topic == "/rollout/step":
+                steps.setdefault((msg.file, msg.data["rollout"]), []).append(msg.data)
+            elif msg.topic == "/rollout/summary" and (kind is None or msg.data["kind"] == kind):
+                out.append(_assemble(msg, steps.pop((msg.file, msg.data["rollout"]), [])))
+        return out
+
+    def summaries(self) -> list[dict]:
+        """The ``/iteration/summary`` messages in iteration order."""
+        return [msg.data for msg in self.messages("/iteration/summary")]
+
+
+def _assemble(summary: Message, steps: list[dict]) -> dict:
+    """One rollout dict from its summary message and its step messages."""
+    info = summary.data
+    steps = sorted(steps, key=lambda s: s["step"])
+    n_steps, n, m = info["steps"], info["state_dim"], info["control_dim"]
+    if len(steps) != n_steps + 1:
+        raise StoreError(f"{summary.file}: rollout {info['rollout']} has {len(steps)} step messages, "
+                         f"expected {n_steps + 1}")
+    extras_keys = list(dict.fromkeys(k for s in steps[:n_steps] for k in s.get("extras", {})))
+    has_cost = any("cost" in s for s in steps)
+    return {
+        "iteration": summary.iteration,
+        "episode": info["episode"],
+        "kind": info["kind"],
+        "status": info["status"],
+        "message": info["message"],
+        "t": _float_array([s["t"] for s in steps]),
+        "x": _float_array([s["x"] for s in steps]).reshape(n_steps + 1, n),
+        "u": _float_array([s["u"] for s in steps[:n_steps]]).reshape(n_steps, m),
+        "cost": _float_array([s.get("cost") for s in steps]) if has_cost else None,
+        "extras": {k: _stack([s["extras"].get(k) for s in steps[:n_steps]]) for k in extras_keys},
+        "policy_iteration": info.get("policy_iteration"),
+        "file": summary.file,
+    }
+
+
+@contextmanager
+def _open_mcap(path: Path) -> Iterator[McapReader]:
+    """An MCAP reader on ``path``; MCAP decoding errors become StoreError naming the file."""
+    try:
+        stream = open(path, "rb")
+    except OSError as exc:
+        raise StoreError(f"{path}: cannot open: {exc.strerror}") from exc
+    with stream:
+        try:
+            yield make_reader(stream)
+        except McapError as exc:
+            raise StoreError(f"{path} is not a valid, complete MCAP file: {exc}") from exc

@@ -1,0 +1,84 @@
+"""Schema registry and JSON encoding shared by the run writer and reader.
+
+Every message schema is a JSON Schema file in ``pirem/store/schemas/`` named after the
+schema (``pirem.RolloutStep.json``, ``foxglove.SceneUpdate.json``); the file's bytes are
+stored verbatim as the MCAP schema data.  Messages are encoded as strict JSON: numpy
+arrays become nested lists and non-finite floats become ``null``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Folder holding the schema files (package data).
+SCHEMA_DIR = Path(__file__).resolve().parent / "schemas"
+
+SCHEMA_ENCODING = "jsonschema"
+MESSAGE_ENCODING = "json"
+
+ROLLOUT_STEP = "pirem.RolloutStep"
+ROLLOUT_SUMMARY = "pirem.RolloutSummary"
+PREDICTION = "pirem.Prediction"
+ILQR_ITERATION = "pirem.IlqrIteration"
+ILQR_TRAJECTORY = "pirem.IlqrTrajectory"
+POLICY = "pirem.Policy"
+GP_SNAPSHOT = "pirem.GpSnapshot"
+ITERATION_SUMMARY = "pirem.IterationSummary"
+SCENE_UPDATE = "foxglove.SceneUpdate"
+FRAME_TRANSFORM = "foxglove.FrameTransform"
+
+
+class StoreError(Exception):
+    """A run folder or MCAP file is missing, malformed, or used inconsistently."""
+
+
+def schema_names() -> list[str]:
+    """Names of all known schemas, sorted."""
+    return sorted(p.name[: -len(".json")] for p in SCHEMA_DIR.glob("*.json"))
+
+
+@lru_cache(maxsize=None)
+def schema_bytes(name: str) -> bytes:
+    """The exact bytes of schema ``name`` (raises StoreError for an unknown name)."""
+    path = SCHEMA_DIR / f"{name}.json"
+    if not path.is_file():
+        raise StoreError(f"unknown schema {name!r}; known: {', '.join(schema_names())}")
+    return path.read_bytes()
+
+
+def load_schema(name: str) -> dict[str, Any]:
+    """Schema ``name`` parsed into a dict."""
+    return json.loads(schema_bytes(name))
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Convert ``obj`` to plain JSON types: arrays to nested lists, NaN/inf to None."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        value = float(obj)
+        return value if math.isfinite(value) else None
+    if obj is None or isinstance(obj, str):
+        return obj
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    raise TypeError(f"cannot store a value of type {type(obj).__name__} as JSON")
+
+
+def encode(message: Any) -> bytes:
+    """Compact strict-JSON bytes of ``message`` (see :func:`to_jsonable`)."""
+    return json.dumps(to_jsonable(message), allow_nan=False, separators=(",", ":")).encode()

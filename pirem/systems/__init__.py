@@ -1,0 +1,45 @@
+"""Systems: the real plant and the approximate model an experiment spec describes."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..spec import BallPlateSystem, ExperimentSpec, PendulumSystem
+from .base import Model, Plant, Rollout, run_episode
+from .pendulum import Pendulum, PendulumPlant
+
+__all__ = ["Model", "Plant", "Rollout", "run_episode", "make_system", "control_limit", "angle_dims"]
+
+
+def control_limit(spec: ExperimentSpec) -> np.ndarray:
+    """Symmetric control limit ``u_max`` of an experiment (spec value or system default).
+
+    Pendulum: 5 N m (DESIGN section 5).  Ball and plate: the tilt-rate limit times ``dt``
+    (the control is the change of tilt per step, thesis 3.2), per tilt axis.
+    """
+    if spec.u_max is not None:
+        return np.asarray(spec.u_max, dtype=float)
+    system = spec.system
+    if isinstance(system, PendulumSystem):
+        return np.array([5.0])
+    return np.full(system.dims, np.deg2rad(system.rate_limit_deg_s) * spec.dt)
+
+
+def angle_dims(spec: ExperimentSpec) -> tuple[int, ...]:
+    """State indices that are angles (wrapped when compared with a target)."""
+    return (1,) if isinstance(spec.system, PendulumSystem) else ()
+
+
+def make_system(spec: ExperimentSpec) -> tuple[Plant, Model]:
+    """The real plant and the approximate model of ``spec``."""
+    system = spec.system
+    if isinstance(system, PendulumSystem):
+        real = Pendulum(**system.real.model_dump(), dt=spec.dt)
+        approx = Pendulum(**system.approx.model_dump(), dt=spec.dt)
+        std = np.asarray(spec.start.std_vector(), dtype=float)
+        plant = PendulumPlant(real, np.asarray(spec.start.mean, float), std, system.measurement_noise_std)
+        return plant, approx
+    if isinstance(system, BallPlateSystem):
+        from .ball_plate import make_ball_plate
+
+        return make_ball_plate(spec)
+    raise TypeError(f"unknown system kind {type(system).__name__}")

@@ -1,0 +1,182 @@
+"""Tests for pirem.control.squash and pirem.control.cost (Monte Carlo + finite differences)."""
+
+import numpy as np
+import pytest
+
+from pirem.control.cost import QuadraticCost, SaturatingCost
+from pirem.control.squash import squash, squash_moments
+
+N_MC = 200_000
+
+
+def rel_err(a, b):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return np.linalg.norm(a - b) / max(np.linalg.norm(b), 1e-12)
+
+
+def fd_m(f, m, h=1e-5):
+    cols = []
+    for i in range(m.size):
+        e = np.zeros_like(m)
+        e[i] = h
+        cols.append((np.asarray(f(m + e)) - np.asarray(f(m - e))) / (2 * h))
+    return np.stack(cols, axis=-1)
+
+
+def fd_s(f, s, h=1e-5):
+    D = s.shape[0]
+    out = None
+    for p in range(D):
+        for q in range(D):
+            E = np.zeros_like(s)
+            E[p, q] += 0.5 * h
+            E[q, p] += 0.5 * h
+            v = (np.asarray(f(s + E)) - np.asarray(f(s - E))) / (2 * h)
+            if out is None:
+                out = np.zeros(v.shape + (D, D))
+            out[..., p, q] = v
+    return out
+
+
+def mc_check(x, y, M, S, C, k=5.0):
+    """Compare (M, S, C) with sample moments of y and cov[x, y], SE-based tolerance."""
+    n = x.shape[0]
+    my = y.mean(0)
+    se = y.std(0) / np.sqrt(n)
+    assert np.all(np.abs(my - M) <= k * se + 1e-12), (my, M, se)
+    yc = y - my
+    xc = x - x.mean(0)
+    pyy = yc[:, :, None] * yc[:, None, :]
+    assert np.all(np.abs(pyy.mean(0) - S) <= k * pyy.std(0) / np.sqrt(n) + 1e-12), (pyy.mean(0), S)
+    pxy = xc[:, :, None] * yc[:, None, :]
+    assert np.all(np.abs(pxy.mean(0) - C) <= k * pxy.std(0) / np.sqrt(n) + 1e-12), (pxy.mean(0), C)
+
+
+def random_cov(rng, D, scale=0.5):
+    A = rng.normal(size=(D, D)) * scale
+    return A @ A.T + 0.05 * np.eye(D)
+
+
+# ---------------------------------------------------------------- squash (eq. 2.40)
+
+
+def test_squash_deterministic_range():
+    x = np.linspace(-10, 10, 1001)
+    u = squash(x, 2.0)
+    assert np.all(np.abs(u) <= 2.0 + 1e-12)
+    assert np.isclose(u.max(), 2.0, atol=1e-4)
+
+
+@pytest.mark.parametrize("D", [1, 3])
+def test_squash_moments_monte_carlo(D):
+    rng = np.random.default_rng(D)
+    m = rng.normal(size=D)
+    s = random_cov(rng, D, 0.7)
+    scale = rng.uniform(0.5, 3.0, size=D)
+    M, S, C = squash_moments(m, s, scale)
+    x = rng.multivariate_normal(m, s, size=N_MC)
+    mc_check(x, squash(x, scale), M, S, C)
+
+
+def test_squash_moments_derivatives():
+    rng = np.random.default_rng(7)
+    D = 3
+    m = rng.normal(size=D)
+    s = random_cov(rng, D, 0.6)
+    scale = np.array([1.0, 2.5, 0.7])
+    _, _, _, d = squash_moments(m, s, scale, derivatives=True)
+    for i, name in enumerate("MSC"):
+        num_m = fd_m(lambda mm: squash_moments(mm, s, scale)[i], m)
+        num_s = fd_s(lambda ss: squash_moments(m, ss, scale)[i], s)
+        assert rel_err(getattr(d, f"d{name}dm"), num_m) < 1e-6, name
+        assert rel_err(getattr(d, f"d{name}ds"), num_s) < 1e-6, name
+    # symmetrised convention
+    np.testing.assert_allclose(d.dSds, np.swapaxes(d.dSds, -1, -2))
+
+
+# ---------------------------------------------------------------- saturating cost (eq. 2.50)
+
+
+def _sat(rng, n, singular=False):
+    z = rng.normal(size=n)
+    A = rng.normal(size=(n, n))
+    W = A @ A.T / n + 0.3 * np.eye(n)
+    if singular:
+        W = np.diag(np.r_[np.ones(n - 1) * 2.0, 0.0])
+    return SaturatingCost(z, W)
+
+
+@pytest.mark.parametrize("singular", [False, True])
+def test_saturating_expected_monte_carlo(singular):
+    rng = np.random.default_rng(11 + singular)
+    n = 3
+    cost = _sat(rng, n, singular)
+    m = cost.target + rng.normal(size=n) * 0.7
+    s = random_cov(rng, n, 0.6)
+    x = rng.multivariate_normal(m, s, size=N_MC)
+    c = cost(x)
+    assert c.shape == (N_MC,)
+    se = c.std() / np.sqrt(N_MC)
+    assert abs(c.mean() - cost.expected(m, s)) < 5 * se
+    c2 = (c - c.mean()) ** 2
+    assert abs(c2.mean() - cost.variance(m, s)) < 5 * c2.std() / np.sqrt(N_MC)
+
+
+@pytest.mark.parametrize("singular", [False, True])
+def test_saturating_derivatives(singular):
+    rng = np.random.default_rng(3)
+    n = 3
+    cost = _sat(rng, n, singular)
+    m = cost.target + rng.normal(size=n) * 0.5
+    s = random_cov(rng, n, 0.5)
+    for fun in (cost.expected, cost.variance):
+        v, dm, ds = fun(m, s, derivatives=True)
+        assert np.isclose(v, fun(m, s))
+        assert rel_err(dm, fd_m(lambda mm: fun(mm, s), m)) < 1e-6
+        assert rel_err(ds, fd_s(lambda ss: fun(m, ss), s)) < 1e-6
+        np.testing.assert_allclose(ds, ds.T)
+
+
+def test_saturating_deterministic_limit():
+    rng = np.random.default_rng(5)
+    cost = _sat(rng, 2)
+    x = rng.normal(size=2)
+    assert np.isclose(cost.expected(x, np.zeros((2, 2))), cost(x))
+
+
+# ---------------------------------------------------------------- quadratic cost
+
+
+def test_quadratic_cost_derivatives():
+    rng = np.random.default_rng(9)
+    n, m, T = 3, 2, 4
+    A = rng.normal(size=(n, n))
+    Q = A @ A.T
+    R = np.diag([0.3, 0.5])
+    Qf = 2 * Q
+    xt = rng.normal(size=(T + 1, n))
+    ut = rng.normal(size=m)
+    cost = QuadraticCost(Q, R, Qf, xt, ut)
+    X = rng.normal(size=(T + 1, n))
+    U = rng.normal(size=(T, m))
+    lx, lu, lxx, luu, lux = cost.running_derivatives(X, U)
+    assert lx.shape == (T, n) and lux.shape == (T, m, n)
+    for t in range(T):
+        fx = lambda xx: cost.running(xx[None], U[t][None], t)[0]
+        fu = lambda uu: cost.running(X[t][None], uu[None], t)[0]
+        assert rel_err(lx[t], fd_m(fx, X[t])) < 1e-6
+        assert rel_err(lu[t], fd_m(fu, U[t])) < 1e-6
+        assert rel_err(lxx[t], fd_m(lambda xx: fd_m(fx, xx, 1e-4), X[t], 1e-4)) < 1e-6
+        assert rel_err(luu[t], fd_m(lambda uu: fd_m(fu, uu, 1e-4), U[t], 1e-4)) < 1e-6
+        gux = fd_m(lambda xx: fd_m(lambda uu: cost.running(xx[None], uu[None], t)[0], U[t], 1e-4), X[t], 1e-4)
+        assert np.allclose(lux[t], gux, atol=1e-6)
+    fx = lambda xx: cost.final(xx[None])[0]
+    gx, gxx = cost.final_derivatives(X[-1])
+    assert rel_err(gx, fd_m(fx, X[-1])) < 1e-6
+    assert rel_err(gxx, fd_m(lambda xx: fd_m(fx, xx, 1e-4), X[-1], 1e-4)) < 1e-6
+    # batched evaluation and value
+    Xb = rng.normal(size=(6, n))
+    Ub = rng.normal(size=(6, m))
+    v = cost.running(Xb, Ub, 1)
+    ref = [0.5 * (x - xt[1]) @ Q @ (x - xt[1]) + 0.5 * (u - ut) @ R @ (u - ut) for x, u in zip(Xb, Ub)]
+    np.testing.assert_allclose(v, ref)
