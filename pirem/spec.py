@@ -99,7 +99,7 @@ class StartSpec(Strict):
 
 
 class QuadraticCostSpec(Strict):
-    """``(x-z)^T Q (x-z) + u^T R u`` per step and ``(x_T-z)^T Qf (x_T-z)`` at the end (diagonals)."""
+    """``½(x-z)^T Q (x-z) + ½u^T R u`` per step and ``½(x_T-z)^T Qf (x_T-z)`` at the end (diagonals)."""
 
     kind: Literal["quadratic"] = "quadratic"
     Q: list[float]

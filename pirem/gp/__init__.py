@@ -1,1 +1,34 @@
 """Gaussian processes: exact and FITC, moment matching (thesis 2.2-2.3)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .exact import ExactGP, GPError
+from .sparse import SparseGP
+
+try:  # moments.py is written separately; import it once it exists
+    from .moments import propagate
+
+    _HAVE_PROPAGATE = True
+except ImportError:  # pragma: no cover - transitional
+    _HAVE_PROPAGATE = False
+
+__all__ = ["ExactGP", "SparseGP", "GPError", "fit_gp"] + (["propagate"] if _HAVE_PROPAGATE else [])
+
+
+def fit_gp(
+    X,
+    Y,
+    rng: np.random.Generator,
+    sparse_above: int = 400,
+    n_inducing: int = 100,
+    restarts: int = 2,
+    **kw,
+) -> ExactGP | SparseGP:
+    """Fit the dynamics GP: :meth:`ExactGP.fit` for ``N <= sparse_above`` data
+    points, else :meth:`SparseGP.fit` (FITC, eq. 2.57) with ``n_inducing``
+    pseudo-inputs.  Extra keywords go to the chosen ``fit``."""
+    n = np.shape(X)[0] if np.ndim(X) >= 1 else 0
+    if n > sparse_above:
+        return SparseGP.fit(X, Y, n_inducing=n_inducing, rng=rng, restarts=restarts, **kw)
+    return ExactGP.fit(X, Y, rng=rng, restarts=restarts, **kw)

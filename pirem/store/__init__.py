@@ -1,0 +1,8 @@
+"""MCAP run store: a run folder of JSON messages with jsonschema schemas (see DESIGN.md, section 6)."""
+from .foxglove import BallPlateScene, frame_transform, scene_update
+from .reader import Message, RunReader
+from .schemas import StoreError, schema_names
+from .writer import IterationWriter, RunWriter
+
+__all__ = ["BallPlateScene", "IterationWriter", "Message", "RunReader", "RunWriter", "StoreError",
+           "frame_transform", "scene_update", "schema_names"]

@@ -1,0 +1,365 @@
+"""Writing run folders: ``meta.mcap`` and crash-safe ``iter_XXX.mcap`` / ``rollouts_XXX.mcap``.
+
+Every data file is written as ``<name>.tmp`` and renamed into place with ``os.replace``
+only after its ``with`` block ends without an exception, so a run killed at any moment
+keeps every finished iteration readable.
+
+Log times: file ``k`` starts at ``k * FILE_SPAN_NS``; a rollout's steps are logged at
+their time since the rollout start, rollouts follow each other with a one-second gap,
+and messages without a time of their own take the next nanosecond.
+"""
+from __future__ import annotations
+
+import os
+import platform
+import subprocess
+from contextlib import contextmanager
+from datetime import datetime
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import IO, Any, Iterator
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+import pirem
+from . import schemas as S
+from .foxglove import BallPlateScene, frame_transform, scene_update
+from .reader import (META_FILE, ROLLOUTS_RE, TMP_SUFFIX, RunReader, indexed_files, iter_file_name,
+                     rollouts_file_name)
+from .schemas import StoreError, encode, schema_bytes
+
+#: Log-time offset between consecutive files (1000 s).
+FILE_SPAN_NS = 1_000_000_000_000
+#: Gap between consecutive rollouts of one file (1 s).
+ROLLOUT_GAP_NS = 1_000_000_000
+
+_STATUS_OK = "ok"
+_SOURCE_ROOT = Path(__file__).resolve().parents[2]
+
+
+def _dist_version(name: str) -> str:
+    try:
+        return importlib_metadata.version(name)
+    except importlib_metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def _git_commit() -> str:
+    """Commit of the repository holding pirem's source, or ``"unknown"``."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "--show-toplevel", "HEAD"], cwd=_SOURCE_ROOT,
+                             capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    lines = out.stdout.split()
+    if out.returncode != 0 or len(lines) != 2 or Path(lines[0]).resolve() != _SOURCE_ROOT:
+        return "unknown"
+    return lines[1]
+
+
+def pirem_version() -> str:
+    """Version of the running pirem."""
+    return getattr(pirem, "__version__", None) or _dist_version("pirem")
+
+
+def run_info(seed: int, name: str, created: datetime) -> dict[str, str]:
+    """The ``run`` metadata record: seed, name, creation time, versions, git commit."""
+    return {
+        "seed": str(int(seed)),
+        "name": name,
+        "created": created.isoformat(timespec="seconds"),
+        "pirem_version": pirem_version(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": _dist_version("scipy"),
+        "pybullet": _dist_version("pybullet"),
+        "mcap": _dist_version("mcap"),
+        "git_commit": _git_commit(),
+    }
+
+
+def _start_writer(stream: IO[bytes]) -> Writer:
+    writer = Writer(stream, compression=CompressionType.ZSTD)
+    writer.start(profile="", library=f"pirem {pirem_version()}")
+    return writer
+
+
+@contextmanager
+def _atomic_file(path: Path) -> Iterator[IO[bytes]]:
+    """A binary stream on ``path.tmp`` renamed to ``path`` on clean exit, deleted otherwise."""
+    tmp = path.with_name(path.name + TMP_SUFFIX)
+    stream = open(tmp, "wb")
+    try:
+        yield stream
+        stream.flush()
+        os.fsync(stream.fileno())
+    except BaseException:
+        stream.close()
+        tmp.unlink(missing_ok=True)
+        raise
+    stream.close()
+    os.replace(tmp, path)
+
+
+def _require(message: dict, keys: tuple[str, ...], what: str) -> None:
+    missing = [k for k in keys if k not in message]
+    if missing:
+        raise ValueError(f"{what} lacks {', '.join(missing)}")
+
+
+def _flat(prefix: str, values: np.ndarray) -> dict[str, Any]:
+    """Plot-friendly scalar fields ``prefix_0, prefix_1, ...``."""
+    return {f"{prefix}_{i}": v for i, v in enumerate(values)}
+
+
+class IterationWriter:
+    """Writes the messages of one MCAP data file (one iteration, or extra rollouts)."""
+
+    def __init__(self, stream: IO[bytes], iteration: int | None, time_offset_ns: int):
+        self.iteration = iteration
+        self._writer = _start_writer(stream)
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, tuple[int, str]] = {}
+        self._sequence: dict[int, int] = {}
+        self._next_time = time_offset_ns
+        self._last_time = time_offset_ns
+        self._rollouts = 0
+        self.closed = False
+
+    def close(self, finish: bool = True) -> None:
+        """Write the summary section (``finish``) and refuse further messages."""
+        if finish and not self.closed:
+            self._writer.finish()
+        self.closed = True
+
+    def _channel(self, topic: str, schema_name: str) -> int:
+        if topic in self._channels:
+            channel_id, bound = self._channels[topic]
+            if bound != schema_name:
+                raise StoreError(f"topic {topic} already carries {bound}, not {schema_name}")
+            return channel_id
+        if schema_name not in self._schemas:
+            self._schemas[schema_name] = self._writer.register_schema(
+                schema_name, S.SCHEMA_ENCODING, schema_bytes(schema_name))
+        channel_id = self._writer.register_channel(topic, S.MESSAGE_ENCODING, self._schemas[schema_name])
+        self._channels[topic] = (channel_id, schema_name)
+        self._sequence[channel_id] = 0
+        return channel_id
+
+    def write(self, topic: str, schema_name: str, message: dict, log_time_ns: int | None = None) -> None:
+        """Write ``message`` on ``topic`` with the known schema ``schema_name``.
+
+        ``log_time_ns`` must not precede the previous message's; default: the next nanosecond.
+        """
+        if self.closed:
+            raise StoreError("this iteration file is already closed")
+        if log_time_ns is None:
+            log_time_ns = self._next_time
+        elif log_time_ns < self._last_time:
+            raise StoreError(f"log time {log_time_ns} ns precedes the previous message ({self._last_time} ns)")
+        channel_id = self._channel(topic, schema_name)
+        self._writer.add_message(channel_id, log_time=int(log_time_ns), data=encode(message),
+                                 publish_time=int(log_time_ns), sequence=self._sequence[channel_id])
+        self._sequence[channel_id] += 1
+        self._last_time = int(log_time_ns)
+        self._next_time = max(self._next_time, self._last_time + 1)
+
+    def _times(self, t: np.ndarray) -> np.ndarray:
+        """Log times of a time series starting at the next free time."""
+        if not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
+            raise ValueError("times must be finite and non-decreasing")
+        return self._next_time + np.round((t - t[0]) * 1e9).astype(np.int64)
+
+    def write_rollout(self, rollout, kind: str = "train", episode: int = 0,
+                      cost: np.ndarray | None = None, scene: BallPlateScene | None = None,
+                      policy_iteration: int | None = None) -> None:
+        """Write ``/rollout/step`` per time step and one ``/rollout/summary``.
+
+        ``cost`` is an optional per-step cost ``(T+1,)``; ``scene`` adds ``/tf`` and
+        ``/scene`` messages per step; ``policy_iteration`` records whose policy ran.
+        """
+        x = np.asarray(rollout.x, dtype=np.float64)
+        u = np.asarray(rollout.u, dtype=np.float64)
+        t = np.asarray(rollout.t, dtype=np.float64)
+        if x.ndim != 2 or u.ndim != 2 or x.shape[0] != u.shape[0] + 1 or t.shape != (x.shape[0],):
+            raise ValueError(f"rollout shapes x {x.shape}, u {u.shape}, t {t.shape} are not (T+1,n), (T,m), (T+1,)")
+        steps = u.shape[0]
+        if cost is not None:
+            cost = np.asarray(cost, dtype=np.float64).reshape(-1)
+            if cost.shape != (steps + 1,):
+                raise ValueError(f"cost has shape {cost.shape}, expected ({steps + 1},)")
+        extras = {k: np.asarray(v) for k, v in rollout.extras.items()}
+        for key, value in extras.items():
+            if value.shape[:1] != (steps,):
+                raise ValueError(f"extras[{key!r}] has {value.shape[:1]} entries, expected {steps}")
+        if scene is not None and (np.shape(scene.ball_position)[0] != steps + 1
+                                  or np.shape(scene.plate_tilt)[0] != steps + 1):
+            raise ValueError(f"scene poses do not match the rollout's {steps + 1} states")
+        index = self._rollouts
+        self._rollouts += 1
+        times = self._times(t)
+        for s in range(steps + 1):
+            last = s == steps
+            msg = {"iteration": self.iteration, "rollout": index, "episode": episode, "kind": kind,
+                   "step": s, "t": t[s], "x": x[s], "u": None if last else u[s],
+                   "status": rollout.status if last else _STATUS_OK}
+            if cost is not None:
+                msg["cost"] = cost[s]
+            if not last and extras:
+                msg["extras"] = {k: v[s] for k, v in extras.items()}
+            msg.update(_flat("x", x[s]))
+            if not last:
+                msg.update(_flat("u", u[s]))
+            time = int(times[s])
+            self.write("/rollout/step", S.ROLLOUT_STEP, msg, time)
+            if scene is not None:
+                if np.all(np.isfinite(scene.plate_tilt[s])):
+                    self.write("/tf", S.FRAME_TRANSFORM, frame_transform(scene, s, time), time)
+                self.write("/scene", S.SCENE_UPDATE, scene_update(scene, s, time), time)
+        summary = {"iteration": self.iteration, "rollout": index, "episode": episode, "kind": kind,
+                   "status": rollout.status, "message": rollout.message, "steps": steps,
+                   "state_dim": x.shape[1], "control_dim": u.shape[1], "final_state": x[-1],
+                   "total_cost": None if cost is None else float(np.sum(cost)),
+                   "policy_iteration": policy_iteration}
+        self.write("/rollout/summary", S.ROLLOUT_SUMMARY, summary, int(times[-1]))
+        self._next_time = int(times[-1]) + ROLLOUT_GAP_NS
+
+    def write_prediction(self, mean: np.ndarray, cov: np.ndarray, episode: int = 0,
+                         t: np.ndarray | None = None) -> None:
+        """Write ``/prediction`` per step: mean, std (sqrt of the diagonal clipped at 0), cov row-major.
+
+        With times ``t`` (T+1,) the messages are logged like rollout steps.
+        """
+        mean = np.asarray(mean, dtype=np.float64)
+        cov = np.asarray(cov, dtype=np.float64)
+        if mean.ndim != 2 or cov.shape != mean.shape + mean.shape[1:]:
+            raise ValueError(f"prediction shapes mean {mean.shape}, cov {cov.shape} are not (T+1,n), (T+1,n,n)")
+        times = None
+        if t is not None:
+            t = np.asarray(t, dtype=np.float64)
+            if t.shape != mean.shape[:1]:
+                raise ValueError(f"t has shape {t.shape}, expected {mean.shape[:1]}")
+            times = self._times(t)
+        std = np.sqrt(np.clip(np.diagonal(cov, axis1=1, axis2=2), 0.0, None))
+        for s in range(mean.shape[0]):
+            msg = {"iteration": self.iteration, "episode": episode, "step": s,
+                   "t": None if t is None else t[s], "mean": mean[s], "std": std[s],
+                   "cov": cov[s].reshape(-1), **_flat("mean", mean[s]), **_flat("std", std[s])}
+            self.write("/prediction", S.PREDICTION, msg, None if times is None else int(times[s]))
+        if times is not None:
+            self._next_time = int(times[-1]) + ROLLOUT_GAP_NS
+
+    def write_ilqr_trace(self, trace: list[dict]) -> None:
+        """Write one ``/ilqr/iteration`` message per entry of an iLQR trace."""
+        for entry in trace:
+            self.write("/ilqr/iteration", S.ILQR_ITERATION, dict(entry))
+
+    def write_ilqr_trajectory(self, x: np.ndarray, u: np.ndarray, k: np.ndarray, K: np.ndarray,
+                              name: str = "plan") -> None:
+        """Write one ``/ilqr/trajectory`` message: x (T+1,n), u (T,m), k (T,m), K (T,m,n)."""
+        x, u, k, K = (np.asarray(a, dtype=np.float64) for a in (x, u, k, K))
+        if (x.ndim != 2 or u.ndim != 2 or x.shape[0] != u.shape[0] + 1 or k.shape != u.shape
+                or K.shape != u.shape + x.shape[1:]):
+            raise ValueError(f"trajectory shapes x {x.shape}, u {u.shape}, k {k.shape}, K {K.shape} "
+                             "are not (T+1,n), (T,m), (T,m), (T,m,n)")
+        self.write("/ilqr/trajectory", S.ILQR_TRAJECTORY,
+                   {"iteration": self.iteration, "name": name, "x": x, "u": u, "k": k, "K": K})
+
+    def write_policy(self, policy: dict) -> None:
+        """Write the ``/policy`` message ``{"kind", "params", ...}``."""
+        _require(policy, ("kind", "params"), "policy")
+        self.write("/policy", S.POLICY, policy)
+
+    def write_gp_snapshot(self, snapshot: dict) -> None:
+        """Write the ``/gp`` message (at least kind, n_data, log_hyp, nlml)."""
+        _require(snapshot, ("kind", "n_data", "log_hyp", "nlml"), "GP snapshot")
+        self.write("/gp", S.GP_SNAPSHOT, snapshot)
+
+    def write_summary(self, summary: dict) -> None:
+        """Write the ``/iteration/summary`` message."""
+        _require(summary, ("iteration", "success", "real_rollouts", "policy_search_s", "final_state",
+                           "final_cost"), "iteration summary")
+        self.write("/iteration/summary", S.ITERATION_SUMMARY, summary)
+
+
+class RunWriter:
+    """A run folder being written: ``meta.mcap`` plus one MCAP file per finished iteration."""
+
+    def __init__(self, run_dir: Path, spec: dict, seed: int):
+        self.run_dir = run_dir
+        self.spec = spec
+        self.seed = seed
+
+    @classmethod
+    def create(cls, runs_dir: Path, spec: dict, seed: int, name: str | None = None) -> RunWriter:
+        """Make a new run folder under ``runs_dir`` (a suffix avoids clashes) and write ``meta.mcap``."""
+        runs_dir = Path(runs_dir)
+        created = datetime.now().astimezone()
+        base = name or f"{spec.get('name', 'run')}-s{seed}-{created:%Y%m%d-%H%M%S}"
+        if Path(base).name != base or base in (".", ".."):
+            raise StoreError(f"run name {base!r} must be a plain folder name")
+        runs_dir.mkdir(parents=True, exist_ok=True)
+        run_dir, suffix = runs_dir / base, 0
+        while True:
+            try:
+                run_dir.mkdir()
+                break
+            except FileExistsError:
+                suffix += 1
+                run_dir = runs_dir / f"{base}-{suffix}"
+        with _atomic_file(run_dir / META_FILE) as stream:
+            writer = _start_writer(stream)
+            writer.add_metadata("spec", {"json": encode(spec).decode()})
+            writer.add_metadata("run", run_info(seed, run_dir.name, created))
+            writer.finish()
+        return cls.open(run_dir)
+
+    @classmethod
+    def open(cls, run_dir: Path) -> RunWriter:
+        """Reopen an existing run (for ``--resume``); removes leftover ``*.tmp`` files."""
+        run_dir = Path(run_dir)
+        if not (run_dir / META_FILE).is_file():
+            raise StoreError(f"{run_dir} is not a pirem run folder (no {META_FILE})")
+        meta = RunReader(run_dir).metadata()
+        if "spec" not in meta or "seed" not in meta.get("run", {}):
+            raise StoreError(f"{run_dir / META_FILE} lacks the spec or run metadata")
+        for tmp in run_dir.glob("*" + TMP_SUFFIX):
+            tmp.unlink(missing_ok=True)
+        return cls(run_dir, meta["spec"], meta["run"]["seed"])
+
+    def finished_iterations(self) -> list[int]:
+        """Sorted indices of the complete iteration files."""
+        return RunReader(self.run_dir).iterations()
+
+    @contextmanager
+    def _data_file(self, path: Path, iteration: int | None, index: int) -> Iterator[IterationWriter]:
+        with _atomic_file(path) as stream:
+            writer = IterationWriter(stream, iteration, index * FILE_SPAN_NS)
+            try:
+                yield writer
+            except BaseException:
+                writer.close(finish=False)
+                raise
+            writer.close()
+
+    @contextmanager
+    def iteration(self, k: int, overwrite: bool = False) -> Iterator[IterationWriter]:
+        """Writer of ``iter_k.mcap``; the file appears only when the block exits cleanly."""
+        if k < 0:
+            raise ValueError(f"iteration index must be >= 0, got {k}")
+        path = self.run_dir / iter_file_name(k)
+        if path.exists() and not overwrite:
+            raise StoreError(f"{path} already exists")
+        with self._data_file(path, k, k) as writer:
+            yield writer
+
+    @contextmanager
+    def extra_rollouts(self) -> Iterator[IterationWriter]:
+        """Writer of the next free ``rollouts_XXX.mcap`` (re-executions of a stored policy)."""
+        taken = set(indexed_files(self.run_dir, ROLLOUTS_RE))
+        taken |= {int(m.group(1)) for p in self.run_dir.glob("rollouts_*.mcap" + TMP_SUFFIX)
+                  if (m := ROLLOUTS_RE.match(p.name[: -len(TMP_SUFFIX)]))}
+        index = max(taken, default=-1) + 1
+        with self._data_file(self.run_dir / rollouts_file_name(index), None, index) as writer:
+            yield writer

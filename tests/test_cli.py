@@ -1,0 +1,117 @@
+"""The command line end to end: train, replay, rollout, report and the exit codes."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SPEC = ROOT / "experiments" / "pendulum" / "ilqr.yaml"
+
+
+def pirem(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "cli.main", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd or ROOT, timeout=300)
+
+
+def test_help_lists_the_commands():
+    res = pirem("--help")
+    assert res.returncode == 0
+    for cmd in ("train", "rollout", "replay", "report"):
+        assert cmd in res.stdout
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs")
+    res = pirem("train", SPEC, "--out", out)
+    assert res.returncode == 0, res.stderr
+    runs = [p for p in out.iterdir() if p.is_dir()]
+    assert len(runs) == 1
+    return out, runs[0], res
+
+
+def test_train_plans_the_swing_up(trained):
+    from pirem.store import RunReader
+
+    out, run, res = trained
+    assert str(run) in res.stdout.replace("\n", "")
+    reader = RunReader(run)
+    plan = next(reader.messages("/ilqr/trajectory")).data
+    x = np.asarray(plan["x"], float)
+    u = np.asarray(plan["u"], float)
+    assert abs(x[-1, 1] - np.pi) < 0.05          # the plan swings the approximate pendulum up
+    assert np.all(np.abs(u) <= 5.0 + 1e-12)      # within the torque limit
+    (real,) = reader.rollouts(kind="train")
+    assert np.asarray(real["x"]).shape == (41, 2)
+    assert np.all(np.abs(np.asarray(real["u"])) <= 5.0 + 1e-12)
+    assert len(list(reader.messages("/ilqr/iteration"))) >= 2
+
+
+def test_replay_json_and_table(trained):
+    _, run, _ = trained
+    res = pirem("replay", run, "--json")
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(res.stdout)
+    topics = {c["topic"] for c in doc["channels"]}
+    assert {"/rollout/step", "/ilqr/iteration", "/ilqr/trajectory", "/policy"} <= topics
+    assert doc["rollouts"][0]["steps"] == 40
+    assert doc["metadata"]["spec"]["algorithm"] == "ilqr"
+    res = pirem("replay", run)
+    assert res.returncode == 0 and "iLQR trace" in res.stdout
+
+
+def test_rollout_adds_episodes(trained):
+    from pirem.store import RunReader
+
+    _, run, _ = trained
+    res = pirem("rollout", run, "--episodes", 2)
+    assert res.returncode == 0, res.stderr
+    evals = RunReader(run).rollouts(kind="eval")
+    assert len(evals) == 2
+    assert not np.allclose(evals[0]["x"][0], evals[1]["x"][0])  # fresh start-state samples
+
+
+def test_report_formats(trained):
+    out, _, _ = trained
+    res = pirem("report", out, "--format", "json")
+    assert res.returncode == 0, res.stderr
+    (row,) = json.loads(res.stdout)
+    for key in ("name", "system", "algorithm", "seed", "success", "real_rollouts", "policy_search_s", "final_state"):
+        assert key in row
+    assert row["algorithm"] == "ilqr" and row["system"] == "pendulum"
+    md = pirem("report", out)
+    assert md.returncode == 0 and "| pendulum | ilqr |" in md.stdout
+    csv = pirem("report", out, "--format", "csv")
+    assert csv.returncode == 0 and csv.stdout.startswith("system,algorithm")
+
+
+@pytest.mark.parametrize("edit,expected", [
+    (("horizon: 40", "horizn: 40"), "horizn: unknown key"),
+    (("max_iter: 200", "max_iter: ten"), "ilqr.max_iter: Input should be a valid integer"),
+    (("dt: 0.1", "dt: [0.1"), "YAML syntax error at line"),
+])
+def test_bad_specs_exit_2(tmp_path, edit, expected):
+    p = tmp_path / "bad.yaml"
+    p.write_text(SPEC.read_text().replace(*edit))
+    res = pirem("train", p, "--out", tmp_path)
+    assert res.returncode == 2
+    assert expected in res.stderr
+    assert "Traceback" not in res.stderr
+    assert not any(tmp_path.glob("*/meta.mcap"))   # nothing was started
+
+
+def test_missing_paths_exit_2(tmp_path):
+    res = pirem("train", tmp_path / "missing.yaml")
+    assert res.returncode == 2 and "spec file not found" in res.stderr and "Traceback" not in res.stderr
+    for cmd in (("replay", tmp_path / "nothing"), ("rollout", tmp_path / "nothing"), ("report", tmp_path / "nothing")):
+        res = pirem(*cmd)
+        assert res.returncode == 2, cmd
+        assert "Traceback" not in res.stderr
+
+
+def test_bad_seeds_exit_2(tmp_path):
+    res = pirem("train", SPEC, "--seeds", "4-1", "--out", tmp_path)
+    assert res.returncode == 2 and "--seeds" in res.stderr

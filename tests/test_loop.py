@@ -1,0 +1,98 @@
+"""The learning loop: success test, crash safety under SIGKILL, and --resume."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pirem.algorithms.loop import is_success, state_error
+from pirem.spec import load_spec
+from pirem.systems import Rollout
+
+ROOT = Path(__file__).resolve().parents[1]
+SPEC = ROOT / "experiments" / "pendulum" / "ilqr.yaml"
+
+SCRIPT = r'''
+import sys, time
+from pathlib import Path
+from pirem.algorithms import build_experiment, train
+from pirem.spec import load_spec
+from pirem.store import RunWriter
+
+spec_path, out, flag, stall = sys.argv[1], Path(sys.argv[2]), Path(sys.argv[3]), int(sys.argv[4])
+spec = load_spec(spec_path)
+spec = spec.model_copy(update={"stop": spec.stop.model_copy(update={
+    "max_rollouts": 4, "success": spec.stop.success.model_copy(update={"tolerance": 1e-12})})})
+
+class Repeating:
+    """The ilqr algorithm made to iterate (re-planning each time) and to stall at one iteration."""
+    name, learns = "repeating", True
+    def __init__(self, inner): self.inner = inner
+    def plan(self, k, history, rng):
+        if k == stall:
+            flag.write_text("stalled")
+            time.sleep(120)
+        return self.inner.plan(k, history, rng)
+
+exp = build_experiment(spec)
+exp.algorithm = Repeating(exp.algorithm)
+if out.exists():
+    writer = RunWriter.open(out)
+else:
+    writer = RunWriter.create(out.parent, spec.model_dump(mode="json"), spec.seed, name=out.name)
+train(exp, writer)
+'''
+
+
+def run_script(tmp_path, out, stall):
+    script = tmp_path / "job.py"
+    script.write_text(SCRIPT)
+    flag = tmp_path / f"flag-{out.name}-{stall}"
+    proc = subprocess.Popen([sys.executable, str(script), str(SPEC), str(out), str(flag), str(stall)], cwd=ROOT)
+    return proc, flag
+
+
+def test_sigkill_keeps_finished_iterations_and_resume_completes(tmp_path):
+    from pirem.store import RunReader, RunWriter
+
+    run = tmp_path / "crash"
+    proc, flag = run_script(tmp_path, run, stall=2)
+    deadline = time.time() + 120
+    while not flag.exists():
+        assert proc.poll() is None, "training ended before it reached iteration 2"
+        assert time.time() < deadline
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert RunReader(run).iterations() == [0, 1]
+    before = RunReader(run).rollouts(kind="train")
+    assert len(before) == 2
+
+    proc, _ = run_script(tmp_path, run, stall=-1)     # resume: no stall
+    assert proc.wait(timeout=120) == 0
+    reader = RunReader(run)
+    assert reader.iterations() == [0, 1, 2, 3]
+    after = reader.rollouts(kind="train")
+    np.testing.assert_array_equal(after[0]["x"], before[0]["x"])   # finished iterations were not redone
+
+    ref = tmp_path / "uninterrupted"
+    proc, _ = run_script(tmp_path, ref, stall=-1)
+    assert proc.wait(timeout=120) == 0
+    for a, b in zip(after, RunReader(ref).rollouts(kind="train")):
+        np.testing.assert_array_equal(a["x"], b["x"])              # resume continues deterministically
+    assert RunWriter.open(run).finished_iterations() == [0, 1, 2, 3]
+
+
+def test_success_test_wraps_angles():
+    spec = load_spec(SPEC)
+    x = np.zeros((41, 2))
+    x[-5:, 1] = -np.pi + 0.1       # upright the other way round
+    r = Rollout(x=x, u=np.zeros((40, 1)), t=np.arange(41) * 0.1)
+    assert is_success(r, spec)
+    x[-1, 1] = -np.pi + 0.3
+    assert not is_success(r, spec)
+    assert not is_success(Rollout(x=x[:10], u=np.zeros((9, 1)), t=np.arange(10) * 0.1, status="nan"), spec)
+    np.testing.assert_allclose(state_error(np.array([0.0, 3 * np.pi]), np.array([0.0, np.pi]), (1,)), [0, 0], atol=1e-12)

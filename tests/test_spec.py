@@ -1,0 +1,71 @@
+"""Spec validation: every problem is reported as one readable line."""
+from pathlib import Path
+
+import pytest
+
+from pirem.spec import SpecError, load_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+GOOD = (ROOT / "experiments" / "pendulum" / "ilqr.yaml").read_text()
+
+
+def write(tmp_path, text, name="spec.yaml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_every_shipped_experiment_validates():
+    specs = sorted((ROOT / "experiments").rglob("*.yaml"))
+    assert specs, "no experiments shipped"
+    for path in specs:
+        spec = load_spec(path)
+        assert spec.horizon >= 1 and len(spec.target) == len(spec.start.mean)
+
+
+def test_misspelt_key_is_named(tmp_path):
+    p = write(tmp_path, GOOD.replace("horizon: 40", "horizn: 40"))
+    with pytest.raises(SpecError) as e:
+        load_spec(p)
+    assert any(line.startswith("horizn: unknown key") for line in e.value.lines)
+    assert any(line.startswith("horizon: Field required") for line in e.value.lines)
+
+
+def test_wrong_type_shows_the_value(tmp_path):
+    p = write(tmp_path, GOOD.replace("max_iter: 200", "max_iter: ten"))
+    with pytest.raises(SpecError) as e:
+        load_spec(p)
+    assert e.value.lines == ["ilqr.max_iter: Input should be a valid integer, unable to parse string as an integer (got 'ten')"]
+
+
+def test_nested_unknown_key(tmp_path):
+    p = write(tmp_path, GOOD.replace("friction: 0.7}", "fricton: 0.7}"))
+    with pytest.raises(SpecError) as e:
+        load_spec(p)
+    assert e.value.lines == ["system.real.fricton: unknown key (misspelt?)"]
+
+
+def test_broken_yaml_names_the_line(tmp_path):
+    p = write(tmp_path, "name: x\nsystem: {kind: pendulum\ndt: 0.1\n")
+    with pytest.raises(SpecError) as e:
+        load_spec(p)
+    assert len(e.value.lines) == 1 and "YAML syntax error at line" in e.value.lines[0]
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(SpecError) as e:
+        load_spec(tmp_path / "nope.yaml")
+    assert e.value.lines == [f"spec file not found: {tmp_path / 'nope.yaml'}"]
+
+
+def test_inconsistent_lengths(tmp_path):
+    p = write(tmp_path, GOOD.replace("Q: [0.01, 0.1]", "Q: [0.01]"))
+    with pytest.raises(SpecError) as e:
+        load_spec(p)
+    assert any("cost.Q needs 2 entries" in line for line in e.value.lines)
+
+
+def test_not_a_mapping(tmp_path):
+    with pytest.raises(SpecError) as e:
+        load_spec(write(tmp_path, "- 1\n- 2\n"))
+    assert "mapping" in e.value.lines[0]
