@@ -164,8 +164,7 @@ def rollout(
     """Execute a stored policy again from fresh start states and store those rollouts."""
     from pirem.algorithms import build_experiment
     from pirem.algorithms.build import scene_function
-    from pirem.algorithms.loop import execute, rollout_cost
-    from pirem.control.policies import policy_from_dict
+    from pirem.algorithms.loop import execute, policy_from_message, rollout_cost
     from pirem.spec import parse_spec
     from pirem.store import RunReader, RunWriter
 
@@ -180,7 +179,7 @@ def rollout(
         if k not in done:
             raise InputError([f"--iteration {k}: the run holds iterations {done}"])
         policies = [m.data for m in reader.messages("/policy", iteration=k)]
-        policy = policy_from_dict(policies[-1])
+        policy = policy_from_message(policies[-1])
         exp = build_experiment(spec)
         scene_of = scene_function(spec)
         table = Table(title=f"policy of iteration {k}")

@@ -64,3 +64,98 @@ def test_superposed_and_roundtrip():
     np.testing.assert_array_equal(p2(x, 1), base(x, 1))
     with pytest.raises(ValueError):
         policy_from_dict({"kind": "nope"})
+
+
+# ---------------------------------------------------------------- PILCO policies
+
+from pirem.control.policies import LinearPolicy, RBFPolicy  # noqa: E402
+from pirem.control.squash import squash  # noqa: E402
+from tests.test_squash_cost import fd_m, fd_s, mc_check, random_cov, rel_err  # noqa: E402
+
+N_MC = 200_000
+
+
+def _check_derivs(pol, m, s, make):
+    _, _, _, d = pol.moments(m, s, derivatives=True, param_derivatives=True)
+    th = pol.get_params()
+
+    def with_params(t, i):
+        p = make()
+        p.set_params(t)
+        return p.moments(m, s)[i]
+
+    for i, nm in enumerate("MSC"):
+        assert rel_err(getattr(d, f"d{nm}dm"), fd_m(lambda mm: pol.moments(mm, s)[i], m)) < 1e-6, nm
+        assert rel_err(getattr(d, f"d{nm}ds"), fd_s(lambda ss: pol.moments(m, ss)[i], s)) < 1e-6, nm
+        assert rel_err(getattr(d, f"d{nm}dp"), fd_m(lambda t: with_params(t, i), th)) < 1e-6, nm
+
+
+def test_linear_policy_moments_and_derivatives():
+    rng = np.random.default_rng(30)
+    n, k = 3, 2
+    pol = LinearPolicy(rng.normal(size=(k, n)), rng.normal(size=k), [2.0, 0.7])
+    m = rng.normal(size=n)
+    s = random_cov(rng, n, 0.6)
+    M, S, C = pol.moments(m, s)
+    x = rng.multivariate_normal(m, s, size=N_MC)
+    u = pol(x)
+    np.testing.assert_allclose(u, squash(x @ pol.A.T + pol.b, pol.u_max))
+    mc_check(x, u, M, S, C)  # the preliminary output is exactly Gaussian here
+    _check_derivs(pol, m, s, lambda: LinearPolicy.from_dict(pol.to_dict()))
+
+
+def _rbf(rng, n=3, k=2, N=6):
+    pol = RBFPolicy.random(N, np.zeros(n), np.ones(n), [2.0, 1.0][:k], rng)
+    pol.set_params(np.r_[pol.centres.ravel(), rng.normal(size=N * k), pol.log_ell.ravel()])
+    return pol
+
+
+def test_rbf_policy_deterministic_formula():
+    rng = np.random.default_rng(31)
+    pol = _rbf(rng)
+    x = rng.normal(size=3)
+    A = np.stack([pol.targets[:, a] for a in range(2)])
+    pre = []
+    for a in range(2):
+        L = np.diag(np.exp(2 * pol.log_ell[a]))
+        d = pol.centres[:, None, :] - pol.centres[None, :, :]
+        K = np.exp(-0.5 * np.einsum("ijk,kl,ijl->ij", d, np.linalg.inv(L), d))
+        alpha = np.linalg.solve(K + 0.01 * np.eye(6), A[a])  # eq. 2.41
+        kx = np.exp(-0.5 * np.einsum("ik,kl,il->i", pol.centres - x, np.linalg.inv(L), pol.centres - x))
+        pre.append(kx @ alpha)
+    np.testing.assert_allclose(pol(x, 0), squash(np.array(pre), pol.u_max), rtol=1e-10)
+    X = rng.normal(size=(4, 3))
+    np.testing.assert_allclose(pol(X), np.stack([pol(xx) for xx in X]))
+
+
+def test_rbf_policy_moments_monte_carlo():
+    """Preliminary moments exact (MC over x); squashing applied to the moment-matched
+    Gaussian of [x, pi~(x)] as PILCO does (MC over that joint Gaussian)."""
+    rng = np.random.default_rng(32)
+    pol = _rbf(rng)
+    n = 3
+    m = rng.normal(size=n) * 0.5
+    s = random_cov(rng, n, 0.5)
+    Mp, Sp, Cp, _ = pol._prelim(m, s, False, False)
+    x = rng.multivariate_normal(m, s, size=N_MC)
+    mc_check(x, pol._prelim_eval(x), Mp, Sp, Cp)
+    J = np.block([[s, Cp], [Cp.T, Sp]])
+    z = rng.multivariate_normal(np.r_[m, Mp], J, size=N_MC)
+    M, S, C = pol.moments(m, s)
+    mc_check(z[:, :n], squash(z[:, n:], pol.u_max), M, S, C)
+
+
+def test_rbf_policy_derivatives_and_roundtrip():
+    rng = np.random.default_rng(33)
+    pol = _rbf(rng)
+    m = rng.normal(size=3) * 0.5
+    s = random_cov(rng, 3, 0.5)
+    _check_derivs(pol, m, s, lambda: RBFPolicy.from_dict(pol.to_dict()))
+    p2 = policy_from_dict(json.loads(json.dumps(pol.to_dict())))
+    x = rng.normal(size=3)
+    np.testing.assert_allclose(p2(x, 3), pol(x, 3), rtol=1e-13)
+    assert pol.get_params().size == 6 * 3 + 6 * 2 + 2 * 3
+    # deterministic input: limit of the moments is the deterministic control
+    M, S, C = pol.moments(x, np.zeros((3, 3)))
+    np.testing.assert_allclose(M, pol(x), atol=1e-12)
+    np.testing.assert_allclose(S, 0, atol=1e-12)

@@ -153,7 +153,7 @@ def train(exp: Experiment, writer: Any, progress: Progress | None = None,
                 it.write_prediction(*plan.prediction)
             if plan.gp_snapshot is not None:
                 it.write_gp_snapshot(plan.gp_snapshot)
-            it.write_policy(plan.policy.to_dict())
+            it.write_policy(policy_message(plan.policy))
             it.write_rollout(rollout, kind="train", episode=0, cost=costs,
                              scene=scene_of(rollout) if scene_of else None)
             it.write_summary(summary.to_dict())
@@ -162,6 +162,19 @@ def train(exp: Experiment, writer: Any, progress: Progress | None = None,
         if summary.success:
             break
     return summaries
+
+
+def policy_message(policy: Any) -> dict:
+    """The ``/policy`` message of a policy: its kind and its parameters."""
+    params = dict(policy.to_dict())
+    return {"kind": params.pop("kind"), "params": params}
+
+
+def policy_from_message(data: dict) -> Any:
+    """Rebuild a policy from its ``/policy`` message (inverse of :func:`policy_message`)."""
+    from ..control.policies import policy_from_dict
+
+    return policy_from_dict({"kind": data["kind"], **data["params"]})
 
 
 def _rollout_from_record(rec: dict) -> Rollout:

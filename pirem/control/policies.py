@@ -312,5 +312,158 @@ class LinearPolicy(_SquashedPolicy):
         return cls(d["A"], d["b"], d["u_max"])
 
 
-class RBFPolicy:  # placeholder, replaced below
+def _mean_moments():
+    from pirem.gp.moments import mean_moments  # noqa: PLC0415
+
+    return mean_moments
+
+
+class RBFPolicy(_SquashedPolicy):
+    """PILCO's RBF policy (eqs. 2.41-2.47) followed by the sin squashing scaled by ``u_max``.
+
+    Preliminary policy ``pi~_a(x) = sum_i alpha_ai k_a(c_i, x)`` with unit signal
+    variance ``k_a(c, x) = exp(-(c-x)^T Lambda_a^{-1} (c-x) / 2)``, ``Lambda_a =
+    diag(exp(2 log_ell[a]))`` and ``alpha_a = (K_a + sigma_pi^2 I)^{-1} t_a`` (Cholesky),
+    i.e. a GP mean through the pseudo-targets ``targets[:, a]`` at ``centres``.
+
+    Parameters (``get_params``), in this order: ``centres.ravel()`` (N*n, row-major),
+    ``targets.ravel()`` (N*m, row-major), ``log_ell.ravel()`` (m*n, row-major).
+    Moments of the preliminary policy come from :func:`pirem.gp.moments.mean_moments`.
+    """
+
     kind = "rbf"
+
+    def __init__(self, centres, targets, log_ell, u_max, sigma_pi2: float = 0.01):
+        self.centres = np.atleast_2d(np.asarray(centres, dtype=np.float64)).copy()
+        N, n = self.centres.shape
+        self.targets = np.asarray(targets, dtype=np.float64).reshape(N, -1).copy()
+        mu = self.targets.shape[1]
+        self.log_ell = np.broadcast_to(np.asarray(log_ell, dtype=np.float64), (mu, n)).copy()
+        self.u_max = np.broadcast_to(np.asarray(u_max, dtype=np.float64), (mu,)).copy()
+        self.sigma_pi2 = float(sigma_pi2)
+        self._update()
+
+    # ------------------------------------------------------------------ parameters
+    @property
+    def state_dim(self) -> int:
+        return self.centres.shape[1]
+
+    @property
+    def control_dim(self) -> int:
+        return self.targets.shape[1]
+
+    @property
+    def n_basis(self) -> int:
+        return self.centres.shape[0]
+
+    def _update(self):
+        c, ell2 = self.centres, np.exp(2.0 * self.log_ell)  # (N,n), (m,n)
+        diff = c[:, None, :] - c[None, :, :]  # (N,N,n)
+        self._sq = diff[None] ** 2 / ell2[:, None, None, :]  # (m,N,N,n)
+        self._Delta = diff[None] / ell2[:, None, None, :]
+        self._K = np.exp(-0.5 * self._sq.sum(-1))  # (m,N,N)
+        N = c.shape[0]
+        self._cho = []
+        alpha = np.empty((self.control_dim, N))
+        for a in range(self.control_dim):
+            cf = cho_factor(self._K[a] + self.sigma_pi2 * np.eye(N), lower=True)
+            self._cho.append(cf)
+            alpha[a] = cho_solve(cf, self.targets[:, a])
+        self.alpha = alpha  # (m,N), eq. 2.41
+
+    def get_params(self) -> np.ndarray:
+        return np.concatenate([self.centres.ravel(), self.targets.ravel(), self.log_ell.ravel()])
+
+    def set_params(self, theta) -> None:
+        theta = np.asarray(theta, dtype=np.float64).reshape(-1)
+        a, b = self.centres.size, self.targets.size
+        if theta.size != a + b + self.log_ell.size:
+            raise ValueError("parameter vector has the wrong length")
+        self.centres = theta[:a].reshape(self.centres.shape).copy()
+        self.targets = theta[a : a + b].reshape(self.targets.shape).copy()
+        self.log_ell = theta[a + b :].reshape(self.log_ell.shape).copy()
+        self._update()
+
+    @property
+    def n_params(self) -> int:
+        return self.centres.size + self.targets.size + self.log_ell.size
+
+    # ------------------------------------------------------------------ evaluation
+    def _prelim_eval(self, x):
+        ell2 = np.exp(2.0 * self.log_ell)  # (m,n)
+        d = x[:, None, :] - self.centres[None]  # (B,N,n)
+        q = np.einsum("bik,ak->bai", d**2, 1.0 / ell2)  # (B,m,N)
+        return np.einsum("bai,ai->ba", np.exp(-0.5 * q), self.alpha)
+
+    def _prelim(self, m, s, derivatives, param_derivatives):
+        mu, (N, n) = self.control_dim, self.centres.shape
+        support = np.broadcast_to(self.centres, (mu, N, n))
+        out = _mean_moments()(
+            support, self.alpha, self.log_ell, np.zeros(mu), m, s,
+            derivatives=derivatives, param_derivatives=param_derivatives,
+        )
+        Mp, Sp, Cp = out[0], out[1], out[2]
+        if not derivatives:
+            return Mp, Sp, Cp, None
+        d = out[3]
+        dp = {k: getattr(d, k) for k in ("dMdm", "dMds", "dSdm", "dSds", "dCdm", "dCds")}
+        if param_derivatives:
+            pd = out[4]
+            for Y in "MSC":
+                dp[f"d{Y}dp"] = self._flat_param_grad(
+                    getattr(pd, f"d{Y}dsupport"), getattr(pd, f"d{Y}dbeta"), getattr(pd, f"d{Y}dlog_ell")
+                )
+        return Mp, Sp, Cp, dp
+
+    def _flat_param_grad(self, Gs, Gb, Gl):
+        """Chain ``d/d(support, beta, log_ell)`` to ``d/d(centres, targets, log_ell)``.
+
+        ``alpha_a = A_a^{-1} t_a``, ``A_a = K_a + sigma_pi^2 I``: with
+        ``lam_a = A_a^{-1} dY/dalpha_a``, ``dY/dt[:, a] = lam_a`` and
+        ``dY/dK_a = -lam_a alpha_a^T``, then ``K_a``'s dependence on centres/log_ell.
+        """
+        mu, (N, n) = self.control_dim, self.centres.shape
+        lead = Gb.shape[:-2]
+        L = int(np.prod(lead)) if lead else 1
+        Gs = Gs.reshape(L, mu, N, n)
+        Gb = Gb.reshape(L, mu, N)
+        Gl = Gl.reshape(L, mu, n)
+        lam = np.empty_like(Gb)
+        for a in range(mu):
+            lam[:, a] = cho_solve(self._cho[a], Gb[:, a].T).T
+        dt = np.swapaxes(lam, 1, 2)  # (L,N,m)
+        H = lam[:, :, :, None] * self.alpha[None, :, None, :] * self._K[None]  # (L,m,N,N)
+        Hs = H + np.swapaxes(H, -1, -2)
+        dc = Gs.sum(axis=1) + np.einsum("lajk,ajkd->ljd", Hs, self._Delta)
+        dl = Gl - np.einsum("lajk,ajkd->lad", H, self._sq)
+        flat = np.concatenate([dc.reshape(L, -1), dt.reshape(L, -1), dl.reshape(L, -1)], axis=1)
+        return flat.reshape(lead + (flat.shape[1],))
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def random(cls, n_basis: int, state_mean, state_std, u_max, rng: np.random.Generator,
+               sigma_pi2: float = 0.01) -> "RBFPolicy":
+        """PILCO-style initialisation: centres ~ N(state_mean, diag(state_std^2)),
+        targets ~ 0.1 N(0, 1), length-scales = state_std (per control dimension)."""
+        mean = np.asarray(state_mean, dtype=np.float64).reshape(-1)
+        std = np.broadcast_to(np.asarray(state_std, dtype=np.float64), mean.shape)
+        u_max = np.atleast_1d(np.asarray(u_max, dtype=np.float64))
+        mu = u_max.size
+        centres = mean + std * rng.standard_normal((n_basis, mean.size))
+        targets = 0.1 * rng.standard_normal((n_basis, mu))
+        log_ell = np.tile(np.log(np.maximum(std, 1e-8)), (mu, 1))
+        return cls(centres, targets, log_ell, u_max, sigma_pi2)
+
+    def to_dict(self) -> dict:
+        return {
+            "kind": self.kind,
+            "centres": self.centres.tolist(),
+            "targets": self.targets.tolist(),
+            "log_ell": self.log_ell.tolist(),
+            "u_max": self.u_max.tolist(),
+            "sigma_pi2": self.sigma_pi2,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RBFPolicy":
+        return cls(d["centres"], d["targets"], d["log_ell"], d["u_max"], d.get("sigma_pi2", 0.01))

@@ -41,6 +41,12 @@ def indexed_files(run_dir: Path, pattern: re.Pattern) -> dict[int, Path]:
     return dict(sorted(found.items()))
 
 
+def _iteration_of(path: Path) -> int | None:
+    """Iteration index of an ``iter_XXX.mcap`` path, else None."""
+    match = ITER_RE.match(path.name)
+    return int(match.group(1)) if match else None
+
+
 @dataclass
 class Message:
     """One decoded message and where it came from."""
@@ -95,8 +101,8 @@ class RunReader:
     def iterations(self) -> list[int]:
         """Indices of the complete iteration files."""
         if self.path.is_file():
-            match = ITER_RE.match(self.path.name)
-            return [int(match.group(1))] if match else []
+            k = _iteration_of(self.path)
+            return [] if k is None else [k]
         return list(indexed_files(self.path, ITER_RE))
 
     def metadata(self) -> dict[str, dict]:
@@ -116,19 +122,15 @@ class RunReader:
             out["run"]["seed"] = int(out["run"]["seed"])
         return out
 
-    def _file_iteration(self, path: Path) -> int | None:
-        match = ITER_RE.match(path.name)
-        return int(match.group(1)) if match else None
-
     def _selected_files(self, iteration: int | None) -> list[Path]:
         if iteration is None:
             return self.files()
-        return [f for f in self.files() if self._file_iteration(f) == iteration]
+        return [f for f in self.files() if _iteration_of(f) == iteration]
 
     def messages(self, topic: str | None = None, iteration: int | None = None) -> Iterator[Message]:
         """Decoded messages, file by file in :meth:`files` order, by log time within a file."""
         for path in self._selected_files(iteration):
-            file_iteration = self._file_iteration(path)
+            file_iteration = _iteration_of(path)
             with _open_mcap(path) as reader:
                 for schema, channel, message in reader.iter_messages(topics=topic):
                     try:
@@ -167,13 +169,13 @@ class RunReader:
         "cost", "extras", "policy_iteration", "file"}``; null values come back as NaN.
         """
         steps: dict[tuple[Path, int], list[dict]] = {}
-        out = []
+        summaries = []
         for msg in self.messages(iteration=iteration):
             if msg.topic == "/rollout/step":
                 steps.setdefault((msg.file, msg.data["rollout"]), []).append(msg.data)
             elif msg.topic == "/rollout/summary" and (kind is None or msg.data["kind"] == kind):
-                out.append(_assemble(msg, steps.pop((msg.file, msg.data["rollout"]), [])))
-        return out
+                summaries.append(msg)
+        return [_assemble(msg, steps.get((msg.file, msg.data["rollout"]), [])) for msg in summaries]
 
     def summaries(self) -> list[dict]:
         """The ``/iteration/summary`` messages in iteration order."""

@@ -52,11 +52,6 @@ def schema_bytes(name: str) -> bytes:
     return path.read_bytes()
 
 
-def load_schema(name: str) -> dict[str, Any]:
-    """Schema ``name`` parsed into a dict."""
-    return json.loads(schema_bytes(name))
-
-
 def to_jsonable(obj: Any) -> Any:
     """Convert ``obj`` to plain JSON types: arrays to nested lists, NaN/inf to None."""
     if isinstance(obj, dict):

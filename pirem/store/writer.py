@@ -193,8 +193,7 @@ class IterationWriter:
         for key, value in extras.items():
             if value.shape[:1] != (steps,):
                 raise ValueError(f"extras[{key!r}] has {value.shape[:1]} entries, expected {steps}")
-        if scene is not None and (np.shape(scene.ball_position)[0] != steps + 1
-                                  or np.shape(scene.plate_tilt)[0] != steps + 1):
+        if scene is not None and (scene.steps != steps + 1 or np.shape(scene.plate_tilt)[0] != steps + 1):
             raise ValueError(f"scene poses do not match the rollout's {steps + 1} states")
         index = self._rollouts
         self._rollouts += 1
