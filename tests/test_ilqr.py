@@ -108,7 +108,20 @@ def test_lq_converges_from_default_regularisation():
     res = ilqr(dyn, rc, fc, x0, u0, dynamics_derivatives=dyn_d,
                running_cost_derivatives=rc_d, final_cost_derivatives=fc_d)
     assert res.converged
-    np.testing.assert_allclose(res.K, K_ref, atol=1e-6 * (1 + np.abs(K_ref).max()))
+    assert res.message.startswith("relative cost change")
+    # optimal closed-loop trajectory and cost (K itself still carries the last lambda > 0)
+    x = x0.copy()
+    u_ref = []
+    cost_ref = 0.0
+    for t in range(u0.shape[0]):
+        u_ref.append(K_ref[t] @ x)
+        cost_ref += rc(x[None], u_ref[-1][None], None)[0]
+        x = A @ x + B @ u_ref[-1]
+    cost_ref += fc(x[None])[0]
+    np.testing.assert_allclose(res.u, np.array(u_ref), atol=1e-3)
+    assert cost_ref <= res.cost <= cost_ref * (1 + 1e-6)
+    regs = [tr["reg"] for tr in res.trace]
+    assert regs[0] == 1.0 and all(b < a for a, b in zip(regs, regs[1:]))
 
 
 # ----------------------------------------------------------------------------- pendulum
@@ -156,13 +169,13 @@ def test_pendulum_tight_limit_clamps_and_zeroes_feedback():
     lim = 2.5
     res = ilqr(p.step, pend_rc, pend_fc, np.zeros(2), np.zeros((T, 1)), u_min=-lim, u_max=lim)
     assert np.all(np.abs(res.u) <= lim)
-    assert np.all(np.abs(res.x[1:] - res.x[1:]) == 0)
     assert (~res.free).any(), "tight limit should clamp some controls"
     assert np.all(res.K[~res.free] == 0.0)
     assert np.any(res.K[res.free] != 0.0)
     assert np.isclose(np.abs(res.u).max(), lim)
-    # it still makes progress on the swing-up
-    assert res.cost < 0.1 * res.trace[0]["cost"] + 1e3 or abs(res.x[-1, 1] - np.pi) < 0.5
+    # with friction 0.1 the swing-up is still feasible at 2.5 N m
+    assert res.converged, res.message
+    assert abs(res.x[-1, 1] - np.pi) < 0.05
 
 
 def test_batched_calls():

@@ -243,7 +243,8 @@ def exact_nlml(
     N = X.shape[0]
     K, L, alpha, nlml, jitter = _exact_factor(X, Y, log_hyp)
     ll, lsf, lsn = split_log_hyp(log_hyp)
-    Kinv = cho_solve((L, True), np.broadcast_to(np.eye(N), L.shape))
+    Linv = solve_triangular(L, np.broadcast_to(np.eye(N), L.shape), lower=True)
+    Kinv = np.swapaxes(Linv, 1, 2) @ Linv  # (K + sn^2 I)^{-1} = L^{-T} L^{-1}
     Wm = Kinv - alpha[:, :, None] * alpha[:, None, :]
     R = Wm * K  # (E, N, N), symmetric
     Xs = X[None, :, :] * np.exp(-ll)[:, None, :]  # (E, N, D)
