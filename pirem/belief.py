@@ -25,6 +25,7 @@ are symmetrised over the last two axes.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -80,10 +81,7 @@ class _FixedControl:
         if not (derivatives or param_derivatives):
             return M, S, C
 
-        class _D:  # noqa: N801 - tiny record
-            pass
-
-        d = _D()
+        d = SimpleNamespace()
         d.dMdm, d.dMds = np.zeros((k, n)), np.zeros((k, n, n))
         d.dSdm, d.dSds = np.zeros((k, k, n)), np.zeros((k, k, n, n))
         d.dCdm, d.dCds = np.zeros((n, k, n)), np.zeros((n, k, n, n))

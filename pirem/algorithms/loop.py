@@ -27,12 +27,15 @@ class Plan:
 
     ``policy`` is callable ``(x, t) -> u`` with ``to_dict()``; ``policy_search_s`` is
     the wall time of model learning plus policy improvement (thesis table 3.1).  The
-    optional artefacts are stored beside the rollout.
+    optional artefacts are stored beside the rollout: the iLQR trace and trajectory,
+    the L-BFGS trace (``optimizer_trace``), the predicted state distribution
+    ``(mean (T+1,n), cov (T+1,n,n))`` in real-state coordinates, the GP snapshot.
     """
 
     policy: Any
     policy_search_s: float = 0.0
     ilqr_trace: list[dict] | None = None
+    optimizer_trace: list[dict] | None = None
     trajectory: dict[str, np.ndarray] | None = None
     prediction: tuple[np.ndarray, np.ndarray] | None = None
     gp_snapshot: dict | None = None
@@ -149,6 +152,8 @@ def train(exp: Experiment, writer: Any, progress: Progress | None = None,
                 it.write_ilqr_trajectory(**plan.trajectory)
             if plan.ilqr_trace:
                 it.write_ilqr_trace(plan.ilqr_trace)
+            for entry in plan.optimizer_trace or ():
+                it.write("/policy_search/iteration", "pirem.OptimizerIteration", entry)
             if plan.prediction is not None:
                 it.write_prediction(*plan.prediction)
             if plan.gp_snapshot is not None:

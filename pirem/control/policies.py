@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
-from pirem.control.squash import MomentDerivatives, squash, squash_gain, squash_moments, sym
+from pirem.control.squash import squash, squash_gain, squash_moments, sym
 
 __all__ = [
     "TimeVaryingAffinePolicy",
@@ -293,7 +293,6 @@ class LinearPolicy(_SquashedPolicy):
             "dCds": sym(I[:, None, :, None] * A[None, :, None, :]),
         }
         if param_derivatives:
-            P = A.size + E
             sAT = s @ A.T  # (D,E)
             dMdA = IE[:, :, None] * m[None, None, :]  # (a, c, i)
             dSdA = IE[:, None, :, None] * sAT.T[None, :, None, :] + IE[None, :, :, None] * (A @ s)[:, None, None, :]
@@ -301,7 +300,6 @@ class LinearPolicy(_SquashedPolicy):
             dp["dMdp"] = np.concatenate([dMdA.reshape(E, -1), IE], axis=1)
             dp["dSdp"] = np.concatenate([dSdA.reshape(E, E, -1), np.zeros((E, E, E))], axis=2)
             dp["dCdp"] = np.concatenate([dCdA.reshape(D, E, -1), np.zeros((D, E, E))], axis=2)
-            assert dp["dMdp"].shape[-1] == P
         return Mp, Sp, Cp, dp
 
     def to_dict(self) -> dict:
