@@ -260,7 +260,12 @@ def report(
     out_dir: Optional[Path] = typer.Option(None, "--out", help="write the report (and figures) here"),
     fmt: str = typer.Option("md", "--format", help="md, csv or json"),
 ) -> None:
-    """Thesis tables over stored runs (mean ± std over seeds, beside the thesis' values)."""
+    """Thesis tables over stored runs (mean ± std over seeds, beside the thesis' values).
+
+    With --out, also the fig. 3.2-style trajectory figures (predicted mean ± 2σ against
+    the real rollout) as PNG files.
+    """
+    from pirem.report.figures import write_figures
     from pirem.report.tables import collect, render
 
     with exit_codes():
@@ -268,7 +273,8 @@ def report(
             raise InputError([f"--format: expected md, csv or json (got {fmt!r})"])
         if not runs_dir.is_dir():
             raise InputError([f"runs folder not found: {runs_dir}"])
-        text = render(collect(runs_dir), fmt)
+        records = collect(runs_dir)
+        text = render(records, fmt)
         if out_dir is None:
             sys.stdout.write(text)
             return
@@ -276,6 +282,8 @@ def report(
         path = out_dir / f"report.{fmt}"
         path.write_text(text)
         out.print(f"wrote {path}", highlight=False)
+        for fig in write_figures(records, out_dir) if records else []:
+            out.print(f"wrote {fig}", highlight=False)
 
 
 def main() -> None:  # pragma: no cover - console entry point

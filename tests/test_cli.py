@@ -83,7 +83,7 @@ def test_report_formats(trained):
         assert key in row
     assert row["algorithm"] == "ilqr" and row["system"] == "pendulum"
     md = pirem("report", out)
-    assert md.returncode == 0 and "| pendulum | ilqr |" in md.stdout
+    assert md.returncode == 0 and "### pendulum" in md.stdout and "| ilqr |" in md.stdout
     csv = pirem("report", out, "--format", "csv")
     assert csv.returncode == 0 and csv.stdout.startswith("system,algorithm")
 
@@ -115,3 +115,12 @@ def test_missing_paths_exit_2(tmp_path):
 def test_bad_seeds_exit_2(tmp_path):
     res = pirem("train", SPEC, "--seeds", "4-1", "--out", tmp_path)
     assert res.returncode == 2 and "--seeds" in res.stderr
+
+
+def test_report_writes_tables_and_figures(trained, tmp_path):
+    out, _, _ = trained
+    res = pirem("report", out, "--out", tmp_path / "rep")
+    assert res.returncode == 0, res.stderr
+    assert "thesis table 3.1" in (tmp_path / "rep" / "report.md").read_text()
+    png = (tmp_path / "rep" / "trajectories_pendulum.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000

@@ -233,7 +233,10 @@ TOL = 1e-6
 
 
 def fd_check_ms(fun, m, s, d, tol=TOL):
-    """Central differences of fun(m, s) -> (M, S, C) w.r.t. m and symmetric s entries."""
+    """Central differences of fun(m, s) -> (M, S, C) w.r.t. m and symmetric s entries.
+
+    Error measure: ||analytic - fd|| / (||fd|| + 1e-4) (absolute floor 1e-10 for
+    derivatives that vanish identically, e.g. dS/dm of a mean function at s = 0)."""
     D = m.size
     base = fun(m, s)
     fd_m = [np.zeros(x.shape + (D,)) for x in base]
@@ -255,8 +258,8 @@ def fd_check_ms(fun, m, s, d, tol=TOL):
                 fd_s[k][..., i, j] = (plus[k] - minus[k]) / (2 * H)
                 an_s[k][..., i, j] = dX[..., i, j] + (dX[..., j, i] if i != j else 0.0)
     for k, name in enumerate("MSC"):
-        e_m = rel_err(an_m[k], fd_m[k])
-        e_s = rel_err(an_s[k], fd_s[k])
+        e_m = rel_err(an_m[k], fd_m[k], floor=1e-4)
+        e_s = rel_err(an_s[k], fd_s[k], floor=1e-4)
         assert e_m < tol, f"d{name}dm rel err {e_m:.2e}"
         assert e_s < tol, f"d{name}ds rel err {e_s:.2e}"
     # symmetrisation convention
@@ -322,7 +325,7 @@ def test_mean_moments_derivatives_fd(D, E, n_det):
         for k, out in enumerate("MSC"):
             an = getattr(p, f"d{out}d{name}")
             assert an.shape == fd[k].shape, (out, name, an.shape)
-            e = rel_err(an, fd[k])
+            e = rel_err(an, fd[k], floor=1e-4)
             assert e < TOL, f"d{out}d{name} rel err {e:.2e}"
 
 

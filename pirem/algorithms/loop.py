@@ -155,7 +155,8 @@ def train(exp: Experiment, writer: Any, progress: Progress | None = None,
             for entry in plan.optimizer_trace or ():
                 it.write("/policy_search/iteration", "pirem.OptimizerIteration", entry)
             if plan.prediction is not None:
-                it.write_prediction(*plan.prediction)
+                mean, cov = plan.prediction
+                it.write_prediction(mean, cov, t=np.arange(len(mean)) * spec.dt)
             if plan.gp_snapshot is not None:
                 it.write_gp_snapshot(plan.gp_snapshot)
             it.write_policy(policy_message(plan.policy))

@@ -55,7 +55,8 @@ def se_kernel(A: np.ndarray, B: np.ndarray, log_ell: np.ndarray, log_sf: np.ndar
     """
     log_sf = np.atleast_1d(np.asarray(log_sf, dtype=np.float64))
     d2 = scaled_sqdist(A, B, log_ell)
-    return np.exp(2.0 * log_sf[:, None, None] - 0.5 * d2)
+    with np.errstate(over="ignore"):  # overflow -> inf, rejected by the GP's Cholesky
+        return np.exp(2.0 * log_sf[:, None, None] - 0.5 * d2)
 
 
 def se_kernel_diag(A: np.ndarray, log_sf: np.ndarray) -> np.ndarray:

@@ -97,11 +97,8 @@ def _mean_std(values: list[float]) -> str:
 
 def group_rows(records: list[RunRecord]) -> list[dict]:
     """One row per (system, algorithm): counts over seeds, mean ± std, thesis values."""
-    groups: dict[tuple[str, str], list[RunRecord]] = {}
-    for r in records:
-        groups.setdefault((r.system, r.algorithm), []).append(r)
     rows = []
-    for (system, algorithm), rs in sorted(groups.items()):
+    for (system, algorithm), rs in _groups(records).items():
         row = {
             "system": system, "algorithm": algorithm, "runs": len(rs),
             "successes": sum(r.success for r in rs),
@@ -138,12 +135,80 @@ def _finite(value):
     return value
 
 
+#: How the final state is shown per system: (label, state index, factor to display units).
+FINAL_STATE_COLUMNS = {
+    "pendulum": [("theta [deg]", 1, 180.0 / np.pi), ("dtheta [deg/s]", 0, 180.0 / np.pi)],
+    "ball_plate_1d": [("x [cm]", 0, 100.0), ("vx [cm/s]", 1, 100.0)],
+    "ball_plate_2d": [("x [cm]", 0, 100.0), ("y [cm]", 1, 100.0), ("vx [cm/s]", 2, 100.0), ("vy [cm/s]", 3, 100.0)],
+}
+#: Thesis tables 3.2, 3.4 and 3.6 in the same columns.  Table 3.2 prints the final
+#: angle as ~1.4 deg and the velocity as ~180 deg/s: the two columns are evidently
+#: swapped (the pendulum ends upright, at ~180 deg, nearly at rest); shown corrected.
+THESIS_FINAL = {
+    "pendulum": {a: [v["dtheta_deg_s"], v["theta_deg"]] for a, v in THESIS_PENDULUM.items()},
+    "ball_plate_2d": {"pilco": [3.2, -0.6, -1.3, -2.2], "pirem": [0.84, 0.9, -0.2, -0.5],
+                      "pilco-ilqr": [1.2, 1.5, 1.6, -0.1], "pirem-ilqr-open": [1.0, 1.4, 0.45, 0.02],
+                      "pirem-ilqr-closed": [0.76, 0.51, -0.03, -0.26]},
+    "ball_plate_1d": {"pilco": [-1.28, 0.0], "pirem": [0.5, 0.3], "pilco-ilqr": [1.0, 0.8],
+                      "pirem-ilqr-open": [-1.0, 0.1], "pirem-ilqr-closed": [0.4, 0.02]},
+}
+THESIS_TABLES = {"pendulum": ("3.1", "3.2"), "ball_plate_2d": ("3.3", "3.4"), "ball_plate_1d": ("3.5", "3.6")}
+
+
+def _markdown(header: list[str], rows: list[list[str]]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(map(str, row)) + " |" for row in rows]
+    return lines
+
+
+def _thesis_num(v) -> str:
+    return "" if v == "" else f"{v:g}"
+
+
+def system_tables(system: str, records: list[RunRecord]) -> list[str]:
+    """Markdown for one system: rollouts and policy-search time, then the final state."""
+    rows = [r for r in group_rows(records) if r["system"] == system]
+    t_cost, t_final = THESIS_TABLES.get(system, ("", ""))
+    title = f" (thesis table {t_cost})" if t_cost else ""
+    out = [f"### {system}: real rollouts and policy-search time{title}", ""]
+    body = []
+    for row in rows:
+        thesis_s = row["thesis_policy_search_s"]
+        ratio = "" if thesis_s == "" or row["median_policy_search_s"] == 0 else f"{thesis_s / row['median_policy_search_s']:.1f}x"
+        body.append([row["algorithm"], row["runs"], row["successes"], f"{row['median_real_rollouts']:g}", row["real_rollouts"],
+                     _thesis_num(row["thesis_real_rollouts"]), f"{row['median_policy_search_s']:.2f}", row["policy_search_s"],
+                     _thesis_num(thesis_s), ratio])
+    out += _markdown(["algorithm", "runs", "successes", "median rollouts", "rollouts (mean ± std)", "thesis rollouts",
+                      "median policy search [s]", "policy search [s] (mean ± std)", "thesis [s]", "speed-up"], body)
+    cols = FINAL_STATE_COLUMNS.get(system)
+    if cols:
+        title = f" (thesis table {t_final})" if t_final else ""
+        out += ["", f"### {system}: final state of the last real rollout{title}", ""]
+        body = []
+        for (sys_name, algorithm), rs in _groups(records).items():
+            if sys_name != system:
+                continue
+            ours = [_mean_std([r.final_state[i] * f for r in rs]) for _, i, f in cols]
+            thesis = THESIS_FINAL.get(system, {}).get(algorithm)
+            body.append([algorithm, *ours, *([f"{v:g}" for v in thesis] if thesis else [""] * len(cols))])
+        out += _markdown(["algorithm", *(c[0] for c in cols), *(f"thesis {c[0]}" for c in cols)], body)
+    return out + [""]
+
+
+def _groups(records: list[RunRecord]) -> dict[tuple[str, str], list[RunRecord]]:
+    groups: dict[tuple[str, str], list[RunRecord]] = {}
+    for r in sorted(records, key=lambda r: (r.system, r.algorithm, r.seed)):
+        groups.setdefault((r.system, r.algorithm), []).append(r)
+    return groups
+
+
 def render(records: list[RunRecord], fmt: str) -> str:
-    """The report as ``md`` (grouped table), ``csv`` (grouped rows) or ``json`` (one object per run)."""
+    """The report as ``md`` (thesis tables per system), ``csv`` (one row per system and
+    algorithm) or ``json`` (one object per run)."""
     if fmt == "json":
         return json.dumps([_finite(asdict(r)) for r in records], indent=2, allow_nan=False)
-    rows = group_rows(records)
     if fmt == "csv":
+        rows = group_rows(records)
         buf = io.StringIO()
         if rows:
             writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
@@ -152,11 +217,9 @@ def render(records: list[RunRecord], fmt: str) -> str:
         return buf.getvalue()
     if fmt != "md":
         raise ValueError(f"unknown format {fmt!r} (md, csv or json)")
-    if not rows:
+    if not records:
         return "_no finished runs_\n"
-    cols = ["system", "algorithm", "runs", "successes", "real_rollouts", "thesis_real_rollouts",
-            "policy_search_s", "thesis_policy_search_s", "final_state"]
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for row in rows:
-        lines.append("| " + " | ".join(str(row[c]) for c in cols) + " |")
-    return "\n".join(lines) + "\n"
+    lines: list[str] = []
+    for system in sorted({r.system for r in records}):
+        lines += system_tables(system, records)
+    return "\n".join(lines)
