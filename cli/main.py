@@ -202,12 +202,23 @@ def rollout(
 def replay(
     target: Path = typer.Argument(..., help="run folder or a single .mcap file"),
     as_json: bool = typer.Option(False, "--json", help="print JSON instead of tables"),
+    gui: bool = typer.Option(False, "--gui", help="ball and plate: play a rollout in PyBullet's window"),
+    video: Optional[Path] = typer.Option(None, "--video", help="ball and plate: render a rollout to an MP4 file"),
+    frames: Optional[Path] = typer.Option(None, "--frames", help="ball and plate: render a rollout to PNG frames here"),
+    iteration: Optional[int] = typer.Option(None, "--iteration", help="rollout of this iteration (default: last)"),
 ) -> None:
-    """Show what a run holds: channels, rollouts, the iLQR trace, step by step."""
+    """Show what a run holds: channels, rollouts, the iLQR trace, step by step.
+
+    For ball-and-plate runs, --gui, --video and --frames replay a stored rollout in
+    PyBullet (offscreen with TinyRenderer for --video/--frames, no display needed).
+    """
     from pirem.store import RunReader
 
     with exit_codes():
         reader = RunReader(target)
+        if gui or video is not None or frames is not None:
+            _render_replay(reader, iteration, gui, video, frames)
+            return
         channels = reader.channel_summary()
         rollouts = reader.rollouts()
         traces = [m.data | {"iteration_of_run": m.iteration} for m in reader.messages("/ilqr/iteration")]
@@ -242,6 +253,69 @@ def replay(
                 table.add_row(str(t.get("iteration")), _num(t.get("cost")), _num(t.get("alpha")),
                               _num(t.get("reg")), _num(t.get("grad_norm")))
             out.print(table)
+
+
+def _render_replay(reader, iteration: Optional[int], gui: bool, video: Optional[Path], frames: Optional[Path]) -> None:
+    """Replay one stored ball-and-plate rollout in PyBullet (window, MP4 or PNG frames)."""
+    import os
+
+    from pirem.spec import BallPlateSystem, parse_spec
+
+    meta = reader.metadata()
+    if "spec" not in meta:
+        raise InputError(["--gui/--video/--frames need a run folder (its spec gives the scene geometry)"])
+    spec = parse_spec(meta["spec"], "stored in the run")
+    system = spec.system
+    if not isinstance(system, BallPlateSystem):
+        raise InputError([f"--gui/--video/--frames replay ball-and-plate runs; this run is a {system.kind} run"])
+    rollouts = [r for r in reader.rollouts() if iteration is None or r["iteration"] == iteration]
+    if not rollouts:
+        raise InputError([f"no rollout stored for iteration {iteration}"])
+    rec = rollouts[-1]
+    pos, tilt = rec["extras"].get("ball_position"), rec["extras"].get("tilt")
+    if pos is None or tilt is None:
+        raise InputError(["the rollout has no ball_position/tilt record to replay"])
+    from pirem.systems.bullet import replay as rp
+
+    geometry = (system.plate_half_extent, system.fence_height, system.ball_radius)
+    if gui:
+        if not os.environ.get("DISPLAY"):
+            raise InputError(["--gui needs a display (DISPLAY is not set); use --video or --frames instead"])
+        rp.show(pos, tilt, *geometry, dt=spec.dt)
+    if frames is not None or video is not None:
+        import matplotlib.image as mpimg
+
+        images = list(rp.render_frames(pos, tilt, *geometry))
+        if frames is not None:
+            frames.mkdir(parents=True, exist_ok=True)
+            for i, img in enumerate(images):
+                mpimg.imsave(frames / f"frame_{i:04d}.png", img)
+            out.print(f"wrote {len(images)} frames to {frames}", highlight=False)
+        if video is not None:
+            _write_video(images, video, fps=round(1.0 / spec.dt))
+            out.print(f"wrote {video}", highlight=False)
+
+
+def _write_video(images: list, path: Path, fps: int) -> None:
+    """Encode RGB frames as H.264 MP4 with ffmpeg (from PATH or the imageio-ffmpeg package)."""
+    import shutil
+    import subprocess
+
+    exe = shutil.which("ffmpeg")
+    if exe is None:
+        try:
+            import imageio_ffmpeg
+
+            exe = imageio_ffmpeg.get_ffmpeg_exe()
+        except (ImportError, RuntimeError):
+            raise InputError(["--video needs ffmpeg: install it or `pip install imageio-ffmpeg`"
+                              " (or use --frames DIR)"]) from None
+    h, w, _ = images[0].shape
+    cmd = [exe, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-r", str(fps),
+           "-i", "-", "-pix_fmt", "yuv420p", "-vcodec", "libx264", str(path)]
+    res = subprocess.run(cmd, input=b"".join(np.ascontiguousarray(i).tobytes() for i in images), capture_output=True)
+    if res.returncode != 0:
+        raise RuntimeError(f"ffmpeg failed: {res.stderr.decode(errors='replace').strip()}")
 
 
 def _num(v) -> str:
