@@ -4,15 +4,21 @@ Every check compares against an independent oracle written here with plain
 numpy/scipy (dense matrices, np.linalg.solve, scipy.stats, finite differences).
 """
 import json
+import os
 
-import numpy as np
-import pytest
-from scipy.stats import multivariate_normal
+# Threaded BLAS is many times slower than one thread for these matrix sizes on a
+# shared machine; this only takes effect if numpy is not loaded yet (a conftest.py
+# or the environment is the place to set it for the whole suite).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from pirem.gp import ExactGP, GPError, SparseGP, fit_gp
-from pirem.gp.exact import cholesky_jitter, exact_nlml, hyp_penalty
-from pirem.gp.kernel import se_kernel
-from pirem.gp.sparse import fitc_nlml
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from scipy.stats import multivariate_normal  # noqa: E402
+
+from pirem.gp import ExactGP, GPError, SparseGP, fit_gp  # noqa: E402
+from pirem.gp.exact import cholesky_jitter, exact_nlml, hyp_penalty  # noqa: E402
+from pirem.gp.kernel import se_kernel  # noqa: E402
+from pirem.gp.sparse import fitc_nlml  # noqa: E402
 
 
 # ----------------------------------------------------------------- oracles

@@ -4,16 +4,10 @@ from __future__ import annotations
 import numpy as np
 
 from .exact import ExactGP, GPError
+from .moments import propagate
 from .sparse import SparseGP
 
-try:  # moments.py is written separately; import it once it exists
-    from .moments import propagate
-
-    _HAVE_PROPAGATE = True
-except ImportError:  # pragma: no cover - transitional
-    _HAVE_PROPAGATE = False
-
-__all__ = ["ExactGP", "SparseGP", "GPError", "fit_gp"] + (["propagate"] if _HAVE_PROPAGATE else [])
+__all__ = ["ExactGP", "SparseGP", "GPError", "fit_gp", "propagate"]
 
 
 def fit_gp(

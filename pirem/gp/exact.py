@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 from scipy.linalg import cho_solve, solve_triangular
+from scipy.linalg.lapack import dpotri
 from scipy.optimize import minimize
 
 from .kernel import se_kernel, split_log_hyp
@@ -155,6 +156,22 @@ def cholesky_jitter(
     return L, jitter
 
 
+def chol_inverse(L: np.ndarray) -> np.ndarray:
+    """``(L L^T)^{-1}`` for a batch of lower Cholesky factors ``(E, P, P)``.
+
+    Uses LAPACK ``potri`` (inverse from the Cholesky factor, ``2P^3/3`` flops,
+    3-4x cheaper than ``cho_solve`` against the identity); needed by the NLML
+    gradient ``tr((Ky^{-1} - alpha alpha^T) dK)``.
+    """
+    out = np.empty_like(L)
+    for e in range(L.shape[0]):  # one LAPACK call per output
+        inv, info = dpotri(L[e], lower=1)
+        if info != 0:
+            raise GPError(f"output dimension {e}: Cholesky factor is singular (potri info {info})")
+        out[e] = np.tril(inv) + np.tril(inv, -1).T
+    return out
+
+
 def data_scales(X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Input std ``(D,)`` and target std ``(E,)``, zeros replaced by 1."""
     sx = np.std(X, axis=0)
@@ -243,8 +260,7 @@ def exact_nlml(
     N = X.shape[0]
     K, L, alpha, nlml, jitter = _exact_factor(X, Y, log_hyp)
     ll, lsf, lsn = split_log_hyp(log_hyp)
-    Linv = solve_triangular(L, np.broadcast_to(np.eye(N), L.shape), lower=True)
-    Kinv = np.swapaxes(Linv, 1, 2) @ Linv  # (K + sn^2 I)^{-1} = L^{-T} L^{-1}
+    Kinv = chol_inverse(L)
     Wm = Kinv - alpha[:, :, None] * alpha[:, None, :]
     R = Wm * K  # (E, N, N), symmetric
     Xs = X[None, :, :] * np.exp(-ll)[:, None, :]  # (E, N, D)
@@ -354,7 +370,7 @@ class ExactGP:
             best_h[better] = h[better]
             best_f[better] = f[better]
             runs.append(
-                {"objective": float(np.sum(f)), "iterations": int(res.nit),
+                {"objective": float(np.sum(f)), "iterations": int(res.nit), "evaluations": int(res.nfev),
                  "message": str(res.message)}
             )
         if not np.all(np.isfinite(best_f)):

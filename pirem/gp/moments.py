@@ -97,21 +97,21 @@ class MomentDerivatives:
 class ParamDerivatives:
     """Analytic derivatives of ``(M, S, C)`` of :func:`mean_moments` w.r.t. its parameters.
 
-    Layout: output axes first, then the full parameter array's axes, i.e.
+    Layout: the output's axes first, then the full parameter array's axes
+    (``support (E,P,D)``, ``beta (E,P)``, ``log_ell (E,D)``, ``log_sf (E,)``):
 
-    ============  ==================  ==================  ==================  ===============
-    output        support (E,P,D)     beta (E,P)          log_ell (E,D)       log_sf (E,)
-    ============  ==================  ==================  ==================  ===============
-    M (E,)        dMdsupport (E,E,P,D)  dMdbeta (E,E,P)   dMdlog_ell (E,E,D)  dMdlog_sf (E,E)
-    S (E,E)       dSdsupport (E,E,E,P,D) dSdbeta (E,E,E,P) dSdlog_ell (E,E,E,D) dSdlog_sf (E,E,E)
-    C (D,E)       dCdsupport (D,E,E,P,D) dCdbeta (D,E,E,P) dCdlog_ell (D,E,E,D) dCdlog_sf (D,E,E)
-    ============  ==================  ==================  ==================  ===============
+    * ``dMdsupport (E, E,P,D)``, ``dMdbeta (E, E,P)``, ``dMdlog_ell (E, E,D)``,
+      ``dMdlog_sf (E, E)``
+    * ``dSdsupport (E,E, E,P,D)``, ``dSdbeta (E,E, E,P)``, ``dSdlog_ell (E,E, E,D)``,
+      ``dSdlog_sf (E,E, E)``
+    * ``dCdsupport (D,E, E,P,D)``, ``dCdbeta (D,E, E,P)``, ``dCdlog_ell (D,E, E,D)``,
+      ``dCdlog_sf (D,E, E)``
 
-    e.g. ``dSdsupport[a, b, c, p, d] = dS[a,b] / dsupport[c,p,d]``.  ``M_e`` and ``C[:, e]``
-    depend only on output ``e``'s parameters (block-diagonal in the first/parameter
-    output axes); ``S[a, b]`` only on those of outputs ``a`` and ``b``.  If the caller
-    shares one array between outputs (e.g. the same centres for every control
-    dimension), sum over the parameter's output axis.
+    e.g. ``dSdsupport[a, b, c, p, d] = dS[a,b] / dsupport[c,p,d]``.  ``M_e`` and
+    ``C[:, e]`` depend only on output ``e``'s parameters (block-diagonal in the output
+    and the parameter's output axis); ``S[a, b]`` only on those of outputs ``a`` and
+    ``b``.  If the caller shares one array between outputs (e.g. the same centres for
+    every control dimension), sum over the parameter's output axis.
     """
 
     dMdsupport: np.ndarray
@@ -174,9 +174,7 @@ def _scatter_diag(x: np.ndarray, axis_out: int) -> np.ndarray:
     sl_out: list[Any] = [slice(None)] * len(shape)
     sl_out[axis_out] = idx
     sl_out[axis_out + 1] = idx
-    # moving the two advanced-index axes: numpy puts them first if not adjacent; they are
-    # adjacent, so the selection has x's layout.
-    out[tuple(sl_out)] = x
+    out[tuple(sl_out)] = x  # adjacent advanced indices: the selection has x's shape
     return out
 
 
@@ -212,7 +210,6 @@ def _pair_block(
     sqA = np.sqrt(A[:, :Dr])
     H0 = sqA[:, :, None] * sR * sqA[:, None, :]  # A^1/2 s A^1/2
     F, ld = _spd_inv_logdet(H0 + np.eye(Dr))  # (H0 + I)^-1, log|R|
-    t = np.exp(-0.5 * ld)
     # Xi = R^{-1} s = A^-1/2 (H0+I)^-1 H0 A^-1/2  (symmetric; zero on deterministic dims)
     XiR = _sym((F @ H0) / (sqA[:, :, None] * sqA[:, None, :]))
 
@@ -222,30 +219,39 @@ def _pair_block(
     zbR = zb[:, :, :Dr]
     uaR = zaR @ XiR
     ubR = zbR @ XiR
-    alpha = logk[a] + 0.5 * np.einsum("kpd,kpd->kp", zaR, uaR)
+    # log Q_ij (with log t) = alpha_i + gam_j + ua_i . zb_j, as one matrix product
+    alpha = logk[a] + 0.5 * np.einsum("kpd,kpd->kp", zaR, uaR) - 0.5 * ld[:, None]
     gam = logk[b] + 0.5 * np.einsum("kpd,kpd->kp", zbR, ubR)
-    Q = uaR @ _T(zbR)
-    Q += alpha[:, :, None]
-    Q += gam[:, None, :]
-    np.exp(Q, out=Q)
-    if want_p:
-        tQ = Q * t[:, None, None]
+    one = np.ones((Kc, P, 1))
+    Q = np.concatenate([uaR, alpha[:, :, None], one], axis=2) @ _T(
+        np.concatenate([zbR, one, gam[:, :, None]], axis=2)
+    )
+    np.exp(Q, out=Q)  # t * Q
+    same = np.flatnonzero(a == b) if W is not None else np.zeros(0, dtype=int)
 
-    GQ = beta[a][:, :, None] * beta[b][:, None, :]
-    if W is not None:
-        same = np.flatnonzero(a == b)
-        if same.size:
-            GQ[same] -= W[a[same]]
-    GQ *= Q
-    del Q
-    GQ *= t[:, None, None]
-    Ep = GQ.sum(axis=(1, 2))
-    out["E"] = Ep
     if not (want_d or want_p):
+        Ep = (beta[a][:, None, :] @ (Q @ beta[b][:, :, None]))[:, 0, 0]
+        for k in same:
+            Ep[k] -= np.vdot(W[a[k]], Q[k])
+        out["E"] = Ep
         return out
 
+    # GQ = (beta_a beta_b^T - delta_ab W_a) * t Q, in place unless Q is needed later
+    WQ = [W[a[k]] * Q[k] for k in same]
+    if want_p:
+        tQ = Q
+        GQ = Q * beta[a][:, :, None]
+    else:
+        GQ = Q
+        GQ *= beta[a][:, :, None]
+    del Q
+    GQ *= beta[b][:, None, :]
+    for k, wq in zip(same, WQ):
+        GQ[k] -= wq
     r = GQ.sum(2)  # (Kc, P)
-    c = GQ.sum(1)
+    Ep = r.sum(1)
+    out["E"] = Ep
+    c = (np.ones((Kc, 1, P)) @ GQ)[:, 0, :]
     GQzb = GQ @ zb  # (Kc, P, D)
 
     if want_d:
@@ -290,8 +296,7 @@ def _pair_block(
         )
         out["dEdloga"] = -2.0 * lam[a] * dla  # d/dlog l = -2 lambda d/dlambda
         out["dEdlogb"] = -2.0 * lam[b] * dlb
-        out["dEdba"] = tQ @ beta[b][:, :, None]
-        out["dEdba"] = out["dEdba"][:, :, 0]
+        out["dEdba"] = (tQ @ beta[b][:, :, None])[:, :, 0]
         out["dEdbb"] = (_T(tQ) @ beta[a][:, :, None])[:, :, 0]
     return out
 
@@ -380,7 +385,10 @@ def _moments(
                 beta=beta, W=W, want_d=derivatives, want_p=param_derivatives,
             )
         )
-    pr = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    if len(parts) == 1:
+        pr = parts[0]
+    else:
+        pr = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
 
     S = np.zeros((E, E))
     S[ia, ib] = pr["E"]
@@ -424,8 +432,11 @@ def _moments(
         iLsc = np.einsum("eij,ej->ei", iLs, cvec)
         siLsnu = nu @ _T(siLs)
         t1 = (eye - siLs)[:, :, :, None] * iLsc[:, None, None, :]  # (E, k, i, j)
-        Y = (iLsnu[:, :, :, None] * iLsnu[:, :, None, :]).reshape(E, P, D * D)
-        t2 = 0.5 * (_T(bq[:, :, None] * siLsnu) @ Y).reshape(E, D, D, D)
+        # 1/2 sum_p beta q (s iLs nu)_k (iLs nu)_i (iLs nu)_j; rows k of deterministic
+        # dimensions vanish (s iLs is zero there)
+        V = ((bq[:, :, None] * siLsnu[:, :, :Dr])[:, :, :, None] * iLsnu[:, :, None, :])
+        t2 = np.zeros((E, D, D, D))
+        t2[:, :Dr] = 0.5 * (_T(V.reshape(E, P, Dr * D)) @ iLsnu).reshape(E, Dr, D, D)
         t2 -= 0.5 * C.T[:, :, None, None] * iLs[:, None, :, :]
         dCds = np.transpose(_sym(t1 + t2), (1, 0, 2, 3))  # (D, E, D, D)
 

@@ -265,7 +265,7 @@ class SparseGP:
             x0 = np.concatenate([np.clip(hs, lo_h, hi_h).ravel(), ((U0 - mx) / sx).ravel()])
             res = _run_lbfgs(fun, x0, lo, hi, max_iter)
             f = fun(res.x)[0]
-            runs.append({"objective": float(f), "iterations": int(res.nit),
+            runs.append({"objective": float(f), "iterations": int(res.nit), "evaluations": int(res.nfev),
                          "message": str(res.message)})
             if f < _FAIL_VALUE and (best is None or f < best[0]):
                 best = (f, res.x)
