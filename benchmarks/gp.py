@@ -8,7 +8,13 @@ The "baseline" column is the same computation with the deterministic-dimension
 factorisation switched off (all 16 dimensions treated as random); "ratio" is
 baseline / factorised.
 
-Usage: python benchmarks/gp.py [--no-fit] [--runs N]
+The "8-dim" column is the same GP restricted to the 8 random dimensions (what the
+factorised 16-dim call should cost about as much as).  The calls of one row are
+interleaved run by run so that load from other processes affects them alike.  BLAS
+runs single-threaded unless ``--threads`` says otherwise (small matrix products are
+faster that way, and timings on a shared machine are steadier).
+
+Usage: python benchmarks/gp.py [--no-fit] [--runs N] [--threads T] [--fit-max-iter K]
 """
 from __future__ import annotations
 
@@ -18,7 +24,20 @@ import sys
 import time
 from dataclasses import dataclass
 
-import numpy as np
+
+def _threads_from_argv() -> str:
+    for i, a in enumerate(sys.argv):
+        if a == "--threads" and i + 1 < len(sys.argv):
+            return sys.argv[i + 1]
+        if a.startswith("--threads="):
+            return a.split("=", 1)[1]
+    return "1"
+
+
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, _threads_from_argv())
+
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
@@ -107,64 +126,104 @@ def test_input(rng):
     return m, s
 
 
-def median_time(fn, runs):
-    fn()  # warm-up
-    ts = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
+def interleaved_medians(fns, runs):
+    """Median wall and CPU (process) time of each callable; run i of every callable
+    before run i + 1."""
+    for fn in fns:
+        fn()  # warm-up
+    wall = np.zeros((runs, len(fns)))
+    cpu = np.zeros((runs, len(fns)))
+    for i in range(runs):
+        for j, fn in enumerate(fns):
+            t0, c0 = time.perf_counter(), time.process_time()
+            fn()
+            wall[i, j] = time.perf_counter() - t0
+            cpu[i, j] = time.process_time() - c0
+    return np.median(wall, axis=0), np.median(cpu, axis=0)
+
+
+def restrict(gp, dims):
+    """The same GP on the input dimensions ``dims`` only (for the 8-dim reference)."""
+    lh = np.asarray(gp.log_hyp)
+    Dfull = np.asarray(gp.support).shape[-1]
+    cols = list(dims) + [Dfull, Dfull + 1]
+    return SyntheticGP(np.asarray(gp.support)[:, :, dims], np.asarray(gp.beta),
+                       np.asarray(gp.W), lh[:, cols])
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-fit", action="store_true", help="skip GP fit timings")
-    ap.add_argument("--runs", type=int, default=7, help="runs per entry (>= 5)")
+    ap.add_argument("--runs", type=int, default=15, help="runs per entry (>= 5)")
+    ap.add_argument("--threads", type=int, default=1, help="BLAS threads (default 1)")
+    ap.add_argument("--fit-max-iter", type=int, default=30,
+                    help="L-BFGS iterations per fit (default 30; exact N=1600 is slow)")
     args = ap.parse_args(argv)
     runs = max(5, args.runs)
     rng = np.random.default_rng(0)
     m, s = test_input(rng)
+    Dr = D - D_DET
+    m8, s8 = m[:Dr], s[:Dr, :Dr]
 
     cases = [("exact", "N", n, lambda n=n: exact_gp(rng, n)) for n in (100, 400, 1600)]
     cases += [("FITC", "M", k, lambda k=k: sparse_gp(rng, k)) for k in (50, 100, 200)]
-    do_fit = not args.no_fit and ExactGP is not None and hasattr(ExactGP, "fit")
+    do_fit = (not args.no_fit and ExactGP is not None and hasattr(ExactGP, "fit")
+              and SparseGP is not None and hasattr(SparseGP, "fit"))
 
-    print(f"propagate: D = {D} ({D_DET} deterministic), E = {E}; median of {runs} runs, ms")
-    hdr = (f"{'GP':<6}{'size':>8} | {'plain':>9} {'baseline':>9} {'ratio':>6} | "
-           f"{'derivs':>9} {'baseline':>9} {'ratio':>6}")
-    if do_fit:
-        hdr += f" | {'fit [s]':>8}"
-    print(hdr)
-    print("-" * len(hdr))
+    hdr = (f"{'GP':<6}{'size':>7} | {'plain':>8} {'baseline':>8} {'ratio':>5} {'8-dim':>8} | "
+           f"{'derivs':>8} {'baseline':>8} {'ratio':>5} {'8-dim':>8}")
+    rows_wall, rows_cpu = [], []
+
+    def row(kind, lab, size, t):
+        return (f"{kind:<6}{lab + '=' + str(size):>7} | {t[0]:8.2f} {t[1]:8.2f} "
+                f"{t[1] / t[0]:5.2f} {t[2]:8.2f} | {t[3]:8.2f} {t[4]:8.2f} {t[4] / t[3]:5.2f} "
+                f"{t[5]:8.2f}")
+
+    print(f"propagate: D = {D} ({D_DET} deterministic), E = {E}; median of {runs} runs "
+          f"(5 for N = 1600); BLAS threads = {os.environ['OPENBLAS_NUM_THREADS']}")
+    print("\nwall-clock time per call [ms]" + (" and fit time [s]" if do_fit else ""))
+    print(hdr + (f" | {'fit [s]':>8}" if do_fit else ""))
+    print("-" * (len(hdr) + (11 if do_fit else 0)))
     for kind, lab, size, make in cases:
         gp = make()
-        t_p = median_time(lambda: propagate(gp, m, s), runs)
-        t_pb = median_time(lambda: propagate(gp, m, s, factorise=False), runs)
-        t_d = median_time(lambda: propagate(gp, m, s, derivatives=True), runs)
-        t_db = median_time(lambda: propagate(gp, m, s, derivatives=True, factorise=False), runs)
-        line = (f"{kind:<6}{lab + '=' + str(size):>8} | {1e3 * t_p:9.2f} {1e3 * t_pb:9.2f} "
-                f"{t_pb / t_p:6.2f} | {1e3 * t_d:9.2f} {1e3 * t_db:9.2f} {t_db / t_d:6.2f}")
+        g8 = restrict(gp, np.arange(Dr))
+        r = runs if size < 1600 else 5
+        tw, tc = interleaved_medians([
+            lambda: propagate(gp, m, s),
+            lambda: propagate(gp, m, s, factorise=False),
+            lambda: propagate(g8, m8, s8),
+            lambda: propagate(gp, m, s, derivatives=True),
+            lambda: propagate(gp, m, s, derivatives=True, factorise=False),
+            lambda: propagate(g8, m8, s8, derivatives=True),
+        ], r)
+        line = row(kind, lab, size, 1e3 * tw)
+        rows_cpu.append(row(kind, lab, size, 1e3 * tc))
         if do_fit:
             frng = np.random.default_rng(1)
             if kind == "exact":
                 X, Y = synthetic_data(frng, size)
-                fit_runs = 1 if size >= 1600 else 2
-                fn = lambda: ExactGP.fit(X, Y, rng=frng, restarts=0)  # noqa: E731
+                fn = lambda: ExactGP.fit(X, Y, rng=frng, restarts=0,  # noqa: E731
+                                         max_iter=args.fit_max_iter)
             else:
                 X, Y = synthetic_data(frng, 1600)
-                fit_runs = 1
-                fn = lambda: SparseGP.fit(X, Y, n_inducing=size, rng=frng, restarts=0)  # noqa: E731
-            ts = []
-            for _ in range(fit_runs):
-                t0 = time.perf_counter()
-                fn()
-                ts.append(time.perf_counter() - t0)
-            line += f" | {np.median(ts):8.2f}"
+                fn = lambda: SparseGP.fit(X, Y, n_inducing=size, rng=frng,  # noqa: E731
+                                          restarts=0, max_iter=args.fit_max_iter)
+            t0 = time.perf_counter()
+            fn()
+            line += f" | {time.perf_counter() - t0:8.2f}"
         print(line, flush=True)
-    print("\nbaseline = same propagate with factorise=False (all 16 dims treated as random)")
+    print("\nCPU (process) time per call [ms] -- insensitive to other processes' load")
+    print(hdr)
+    print("-" * len(hdr))
+    for line in rows_cpu:
+        print(line)
+    print("\nbaseline = the same call with factorise=False (all 16 dims treated as random);"
+          " ratio = baseline / factorised")
+    print("8-dim = the same GP restricted to the 8 random input dimensions")
     if do_fit:
-        print("fit: one evidence maximisation, restarts=0 (FITC on N=1600), median of 1-2 runs")
+        print(f"fit [s] = one evidence maximisation, restarts=0, max_iter={args.fit_max_iter}, "
+              "on synthetic data (FITC: N = 1600, hyperparameters initialised by an exact "
+              "fit on 256 points), single run")
 
 
 if __name__ == "__main__":

@@ -101,7 +101,7 @@ def latent(gp, x):
     for e in range(E):
         k = kern(x, gp.support[e], gp.log_hyp[e, :D], gp.log_hyp[e, D])
         mu[:, e] = k @ gp.beta[e]
-        var[:, e] = np.exp(2 * gp.log_hyp[e, D]) - np.einsum("np,pq,nq->n", k, gp.W[e], k)
+        var[:, e] = np.exp(2 * gp.log_hyp[e, D]) - ((k @ gp.W[e]) * k).sum(1)
     return mu, var
 
 
@@ -327,6 +327,27 @@ def test_mean_moments_derivatives_fd(D, E, n_det):
             assert an.shape == fd[k].shape, (out, name, an.shape)
             e = rel_err(an, fd[k], floor=1e-4)
             assert e < TOL, f"d{out}d{name} rel err {e:.2e}"
+
+
+def test_pair_chunking_gives_same_result(monkeypatch):
+    import pirem.gp.moments as mod
+
+    rng = np.random.default_rng(3)
+    gp = make_exact(rng, 4, 3, 12)
+    m, s, _ = random_input(rng, 4, 1)
+    one = propagate(gp, m, s, derivatives=True)
+    sup, beta, le, lsf = _rbf(rng, 4, 3, 5)
+    one_p = mean_moments(sup, beta, le, lsf, m, s, True, True)
+    monkeypatch.setattr(mod, "_CHUNK_ELEMS", 1)  # one output pair per chunk
+    many = propagate(gp, m, s, derivatives=True)
+    many_p = mean_moments(sup, beta, le, lsf, m, s, True, True)
+    for x, y in zip(one[:3], many[:3]):
+        assert np.allclose(x, y, rtol=1e-13, atol=1e-15)
+    for name in ("dSdm", "dSds"):
+        assert np.allclose(getattr(one[3], name), getattr(many[3], name), rtol=1e-13, atol=1e-15)
+    for name in ("dSdsupport", "dSdbeta", "dSdlog_ell", "dSdlog_sf"):
+        assert np.allclose(getattr(one_p[4], name), getattr(many_p[4], name),
+                           rtol=1e-13, atol=1e-15)
 
 
 def test_mean_moments_equals_propagate_without_variance():
