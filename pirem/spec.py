@@ -65,6 +65,7 @@ class BallPlateSystem(Strict):
     dims: Literal[1, 2] = 2
     approx_model: Literal["rolling", "tanh_friction"] = "rolling"
     friction_threshold_deg: float = Field(3.0, ge=0.0, description="tilt below which the ball stays put (tanh model)")
+    friction_velocity_scale: float = Field(0.02, gt=0.0, description="velocity scale v_s of the tanh friction [m/s]")
     rate_limit_deg_s: float = Field(6.0, gt=0.0, description="maximum tilt rate per axis [deg/s]")
     ball: Literal["rigid", "sponge", "water", "rice"] = "sponge"
     ball_radius: float = Field(0.10, gt=0.0)
@@ -115,6 +116,8 @@ class SaturatingCostSpec(Strict):
     weights: list[float] | None = Field(None, description="diagonal of W before division by width^2")
     variance_weight: float = Field(0.0, ge=0.0, description="weight of the trace of the state covariance (belief iLQR)")
     control_weight: float = Field(0.0, ge=0.0, description="quadratic control penalty (iLQR)")
+    variance_weights: list[float] | None = Field(
+        None, description="per-state weights of the covariance trace (belief iLQR; default ones)")
 
 
 CostSpec = Annotated[Union[QuadraticCostSpec, SaturatingCostSpec], Field(discriminator="kind")]
@@ -131,6 +134,12 @@ class IlqrSpec(Strict):
     reg_min: float = Field(1e-6, gt=0.0)
     reg_max: float = Field(1e10, gt=0.0)
     init_control: float | list[float] = Field(0.0, description="initial control sequence value(s)")
+    model_cost: QuadraticCostSpec | None = Field(
+        None, description="cost of the approximate-model plan (PIREM-iLQR init); default: spec cost")
+    belief_max_iter: int | None = Field(None, ge=1, description="iterations of belief-space iLQR (default max_iter)")
+    belief_tol: float | None = Field(None, gt=0.0, description="tol of belief-space iLQR (default tol)")
+    belief_alphas: list[float] | None = Field(
+        None, description="line-search parameters of belief-space iLQR (default 11 values 1 .. 1e-3)")
 
 
 class GPSpec(Strict):
@@ -146,6 +155,7 @@ class PolicySpec(Strict):
     kind: Literal["rbf", "linear"] = "rbf"
     n_basis: int = Field(50, ge=1)
     max_iter: int = Field(100, ge=1, description="L-BFGS iterations per policy improvement")
+    approx_max_iter: int = Field(100, ge=1, description="L-BFGS iterations of PIREM's approximate-model policy (init)")
 
 
 class SuccessSpec(Strict):

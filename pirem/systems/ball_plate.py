@@ -43,9 +43,11 @@ T/4 each, reaching ``d = J T^3 / 32``: 0.36 m in 2.5 s, short of the 0.60 m (1D)
 0.70 m (2D, per axis) starts.  Letting the plate end tilted (v = 0 only) gives ~0.6 m.
 Reaching 0.70 m at rest with the plate level needs ``T >= (32 d / J)^(1/3) = 3.12 s``
 at 6 deg/s, or ``omega >= 11.7 deg/s`` in 2.5 s.  The experiments keep 6 deg/s (the
-robot's limit) and use a 3.5 s horizon (140 steps at 40 Hz), which reaches 0.98 m with
-the rigid model and leaves margin for the slower soft balls (a hollow shell rolls at
-3/5 g sin theta, 0.83 m) and for the tanh-friction threshold.
+robot's limit) and lengthen the horizon: 125 steps (3.125 s) is the bare minimum for
+the rigid model, 140 steps (3.5 s, reach 0.98 m) suffices for the rolling and the
+tanh-friction (3 deg) models in iLQR; the PyBullet sponge rolls at only ~45-70 % of
+5/7 g sin(theta) (hollow faceted shell: 3/5 g and a ~1.5 deg threshold), reaching ~0.6 m
+in 3.5 s, so the experiments use 160 steps (4.0 s: model 1.47 m, sponge ~0.85 m).
 """
 from __future__ import annotations
 
@@ -74,7 +76,9 @@ class BallPlateModel:
     ``dims`` 1 or 2; ``kind`` ``"rolling"`` (eq. 3.5) or ``"tanh_friction"``;
     ``rate_limit`` [rad/s]; ``threshold`` the tilt below which the tanh model stays at
     rest [rad]; ``velocity_scale`` ``v_s`` of the tanh [m/s]; ``substeps`` RK4 substeps
-    per control step (the tilt ramps linearly within the step).
+    per control step (the tilt ramps linearly within the step); ``clip=False`` skips the
+    rate-limit clipping (for planners that keep controls in the box themselves and take
+    finite differences at the limit, where clipping would halve the derivative).
     """
 
     dims: int = 2
@@ -86,6 +90,7 @@ class BallPlateModel:
     static_eps: float = 0.1
     gravity: float = GRAVITY
     substeps: int = 5
+    clip: bool = True
 
     def __post_init__(self) -> None:
         if self.dims not in (1, 2):
@@ -130,7 +135,9 @@ class BallPlateModel:
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """One control step: tilt ramps by the clipped ``u``; RK4 on (position, velocity)."""
         x = np.asarray(x, dtype=float)
-        u = self.clip_control(np.asarray(u, dtype=float).reshape(*x.shape[:-1], self.dims))
+        u = np.asarray(u, dtype=float).reshape(*x.shape[:-1], self.dims)
+        if self.clip:
+            u = self.clip_control(u)
         pos, vel, theta0 = self._split(x)
         rate = u / self.dt
         h = self.dt / self.substeps
@@ -165,7 +172,7 @@ def model_from_spec(spec: Any) -> BallPlateModel:
         dims=s.dims, dt=spec.dt, kind=s.approx_model,
         rate_limit=float(np.deg2rad(s.rate_limit_deg_s)),
         threshold=float(np.deg2rad(s.friction_threshold_deg)),
-        velocity_scale=float(getattr(s, "friction_velocity_scale", 0.02)),
+        velocity_scale=float(s.friction_velocity_scale),
     )
 
 

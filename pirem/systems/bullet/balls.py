@@ -1,16 +1,25 @@
 """Ball kinds of the PyBullet plant: a rigid sphere and three mass-spring soft balls.
 
-The soft balls are 162-vertex icosphere shells (generated in code, written as OBJ to a
+The soft balls are geodesic-sphere shells (generated in code, written as OBJ to a
 temporary directory) loaded with ``loadSoftBody(useMassSpring=1, useBendingSprings=1)``
 into a deformable world.  They roll slower than the rigid ball: a shell rolls like a
-hollow sphere (``a = 3/5 g sin theta``) and deforms at the contact, which dissipates.
+hollow sphere (``a = 3/5 g sin theta``), its facets give it a small threshold tilt and
+it deforms at the contact, which dissipates.
 
-``sponge``  light, stiff, damped: consistent, rolls at ~60 % of the rigid ball.
-``water``   heavy (1 kg), stiff and lightly damped: wobbles and bounces off the fence.
-``rice``    soft, lossy and high-friction, with a flattened contact patch: stays put at
-            small tilts; every reset draws its stiffness, friction, bumpy shape and
-            orientation from the rng, so the same policy gives different trajectories
-            (thesis fig. 3.12).
+Tuning (1 kHz physics; ``benchmarks/bullet.py``): the mass-spring model explodes when
+``(k / m) dt^2`` exceeds ~0.005 (k spring stiffness, m ball mass), spring damping makes
+the implicit solve expensive, and the cost grows with the vertex count (162 vertices:
+~0.7-0.85 CPU s per simulated second, 92: ~0.35, 42: ~0.2).  Hence 92 vertices for the
+sponge and water ball, 42 (faceted, sticky) for the rice balloon.
+
+``sponge``  0.2 kg, k = 1000, damped: consistent; ~45 % of 5/7 g sin(theta) at 5 deg,
+            ~70 % at 10 deg (threshold ~1.5 deg); rebounds off the fence at ~60 %.
+``water``   1 kg, k = 4000, nearly undamped: heavier and livelier (~65 % of the
+            rigid ball's acceleration, wobbles and rebounds).
+``rice``    42-vertex, soft, lossy, high-friction shell with a flattened contact patch:
+            stays put at 2 deg; every reset draws its stiffness, friction, flattening,
+            bumpy vertex radii and yaw from the rng, so the same policy gives very
+            different trajectories at 5-8 deg (stuck, halfway, far; thesis fig. 3.12).
 """
 from __future__ import annotations
 
@@ -20,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 
-from .mesh import icosphere, write_obj
+from .mesh import geodesic_sphere, write_obj
 
 
 @dataclass(frozen=True)
@@ -32,7 +41,8 @@ class SoftBallParams:
     damping: float
     bending: float
     friction: float
-    subdivisions: int = 2
+    #: geodesic frequency of the mesh: 10 f^2 + 2 vertices (2: 42, 3: 92, 4: 162)
+    frequency: int = 3
     margin: float = 0.004
     #: rice only: relative spread of stiffness/friction and of the vertex radii per reset
     randomness: float = 0.0
@@ -43,8 +53,8 @@ class SoftBallParams:
 SOFT_BALLS: dict[str, SoftBallParams] = {
     "sponge": SoftBallParams(mass=0.2, stiffness=1000.0, damping=0.1, bending=100.0, friction=1.0),
     "water": SoftBallParams(mass=1.0, stiffness=4000.0, damping=0.02, bending=300.0, friction=0.8),
-    "rice": SoftBallParams(mass=0.5, stiffness=400.0, damping=0.2, bending=20.0, friction=1.5,
-                           randomness=0.3, flatten=0.08),
+    "rice": SoftBallParams(mass=0.5, stiffness=400.0, damping=0.1, bending=40.0, friction=1.2,
+                           frequency=2, randomness=0.25, flatten=0.06),
 }
 
 #: Rigid sphere: mass [kg], lateral, rolling and spinning friction, restitution.
@@ -67,11 +77,11 @@ def create_rigid_ball(client: int, radius: float, position: np.ndarray) -> int:
 
 def soft_ball_mesh(params: SoftBallParams, radius: float, rng: np.random.Generator | None) -> tuple[np.ndarray, np.ndarray]:
     """Icosphere vertices/faces, flattened at the bottom and (rice) randomly bumpy."""
-    v, f = icosphere(params.subdivisions, radius)
+    v, f = geodesic_sphere(params.frequency, radius)
     if params.randomness > 0.0 and rng is not None:
         v = v * (1.0 + 0.25 * params.randomness * rng.uniform(-1.0, 1.0, size=(len(v), 1)))
     if params.flatten > 0.0:
-        flat = params.flatten * (rng.uniform(0.5, 1.5) if (rng is not None and params.randomness > 0) else 1.0)
+        flat = params.flatten * (rng.uniform(0.8, 1.6) if (rng is not None and params.randomness > 0) else 1.0)
         v[:, 2] = np.maximum(v[:, 2], -radius * (1.0 - flat))
     return v, f
 

@@ -34,6 +34,39 @@ def icosphere(subdivisions: int = 2, radius: float = 1.0) -> tuple[np.ndarray, n
     return radius * np.asarray(v), np.asarray(faces, dtype=int)
 
 
+def geodesic_sphere(frequency: int = 3, radius: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Geodesic sphere: every icosahedron face split into ``frequency^2`` triangles.
+
+    ``10 f^2 + 2`` vertices (f = 1: 12, 2: 42, 3: 92, 4: 162, 5: 252).
+    """
+    base_v, base_f = icosphere(0, 1.0)
+    index: dict[tuple[int, int, int], int] = {}
+    verts: list[np.ndarray] = []
+    faces: list[tuple[int, int, int]] = []
+    n = frequency
+
+    def vid(p: np.ndarray) -> int:
+        p = p / np.linalg.norm(p)
+        key = tuple(np.round(p * 1e6).astype(int))
+        if key not in index:
+            index[key] = len(verts)
+            verts.append(p)
+        return index[key]
+
+    for a, b, c in base_f:
+        A, B, C = base_v[a], base_v[b], base_v[c]
+        grid = {}
+        for i in range(n + 1):
+            for j in range(n + 1 - i):
+                grid[i, j] = vid(A + (B - A) * i / n + (C - A) * j / n)
+        for i in range(n):
+            for j in range(n - i):
+                faces.append((grid[i, j], grid[i + 1, j], grid[i, j + 1]))
+                if i + j < n - 1:
+                    faces.append((grid[i + 1, j], grid[i + 1, j + 1], grid[i, j + 1]))
+    return radius * np.asarray(verts), np.asarray(faces, dtype=int)
+
+
 def write_obj(path: str | Path, vertices: np.ndarray, faces: np.ndarray) -> Path:
     """Write a triangle mesh as a Wavefront OBJ (1-based indices)."""
     path = Path(path)

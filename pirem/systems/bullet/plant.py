@@ -18,7 +18,7 @@ KUKA (``mount="kuka"``): the plate and fence are built into PyBullet's
 ``kuka_iiwa/model.urdf`` as fixed links after the flange, the arm points up and holds
 the plate's top centre at ``KUKA_PIVOT``; the (delayed) reference orientation is turned
 into joint targets with ``calculateInverseKinematics`` once per control step, linearly
-interpolated over the physics steps and tracked by POSITION_CONTROL with force limits,
+interpolated at 200 Hz and tracked by POSITION_CONTROL with force limits,
 so the lag comes from the arm (``lag_s`` sets the position gain).
 
 Sensing: the state's tilt is the MEASURED plate tilt (joint sensors), the position is
@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 import shutil
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +47,8 @@ from .balls import SOFT_BALLS, create_rigid_ball, create_soft_ball, soft_vertice
 KUKA_PIVOT = (0.45, 0.0, 0.95)
 #: Joint torque limits of the KUKA iiwa used by POSITION_CONTROL [N m].
 KUKA_FORCES = (320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0)
+#: Joint targets are refreshed every this many physics steps (200 Hz at 1 kHz physics).
+KUKA_MOTOR_EVERY = 5
 PLATE_THICKNESS = 0.04
 FENCE_THICKNESS = 0.03
 #: Time the ball settles on the plate during reset before the episode starts [s].
@@ -104,7 +106,8 @@ class BulletConfig:
     physics_hz: int = 1000
     rate_limit: float = float(np.deg2rad(6.0))
     start_mean: tuple[float, ...] = (0.6, 0.7, 0.0, 0.0, 0.0, 0.0)
-    start_std: tuple[float, ...] = (0.0,) * 6
+    #: start-state std per state (empty: deterministic start)
+    start_std: tuple[float, ...] = ()
     #: a soft ball whose vertices spread beyond this many radii from the centroid exploded
     explode_factor: float = 3.0
 
@@ -138,6 +141,9 @@ class BulletBallPlate:
             raise ValueError(f"unknown ball kind {config.ball!r}")
         if config.mount not in ("plate", "kuka"):
             raise ValueError(f"unknown mount {config.mount!r}")
+        n = 3 * config.dims
+        if len(config.start_mean) != n or len(config.start_std) not in (0, n):
+            raise ValueError(f"start mean/std need {n} entries for dims={config.dims}")
         self.cfg = config
         self.client = p.connect(p.DIRECT)
         self._workdir = Path(tempfile.mkdtemp(prefix="pirem_bullet_"))
@@ -146,6 +152,7 @@ class BulletBallPlate:
         self._rng: np.random.Generator | None = None
         self._ready = False
         self._dead = ""
+        self._dead_message = ""
 
     # ------------------------------------------------------------ protocol
     @property
@@ -274,7 +281,6 @@ class BulletBallPlate:
             for j in range(self.n_arm):
                 p.resetJointState(self.plate, j, q[j], physicsClientId=c)
         self._q_target = np.asarray(q)
-        pos, orn = p.getLinkState(self.plate, self.plate_link, computeForwardKinematics=True, physicsClientId=c)[4:6]
         self._kp = float(min(1.0, max(0.002, self.h / self.cfg.lag_s))) if self.cfg.lag_s > 0 else 1.0
 
     def _ik(self, tx: float, ty: float) -> np.ndarray:
@@ -327,7 +333,9 @@ class BulletBallPlate:
         cfg, d = self.cfg, self.cfg.dims
         self._rng = rng
         self._dead = ""
-        start = np.asarray(cfg.start_mean, dtype=float) + np.asarray(cfg.start_std, dtype=float) * rng.standard_normal(3 * d)
+        self._dead_message = ""
+        std = np.asarray(cfg.start_std, dtype=float) if len(cfg.start_std) else np.zeros(3 * d)
+        start = np.asarray(cfg.start_mean, dtype=float) + std * rng.standard_normal(3 * d)
         pos0 = np.zeros(2)
         vel0 = np.zeros(2)
         tilt0 = np.zeros(2)
@@ -363,7 +371,7 @@ class BulletBallPlate:
         n_settle = max(self.n_sub, int(round(SETTLE_S / self.h)))
         prev_meas = None
         for i in range(n_settle):
-            self._physics_step(self.tilt, np.zeros(2))
+            self._physics_step(self.tilt)
             if i == n_settle - self.n_sub - 1:
                 prev_meas = self._measure(self._observe()["local"])
         obs = self._observe()
@@ -373,9 +381,14 @@ class BulletBallPlate:
         self._meas = meas
         self._true_prev = obs["local"][:2].copy()
         self._ready = True
-        return self._state(meas, (meas - prev_meas) / cfg.dt, obs["tilt"])
+        status, message = self._check(obs)
+        if status != STATUS_OK:  # reported by the first step
+            self._end(status, f"during reset: {message}", obs)
+            self._dead_message = self._dead
+        x = self._state(meas, (meas - prev_meas) / cfg.dt, obs["tilt"])
+        return np.where(np.isfinite(x), x, 0.0) if status != STATUS_OK else x
 
-    def _physics_step(self, reference: np.ndarray, ref_rate: np.ndarray) -> None:
+    def _physics_step(self, reference: np.ndarray) -> None:
         """Advance the plate actuator by one physics step towards ``reference`` and step the world."""
         cfg = self.cfg
         if cfg.mount == "plate":
@@ -385,8 +398,9 @@ class BulletBallPlate:
             else:
                 new = reference.copy()
             rate = (new - self.tilt) / self.h
-            self.tilt = new
+            # start the step at the current tilt moving at ``rate``: the step ends at ``new``
             self._set_plate(self.tilt, rate)
+            self.tilt = new
         p.stepSimulation(physicsClientId=self.client)
 
     def step(self, u: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
@@ -395,7 +409,11 @@ class BulletBallPlate:
         if not self._ready:
             raise RuntimeError("call reset(rng) before step(u)")
         if self._dead:
-            return self._fail_state(), dict(status="dead", message=f"episode already ended: {self._dead}")
+            x, info = self._dead_result
+            if self._dead_message:  # the failure happened during reset: report it as it is
+                self._dead_message = ""
+                return x.copy(), dict(info)
+            return x.copy(), dict(info, message=f"episode already ended: {self._dead}")
         u = np.asarray(u, dtype=float).reshape(-1)
         du = np.zeros(2)
         if np.all(np.isfinite(u)):
@@ -407,7 +425,6 @@ class BulletBallPlate:
         self._history.append(self.command.copy())
         ref_from, ref_to = self._history[-cfg.delay_steps - 2], self._history[-cfg.delay_steps - 1]
         self._history = self._history[-(cfg.delay_steps + 2):]
-        ref_rate = (ref_to - ref_from) / cfg.dt
         try:
             if cfg.mount == "kuka":
                 q_new = self._ik(*ref_to)
@@ -415,13 +432,14 @@ class BulletBallPlate:
                 forces = list(KUKA_FORCES)
             for i in range(self.n_sub):
                 frac = (i + 1) / self.n_sub
-                if cfg.mount == "kuka":
-                    q = q_old + (q_new - q_old) * frac
+                if cfg.mount == "kuka" and (i % KUKA_MOTOR_EVERY == 0 or i == self.n_sub - 1):
+                    ahead = min(1.0, (i + KUKA_MOTOR_EVERY) / self.n_sub)
+                    q = q_old + (q_new - q_old) * ahead
                     p.setJointMotorControlArray(self.plate, list(range(self.n_arm)), p.POSITION_CONTROL,
                                                 targetPositions=list(q), forces=forces,
                                                 positionGains=[self._kp] * self.n_arm,
                                                 velocityGains=[1.0] * self.n_arm, physicsClientId=self.client)
-                self._physics_step(ref_from + (ref_to - ref_from) * frac, ref_rate)
+                self._physics_step(ref_from + (ref_to - ref_from) * frac)
             if cfg.mount == "kuka":
                 self._q_target = q_new
             obs = self._observe()
@@ -429,24 +447,31 @@ class BulletBallPlate:
             return self._end("exploded", f"pybullet error: {err}")
         return self._finish(obs)
 
-    def _finish(self, obs: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:
-        cfg, d, r = self.cfg, self.cfg.dims, self.cfg.radius
+    def _check(self, obs: dict[str, Any]) -> tuple[str, str]:
+        """Status and message of an observation: NaN, explosion, ball off or through the plate."""
+        cfg, r = self.cfg, self.cfg.radius
         local, H = obs["local"], cfg.half_extent
-        info: dict[str, Any] = {}
-        status, message = STATUS_OK, ""
         if not (np.all(np.isfinite(local)) and np.all(np.isfinite(obs["tilt"]))
                 and (obs["verts"] is None or np.all(np.isfinite(obs["verts"])))):
-            status, message = "nan", "ball or plate state is NaN"
-        elif obs["verts"] is not None and np.max(np.linalg.norm(obs["verts"] - obs["world"], axis=1)) > cfg.explode_factor * r:
-            spread = np.max(np.linalg.norm(obs["verts"] - obs["world"], axis=1))
-            status, message = "exploded", f"soft ball exploded: vertex {spread:.2f} m from the centroid (radius {r} m)"
-        elif max(abs(local[0]), abs(local[1])) > H + FENCE_THICKNESS:
-            status, message = "ball_off_plate", (f"ball left the plate at ({local[0]:.3f}, {local[1]:.3f}) m "
-                                                 f"(fence at +-{H} m)")
-        elif local[2] < 0.0:
-            status, message = "ball_through_plate", f"ball centre {local[2]:.3f} m below the plate surface"
-        elif local[2] > 5.0 * r + cfg.fence_height:
-            status, message = "ball_off_plate", f"ball jumped {local[2]:.2f} m above the plate"
+            return "nan", "ball or plate state is NaN"
+        if obs["verts"] is not None:
+            spread = float(np.max(np.linalg.norm(obs["verts"] - obs["world"], axis=1)))
+            if spread > cfg.explode_factor * r:
+                return "exploded", f"soft ball exploded: vertex {spread:.2f} m from the centroid (radius {r} m)"
+        if max(abs(local[0]), abs(local[1])) > H + FENCE_THICKNESS:
+            return "ball_off_plate", (f"ball left the plate at ({local[0]:.3f}, {local[1]:.3f}) m "
+                                      f"(fence at +-{H} m)")
+        if local[2] < 0.0:
+            return "ball_through_plate", f"ball centre {local[2]:.3f} m below the plate surface"
+        if local[2] > 5.0 * r + cfg.fence_height:
+            return "ball_off_plate", f"ball jumped {local[2]:.2f} m above the plate"
+        return STATUS_OK, ""
+
+    def _finish(self, obs: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:
+        cfg = self.cfg
+        local = obs["local"]
+        info: dict[str, Any] = {}
+        status, message = self._check(obs)
         if status != STATUS_OK:
             return self._end(status, message, obs)
         meas = self._measure(local)
@@ -479,7 +504,8 @@ class BulletBallPlate:
         x = self._fail_state()
         if obs is not None and np.all(np.isfinite(obs["local"])):
             local = obs["local"]
-            x = self._state(local[:2], np.zeros(2), obs["tilt"])
+            x = self._state(local[:2], (local[:2] - self._true_prev) / self.cfg.dt, obs["tilt"])
             info.update(tilt=obs["tilt"].copy(), ball_position=obs["world"] - obs["origin"],
                         plate_position=obs["origin"].copy(), true_state=x.copy())
+        self._dead_result = (x.copy(), dict(info))
         return x, info
