@@ -273,8 +273,9 @@ def _render_replay(reader, iteration: Optional[int], gui: bool, video: Optional[
         raise InputError([f"no rollout stored for iteration {iteration}"])
     rec = rollouts[-1]
     pos, tilt = rec["extras"].get("ball_position"), rec["extras"].get("tilt")
-    if pos is None or tilt is None:
+    if pos is None or tilt is None or len(pos) == 0:
         raise InputError(["the rollout has no ball_position/tilt record to replay"])
+    pos, tilt = np.concatenate([pos[:1], pos]), np.concatenate([tilt[:1], tilt])  # as the stored scene: T+1 poses
     from pirem.systems.bullet import replay as rp
 
     geometry = (system.plate_half_extent, system.fence_height, system.ball_radius)

@@ -375,7 +375,7 @@ def test_foxglove_scene_geometry():
         assert (tf["parent_frame_id"], tf["child_frame_id"]) == ("world", "plate")
         q = np.array([tf["rotation"][k] for k in "xyzw"])
         # extrinsic rotation about world x, then world y
-        ref = Rotation.from_euler("xy", scene.plate_tilt[step]).as_quat()
+        ref = Rotation.from_euler("YX", [scene.plate_tilt[step][0], -scene.plate_tilt[step][1]]).as_quat()
         assert min(np.abs(q - ref).max(), np.abs(q + ref).max()) < 1e-12
     update = scene_update(scene, 2, 0)
     entities = {e["id"]: e for e in update["entities"]}

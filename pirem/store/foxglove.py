@@ -52,10 +52,15 @@ def stamp(timestamp_ns: int) -> dict[str, int]:
 
 
 def tilt_quaternion(theta_x: float, theta_y: float) -> dict[str, float]:
-    """Quaternion of ``R_y(theta_y) R_x(theta_x)`` as ``{x, y, z, w}``."""
-    sx, cx = np.sin(theta_x / 2.0), np.cos(theta_x / 2.0)
-    sy, cy = np.sin(theta_y / 2.0), np.cos(theta_y / 2.0)
-    return {"x": float(sx * cy), "y": float(cx * sy), "z": float(-sx * sy), "w": float(cx * cy)}
+    """Quaternion ``{x, y, z, w}`` of the plate orientation ``R_y(theta_x) R_x(-theta_y)``.
+
+    The convention of the PyBullet plant (``pirem.systems.bullet.plant.tilt_rotation``):
+    a positive ``theta_x`` lowers the +x edge, so the ball accelerates along +x; the
+    same for ``theta_y`` and +y.
+    """
+    sa, ca = np.sin(theta_x / 2.0), np.cos(theta_x / 2.0)
+    sb, cb = np.sin(-theta_y / 2.0), np.cos(-theta_y / 2.0)
+    return {"x": float(ca * sb), "y": float(sa * cb), "z": float(-sa * sb), "w": float(ca * cb)}
 
 
 def _vec(x: float, y: float, z: float) -> dict[str, float]:

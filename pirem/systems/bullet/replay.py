@@ -14,10 +14,13 @@ from typing import Iterator
 import numpy as np
 import pybullet as p
 
+from ...store.foxglove import tilt_quaternion
+
 
 def plate_quaternion(tilt: np.ndarray) -> list[float]:
-    """Plate orientation for tilts ``[theta_x, theta_y]``: ``R = R_y(theta_y) R_x(theta_x)``."""
-    return list(p.getQuaternionFromEuler([float(tilt[0]), float(tilt[1]), 0.0]))
+    """Plate orientation ``[x, y, z, w]`` for tilts ``[theta_x, theta_y]`` (the plant's convention)."""
+    q = tilt_quaternion(float(tilt[0]), float(tilt[1]))
+    return [q["x"], q["y"], q["z"], q["w"]]
 
 
 @dataclass

@@ -1,0 +1,69 @@
+"""The ball-and-plate iLQR experiments end to end, with Foxglove scenes validated."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+FOXGLOVE = ROOT.parent / "shared" / "reference" / "foxglove"
+
+
+def pirem(*args):
+    return subprocess.run([sys.executable, "-m", "cli.main", *map(str, args)], capture_output=True, text=True,
+                          cwd=ROOT, timeout=600)
+
+
+@pytest.mark.parametrize("dims", ["1d", "2d"])
+def test_ilqr_experiment_runs_and_publishes_valid_scenes(tmp_path, dims):
+    from pirem.store import RunReader
+
+    res = pirem("train", ROOT / "experiments" / f"ball_plate_{dims}" / "ilqr.yaml", "--out", tmp_path)
+    assert res.returncode == 0, res.stderr
+    (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    reader = RunReader(run)
+    (rollout,) = reader.rollouts(kind="train")
+    assert rollout["status"] == "ok" and np.asarray(rollout["u"]).shape[0] == 160
+    if not FOXGLOVE.is_dir():
+        pytest.skip(f"Foxglove reference schemas not found at {FOXGLOVE}")
+    schemas = {name: json.loads((FOXGLOVE / f"{name}.json").read_text()) for name in ("SceneUpdate", "FrameTransform")}
+    counts = {"/scene": 0, "/tf": 0}
+    for msg in reader.messages():
+        if msg.topic in counts:
+            kind = "SceneUpdate" if msg.topic == "/scene" else "FrameTransform"
+            assert msg.schema_name == f"foxglove.{kind}"
+            jsonschema.validate(msg.data, schemas[kind])
+            counts[msg.topic] += 1
+    assert counts == {"/scene": 161, "/tf": 161}
+    # the ball in the scene is where the plant measured it (true position, world frame)
+    scenes = [m.data for m in reader.messages("/scene")]
+    ball = [e for e in scenes[-1]["entities"] if e["id"] == "ball"][0]
+    centre = ball["spheres"][0]["pose"]["position"]
+    np.testing.assert_allclose([centre["x"], centre["y"], centre["z"]], rollout["extras"]["ball_position"][-1], atol=1e-9)
+
+
+def test_replay_renders_frames_offscreen(tmp_path):
+    res = pirem("train", ROOT / "experiments" / "ball_plate_1d" / "ilqr.yaml", "--out", tmp_path)
+    assert res.returncode == 0, res.stderr
+    (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    res = pirem("replay", run, "--frames", tmp_path / "frames")
+    assert res.returncode == 0, res.stderr
+    frames = sorted((tmp_path / "frames").glob("frame_*.png"))
+    assert len(frames) == 161
+    import matplotlib.image as mpimg
+
+    first, last = mpimg.imread(frames[0]), mpimg.imread(frames[-1])
+    assert first.shape[:2] == (360, 480)
+    assert np.abs(first - last).max() > 0.1      # the ball moved between the first and last frame
+    res = pirem("replay", ROOT / "runs", "--gui")
+    assert res.returncode == 2
+
+
+def test_replay_of_pendulum_run_refuses_rendering(tmp_path):
+    res = pirem("train", ROOT / "experiments" / "pendulum" / "ilqr.yaml", "--out", tmp_path)
+    (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    res = pirem("replay", run, "--frames", tmp_path / "f")
+    assert res.returncode == 2 and "ball-and-plate" in res.stderr
