@@ -114,6 +114,10 @@ def _train_one(spec, writer) -> bool:
         table.add_row(str(s.iteration), str(s.real_rollouts), f"{s.policy_search_s:.3f}", _fmt_state(s.final_state),
                       f"{s.final_cost:.4g}", s.status, "yes" if s.success else "no")
     out.print(table)
+    for s in summaries:
+        if s.status != "ok":
+            err.print(f"iteration {s.iteration}: rollout ended early ({s.status}): {s.message}", markup=False,
+                      highlight=False)
     out.print(f"run folder: {writer.run_dir}", highlight=False)
     return bool(summaries and summaries[-1].success)
 

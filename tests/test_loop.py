@@ -96,3 +96,40 @@ def test_success_test_wraps_angles():
     assert not is_success(r, spec)
     assert not is_success(Rollout(x=x[:10], u=np.zeros((9, 1)), t=np.arange(10) * 0.1, status="nan"), spec)
     np.testing.assert_allclose(state_error(np.array([0.0, 3 * np.pi]), np.array([0.0, np.pi]), (1,)), [0, 0], atol=1e-12)
+
+
+class ExplodingPlant:
+    """The real pendulum, made to blow up (NaN state) at a given step: fault injection."""
+
+    def __init__(self, plant, at_step):
+        self.plant, self.at_step, self.k = plant, at_step, 0
+        self.state_dim, self.control_dim, self.dt = plant.state_dim, plant.control_dim, plant.dt
+
+    def reset(self, rng):
+        self.k = 0
+        return self.plant.reset(rng)
+
+    def step(self, u):
+        self.k += 1
+        x, info = self.plant.step(u)
+        if self.k == self.at_step:
+            return np.full_like(x, np.nan), {"status": "nan", "message": "simulation produced NaN"}
+        return x, info
+
+    def close(self):
+        self.plant.close()
+
+
+def test_a_blown_up_rollout_is_stored_with_its_status(tmp_path):
+    from pirem.algorithms import build_experiment, train
+    from pirem.store import RunReader, RunWriter
+
+    spec = load_spec(SPEC)
+    exp = build_experiment(spec)
+    exp.plant = ExplodingPlant(exp.plant, at_step=7)
+    writer = RunWriter.create(tmp_path, spec.model_dump(mode="json"), 0, name="boom")
+    (summary,) = train(exp, writer)
+    assert summary.status == "nan" and not summary.success and "NaN" in summary.message
+    (rec,) = RunReader(writer.run_dir).rollouts()
+    assert rec["status"] == "nan" and "NaN" in rec["message"]
+    assert np.asarray(rec["x"]).shape == (7, 2) and np.all(np.isfinite(rec["x"]))  # the finite prefix is kept

@@ -61,6 +61,7 @@ class IterationSummary:
     final_cost: float
     total_cost: float
     status: str
+    message: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -146,7 +147,8 @@ def train(exp: Experiment, writer: Any, progress: Progress | None = None,
         summary = IterationSummary(
             iteration=k, success=is_success(rollout, spec), real_rollouts=len(history),
             policy_search_s=plan.policy_search_s, final_state=rollout.x[-1].tolist(),
-            final_cost=float(costs[-1]), total_cost=float(costs.sum()), status=rollout.status)
+            final_cost=float(costs[-1]), total_cost=float(costs.sum()), status=rollout.status,
+            message=rollout.message)
         with writer.iteration(k) as it:
             if plan.trajectory is not None:
                 it.write_ilqr_trajectory(**plan.trajectory)
