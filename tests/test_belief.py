@@ -5,54 +5,7 @@ import pytest
 
 from pirem.features import augment, augment_jacobian, augment_moments
 
-N_MC = 200_000
-
-
-def rel_err(a, b):
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    return np.linalg.norm(a - b) / max(np.linalg.norm(b), 1e-12)
-
-
-def fd_m(f, m, h=1e-5):
-    cols = []
-    for i in range(m.size):
-        e = np.zeros_like(m)
-        e[i] = h
-        cols.append((np.asarray(f(m + e)) - np.asarray(f(m - e))) / (2 * h))
-    return np.stack(cols, axis=-1)
-
-
-def fd_s(f, s, h=1e-5):
-    D = s.shape[0]
-    out = None
-    for p in range(D):
-        for q in range(D):
-            E = np.zeros_like(s)
-            E[p, q] += 0.5 * h
-            E[q, p] += 0.5 * h
-            v = (np.asarray(f(s + E)) - np.asarray(f(s - E))) / (2 * h)
-            if out is None:
-                out = np.zeros(v.shape + (D, D))
-            out[..., p, q] = v
-    return out
-
-
-def mc_check(x, y, M, S, C, k=5.0):
-    n = x.shape[0]
-    my = y.mean(0)
-    se = y.std(0) / np.sqrt(n)
-    assert np.all(np.abs(my - M) <= k * se + 1e-12), (my, M, se)
-    yc = y - my
-    xc = x - x.mean(0)
-    pyy = yc[:, :, None] * yc[:, None, :]
-    assert np.all(np.abs(pyy.mean(0) - S) <= k * pyy.std(0) / np.sqrt(n) + 1e-12), (pyy.mean(0), S)
-    pxy = xc[:, :, None] * yc[:, None, :]
-    assert np.all(np.abs(pxy.mean(0) - C) <= k * pxy.std(0) / np.sqrt(n) + 1e-12), (pxy.mean(0), C)
-
-
-def random_cov(rng, D, scale=0.5):
-    A = rng.normal(size=(D, D)) * scale
-    return A @ A.T + 0.05 * np.eye(D)
+from .oracles import N_MC, fd_m, fd_s, mc_check, random_cov, rel_err  # noqa: F401
 
 
 # ---------------------------------------------------------------- features (gTrig)

@@ -17,57 +17,14 @@ treat it as ``D*D`` independent entries and are symmetrised over the last two ax
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass
-
 import numpy as np
+
+from ..gp.moments import MomentDerivatives
 
 __all__ = ["MomentDerivatives", "squash", "squash_gain", "squash_moments", "sym"]
 
 _COEF = np.array([9.0 / 8.0, 1.0 / 8.0])  # sigma(x) = sum_k c_k sin(a_k x)   (eq. 2.40)
 _FREQ = np.array([1.0, 3.0])
-
-
-@dataclass
-class _LocalMomentDerivatives:
-    """Derivatives of a moment-matching block ``(m, s) -> (M, S, C)``.
-
-    Shapes, for input dimension D and output dimension E: ``dMdm (E,D)``,
-    ``dMds (E,D,D)``, ``dSdm (E,E,D)``, ``dSds (E,E,D,D)``, ``dCdm (D,E,D)``,
-    ``dCds (D,E,D,D)``; ``d*ds`` symmetrised over the last two axes.
-    """
-
-    dMdm: np.ndarray
-    dMds: np.ndarray
-    dSdm: np.ndarray
-    dSds: np.ndarray
-    dCdm: np.ndarray
-    dCds: np.ndarray
-
-
-def _shared_class():
-    """Reuse ``pirem.gp.moments.MomentDerivatives`` when it exists and is compatible."""
-    try:
-        from pirem.gp.moments import MomentDerivatives as other  # noqa: PLC0415
-    except Exception:  # module not present (yet) or failing to import
-        return _LocalMomentDerivatives
-    try:
-        fields = dataclasses.fields(other)
-    except TypeError:
-        return _LocalMomentDerivatives
-    names = {f.name for f in fields}
-    required = {
-        f.name
-        for f in fields
-        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
-    }
-    six = {"dMdm", "dMds", "dSdm", "dSds", "dCdm", "dCds"}
-    if six <= names and required <= six:
-        return other
-    return _LocalMomentDerivatives
-
-
-MomentDerivatives = _shared_class()
 
 
 def sym(a: np.ndarray) -> np.ndarray:
