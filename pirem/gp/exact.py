@@ -280,7 +280,72 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return v
 
 
-class ExactGP:
+class GPBase:
+    """What both GP kinds share: data, hyperparameters, the prediction contract.
+
+    Subclasses set ``_X (N,D)``, ``_Y (N,E)``, ``_log_hyp (E,D+2)``, ``_beta``, ``_W``,
+    ``_nlml (E,)``, ``jitter (E,)`` and ``fit_info``.
+    """
+
+    kind = "base"
+
+    @property
+    def beta(self) -> np.ndarray:
+        """Weights of the latent mean ``mean_e(x) = sum_p beta[e,p] k_e(support[e,p], x)``."""
+        return _readonly(self._beta)
+
+    @property
+    def W(self) -> np.ndarray:
+        """Prediction matrix of the latent variance ``sf_e^2 - k_e(x)^T W[e] k_e(x)``."""
+        return _readonly(self._W)
+
+    @property
+    def log_hyp(self) -> np.ndarray:
+        return _readonly(self._log_hyp)
+
+    @property
+    def X(self) -> np.ndarray:
+        return _readonly(self._X)
+
+    @property
+    def Y(self) -> np.ndarray:
+        return _readonly(self._Y)
+
+    @property
+    def input_dim(self) -> int:
+        return int(self._X.shape[1])
+
+    @property
+    def output_dim(self) -> int:
+        return int(self._Y.shape[1])
+
+    @property
+    def n_data(self) -> int:
+        return int(self._X.shape[0])
+
+    def neg_log_marginal_likelihood(self) -> float:
+        """``-log p(y | X, theta)`` summed over outputs (eq. 2.17 / 2.57), no penalty."""
+        return float(np.sum(self._nlml))
+
+    def nlml_per_output(self) -> np.ndarray:
+        return self._nlml.copy()
+
+    def to_snapshot(self) -> dict:
+        """JSON-friendly summary of the model (no training data)."""
+        return {
+            "kind": self.kind,
+            "n_data": self.n_data,
+            "input_dim": self.input_dim,
+            "output_dim": self.output_dim,
+            "log_hyp": self._log_hyp.tolist(),
+            "nlml": self.neg_log_marginal_likelihood(),
+            "nlml_per_output": self._nlml.tolist(),
+            "jitter": self.jitter.tolist(),
+            "fit": self.fit_info,
+        }
+
+
+class ExactGP(GPBase):
     """Independent exact GPs per output with SE-ARD kernels (eqs. 2.16-2.19).
 
     Prediction contract shared with :class:`~pirem.gp.sparse.SparseGP`:
@@ -386,48 +451,7 @@ class ExactGP:
         """Training inputs as ``(E, N, D)`` (read-only broadcast view)."""
         return np.broadcast_to(self._X, (self.output_dim,) + self._X.shape)
 
-    @property
-    def beta(self) -> np.ndarray:
-        """``(K + sn^2 I)^{-1} y`` per output, ``(E, N)`` (eq. 2.19a)."""
-        return _readonly(self._beta)
-
-    @property
-    def W(self) -> np.ndarray:
-        """``(K + sn^2 I)^{-1}`` per output, ``(E, N, N)`` (eq. 2.19b)."""
-        return _readonly(self._W)
-
-    @property
-    def log_hyp(self) -> np.ndarray:
-        return _readonly(self._log_hyp)
-
-    @property
-    def X(self) -> np.ndarray:
-        return _readonly(self._X)
-
-    @property
-    def Y(self) -> np.ndarray:
-        return _readonly(self._Y)
-
-    @property
-    def input_dim(self) -> int:
-        return int(self._X.shape[1])
-
-    @property
-    def output_dim(self) -> int:
-        return int(self._Y.shape[1])
-
-    @property
-    def n_data(self) -> int:
-        return int(self._X.shape[0])
-
     # ---------------------------------------------------------------- evaluation
-    def neg_log_marginal_likelihood(self) -> float:
-        """``-log p(y | X, theta)`` summed over outputs (eq. 2.17), no penalty."""
-        return float(np.sum(self._nlml))
-
-    def nlml_per_output(self) -> np.ndarray:
-        return self._nlml.copy()
-
     def predict(self, Xs) -> tuple[np.ndarray, np.ndarray]:
         """Latent mean and variance (no noise) at ``Xs (B, D)``: ``(B, E)`` each
         (eq. 2.19).  The variance uses ``L^{-1} k_*`` and is clipped at 0."""
@@ -439,19 +463,6 @@ class ExactGP:
         var = np.exp(2.0 * lsf)[None, :] - np.sum(v * v, axis=1).T
         return mean, np.maximum(var, 0.0)
 
-    def to_snapshot(self) -> dict:
-        """JSON-friendly summary of the model (no training data)."""
-        return {
-            "kind": self.kind,
-            "n_data": self.n_data,
-            "input_dim": self.input_dim,
-            "output_dim": self.output_dim,
-            "log_hyp": self._log_hyp.tolist(),
-            "nlml": self.neg_log_marginal_likelihood(),
-            "nlml_per_output": self._nlml.tolist(),
-            "jitter": self.jitter.tolist(),
-            "fit": self.fit_info,
-        }
 
     def __repr__(self) -> str:
         return (f"ExactGP(n_data={self.n_data}, input_dim={self.input_dim}, "

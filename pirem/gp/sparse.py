@@ -19,6 +19,7 @@ from scipy.linalg import cho_solve, solve_triangular
 from .exact import (
     LOG_2PI,
     ExactGP,
+    GPBase,
     GPError,
     _FAIL_VALUE,
     _check_query,
@@ -134,7 +135,7 @@ def fitc_nlml(X, Y, log_hyp, U):
     return F["nlml"], np.column_stack([g_ell, g_sf, g_sn]), g_U, F["jitter"]
 
 
-class SparseGP:
+class SparseGP(GPBase):
     """FITC GP per output with pseudo-inputs (eqs. 2.51-2.57).
 
     Prediction contract (same as :class:`~pirem.gp.exact.ExactGP`):
@@ -290,51 +291,10 @@ class SparseGP:
         return _readonly(self._U)
 
     @property
-    def beta(self) -> np.ndarray:
-        """``Q_M^{-1} K_MN (Lambda + sigma^2 I)^{-1} y``, ``(E, M)`` (eq. 2.56)."""
-        return _readonly(self._beta)
-
-    @property
-    def W(self) -> np.ndarray:
-        """``K_M^{-1} - Q_M^{-1}``, ``(E, M, M)`` (eq. 2.56)."""
-        return _readonly(self._W)
-
-    @property
-    def log_hyp(self) -> np.ndarray:
-        return _readonly(self._log_hyp)
-
-    @property
-    def X(self) -> np.ndarray:
-        return _readonly(self._X)
-
-    @property
-    def Y(self) -> np.ndarray:
-        return _readonly(self._Y)
-
-    @property
-    def input_dim(self) -> int:
-        return int(self._X.shape[1])
-
-    @property
-    def output_dim(self) -> int:
-        return int(self._Y.shape[1])
-
-    @property
-    def n_data(self) -> int:
-        return int(self._X.shape[0])
-
-    @property
     def n_inducing(self) -> int:
         return int(self._U.shape[-2])
 
     # ---------------------------------------------------------------- evaluation
-    def neg_log_marginal_likelihood(self) -> float:
-        """FITC ``-log p(y | X, Xbar, Theta)`` summed over outputs (eq. 2.57)."""
-        return float(np.sum(self._nlml))
-
-    def nlml_per_output(self) -> np.ndarray:
-        return self._nlml.copy()
-
     def predict(self, Xs) -> tuple[np.ndarray, np.ndarray]:
         """Latent FITC mean and variance (eq. 2.56 without sigma^2) at ``Xs (B, D)``:
         ``(B, E)`` each; variance clipped at 0."""
@@ -349,20 +309,8 @@ class SparseGP:
 
     def to_snapshot(self) -> dict:
         """JSON-friendly summary including the pseudo-inputs (no training data)."""
-        return {
-            "kind": self.kind,
-            "n_data": self.n_data,
-            "input_dim": self.input_dim,
-            "output_dim": self.output_dim,
-            "n_inducing": self.n_inducing,
-            "shared_inducing": bool(self._U.ndim == 2),
-            "log_hyp": self._log_hyp.tolist(),
-            "inducing": self._U.tolist(),
-            "nlml": self.neg_log_marginal_likelihood(),
-            "nlml_per_output": self._nlml.tolist(),
-            "jitter": self.jitter.tolist(),
-            "fit": self.fit_info,
-        }
+        return {**super().to_snapshot(), "n_inducing": self.n_inducing,
+                "shared_inducing": bool(self._U.ndim == 2), "inducing": self._U.tolist()}
 
     def __repr__(self) -> str:
         return (f"SparseGP(n_data={self.n_data}, n_inducing={self.n_inducing}, "
