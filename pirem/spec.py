@@ -138,6 +138,12 @@ class IlqrSpec(Strict):
         None, description="cost of the approximate-model plan (PIREM-iLQR init); default: spec cost")
     belief_max_iter: int | None = Field(None, ge=1, description="iterations of belief-space iLQR (default max_iter)")
     belief_tol: float | None = Field(None, gt=0.0, description="tol of belief-space iLQR (default tol)")
+    belief_feedback: bool = Field(
+        False, description="propagate the belief with the previous policy search's feedback on x - mu "
+        "(closed-loop covariance); False: deterministic control as in thesis 2.6")
+    belief_restarts: int = Field(
+        0, ge=0, description="extra belief-iLQR runs from perturbed controls when the warm-started run "
+        "stalls (<= 2 iterations) after a failed rollout; the lowest predicted cost wins")
     belief_alphas: list[float] | None = Field(
         None, description="line-search parameters of belief-space iLQR (default 11 values 1 .. 1e-3)")
 
@@ -149,6 +155,9 @@ class GPSpec(Strict):
     max_iter: int = Field(300, ge=1)
     sparse_above: int = Field(400, ge=1, description="use FITC with pseudo-inputs above this many data points")
     n_inducing: int = Field(100, ge=1)
+    residual_prior: Literal["zero", "model"] = Field(
+        "zero", description="prior mean of the PIREM-iLQR residual GP: zero (thesis) or the approximate "
+        "model's linearisation [A_t - I, B_t] [dx; du] along its plan")
 
 
 class PolicySpec(Strict):

@@ -25,6 +25,7 @@ __all__ = [
     "RBFPolicy",
     "PolicyDerivatives",
     "policy_from_dict",
+    "ResidualPolicy",
 ]
 
 
@@ -149,6 +150,7 @@ def policy_from_dict(d: dict):
         "superposed": SuperposedPolicy,
         "linear": LinearPolicy,
         "rbf": RBFPolicy,
+        "residual": ResidualPolicy,
     }
     kind = d.get("kind")
     if kind not in kinds:
@@ -465,3 +467,44 @@ class RBFPolicy(_SquashedPolicy):
     @classmethod
     def from_dict(cls, d: dict) -> "RBFPolicy":
         return cls(d["centres"], d["targets"], d["log_ell"], d["u_max"], d.get("sigma_pi2", 0.01))
+
+
+class ResidualPolicy:
+    """PIREM's superposition before the squashing (thesis 2.4, Algorithm 2):
+    ``u_t = u_max sigma(p_ref[t] + pi~_r(x - x_ref[t]))``.
+
+    ``x_ref (T+1,n)`` is the approximate model's nominal trajectory, ``p_ref (T,m)`` its
+    nominal preliminary (pre-squash) controls, so ``u^a_t = u_max sigma(p_ref[t])``, and
+    ``inner`` a squashed policy (e.g. :class:`RBFPolicy`) on the residual state whose
+    preliminary output is added before the squashing.  With ``pi~_r = 0`` the nominal
+    controls are reproduced; the control limits hold by construction.
+    """
+
+    kind = "residual"
+
+    def __init__(self, inner, x_ref, p_ref, u_max):
+        self.inner = inner
+        self.x_ref = np.atleast_2d(np.asarray(x_ref, dtype=np.float64))
+        self.p_ref = np.atleast_2d(np.asarray(p_ref, dtype=np.float64))
+        self.u_max = np.broadcast_to(np.asarray(u_max, dtype=np.float64), (self.p_ref.shape[1],)).copy()
+
+    @property
+    def horizon(self) -> int:
+        return self.p_ref.shape[0]
+
+    def __call__(self, x, t: int) -> np.ndarray:
+        t = int(t)
+        if not 0 <= t < self.horizon:
+            raise IndexError(f"time index {t} outside [0, {self.horizon})")
+        x = np.asarray(x, dtype=np.float64)
+        p = self.p_ref[t] + self.inner._prelim_eval(np.atleast_2d(x - self.x_ref[t]))
+        u = squash(p, self.u_max)
+        return u[0] if x.ndim == 1 else u
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "inner": self.inner.to_dict(), "x_ref": self.x_ref.tolist(),
+                "p_ref": self.p_ref.tolist(), "u_max": self.u_max.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ResidualPolicy":
+        return cls(policy_from_dict(d["inner"]), d["x_ref"], d["p_ref"], d["u_max"])

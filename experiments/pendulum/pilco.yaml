@@ -1,0 +1,27 @@
+# Pendulum swing-up with PILCO (thesis Algorithm 1, section 3.1; DESIGN section 5).
+# Rollout 0 applies random torques; then: GP on all real transitions (inputs
+# [dtheta, theta, sin theta, cos theta, u], targets x_{t+1} - x_t), expected
+# saturating cost by moment matching, L-BFGS on the squashed RBF policy.
+name: pendulum-pilco
+seed: 0
+algorithm: pilco
+system:
+  kind: pendulum
+  real: {friction: 0.7}      # the "real" system (PILCO never sees the approximate model)
+  approx: {friction: 0.1}
+  measurement_noise_std: 0.0
+dt: 0.1                      # s, zero-order hold
+horizon: 40                  # 4 s
+start: {mean: [0.0, 0.0], std: 0.1}   # [dtheta, theta], theta = 0 hanging
+target: [0.0, 3.141592653589793]      # upright, at rest
+u_max: [5.0]                 # N m
+cost:                        # 1 - exp(-d^2 / (2 width^2)) on [dtheta, sin theta, cos theta]
+  kind: saturating
+  width: 0.5                 # PILCO's pendulum cost width
+  weights: [0.0, 1.0]        # dtheta free; the angle weight acts on (sin, cos): tip distance
+gp: {restarts: 1, max_iter: 100, sparse_above: 400, n_inducing: 100}
+policy: {kind: rbf, n_basis: 12, max_iter: 25}   # fewer basis functions than PILCO's 50: enough, and fast
+stop:
+  max_rollouts: 10
+  initial_random_rollouts: 1
+  success: {last_steps: 5, dims: [1], tolerance: 0.2}   # last 0.5 s within 0.2 rad of upright

@@ -1,0 +1,135 @@
+"""PILCO (thesis Algorithm 1, section 2.2).
+
+Iteration 0 (and up to ``stop.initial_random_rollouts``) applies random controls.
+Every later iteration fits the dynamics GP on all real transitions so far
+(:func:`~pirem.algorithms.dataset.transition_dataset`, inputs ``[x, sin/cos(angles), u]``,
+targets ``x_{t+1} - x_t``) and minimises the expected long-term saturating cost
+``J(theta)`` (eq. 2.15) of the squashed RBF policy by L-BFGS-B with the analytic
+gradient (eqs. 2.36-2.39, :mod:`~pirem.algorithms.policy_search`), warm-started from
+the previous iteration's policy.
+
+``policy_search_s`` is the wall time of GP training plus policy optimisation (thesis
+table 3.1).  Warm starts (GP hyperparameters, policy parameters) live in the
+algorithm object: a resumed run restarts them from their data-driven initialisation.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..control.policies import RBFPolicy, TimeVaryingAffinePolicy
+from ..gp import GPError, fit_gp
+from ..spec import ExperimentSpec
+from ..systems import Model, Rollout, angle_dims
+from .dataset import transition_dataset
+from .loop import Plan
+from .policy_search import expected_cost, minimize_policy, predict_trajectory, prepare_gp, trig_cost
+
+__all__ = ["Pilco", "random_policy", "fit_dynamics_gp", "init_rbf_policy", "start_distribution"]
+
+
+def start_distribution(spec: ExperimentSpec) -> tuple[np.ndarray, np.ndarray]:
+    """``(mu_0, Sigma_0)`` of the start state (eq. 2.15)."""
+    std = np.asarray(spec.start.std_vector(), dtype=np.float64)
+    return np.asarray(spec.start.mean, dtype=np.float64), np.diag(std**2)
+
+
+def random_policy(spec: ExperimentSpec, n: int, u_max: np.ndarray, rng: np.random.Generator, hold_s: float = 0.5):
+    """Smooth random controls as an open-loop affine policy (``K = 0``): values drawn
+    ``U(-u_max, u_max)`` and held for ``hold_s`` seconds (piecewise constant), which
+    excites the system far more than independent per-step draws that average out."""
+    T, m = spec.horizon, u_max.size
+    hold = max(1, int(round(hold_s / spec.dt)))
+    levels = rng.uniform(-1.0, 1.0, size=(-(-T // hold), m)) * u_max
+    u = np.repeat(levels, hold, axis=0)[:T]
+    return TimeVaryingAffinePolicy(np.zeros((T + 1, n)), u, np.zeros((T, m, n)), -u_max, u_max)
+
+
+def fit_dynamics_gp(spec: ExperimentSpec, X, Y, rng, previous=None):
+    """``fit_gp`` with the spec's settings, warm-started from ``previous`` log-hyperparameters
+    (start 0; the restarts perturb it).  Falls back to the data initialisation on failure."""
+    g = spec.gp
+    kw = dict(sparse_above=g.sparse_above, n_inducing=g.n_inducing, restarts=g.restarts, max_iter=g.max_iter)
+    if previous is not None and np.shape(previous) == (Y.shape[1], X.shape[1] + 2):
+        try:
+            return fit_gp(X, Y, rng, init_log_hyp=previous, **kw)
+        except GPError:
+            pass
+    return fit_gp(X, Y, rng, **kw)
+
+
+def init_rbf_policy(n_basis: int, states: np.ndarray, u_max: np.ndarray, rng: np.random.Generator,
+                    target_scale: float = 0.1) -> RBFPolicy:
+    """PILCO-style random RBF policy: centres drawn from ``states`` (rows, with a little
+    noise), length-scales the std of ``states``, pseudo-targets ``target_scale * N(0, 1)``."""
+    states = np.atleast_2d(np.asarray(states, dtype=np.float64))
+    std = np.std(states, axis=0)
+    std = np.where(std > 1e-6, std, 1.0)
+    rows = rng.choice(states.shape[0], size=n_basis, replace=states.shape[0] < n_basis)
+    centres = states[rows] + 0.1 * std * rng.standard_normal((n_basis, states.shape[1]))
+    targets = target_scale * rng.standard_normal((n_basis, u_max.size))
+    log_ell = np.tile(np.log(std), (u_max.size, 1))
+    return RBFPolicy(centres, targets, log_ell, u_max)
+
+
+def optimise_policy(policy: RBFPolicy, objective, max_iter: int):
+    """Minimise ``objective(policy) -> (J, dJ)`` over ``policy.get_params()`` (L-BFGS-B);
+    leaves the best parameters in ``policy`` and returns the :class:`OptimResult`."""
+
+    def fun(theta):
+        policy.set_params(theta)
+        return objective(policy)
+
+    res = minimize_policy(fun, policy.get_params(), max_iter)
+    policy.set_params(res.theta)
+    return res
+
+
+class Pilco:
+    """Algorithm 1: GP dynamics, moment-matching policy evaluation, L-BFGS policy search."""
+
+    name = "pilco"
+    learns = True
+
+    def __init__(self, spec: ExperimentSpec, model: Model, u_max: np.ndarray):
+        self.spec = spec
+        self.model = model
+        self.u_max = np.asarray(u_max, dtype=np.float64)
+        self.angle_idx = angle_dims(spec)
+        self.cost = trig_cost(spec)
+        self.theta: np.ndarray | None = None
+        self.log_hyp: np.ndarray | None = None
+
+    def plan(self, iteration: int, history: list[Rollout], rng: np.random.Generator) -> Plan:
+        spec = self.spec
+        n = len(spec.start.mean)
+        if len(history) < max(1, spec.stop.initial_random_rollouts):
+            return Plan(policy=random_policy(spec, n, self.u_max, rng), policy_search_s=0.0,
+                        extras={"kind": "random"})
+        t0, c0 = time.perf_counter(), time.process_time()
+        X, Y = transition_dataset(history, self.angle_idx)
+        gp = fit_dynamics_gp(spec, X, Y, rng, self.log_hyp)
+        t_gp = time.perf_counter() - t0
+        self.log_hyp = np.array(gp.log_hyp)
+        states = np.concatenate([r.x for r in history])
+        policy = init_rbf_policy(spec.policy.n_basis, states, self.u_max, rng)
+        if self.theta is not None and self.theta.size == policy.get_params().size:
+            policy.set_params(self.theta)
+        m0, s0 = start_distribution(spec)
+        T = spec.horizon
+        g = prepare_gp(gp)
+
+        def objective(pol):
+            return expected_cost(pol, g, m0, s0, T, self.cost, self.angle_idx)
+
+        res = optimise_policy(policy, objective, spec.policy.max_iter)
+        self.theta = policy.get_params()
+        elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
+        mean, cov, J = predict_trajectory(policy, g, m0, s0, T, self.cost, self.angle_idx)
+        return Plan(policy=policy, policy_search_s=elapsed, optimizer_trace=res.trace,
+                    prediction=(mean, cov), gp_snapshot=gp.to_snapshot(),
+                    extras={"kind": "pilco", "predicted_cost": float(J), "initial_cost": res.initial_cost,
+                            "lbfgs_iterations": res.iterations, "evaluations": res.evaluations,
+                            "message": res.message, "gp_fit_s": t_gp, "n_data": int(X.shape[0]),
+                            "policy_search_cpu_s": cpu})

@@ -1,0 +1,188 @@
+"""PIREM (thesis Algorithm 2, section 2.4): policy improvement with residual model learning.
+
+Init (iteration 0): the squashed RBF policy ``pi^a`` is optimised for the approximate
+model (:func:`optimise_approximate_policy`): centres seeded on a control-limited iLQR
+swing-up of the model, then L-BFGS-B on the mean saturating cost of deterministic
+closed-loop rollouts of the model from the start mean and the ``2n`` sigma points of
+the start distribution, with exact forward tangents through the model's central
+finite-difference Jacobians
+(:func:`~pirem.algorithms.policy_search.deterministic_cost_and_grad`).  Deterministic
+rollouts were chosen over an EKF-style belief: the model is known and cheap, the
+gradient is exact, and the sigma points make ``pi^a`` robust to the start spread.  Its
+rollout from the start mean is the nominal trajectory ``x^a_t, u^a_t`` (pre-squash
+controls ``p^a_t``, ``u^a_t = u_max sigma(p^a_t)``); ``pi^a`` itself is executed on the
+plant (the first real rollout).  The init's wall time is that iteration's
+``policy_search_s``.
+
+Later iterations: the residual set (:func:`~pirem.algorithms.dataset.residual_dataset`,
+inputs ``[x^a, u^a, Dx, Du]``, targets ``Dx_{t+1} - Dx_t``, eqs. 2.58-2.62) of all real
+rollouts trains the GP; the residual ``Dx_t ~ N(mu_t, Sigma_t)`` is predicted by moment
+matching with the deterministic ``x^a_t, u^a_t`` inputs (zero variance), the cost is the
+saturating cost of ``x^a_t + Dx_t`` (the moving target of eq. 2.67), and the residual
+RBF policy ``pi~_r(Dx)`` is optimised by L-BFGS-B with the analytic gradient.
+
+Superposition: the real control is ``u_t = u_max sigma(p^a_t + pi~_r(x_t - x^a_t))``
+(:class:`~pirem.control.policies.ResidualPolicy`), i.e. ``u^a_t`` plus a residual
+control, superposed *before* the squashing so that the control limits hold exactly
+in the prediction as on the plant (an additive ``u^a_t + pi_r`` would be clipped on
+the plant but not in the moment-matched prediction).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..control.policies import RBFPolicy, ResidualPolicy
+from ..spec import ExperimentSpec, SaturatingCostSpec
+from ..systems import Model, Rollout, angle_dims
+from .dataset import residual_dataset
+from .loop import Plan
+from .pilco import fit_dynamics_gp, init_rbf_policy, optimise_policy, start_distribution
+from .policy_search import (ResidualTask, TrigCost, deterministic_cost_and_grad, expected_cost,
+                            predict_trajectory, prepare_gp, trig_cost)
+
+__all__ = ["Pirem", "optimise_approximate_policy", "sigma_points"]
+
+
+def sigma_points(mean, std) -> np.ndarray:
+    """The mean and ``mean +- sqrt(n) std_i e_i``: ``(2n+1, n)`` start states."""
+    mean = np.asarray(mean, dtype=np.float64)
+    std = np.broadcast_to(np.asarray(std, dtype=np.float64), mean.shape)
+    n = mean.size
+    D = np.sqrt(n) * np.diag(std)
+    return np.concatenate([mean[None], mean + D, mean - D])
+
+
+def inverse_squash(u, u_max, limit: float = 0.98) -> np.ndarray:
+    """``p`` with ``u_max sigma(p) = u`` (eq. 2.40 inverted on ``[-pi/2, pi/2]``, Newton),
+    ``|u / u_max|`` clipped to ``limit`` so that the squashing keeps a slope there."""
+    y = np.clip(np.asarray(u, dtype=np.float64) / u_max, -limit, limit)
+    p = np.arcsin(y)
+    for _ in range(30):
+        f = (9.0 * np.sin(p) + np.sin(3.0 * p)) / 8.0 - y
+        df = (9.0 * np.cos(p) + 3.0 * np.cos(3.0 * p)) / 8.0
+        p = p - f / df
+    return p
+
+
+def optimise_approximate_policy(spec: ExperimentSpec, model: Model, u_max, rng, cost=None, max_iter=None):
+    """``pi^a``: a squashed RBF policy for the approximate model (Algorithm 2, init).
+
+    1. Control-limited iLQR (thesis 2.5) on the model from the start mean with the
+       saturating cost widened 4x (from the hanging state the task's cost is flat) and a
+       small control penalty (``1e-3 u^2 / 2``, a smooth trajectory).
+    2. RBF fit: ``n_basis`` centres on the iLQR states, pseudo-targets the pre-squash
+       values ``sigma^{-1}(u_t / u_max)`` of its controls, length-scales half the state std.
+    3. Refinement: L-BFGS-B on the task's saturating cost of deterministic closed-loop
+       rollouts of the model from the start mean and the ``2n`` sigma points, with exact
+       forward tangents through the model's finite-difference Jacobians.
+
+    Returns ``(policy, OptimResult of step 3, iLQR result)``.
+    """
+    from .build import deterministic_cost
+    from .ilqr_plan import plan_on_model
+
+    cost = cost or trig_cost(spec)
+    T = spec.horizon
+    m0 = np.asarray(spec.start.mean, dtype=np.float64)
+    c = spec.cost
+    plan_spec = spec
+    if isinstance(c, SaturatingCostSpec):
+        # 4x wider, and a small control penalty for a smooth (fittable) hold at the target
+        plan_spec = spec.model_copy(update={"cost": c.model_copy(update={
+            "width": 4.0 * c.width, "control_weight": max(c.control_weight, 1e-3)})})
+    lq = plan_on_model(plan_spec, model, deterministic_cost(plan_spec, u_max.size), u_max)
+    N = spec.policy.n_basis
+    idx = np.unique(np.linspace(0, T, N).round().astype(int))
+    idx = np.concatenate([idx, rng.choice(np.setdiff1d(np.arange(T), idx), size=max(0, N - idx.size), replace=False)])
+    idx = np.minimum(idx, T - 1)[:N]
+    states = lq.x[idx] + 1e-3 * rng.standard_normal((idx.size, m0.size))
+    std = np.std(lq.x, axis=0)
+    std = np.where(std > 1e-6, std, 1.0)
+    policy = RBFPolicy(states, inverse_squash(lq.u[idx], u_max), np.tile(np.log(0.5 * std), (u_max.size, 1)), u_max)
+    X0 = sigma_points(m0, spec.start.std_vector())
+
+    def objective(pol):
+        out = deterministic_cost_and_grad(pol, model, X0, T, cost)
+        return out["J"], out["grad"]
+
+    res = optimise_policy(policy, objective, max_iter or spec.policy.approx_max_iter)
+    return policy, res, lq
+
+
+class Pirem:
+    """Algorithm 2: approximate-model policy, residual GP, residual policy search."""
+
+    name = "pirem"
+    learns = True
+
+    def __init__(self, spec: ExperimentSpec, model: Model, u_max: np.ndarray):
+        self.spec = spec
+        self.model = model
+        self.u_max = np.asarray(u_max, dtype=np.float64)
+        self.angle_idx = angle_dims(spec)
+        self.cost = trig_cost(spec)
+        self.nominal: ResidualTask | None = None
+        self.pi_a: RBFPolicy | None = None
+        self.theta: np.ndarray | None = None
+        self.log_hyp: np.ndarray | None = None
+
+    def _init(self, rng):
+        t0, c0 = time.perf_counter(), time.process_time()
+        pi_a, res, lq = optimise_approximate_policy(self.spec, self.model, self.u_max, rng, self.cost)
+        self._ilqr = lq
+        m0 = np.asarray(self.spec.start.mean, dtype=np.float64)
+        out = deterministic_cost_and_grad(pi_a, self.model, m0[None], self.spec.horizon, self.cost,
+                                          gradient=False, keep=True)
+        self.nominal = ResidualTask(x_a=out["x"][0], u_a=out["u"][0], p_a=out["p"][0])
+        self.pi_a = pi_a
+        self._init_cpu = time.process_time() - c0
+        return res, time.perf_counter() - t0, float(out["J"])
+
+    def plan(self, iteration: int, history: list[Rollout], rng: np.random.Generator) -> Plan:
+        spec = self.spec
+        if self.nominal is None or not history:
+            # iteration 0 draws from default_rng([seed, 0]); a resumed run rebuilds the
+            # same pi^a (and nominal trajectory) from that generator
+            init_rng = rng if not history else np.random.default_rng([spec.seed, 0])
+            res, elapsed, J_nom = self._init(init_rng)
+            if not history:
+                nom = self.nominal
+                return Plan(policy=self.pi_a, policy_search_s=elapsed, optimizer_trace=res.trace,
+                            trajectory=dict(x=nom.x_a, u=nom.u_a, k=nom.u_a,
+                                            K=np.zeros(nom.u_a.shape + (nom.x_a.shape[1],)), name="approximate"),
+                            extras={"kind": "approximate_policy", "nominal_cost": J_nom,
+                                    "initial_cost": res.initial_cost, "predicted_cost": res.cost,
+                                    "lbfgs_iterations": res.iterations, "evaluations": res.evaluations,
+                                    "message": res.message, "policy_search_cpu_s": self._init_cpu})
+        nom = self.nominal
+        t0, c0 = time.perf_counter(), time.process_time()
+        X, Y = residual_dataset(history, nom.x_a, nom.u_a)
+        gp = fit_dynamics_gp(spec, X, Y, rng, self.log_hyp)
+        t_gp = time.perf_counter() - t0
+        self.log_hyp = np.array(gp.log_hyp)
+        n = nom.x_a.shape[1]
+        dxs = np.concatenate([r.x[: nom.u_a.shape[0] + 1] - nom.x_a[: r.x.shape[0]] for r in history])
+        inner = init_rbf_policy(spec.policy.n_basis, dxs, self.u_max, rng)
+        if self.theta is not None and self.theta.size == inner.get_params().size:
+            inner.set_params(self.theta)
+        m0, s0 = start_distribution(spec)
+        dm0 = m0 - nom.x_a[0]
+        T = min(spec.horizon, nom.u_a.shape[0])
+        g = prepare_gp(gp)
+
+        def objective(pol):
+            return expected_cost(pol, g, dm0, s0, T, self.cost, residual=nom)
+
+        res = optimise_policy(inner, objective, spec.policy.max_iter)
+        self.theta = inner.get_params()
+        elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
+        mean, cov, J = predict_trajectory(inner, g, dm0, s0, T, self.cost, residual=nom)
+        policy = ResidualPolicy(inner, nom.x_a, nom.p_a, self.u_max)
+        return Plan(policy=policy, policy_search_s=elapsed, optimizer_trace=res.trace,
+                    prediction=(mean, cov), gp_snapshot=gp.to_snapshot(),
+                    extras={"kind": "pirem", "predicted_cost": float(J), "initial_cost": res.initial_cost,
+                            "lbfgs_iterations": res.iterations, "evaluations": res.evaluations,
+                            "message": res.message, "gp_fit_s": t_gp, "n_data": int(X.shape[0]),
+                            "policy_search_cpu_s": cpu})

@@ -1,0 +1,154 @@
+"""PILCO (Algorithm 1): transition set, expected cost and its analytic gradient, CLI run."""
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from pirem.algorithms.dataset import transition_columns, transition_dataset
+from pirem.algorithms.policy_search import TrigCost, expected_cost, predict_trajectory
+from pirem.belief import next_state
+from pirem.control.policies import RBFPolicy
+from pirem.features import augment_moments
+from pirem.gp import ExactGP
+from pirem.systems import Rollout
+
+ROOT = Path(__file__).resolve().parents[1]
+ANG = (1,)
+
+
+def small_problem(seed=0, N=15, nb=4, sf=0.6, noise=0.05):
+    rng = np.random.default_rng(seed)
+    X = np.column_stack([rng.normal(0, 1, N), rng.normal(0, 1, N)])
+    U = rng.uniform(-2, 2, (N, 1))
+    Xin = np.column_stack([X, np.sin(X[:, 1]), np.cos(X[:, 1]), U])
+    Y = np.column_stack([0.3 * U[:, 0] - 0.2 * np.sin(X[:, 1]), 0.1 * X[:, 0]]) + 0.01 * rng.standard_normal((N, 2))
+    lh = np.tile(np.r_[np.log([1.5, 2.0, 1.0, 1.0, 2.0]), np.log(sf), np.log(noise)], (2, 1))
+    gp = ExactGP.from_log_hyp(Xin, Y, lh)
+    pol = RBFPolicy.random(nb, [0.0, 0.0], [1.0, 1.0], [2.0], rng)
+    cost = TrigCost([0.0, np.pi], [0.1, 1.0], 1.0, ANG)
+    return gp, pol, cost
+
+
+def test_transition_dataset_by_hand():
+    x = np.array([[0.0, 0.5], [1.0, 0.7], [0.5, 1.2]])
+    u = np.array([[2.0], [-1.0]])
+    short = Rollout(x=np.array([[3.0, -1.0], [2.0, -0.5]]), u=np.array([[0.5]]), t=np.arange(2) * 0.1)
+    X, Y = transition_dataset([Rollout(x=x, u=u, t=np.arange(3) * 0.1), short], ANG)
+    expected_X = np.array([
+        [0.0, 0.5, np.sin(0.5), np.cos(0.5), 2.0],
+        [1.0, 0.7, np.sin(0.7), np.cos(0.7), -1.0],
+        [3.0, -1.0, np.sin(-1.0), np.cos(-1.0), 0.5],
+    ])
+    expected_Y = np.array([[1.0, 0.2], [-0.5, 0.5], [-1.0, 0.5]])
+    np.testing.assert_allclose(X, expected_X, atol=1e-15)
+    np.testing.assert_allclose(Y, expected_Y, atol=1e-15)
+    assert transition_columns(2, 1, ANG) == ["x0", "x1", "sin(x1)", "cos(x1)", "u0"]
+
+
+def test_expected_cost_matches_belief_chain():
+    """Oracle: pirem.belief.next_state chained step by step, cost on augment_moments."""
+    gp, pol, cost = small_problem()
+    m0, s0 = np.array([0.1, 0.2]), np.diag([0.02, 0.03])
+    m, s, J = m0, s0, 0.0
+    for _ in range(6):
+        m, s = next_state(m, s, pol, gp, ANG)
+        J += cost.sat.expected(*augment_moments(m, s, ANG)[:2])
+    assert expected_cost(pol, gp, m0, s0, 6, cost, ANG, gradient=False) == pytest.approx(J, rel=1e-12)
+    mean, cov, J2 = predict_trajectory(pol, gp, m0, s0, 6, cost, ANG)
+    np.testing.assert_allclose(mean[-1], m, rtol=1e-12)
+    np.testing.assert_allclose(cov[-1], s, rtol=1e-10, atol=1e-14)
+    assert J2 == pytest.approx(J, rel=1e-12)
+
+
+def test_expected_cost_with_sparse_gp_matches_belief_chain():
+    from pirem.gp import SparseGP
+
+    gp, pol, cost = small_problem(seed=7)
+    sgp = SparseGP.from_log_hyp(np.asarray(gp.X), np.asarray(gp.Y), np.asarray(gp.log_hyp), np.asarray(gp.X)[:6] + 0.01)
+    m0, s0 = np.array([0.1, 0.0]), np.diag([0.02, 0.01])
+    m, s, J = m0, s0, 0.0
+    for _ in range(4):
+        m, s = next_state(m, s, pol, sgp, ANG)
+        J += cost.sat.expected(*augment_moments(m, s, ANG)[:2])
+    assert expected_cost(pol, sgp, m0, s0, 4, cost, ANG, gradient=False) == pytest.approx(J, rel=1e-12)
+
+
+def test_policy_gradient_matches_central_differences():
+    gp, pol, cost = small_problem(seed=3)
+    m0, s0 = np.array([0.0, 0.1]), np.diag([0.05, 0.05])
+    T = 5
+    J, g = expected_cost(pol, gp, m0, s0, T, cost, ANG)
+    th = pol.get_params()
+    h = 1e-5
+    fd = np.empty_like(th)
+    for i in range(th.size):
+        e = np.zeros_like(th)
+        e[i] = h
+        pol.set_params(th + e)
+        a = expected_cost(pol, gp, m0, s0, T, cost, ANG, gradient=False)
+        pol.set_params(th - e)
+        b = expected_cost(pol, gp, m0, s0, T, cost, ANG, gradient=False)
+        fd[i] = (a - b) / (2 * h)
+    pol.set_params(th)
+    assert np.linalg.norm(g - fd) / np.linalg.norm(fd) <= 1e-5
+
+
+def test_expected_cost_against_monte_carlo():
+    """Sample trajectories through the GP (predictive mean + latent variance + noise at
+    each step); moment matching must agree within sampling error for a short horizon."""
+    gp, pol, cost = small_problem(seed=5, sf=0.3, noise=0.03)
+    m0, s0 = np.array([0.0, 0.3]), np.diag([0.01, 0.01])
+    T, S = 3, 40000
+    rng = np.random.default_rng(0)
+    x = rng.multivariate_normal(m0, s0, size=S)
+    total = np.zeros(S)
+    sn2 = np.exp(2 * np.asarray(gp.log_hyp)[:, -1])
+    for _ in range(T):
+        u = pol(x)
+        inp = np.column_stack([x, np.sin(x[:, 1]), np.cos(x[:, 1]), u])
+        mu, var = gp.predict(inp)
+        x = x + mu + np.sqrt(var + sn2) * rng.standard_normal(mu.shape)
+        total += cost(x)
+    J = expected_cost(pol, gp, m0, s0, T, cost, ANG, gradient=False)
+    se = total.std() / np.sqrt(S)
+    assert abs(J - total.mean()) <= 4 * se + 2e-3 * abs(J)
+
+
+def _write_spec(tmp_path, algorithm, **over):
+    spec = yaml.safe_load((ROOT / "experiments" / "pendulum" / f"{algorithm}.yaml").read_text())
+    for k, v in over.items():
+        if isinstance(v, dict):
+            spec[k] = {**spec.get(k, {}), **v}
+        else:
+            spec[k] = v
+    path = tmp_path / f"{algorithm}.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    return path
+
+
+def _train(spec, out):
+    return subprocess.run([sys.executable, "-m", "cli.main", "train", str(spec), "--out", str(out)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
+
+
+def test_pilco_train_smoke(tmp_path):
+    spec = _write_spec(tmp_path, "pilco", horizon=10, policy={"n_basis": 4, "max_iter": 3},
+                       gp={"restarts": 0, "max_iter": 20}, stop={"max_rollouts": 2})
+    proc = _train(spec, tmp_path / "runs")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    runs = list((tmp_path / "runs").iterdir())
+    assert len(runs) == 1 and any(runs[0].glob("*.mcap"))
+
+
+@pytest.mark.slow
+def test_pilco_pendulum_learns(tmp_path):
+    from pirem.store import RunReader
+
+    proc = _train(ROOT / "experiments" / "pendulum" / "pilco.yaml", tmp_path / "runs")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    run = next((tmp_path / "runs").iterdir())
+    summaries = RunReader(run).summaries()
+    assert summaries[-1]["success"]

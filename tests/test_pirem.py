@@ -1,0 +1,149 @@
+"""PIREM (Algorithm 2): residual set, residual prediction and gradients, policy, CLI run."""
+import numpy as np
+import pytest
+
+from pirem.algorithms.dataset import residual_columns, residual_dataset
+from pirem.algorithms.policy_search import (ResidualTask, TrigCost, deterministic_cost_and_grad, expected_cost,
+                                            predict_trajectory)
+from pirem.control.policies import RBFPolicy, ResidualPolicy, policy_from_dict
+from pirem.control.squash import squash
+from pirem.gp import ExactGP
+from pirem.systems import Rollout
+from pirem.systems.pendulum import Pendulum
+
+from .test_pilco import ROOT, _train, _write_spec
+
+
+def test_residual_dataset_by_hand():
+    x_a = np.array([[0.0, 0.0], [1.0, 0.5], [2.0, 1.5]])
+    u_a = np.array([[1.0], [2.0]])
+    r = Rollout(x=np.array([[0.1, 0.0], [0.8, 0.6], [1.5, 1.4]]), u=np.array([[1.5], [1.0]]), t=np.arange(3) * 0.1)
+    X, Y = residual_dataset([r], x_a, u_a)
+    # Dx = [[0.1, 0], [-0.2, 0.1], [-0.5, -0.1]], Du = [[0.5], [-1.0]]
+    expected_X = np.array([
+        [0.0, 0.0, 1.0, 0.1, 0.0, 0.5],
+        [1.0, 0.5, 2.0, -0.2, 0.1, -1.0],
+    ])
+    expected_Y = np.array([[-0.3, 0.1], [-0.3, -0.2]])
+    np.testing.assert_allclose(X, expected_X, atol=1e-15)
+    np.testing.assert_allclose(Y, expected_Y, atol=1e-15)
+    assert residual_columns(2, 1) == ["xa0", "xa1", "ua0", "dx0", "dx1", "du0"]
+    # a rollout that ended after one step contributes one row
+    short = Rollout(x=r.x[:2], u=r.u[:1], t=r.t[:2], status="nan")
+    X2, Y2 = residual_dataset([short], x_a, u_a)
+    np.testing.assert_allclose(X2, expected_X[:1])
+    np.testing.assert_allclose(Y2, expected_Y[:1])
+
+
+def residual_problem(seed=0, N=20, nb=4, T=5):
+    rng = np.random.default_rng(seed)
+    x_a = np.column_stack([np.linspace(0, 2, T + 1), np.linspace(0, 3, T + 1)])
+    p_a = rng.normal(0, 0.7, (T, 1))
+    u_a = squash(p_a, 3.0)
+    Xin = np.column_stack([rng.normal(1, 1, N), rng.normal(1.5, 1, N), rng.uniform(-3, 3, N),
+                           rng.normal(0, 0.3, (N, 2)), rng.normal(0, 0.5, N)])
+    Y = np.column_stack([-0.1 * Xin[:, 3] + 0.2 * Xin[:, 5], 0.1 * Xin[:, 3]]) + 0.01 * rng.standard_normal((N, 2))
+    lh = np.tile(np.r_[np.log([2.0, 2.0, 3.0, 0.5, 0.5, 1.0]), np.log(0.3), np.log(0.02)], (2, 1))
+    gp = ExactGP.from_log_hyp(Xin, Y, lh)
+    pol = RBFPolicy.random(nb, [0.0, 0.0], [0.3, 0.3], [3.0], rng)
+    cost = TrigCost([0.0, np.pi], [0.1, 1.0], 1.0, (1,))
+    return gp, pol, cost, ResidualTask(x_a=x_a, u_a=u_a, p_a=p_a)
+
+
+def test_residual_gradient_matches_central_differences():
+    gp, pol, cost, task = residual_problem(seed=2)
+    m0, s0 = np.zeros(2), np.diag([0.01, 0.02])
+    J, g = expected_cost(pol, gp, m0, s0, 5, cost, residual=task)
+    th = pol.get_params()
+    h = 1e-5
+    fd = np.empty_like(th)
+    for i in range(th.size):
+        e = np.zeros_like(th)
+        e[i] = h
+        pol.set_params(th + e)
+        a = expected_cost(pol, gp, m0, s0, 5, cost, residual=task, gradient=False)
+        pol.set_params(th - e)
+        b = expected_cost(pol, gp, m0, s0, 5, cost, residual=task, gradient=False)
+        fd[i] = (a - b) / (2 * h)
+    pol.set_params(th)
+    assert np.linalg.norm(g - fd) / np.linalg.norm(fd) <= 1e-5
+
+
+def test_residual_prediction_against_monte_carlo():
+    """Sample residual trajectories through the GP with u = u_max sigma(p_a + pi~(dx));
+    the moment-matched cost of x_a + dx and the predicted mean agree within sampling error."""
+    gp, pol, cost, task = residual_problem(seed=4)
+    m0, s0 = np.zeros(2), np.diag([0.005, 0.005])
+    T, S = 3, 40000
+    rng = np.random.default_rng(1)
+    dx = rng.multivariate_normal(m0, s0, size=S)
+    sn2 = np.exp(2 * np.asarray(gp.log_hyp)[:, -1])
+    total = np.zeros(S)
+    for t in range(T):
+        u = squash(task.p_a[t] + pol._prelim_eval(dx), 3.0)
+        inp = np.column_stack([np.tile(task.x_a[t], (S, 1)), np.tile(task.u_a[t], (S, 1)), dx, u - task.u_a[t]])
+        mu, var = gp.predict(inp)
+        dx = dx + mu + np.sqrt(var + sn2) * rng.standard_normal(mu.shape)
+        total += cost(task.x_a[t + 1] + dx)
+    J = expected_cost(pol, gp, m0, s0, T, cost, residual=task, gradient=False)
+    assert abs(J - total.mean()) <= 4 * total.std() / np.sqrt(S) + 2e-3 * abs(J)
+    mean, cov, _ = predict_trajectory(pol, gp, m0, s0, T, cost, residual=task)
+    np.testing.assert_allclose(mean[-1], task.x_a[T] + dx.mean(0), atol=4 * dx.std(0).max() / np.sqrt(S) + 2e-3)
+
+
+def test_deterministic_gradient_matches_central_differences():
+    rng = np.random.default_rng(0)
+    model = Pendulum(friction=0.1)
+    pol = RBFPolicy.random(4, [0.0, 1.0], [2.0, 1.5], [5.0], rng)
+    cost = TrigCost([0.0, np.pi], [0.1, 1.0], 3.0, (1,))  # wide: a well-scaled gradient
+    X0 = np.array([[0.0, 0.0], [0.1, -0.1]])
+    out = deterministic_cost_and_grad(pol, model, X0, 6, cost)
+    th = pol.get_params()
+    h = 1e-5
+    fd = np.empty_like(th)
+    for i in range(th.size):
+        e = np.zeros_like(th)
+        e[i] = h
+        pol.set_params(th + e)
+        a = deterministic_cost_and_grad(pol, model, X0, 6, cost, gradient=False)["J"]
+        pol.set_params(th - e)
+        b = deterministic_cost_and_grad(pol, model, X0, 6, cost, gradient=False)["J"]
+        fd[i] = (a - b) / (2 * h)
+    pol.set_params(th)
+    assert np.linalg.norm(out["grad"] - fd) / np.linalg.norm(fd) <= 1e-5
+
+
+def test_residual_policy_superposition_and_roundtrip():
+    rng = np.random.default_rng(0)
+    inner = RBFPolicy.random(3, [0.0, 0.0], [0.2, 0.2], [5.0], rng)
+    x_ref = rng.normal(size=(4, 2))
+    p_ref = rng.normal(size=(3, 1))
+    pol = ResidualPolicy(inner, x_ref, p_ref, [5.0])
+    x = x_ref[1] + np.array([0.05, -0.02])
+    expected = squash(p_ref[1] + inner._prelim_eval(np.atleast_2d(x - x_ref[1]))[0], 5.0)
+    np.testing.assert_allclose(pol(x, 1), expected)
+    zero = RBFPolicy(inner.centres, np.zeros_like(inner.targets), inner.log_ell, [5.0])
+    np.testing.assert_allclose(ResidualPolicy(zero, x_ref, p_ref, [5.0])(x, 2), squash(p_ref[2], 5.0))
+    again = policy_from_dict(pol.to_dict())
+    np.testing.assert_allclose(again(x, 1), pol(x, 1))
+    assert np.all(np.abs(pol(x_ref[0] + 10.0, 0)) <= 5.0)
+
+
+def test_pirem_train_smoke(tmp_path):
+    spec = _write_spec(tmp_path, "pirem", horizon=10,
+                       policy={"n_basis": 4, "max_iter": 3, "approx_max_iter": 3},
+                       gp={"restarts": 0, "max_iter": 20}, stop={"max_rollouts": 2})
+    proc = _train(spec, tmp_path / "runs")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    runs = list((tmp_path / "runs").iterdir())
+    assert len(runs) == 1 and any(runs[0].glob("*.mcap"))
+
+
+@pytest.mark.slow
+def test_pirem_pendulum_learns(tmp_path):
+    from pirem.store import RunReader
+
+    proc = _train(ROOT / "experiments" / "pendulum" / "pirem.yaml", tmp_path / "runs")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    run = next((tmp_path / "runs").iterdir())
+    assert RunReader(run).summaries()[-1]["success"]
