@@ -124,3 +124,34 @@ def test_report_writes_tables_and_figures(trained, tmp_path):
     assert "thesis table 3.1" in (tmp_path / "rep" / "report.md").read_text()
     png = (tmp_path / "rep" / "trajectories_pendulum.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+
+def test_sigkill_then_resume_continues_a_learning_run(tmp_path):
+    """`pirem train` killed mid-run keeps finished iterations; `--resume` ends as an uninterrupted run."""
+    import os
+    import signal
+    import time
+
+    from pirem.store import RunReader
+
+    spec = ROOT / "experiments" / "pendulum" / "pilco.yaml"
+    proc = subprocess.Popen([sys.executable, "-m", "cli.main", "train", str(spec), "--out", str(tmp_path / "a")],
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    while not list((tmp_path / "a").glob("*/iter_001.mcap")):
+        assert proc.poll() is None and time.time() < deadline, "training ended before its second iteration"
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    (run,) = [p for p in (tmp_path / "a").iterdir() if p.is_dir()]
+    done = RunReader(run).iterations()
+    assert done[:2] == [0, 1]
+    res = pirem("train", "--resume", run)
+    assert res.returncode == 0, res.stderr
+    ref = pirem("train", spec, "--out", tmp_path / "b")
+    assert ref.returncode == 0, ref.stderr
+    (ref_run,) = [p for p in (tmp_path / "b").iterdir() if p.is_dir()]
+    resumed, uninterrupted = RunReader(run), RunReader(ref_run)
+    assert resumed.iterations() == uninterrupted.iterations()
+    for a, b in zip(resumed.rollouts(kind="train"), uninterrupted.rollouts(kind="train")):
+        np.testing.assert_allclose(a["x"], b["x"], rtol=0, atol=1e-9)

@@ -43,7 +43,13 @@ class Plan:
 
 
 class Algorithm(Protocol):
-    """An algorithm knows how to turn the rollouts seen so far into a policy."""
+    """An algorithm knows how to turn the rollouts seen so far into a policy.
+
+    An algorithm that warm-starts from its previous iteration may also define
+    ``restore(policy, gp_snapshot)``: on ``--resume`` the loop hands it the stored
+    policy and GP snapshot of the last finished iteration, so the resumed run
+    continues exactly as an uninterrupted one.
+    """
 
     name: str
     learns: bool
@@ -135,6 +141,10 @@ def train(exp: Experiment, writer: Any, progress: Progress | None = None,
     summaries = [_summary_from_dict(s) for s in reader.summaries()]
     if summaries and summaries[-1].success:
         return summaries
+    if done and hasattr(exp.algorithm, "restore"):
+        policies = [m.data for m in reader.messages("/policy", iteration=done[-1])]
+        gps = [m.data for m in reader.messages("/gp", iteration=done[-1])]
+        exp.algorithm.restore(policy_from_message(policies[-1]) if policies else None, gps[-1] if gps else None)
     start = done[-1] + 1 if done else 0
     for k in range(start, max_iter):
         rng = np.random.default_rng([spec.seed, k])
@@ -164,7 +174,7 @@ def train(exp: Experiment, writer: Any, progress: Progress | None = None,
             it.write_policy(policy_message(plan.policy))
             it.write_rollout(rollout, kind="train", episode=0, cost=costs,
                              scene=scene_of(rollout) if scene_of else None)
-            it.write_summary(summary.to_dict())
+            it.write_summary({**summary.to_dict(), "plan": plan.extras})
         summaries.append(summary)
         notify({"stage": "done", "iteration": k, "max_iterations": max_iter, "summary": summary.to_dict()})
         if summary.success:

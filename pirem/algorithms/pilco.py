@@ -10,7 +10,7 @@ the previous iteration's policy.
 
 ``policy_search_s`` is the wall time of GP training plus policy optimisation (thesis
 table 3.1).  Warm starts (GP hyperparameters, policy parameters) live in the
-algorithm object: a resumed run restarts them from their data-driven initialisation.
+algorithm object; a resumed run gets them back from the store through ``restore``.
 """
 from __future__ import annotations
 
@@ -100,6 +100,13 @@ class Pilco:
         self.cost = trig_cost(spec)
         self.theta: np.ndarray | None = None
         self.log_hyp: np.ndarray | None = None
+
+    def restore(self, policy, gp_snapshot: dict | None) -> None:
+        """Warm starts of a resumed run: the last stored policy and GP hyperparameters."""
+        if isinstance(policy, RBFPolicy):
+            self.theta = policy.get_params()
+        if gp_snapshot is not None:
+            self.log_hyp = np.asarray(gp_snapshot["log_hyp"], dtype=np.float64)
 
     def plan(self, iteration: int, history: list[Rollout], rng: np.random.Generator) -> Plan:
         spec = self.spec

@@ -140,6 +140,13 @@ class Pirem:
         self._init_cpu = time.process_time() - c0
         return res, time.perf_counter() - t0, float(out["J"])
 
+    def restore(self, policy, gp_snapshot: dict | None) -> None:
+        """Warm starts of a resumed run: the last residual policy and GP hyperparameters."""
+        if isinstance(policy, ResidualPolicy):
+            self.theta = policy.inner.get_params()
+        if gp_snapshot is not None:
+            self.log_hyp = np.asarray(gp_snapshot["log_hyp"], dtype=np.float64)
+
     def plan(self, iteration: int, history: list[Rollout], rng: np.random.Generator) -> Plan:
         spec = self.spec
         if self.nominal is None or not history:
