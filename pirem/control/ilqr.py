@@ -51,12 +51,14 @@ def _steps(z: np.ndarray, eps: float) -> np.ndarray:
     return eps * np.maximum(1.0, np.abs(z))
 
 
-def finite_difference_derivatives(dynamics: Callable, x, u, eps: float = 1e-6):
+def finite_difference_derivatives(dynamics: Callable, x, u, eps: float = 1e-6,
+                                  time_varying: bool = False):
     """Jacobians ``f_x (T,n,n)``, ``f_u (T,n,m)`` of ``dynamics`` along ``(x, u)`` (eq. 2.76).
 
     Central differences with step ``eps * max(1, |z_j|)`` for every coordinate ``z_j``
     of ``z = [x, u]``; all ``T (n+m)`` perturbation pairs are evaluated in ONE call of
-    ``dynamics`` with a batch of ``2 T (n+m)`` rows.
+    ``dynamics`` with a batch of ``2 T (n+m)`` rows (``time_varying``: called as
+    ``dynamics(x, u, t)`` with row ``t`` the time index of the perturbed step).
     """
     x = np.asarray(x, dtype=np.float64)
     u = np.asarray(u, dtype=np.float64)
@@ -68,7 +70,12 @@ def finite_difference_derivatives(dynamics: Callable, x, u, eps: float = 1e-6):
     pert = np.eye(d)[None] * h[:, :, None]                  # (T, d, d): row j perturbs dim j
     zz = np.stack([z[:, None, :] + pert, z[:, None, :] - pert])  # (2, T, d, d)
     zz = zz.reshape(-1, d)
-    f = np.asarray(dynamics(zz[:, :n], zz[:, n:]), dtype=np.float64).reshape(2, T, d, n)
+    if time_varying:
+        tt = np.tile(np.repeat(np.arange(T), d), 2)
+        f = dynamics(zz[:, :n], zz[:, n:], tt)
+    else:
+        f = dynamics(zz[:, :n], zz[:, n:])
+    f = np.asarray(f, dtype=np.float64).reshape(2, T, d, n)
     J = (f[0] - f[1]) / (2.0 * h[:, :, None])               # (T, d, n): dJ[t, j, i] = df_i/dz_j
     J = np.swapaxes(J, 1, 2)                                # (T, n, d)
     return J[:, :, :n].copy(), J[:, :, n:].copy()
@@ -182,10 +189,12 @@ def _bounds(v, m: int, default: float):
     return b
 
 
-def rollout(dynamics: Callable, running_cost: Callable, final_cost: Callable, x0, u):
+def rollout(dynamics: Callable, running_cost: Callable, final_cost: Callable, x0, u,
+            time_varying: bool = False):
     """Open-loop rollout ``x_{i+1} = f(x_i, u_i)`` (eq. 2.68) and its costs.
 
     Returns ``x (T+1,n)``, running costs ``(T,)`` and the final cost (float).
+    ``time_varying``: ``dynamics(x, u, t)`` with ``t (B,)`` integer time indices.
     """
     x0 = np.asarray(x0, dtype=np.float64)
     u = np.asarray(u, dtype=np.float64)
@@ -193,13 +202,15 @@ def rollout(dynamics: Callable, running_cost: Callable, final_cost: Callable, x0
     x = np.empty((T + 1, x0.shape[0]))
     x[0] = x0
     for i in range(T):
-        x[i + 1] = np.asarray(dynamics(x[i:i + 1], u[i:i + 1]), dtype=np.float64).reshape(-1)
+        args = (x[i:i + 1], u[i:i + 1]) + ((np.array([i]),) if time_varying else ())
+        x[i + 1] = np.asarray(dynamics(*args), dtype=np.float64).reshape(-1)
     c = np.asarray(running_cost(x[:-1], u, np.arange(T)), dtype=np.float64).reshape(T)
     cf = float(np.asarray(final_cost(x[-1:]), dtype=np.float64).reshape(-1)[0])
     return x, c, cf
 
 
-def _forward_pass(dynamics, running_cost, final_cost, x, u, k, K, alphas, u_min, u_max):
+def _forward_pass(dynamics, running_cost, final_cost, x, u, k, K, alphas, u_min, u_max,
+                  time_varying=False):
     """Line-search rollouts for all ``alphas`` in one batch (eq. 2.80).
 
     ``u_hat_i = clamp(u_i + alpha k_i + K_i (x_hat_i - x_i))``; returns ``xs (A,T+1,n)``,
@@ -217,7 +228,8 @@ def _forward_pass(dynamics, running_cost, final_cost, x, u, k, K, alphas, u_min,
             ui = u[i] + alphas[:, None] * k[i] + dx @ K[i].T
             ui = np.minimum(np.maximum(ui, u_min), u_max)
             us[:, i] = ui
-            xs[:, i + 1] = np.asarray(dynamics(xs[:, i], ui), dtype=np.float64).reshape(A, n)
+            args = (xs[:, i], ui) + ((np.full(A, i),) if time_varying else ())
+            xs[:, i + 1] = np.asarray(dynamics(*args), dtype=np.float64).reshape(A, n)
         tt = np.tile(np.arange(T), A)
         c = np.asarray(running_cost(xs[:, :-1].reshape(A * T, n), us.reshape(A * T, m), tt),
                        dtype=np.float64).reshape(A, T).sum(axis=1)
@@ -307,6 +319,7 @@ def ilqr(
     final_cost_derivatives: Callable | None = None,
     fd_eps: float = 1e-6,
     callback: Callable | None = None,
+    time_varying: bool = False,
 ) -> ILQRResult:
     """Control-limited iLQR minimising ``J(x0, U)`` (eqs. 2.69-2.70) from ``u_init (T,m)``.
 
@@ -330,6 +343,8 @@ def ilqr(
     fd_eps : finite-difference step for those not given.
     callback : called with each trace dict after every iteration; returning ``True``
         stops the optimisation.
+    time_varying : the dynamics depend on the time index: ``dynamics(x, u, t (B,) int)``
+        and ``dynamics_derivatives(x (T,n), u (T,m), t (T,))``.
 
     Raises ``ValueError`` on NaN/inf inputs or a non-finite initial rollout.
     """
@@ -357,7 +372,7 @@ def ilqr(
     tgrid = np.arange(T)
 
     with np.errstate(all="ignore"):
-        x, c, cf = rollout(dynamics, running_cost, final_cost, x0, u)
+        x, c, cf = rollout(dynamics, running_cost, final_cost, x0, u, time_varying)
     if x.shape != (T + 1, n):
         raise ValueError(f"ilqr: dynamics must return shape (B, {n})")
     bad = np.flatnonzero(~np.all(np.isfinite(x), axis=1))
@@ -385,9 +400,10 @@ def ilqr(
         if derivs is None:
             xs, xN = x[:-1], x[-1]
             if dynamics_derivatives is not None:
-                fx, fu = dynamics_derivatives(xs, u)
+                fx, fu = (dynamics_derivatives(xs, u, tgrid) if time_varying
+                          else dynamics_derivatives(xs, u))
             else:
-                fx, fu = finite_difference_derivatives(dynamics, xs, u, fd_eps)
+                fx, fu = finite_difference_derivatives(dynamics, xs, u, fd_eps, time_varying)
             if running_cost_derivatives is not None:
                 lx, lu, lxx, luu, lux = running_cost_derivatives(xs, u, tgrid)
             else:
@@ -437,7 +453,7 @@ def ilqr(
 
         # ---- forward pass: all alphas in one batch
         xs_c, us_c, costs = _forward_pass(dynamics, running_cost, final_cost, x, u, k, K,
-                                          alphas, u_lo, u_hi)
+                                          alphas, u_lo, u_hi, time_varying)
         finite = np.isfinite(costs) & np.all(np.isfinite(xs_c), axis=(1, 2))
         dcosts = np.where(finite, cost - costs, -np.inf)
         w = int(np.argmax(dcosts))

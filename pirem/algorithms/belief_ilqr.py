@@ -1,0 +1,786 @@
+"""Belief-space dynamics and cost for iLQR (PILCO-iLQR and PIREM-iLQR, thesis 2.6).
+
+The iLQR "state" is the packed belief ``b = [mu, vech Sigma]`` (:func:`pirem.belief.pack`);
+without the covariance neither variant converges (thesis 2.6).  The control is
+deterministic, i.e. the state-control covariance is zero at prediction (thesis 2.6).
+
+* :class:`GPBeliefDynamics` -- PILCO-iLQR: ``b' = F(b, u)`` by moment matching of the
+  transition GP on ``[x, sin/cos(angles), u]`` (eqs. 2.20-2.22); analytic Jacobians
+  (same formulas as :func:`pirem.belief.belief_step`, leaner chain rule).
+* :class:`ResidualBeliefDynamics` -- PIREM-iLQR: belief over ``Delta x = x^r - x^a``,
+  residual GP on ``xi = [x^a_t, u^a_t, Delta x, Delta u]`` predicting
+  ``Delta x_{t+1} - Delta x_t`` (eqs. 2.58-2.62, 2.66), time-varying through the constant
+  ``(x^a_t, u^a_t)``.  The iLQR control is the total nominal control
+  ``w_t = u^a_t + Delta u_bar_t`` (so that the box ``|w| <= u_max`` is the control limit);
+  closed-loop adds the approximate model's feedback, ``Delta u = K^a_t Delta x + w_t - u^a_t``,
+  whose joint Gaussian with ``Delta x`` is formed exactly (:func:`superposed_input`).
+* :class:`BeliefCost` -- expected saturating cost of the (real) state on trig
+  features (eq. 2.50), plus ``variance_weight * sum_i v_i Sigma_ii`` (target zero, thesis
+  2.6) and ``control_weight * |u|^2 / 2``; gradients analytic (chain rule through
+  :func:`pirem.features.augment_moments` and :meth:`SaturatingCost.expected`), Hessians
+  w.r.t. the belief by second differences of the batched analytic value, projected onto
+  the positive semi-definite cone (Gauss-Newton-like; the variance and control terms have
+  exact Hessians: zero and ``control_weight I``).
+
+Beyond the thesis (spec switches, off by default): ``ilqr.belief_feedback`` propagates the
+belief with the previous policy search's feedback on ``x - mu`` (``K_c``; the open-loop
+covariance otherwise explodes at an unstable target and iLQR lets the mean fall),
+``gp.residual_prior: model`` gives the residual GP the approximate model's linearisation as
+prior mean, ``ilqr.belief_restarts`` restarts a stalled iLQR from perturbed controls
+(:func:`belief_ilqr_restarts`).
+
+Forward passes evaluate all line-search candidates at once: :func:`batch_propagate` and
+:func:`batch_augment_moments` are batched (``B`` inputs) versions of
+:func:`pirem.gp.propagate` and :func:`pirem.features.augment_moments` (no derivatives).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from types import SimpleNamespace
+
+import numpy as np
+
+from ..belief import belief_dim
+from ..belief import unpack_jacobian as _unpack_jacobian
+from ..control.cost import SaturatingCost
+from ..control.ilqr import ILQRResult, ilqr
+from ..features import augment, augment_moments
+
+__all__ = [
+    "pack_batch",
+    "unpack_batch",
+    "batch_augment_moments",
+    "batch_propagate",
+    "TrigSaturatingCost",
+    "BeliefCost",
+    "GPBeliefDynamics",
+    "ResidualBeliefDynamics",
+    "superposed_input",
+    "residual_inputs",
+    "belief_ilqr",
+    "belief_ilqr_restarts",
+    "belief_trajectory",
+    "belief_cost_from_spec",
+    "start_belief",
+]
+
+
+# ---------------------------------------------------------------------------- packing
+@lru_cache(maxsize=None)
+def _tril(n: int):
+    r, c = np.tril_indices(n)
+    r.flags.writeable = False
+    c.flags.writeable = False
+    return r, c
+
+
+@lru_cache(maxsize=None)
+def _unpack_jac(n: int):
+    dmdb, dsdb = _unpack_jacobian(n)
+    dmdb.flags.writeable = False
+    dsdb.flags.writeable = False
+    return dmdb, dsdb
+
+
+def unpack_jacobian(n: int):
+    """Cached :func:`pirem.belief.unpack_jacobian` (read-only arrays)."""
+    return _unpack_jac(n)
+
+
+def pack(m, s) -> np.ndarray:
+    """:func:`pirem.belief.pack` (``[m, vech s]``) with cached indices."""
+    m = np.asarray(m, dtype=np.float64).reshape(-1)
+    r, c = _tril(m.size)
+    return np.concatenate([m, 0.5 * (s[r, c] + s[c, r])])
+
+
+def unpack(b):
+    """:func:`pirem.belief.unpack` with cached indices."""
+    b = np.asarray(b, dtype=np.float64).reshape(-1)
+    n = int(round((-3 + np.sqrt(9 + 8 * b.size)) / 2))
+    r, c = _tril(n)
+    s = np.zeros((n, n))
+    s[r, c] = b[n:]
+    s[c, r] = b[n:]
+    return b[:n].copy(), s
+
+
+def unpack_batch(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Batched :func:`pirem.belief.unpack`: ``b (B,L) -> (m (B,n), s (B,n,n))``."""
+    b = np.atleast_2d(np.asarray(b, dtype=np.float64))
+    L = b.shape[1]
+    n = int(round((-3 + np.sqrt(9 + 8 * L)) / 2))
+    r, c = _tril(n)
+    s = np.zeros((b.shape[0], n, n))
+    s[:, r, c] = b[:, n:]
+    s[:, c, r] = b[:, n:]
+    return b[:, :n].copy(), s
+
+
+def pack_batch(m: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Batched :func:`pirem.belief.pack`: ``(m (B,n), s (B,n,n)) -> b (B,L)``."""
+    n = m.shape[1]
+    r, c = _tril(n)
+    return np.concatenate([m, 0.5 * (s[:, r, c] + s[:, c, r])], axis=1)
+
+
+# ---------------------------------------------------------------------- batched moments
+def batch_augment_moments(m: np.ndarray, s: np.ndarray, angle_idx) -> tuple[np.ndarray, np.ndarray]:
+    """Moments of ``y = [x, sin x_i, cos x_i ..]`` for a batch ``x ~ N(m (B,n), s (B,n,n))``.
+
+    Same (exact) formulas as :func:`pirem.features.augment_moments`; returns
+    ``M (B,n+2k)``, ``S (B,n+2k,n+2k)``.
+    """
+    idx = np.asarray(list(angle_idx), dtype=int).reshape(-1)
+    if idx.size == 0:
+        return m.copy(), s.copy()
+    Bn, n = m.shape
+    k = idx.size
+    F = 2 * k
+    Wf = np.zeros((F, n))
+    Wf[np.arange(0, F, 2), idx] = 1.0
+    Wf[np.arange(1, F, 2), idx] = 1.0
+    ph = np.tile([0.0, 0.5 * np.pi], k)
+    a = m @ Wf.T + ph                                       # (B,F)
+    sw = s @ Wf.T                                           # (B,n,F): columns s w_a
+    qa = np.einsum("bia,ai->ba", sw, Wf)
+    ea = np.exp(-0.5 * qa)
+    mu = ea * np.sin(a)
+    Cf = sw * (ea * np.cos(a))[:, None, :]                  # cov[x, f] (Stein)
+    Dw = Wf[:, None, :] - Wf[None, :, :]
+    Pw = Wf[:, None, :] + Wf[None, :, :]
+
+    def g(U, p):
+        q = np.einsum("aci,zij,acj->zac", U, s, U)
+        arg = np.einsum("aci,zi->zac", U, m) + p
+        return np.exp(-0.5 * q) * np.cos(arg)
+
+    Eff = 0.5 * (g(Dw, ph[:, None] - ph[None, :]) - g(Pw, ph[:, None] + ph[None, :]))
+    Sf = Eff - mu[:, :, None] * mu[:, None, :]
+    E = n + F
+    M = np.concatenate([m, mu], axis=1)
+    S = np.zeros((Bn, E, E))
+    S[:, :n, :n] = s
+    S[:, :n, n:] = Cf
+    S[:, n:, :n] = np.swapaxes(Cf, 1, 2)
+    S[:, n:, n:] = 0.5 * (Sf + np.swapaxes(Sf, 1, 2))
+    return M, S
+
+
+def batch_propagate(gp, m: np.ndarray, s: np.ndarray):
+    """Batched moment matching of a GP (exact or FITC) for inputs ``N(m (B,D), s (B,D,D))``.
+
+    The formulas of :func:`pirem.gp.propagate` (eqs. 2.23-2.35), vectorised over the
+    batch: returns ``M (B,E)``, latent ``S (B,E,E)`` (eq. 2.25 with ``E[var_f] = sf^2 -
+    tr(W Q)``, eq. 2.30 without noise) and raw ``C = cov[x, f(x)] (B,D,E)``.  ``s`` may be
+    singular (only ``s + Lambda`` and ``s (Lambda_a^-1 + Lambda_b^-1) + I`` are factorised).
+    """
+    m = np.atleast_2d(np.asarray(m, dtype=np.float64))
+    s = np.asarray(s, dtype=np.float64).reshape(m.shape[0], m.shape[1], m.shape[1])
+    s = 0.5 * (s + np.swapaxes(s, 1, 2))
+    X = np.asarray(gp.support, dtype=np.float64)
+    beta = np.asarray(gp.beta, dtype=np.float64)
+    Wgp = np.asarray(gp.W, dtype=np.float64)
+    lh = np.asarray(gp.log_hyp, dtype=np.float64)
+    Bn, D = m.shape
+    E, P, _ = X.shape
+    ell2 = np.exp(2.0 * lh[:, :D])                          # (E,D)
+    lam = 1.0 / ell2
+    sf2 = np.exp(2.0 * lh[:, D])                            # (E,)
+    nu = X[None] - m[:, None, None, :]                      # (B,E,P,D)
+    # ---- per output: q (eq. 2.24), M (eq. 2.23), C (eq. 2.35)
+    SL = s[:, None] + ell2[None, :, None, :] * np.eye(D)    # s + Lambda_e, (B,E,D,D)
+    Lc = np.linalg.cholesky(SL)
+    logdet = 2.0 * np.sum(np.log(np.diagonal(Lc, axis1=-2, axis2=-1)), axis=-1)  # (B,E)
+    logdet_ratio = logdet - np.sum(np.log(ell2), axis=1)[None]  # log |s Lambda^-1 + I|
+    iSLnu = np.linalg.solve(SL, np.swapaxes(nu, -1, -2))   # (B,E,D,P)
+    quad = np.einsum("bepd,bedp->bep", nu, iSLnu)
+    q = sf2[None, :, None] * np.exp(-0.5 * logdet_ratio)[:, :, None] * np.exp(-0.5 * quad)
+    bq = beta[None] * q                                     # (B,E,P)
+    M = bq.sum(-1)
+    cvec = np.einsum("bep,bedp->bed", bq, iSLnu)            # (s+Lambda)^-1 sum beta q nu
+    C = np.einsum("bij,bej->bie", s, cvec)                  # (B,D,E)
+    # ---- pairs (eqs. 2.26-2.30)
+    zeta = nu * lam[None, :, None, :]                       # Lambda^-1 nu
+    logk = np.log(sf2)[None, :, None] - 0.5 * np.sum(nu * zeta, axis=-1)  # (B,E,P)
+    S = np.zeros((Bn, E, E))
+    I = np.eye(D)
+    for a in range(E):
+        for b in range(a, E):
+            R = s * (lam[a] + lam[b])[None, None, :] + I    # s (La^-1 + Lb^-1) + I
+            Phi = np.linalg.solve(R, s)                     # R^-1 s (symmetric)
+            Phi = 0.5 * (Phi + np.swapaxes(Phi, 1, 2))
+            logdetR = np.linalg.slogdet(R)[1]
+            za, zb = zeta[:, a], zeta[:, b]                 # (B,P,D)
+            Pza = za @ Phi
+            la = logk[:, a] + 0.5 * np.sum(Pza * za, axis=-1) - 0.5 * logdetR[:, None]
+            if a == b:
+                lb = la + 0.5 * logdetR[:, None]
+            else:
+                lb = logk[:, b] + 0.5 * np.sum((zb @ Phi) * zb, axis=-1)
+            Q = Pza @ np.swapaxes(zb, 1, 2)                 # cross terms z_a^T Phi z_b, (B,P,P)
+            Q += la[:, :, None]
+            Q += lb[:, None, :]
+            np.exp(Q, out=Q)                                # Q_pr (eq. 2.28)
+            Eab = np.einsum("bp,bp->b", (Q @ beta[b]), np.broadcast_to(beta[a], (Bn, P)))
+            if a == b:
+                Eab = Eab + sf2[a] - Q.reshape(Bn, -1) @ Wgp[a].ravel()
+            S[:, a, b] = Eab
+            S[:, b, a] = Eab
+    S -= M[:, :, None] * M[:, None, :]
+    return M, S, C
+
+
+def frozen_gp(gp) -> SimpleNamespace:
+    """The arrays moment matching reads (``support, beta, W, log_hyp``), fetched once."""
+    return SimpleNamespace(support=np.asarray(gp.support), beta=np.asarray(gp.beta),
+                           W=np.asarray(gp.W), log_hyp=np.asarray(gp.log_hyp))
+
+
+def _noise_var(gp) -> np.ndarray:
+    return np.exp(2.0 * np.asarray(gp.log_hyp, dtype=np.float64)[:, -1])
+
+
+# ------------------------------------------------------------------------------ cost
+class TrigSaturatingCost:
+    """Saturating cost (eq. 2.48) on trig features ``y = [x, sin x_i, cos x_i]`` of the state.
+
+    ``W_y`` puts the state weight ``w_j / width^2`` on every non-angle dimension and, for
+    an angle ``i``, on both ``sin x_i`` and ``cos x_i`` (raw angle weight zero), so
+    ``(y - z_y)^T W_y (y - z_y) = sum_j w_j d_j^2 / width^2`` with the chord distance
+    ``d_i^2 = 2 - 2 cos(x_i - z_i)`` for angles: upright from either side is the target.
+    The expectation (eq. 2.50) uses the exact Gaussian moments of ``y`` (moment matching,
+    as PILCO does).
+    """
+
+    def __init__(self, target, weights, width: float, angle_idx=()):
+        self.target = np.asarray(target, dtype=np.float64).reshape(-1)
+        n = self.target.size
+        self.angle_idx = tuple(int(i) for i in angle_idx)
+        w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64).reshape(n)
+        wy = np.concatenate([w, np.repeat(w[list(self.angle_idx)], 2)]) / width**2
+        wy[list(self.angle_idx)] = 0.0
+        self.sat = SaturatingCost(augment(self.target, self.angle_idx), np.diag(wy))
+
+    def __call__(self, x) -> np.ndarray:
+        """Deterministic cost of states ``x (B,n)`` (or ``(n,)``)."""
+        return self.sat(augment(np.asarray(x, dtype=np.float64), self.angle_idx))
+
+    def expected_batch(self, m: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """``E[c(x)]`` (eq. 2.50) for a batch ``N(m (B,n), s (B,n,n))`` -> ``(B,)``."""
+        M, S = batch_augment_moments(m, s, self.angle_idx)
+        V = self.sat._V
+        r = V.shape[0]
+        d = M - self.sat.target
+        Bm = np.eye(r) + np.einsum("ri,bij,sj->brs", V, S, V)
+        Lc = np.linalg.cholesky(0.5 * (Bm + np.swapaxes(Bm, 1, 2)))
+        logdet = 2.0 * np.sum(np.log(np.diagonal(Lc, axis1=-2, axis2=-1)), axis=-1)
+        y = d @ V.T
+        z = np.linalg.solve(Lc, y[:, :, None])[:, :, 0]
+        return 1.0 - np.exp(-0.5 * logdet - 0.5 * np.sum(z * z, axis=1))
+
+    def expected(self, m, s, derivatives: bool = False):
+        """``E[c(x)]`` for one belief; with derivatives ``(value, dm (n,), ds (n,n))``
+        (chain rule through the trig moments, ``ds`` symmetric)."""
+        out = augment_moments(m, s, self.angle_idx, derivatives=derivatives)
+        if not derivatives:
+            return float(self.sat.expected(out[0], out[1]))
+        M, S, _, d = out
+        val, gM, gS = self.sat.expected(M, S, derivatives=True)
+        dm = gM @ d.dMdm + np.einsum("ij,ijk->k", gS, d.dSdm)
+        ds = np.einsum("i,ikl->kl", gM, d.dMds) + np.einsum("ij,ijkl->kl", gS, d.dSds)
+        return float(val), dm, 0.5 * (ds + ds.T)
+
+
+def _fd_hessian(fun, z: np.ndarray, eps: float = 1e-4) -> np.ndarray:
+    """Hessian of a batched scalar ``fun(z (B,d)) -> (B,)`` at every row of ``z (T,d)`` by
+    second differences (step ``eps max(1, |z_j|)``), all points in one call."""
+    T, d = z.shape
+    h = eps * np.maximum(1.0, np.abs(z))
+    Ph = np.eye(d)[None] * h[:, :, None]
+    iu, ju = np.triu_indices(d, 1)
+    pts = [z[:, None, :], z[:, None, :] + Ph, z[:, None, :] - Ph,
+           z[:, None, :] + Ph[:, iu] + Ph[:, ju], z[:, None, :] - Ph[:, iu] - Ph[:, ju]]
+    sizes = np.cumsum([0] + [p.shape[1] for p in pts])
+    allp = np.concatenate(pts, axis=1)
+    vals = np.asarray(fun(allp.reshape(-1, d)), dtype=np.float64).reshape(T, -1)
+    f0 = vals[:, 0]
+    fp, fm, fpp, fmm = (vals[:, sizes[i]:sizes[i + 1]] for i in range(1, 5))
+    H = np.empty((T, d, d))
+    H[:, np.arange(d), np.arange(d)] = (fp - 2.0 * f0[:, None] + fm) / h**2
+    if iu.size:
+        off = (fpp - fp[:, iu] - fp[:, ju] + 2.0 * f0[:, None] - fm[:, iu] - fm[:, ju] + fmm) / (
+            2.0 * h[:, iu] * h[:, ju])
+        H[:, iu, ju] = off
+        H[:, ju, iu] = off
+    return H
+
+
+class BeliefCost:
+    """iLQR cost on packed beliefs ``b`` and controls ``u`` (thesis 2.6).
+
+    ``l(b, u, t) = E[c(x_t)] + variance_weight * sum_i v_i Sigma_ii + control_weight |u|^2 / 2``
+    and ``l_f(b) = E[c(x_T)] + variance_weight * sum_i v_i Sigma_ii``, where the real state is
+    ``x_t ~ N(offset_t + mu, Sigma)`` (``offset = x^a`` for PIREM-iLQR: the moving target
+    ``Delta x_{g,t} = x_g - x^a_t`` of eq. 2.67; ``None`` for PILCO-iLQR).
+    """
+
+    def __init__(self, sat: TrigSaturatingCost, n: int, variance_weight: float = 0.0,
+                 variance_weights=None, control_weight: float = 0.0, offset=None,
+                 final_weight: float = 1.0, hess_eps: float = 1e-4, psd_hessian: bool = True):
+        self.sat = sat
+        self.n = n
+        self.L = belief_dim(n)
+        vw = np.ones(n) if variance_weights is None else np.asarray(variance_weights, float).reshape(n)
+        self.var_diag = variance_weight * vw
+        self.rw = float(control_weight)
+        self.offset = None if offset is None else np.asarray(offset, dtype=np.float64)
+        self.final_weight = float(final_weight)
+        self.hess_eps = hess_eps
+        self.psd_hessian = psd_hessian
+        # gradient of sum_i v_i Sigma_ii w.r.t. b (Sigma_ii sits at the vech diagonal slots)
+        r, c = np.tril_indices(n)
+        self._var_grad = np.zeros(self.L)
+        diag_slot = np.flatnonzero(r == c)
+        self._var_grad[n + diag_slot] = self.var_diag[r[diag_slot]]
+        self._dmdb, self._dsdb = unpack_jacobian(n)
+
+    def _offset(self, t):
+        if self.offset is None:
+            return 0.0
+        return self.offset[np.asarray(t, dtype=int)]
+
+    def _state_value(self, b, t):
+        m, s = unpack_batch(b)
+        return self.sat.expected_batch(m + self._offset(t), s) + b @ self._var_grad
+
+    def running(self, b, u, t) -> np.ndarray:
+        b = np.atleast_2d(b)
+        u = np.atleast_2d(u)
+        return self._state_value(b, t) + 0.5 * self.rw * np.sum(u * u, axis=1)
+
+    def final(self, b) -> np.ndarray:
+        b = np.atleast_2d(b)
+        T = None if self.offset is None else np.full(b.shape[0], self.offset.shape[0] - 1)
+        return self.final_weight * self._state_value(b, T)
+
+    def _grad(self, b, t) -> np.ndarray:
+        m, s = unpack(b)
+        off = 0.0 if self.offset is None else self.offset[int(t)]
+        _, dm, ds = self.sat.expected(m + off, s, derivatives=True)
+        return dm @ self._dmdb + np.einsum("ij,ijk->k", ds, self._dsdb) + self._var_grad
+
+    def _hess(self, b, t) -> np.ndarray:
+        tt = None if t is None else np.repeat(np.asarray(t, dtype=int), 1 + 2 * self.L + self.L * (self.L - 1))
+
+        def fun(z):
+            m, s = unpack_batch(z)
+            return self.sat.expected_batch(m + self._offset(tt), s)
+
+        return _fd_hessian(fun, b, self.hess_eps)
+
+    def running_derivatives(self, b, u, t):
+        """``lx (T,L), lu (T,m), lxx (T,L,L), luu (T,m,m), lux (T,m,L)``."""
+        b = np.atleast_2d(b)
+        u = np.atleast_2d(u)
+        T, m = u.shape
+        t = np.asarray(t, dtype=int)
+        lx = np.stack([self._grad(b[i], t[i]) for i in range(T)])
+        lxx = self._psd(self._hess(b, t if self.offset is not None else None))
+        lu = self.rw * u
+        luu = np.broadcast_to(self.rw * np.eye(m), (T, m, m)).copy()
+        return lx, lu, lxx, luu, np.zeros((T, m, self.L))
+
+    def _psd(self, H: np.ndarray) -> np.ndarray:
+        """Symmetrise and, with ``psd_hessian``, clip negative eigenvalues to zero (a
+        Gauss-Newton-like convexification of the saturating cost's curvature)."""
+        H = 0.5 * (H + np.swapaxes(H, -1, -2))
+        if not self.psd_hessian:
+            return H
+        lam, U = np.linalg.eigh(H)
+        return np.einsum("...ij,...j,...kj->...ik", U, np.maximum(lam, 0.0), U)
+
+    def final_derivatives(self, b):
+        """``(lx (L,), lxx (L,L))`` of the final cost."""
+        b = np.asarray(b, dtype=np.float64).reshape(1, -1)
+        tN = None if self.offset is None else self.offset.shape[0] - 1
+        g = self._grad(b[0], 0 if tN is None else tN)
+        H = self._psd(self._hess(b, None if tN is None else np.array([tN])))[0]
+        return self.final_weight * g, self.final_weight * H
+
+
+# -------------------------------------------------------------------------- dynamics
+def _gp_belief_jacobian(gp, mt, st, Jm, Js, n: int, x_rows: slice, blk: slice, prior=None):
+    """One GP belief step ``m' = m + M``, ``s' = s + S + C_x + C_x^T + diag(sn^2)`` and its
+    Jacobian w.r.t. a parameter vector ``p = [b, u]`` (``b`` the packed belief).
+
+    ``mt (D,), st (D,D)`` is the Gaussian GP input, ``Jm (D,P)`` the Jacobian of ``mt`` and
+    ``Js (d,d,P)`` that of the only non-zero block ``st[blk, blk]``; ``x_rows`` are the rows
+    of the GP's ``C = cov[input, f]`` that belong to the belief variable itself.  Returns
+    ``(b' (L,), db'/dp (L,P))`` (analytic: :func:`pirem.gp.propagate` derivatives, eq. 2.22).
+    ``prior = (G (n,q), zs)`` adds a linear prior mean ``G z`` of the inputs ``z = input[zs]``
+    (``zs`` starts at ``blk.start`` and contains ``blk`` and ``x_rows``).
+    """
+    from ..gp import propagate
+
+    M, S, C, g = propagate(gp, mt, st, derivatives=True)
+    E = M.size
+    D = mt.size
+    P = Jm.shape[1]
+    d = Js.shape[0]
+    Jsf = Js.reshape(d * d, P)
+    L = belief_dim(n)
+
+    def lin(dXdm, dXds, rows):
+        return (dXdm.reshape(rows, D) @ Jm
+                + dXds[..., blk, blk].reshape(rows, d * d) @ Jsf)
+
+    dM = lin(g.dMdm, g.dMds, E)                                    # (E,P)
+    dS = lin(g.dSdm, g.dSds, E * E).reshape(E, E, P)
+    dC = lin(g.dCdm[x_rows], g.dCds[x_rows], n * E).reshape(n, E, P)
+    Cx = C[x_rows]
+    if prior is not None:
+        G, zs = prior
+        q = G.shape[1]
+        Jsz = np.zeros((q, q, P))                                     # d st[zs, zs] / dp
+        w = blk.stop - blk.start
+        Jsz[:w, :w] = Js
+        sz = st[zs, zs]
+        Cz = C[zs]
+        dCz = lin(g.dCdm[zs], g.dCds[zs], q * E).reshape(q, E, P)
+        GCz = G @ Cz
+        M = M + G @ mt[zs]
+        S = S + G @ sz @ G.T + GCz + GCz.T
+        xo = x_rows.start - zs.start
+        Cx = Cx + sz[xo:xo + n] @ G.T
+        dM = dM + G @ Jm[zs]
+        dGC = np.einsum("iq,qep->iep", G, dCz)
+        dS = (dS + np.einsum("iq,qrp,jr->ijp", G, Jsz, G) + dGC + np.swapaxes(dGC, 0, 1))
+        dC = dC + np.einsum("irp,jr->ijp", Jsz[xo:xo + n], G)
+    dmdb, dsdb = unpack_jacobian(n)
+    Jb_m = np.zeros((n, P))
+    Jb_m[:, :L] = dmdb
+    Jb_s = np.zeros((n, n, P))
+    Jb_s[:, :, :L] = dsdb
+    dm1 = Jb_m + dM
+    ds1 = Jb_s + dS + dC + np.swapaxes(dC, 0, 1)
+    r, c = _tril(n)
+    return (M, S, Cx), np.concatenate([dm1, ds1[r, c]], axis=0)
+
+
+class GPBeliefDynamics:
+    """PILCO-iLQR belief dynamics ``b' = F(b, u)`` with a deterministic control (thesis 2.6).
+
+    The GP input is ``[x, sin/cos(x[angle_idx]), u]`` (full state kept, see
+    :mod:`pirem.belief`), the target ``x_{t+1} - x_t``; ``u`` has zero covariance.
+    With ``K_c (T,m,n)`` (``ilqr.belief_feedback``) the control is ``u + K_c[t] (x - mu)``
+    instead: same mean, joint covariance ``[[S, S K^T], [K S, K S K^T]]`` (the feedback that
+    will be executed), and the dynamics are time-varying: ``F(b, u, t)``.
+    """
+
+    def __init__(self, gp, n: int, angle_idx=(), K_c=None):
+        self.gp = frozen_gp(gp)
+        self.n = n
+        self.angle_idx = tuple(angle_idx)
+        self.K_c = None if K_c is None else np.asarray(K_c, dtype=np.float64)
+
+    @property
+    def time_varying(self) -> bool:
+        return self.K_c is not None
+
+    def _input_batch(self, m, s, u, t):
+        Bn, n = m.shape
+        k = u.shape[1]
+        if self.K_c is None:
+            My, Sy = batch_augment_moments(m, s, self.angle_idx)
+            Dy = My.shape[1]
+            st = np.zeros((Bn, Dy + k, Dy + k))
+            st[:, :Dy, :Dy] = Sy
+            return np.concatenate([My, u], axis=1), st
+        K = self.K_c[np.asarray(t, dtype=int)]                    # (B,m,n)
+        A = np.concatenate([np.broadcast_to(np.eye(n), (Bn, n, n)), K], axis=1)
+        Mz, Sz = batch_augment_moments(np.concatenate([m, u], axis=1), A @ s @ np.swapaxes(A, 1, 2),
+                                       self.angle_idx)
+        perm = self._perm(n, k)
+        return Mz[:, perm], Sz[:, perm][:, :, perm]
+
+    def _perm(self, n, k):
+        J = n + k
+        return np.r_[np.arange(n), np.arange(J, J + 2 * len(self.angle_idx)), np.arange(n, J)]
+
+    def __call__(self, b, u, t=None) -> np.ndarray:
+        """Batched ``b (B,L), u (B,m) [, t (B,)] -> b' (B,L)`` (eqs. 2.21-2.22)."""
+        m, s = unpack_batch(b)
+        u = np.atleast_2d(np.asarray(u, dtype=np.float64))
+        n = m.shape[1]
+        mt, st = self._input_batch(m, s, u, t)
+        MD, SD, CD = batch_propagate(self.gp, mt, st)
+        Cx = CD[:, :n]
+        m1 = m + MD
+        s1 = s + SD + Cx + np.swapaxes(Cx, 1, 2) + np.diag(_noise_var(self.gp))
+        return pack_batch(m1, 0.5 * (s1 + np.swapaxes(s1, 1, 2)))
+
+    def step_packed(self, b, u, t: int | None = None):
+        """``(b', db'/db (L,L), db'/du (L,m))`` of one step (analytic, eqs. 2.21-2.22)."""
+        n = self.n
+        L = belief_dim(n)
+        mu, Sig = unpack(b)
+        u = np.asarray(u, dtype=np.float64).reshape(-1)
+        k = u.size
+        dmdb, dsdb = unpack_jacobian(n)
+        if self.K_c is not None:
+            # joint z = [x; u] ~ N([mu; u], A Sig A^T), A = [I; K]; features of the joint
+            A = np.vstack([np.eye(n), self.K_c[int(t)]])
+            J = n + k
+            Jzm = np.zeros((J, L + k))
+            Jzm[:n, :L] = dmdb
+            Jzm[n:, L:] = np.eye(k)
+            Jzs = np.zeros((J, J, L + k))
+            Jzs[:, :, :L] = np.einsum("ik,jl,klp->ijp", A, A, dsdb)
+            Mz, Sz, _, da = augment_moments(np.r_[mu, u], A @ Sig @ A.T, self.angle_idx, derivatives=True)
+            E = Mz.size
+            dM = da.dMdm @ Jzm + da.dMds.reshape(E, J * J) @ Jzs.reshape(J * J, L + k)
+            dS = (da.dSdm.reshape(E * E, J) @ Jzm
+                  + da.dSds.reshape(E * E, J * J) @ Jzs.reshape(J * J, L + k)).reshape(E, E, L + k)
+            perm = self._perm(n, k)
+            mt, st = Mz[perm], Sz[np.ix_(perm, perm)]
+            Jm, Js = dM[perm], dS[np.ix_(perm, perm)]
+            blk = slice(0, E)
+        else:
+            if self.angle_idx:
+                My, Sy, _, da = augment_moments(mu, Sig, self.angle_idx, derivatives=True)
+                Dy = My.size
+                dMy = da.dMdm @ dmdb + da.dMds.reshape(Dy, n * n) @ dsdb.reshape(n * n, L)
+                dSy = (da.dSdm.reshape(Dy * Dy, n) @ dmdb
+                       + da.dSds.reshape(Dy * Dy, n * n) @ dsdb.reshape(n * n, L)).reshape(Dy, Dy, L)
+            else:
+                My, Sy, Dy, dMy, dSy = mu, Sig, n, dmdb, dsdb
+            D = Dy + k
+            mt = np.concatenate([My, u])
+            st = np.zeros((D, D))
+            st[:Dy, :Dy] = Sy
+            Jm = np.zeros((D, L + k))
+            Jm[:Dy, :L] = dMy
+            Jm[Dy:, L:] = np.eye(k)
+            Js = np.zeros((Dy, Dy, L + k))
+            Js[:, :, :L] = dSy
+            blk = slice(0, Dy)
+        (M, S, Cx), Jb = _gp_belief_jacobian(self.gp, mt, st, Jm, Js, n, slice(0, n), blk)
+        s1 = Sig + S + Cx + Cx.T + np.diag(_noise_var(self.gp))
+        return pack(mu + M, s1), Jb[:, :L], Jb[:, L:]
+
+    def derivatives(self, b, u, t=None):
+        """Analytic Jacobians along a trajectory: ``fx (T,L,L)``, ``fu (T,L,m)``."""
+        b, u = np.atleast_2d(b), np.atleast_2d(u)
+        tt = np.arange(b.shape[0]) if t is None else np.asarray(t).reshape(-1)
+        out = [self.step_packed(bi, ui, int(ti))[1:] for bi, ui, ti in zip(b, u, tt)]
+        return np.stack([o[0] for o in out]), np.stack([o[1] for o in out])
+
+
+def residual_inputs(x_a, u_a, dx, du) -> np.ndarray:
+    """Residual GP inputs ``xi = [x^a, u^a, Delta x, Delta u]`` (eq. 2.61c), row-wise."""
+    return np.concatenate([np.atleast_2d(x_a), np.atleast_2d(u_a), np.atleast_2d(dx),
+                           np.atleast_2d(du)], axis=1)
+
+
+def superposed_input(x_a, u_a, K_a, mu, Sigma, v, K_c=None):
+    """Gaussian of ``xi = [x^a, u^a, Delta x, Delta u]`` with ``Delta x ~ N(mu, Sigma)`` and
+    ``Delta u = K_a Delta x + v`` (closed-loop superposition; ``K_a = None``: open-loop,
+    ``Delta u = v`` deterministic).
+
+    Mean ``(x^a, u^a, mu, K_a mu + v)``, covariance zero except the ``(Delta x, Delta u)``
+    block ``[[Sigma, Sigma K_a^T], [K_a Sigma, K_a Sigma K_a^T]]``.  Batched: ``mu (B,n)``,
+    ``Sigma (B,n,n)``, ``v (B,m)``, ``x_a (B,n)``, ``u_a (B,m)``, ``K_a (B,m,n)``.
+    ``K_c (B,m,n)`` optionally adds feedback on the deviation from the mean,
+    ``K_c (Delta x - mu)`` (zero mean; the covariance block then uses ``K_a + K_c``).
+    """
+    mu = np.atleast_2d(mu)
+    Bn, n = mu.shape
+    v = np.atleast_2d(v)
+    k = v.shape[1]
+    A = np.broadcast_to(np.eye(n), (Bn, n, n)) if K_a is None and K_c is None else None
+    du_mean = v if K_a is None else np.einsum("bij,bj->bi", np.broadcast_to(K_a, (Bn, k, n)), mu) + v
+    if A is None:
+        Ksum = np.zeros((Bn, k, n))
+        for Kx in (K_a, K_c):
+            if Kx is not None:
+                Ksum = Ksum + np.broadcast_to(Kx, (Bn, k, n))
+        A = np.concatenate([np.broadcast_to(np.eye(n), (Bn, n, n)), Ksum], axis=1)  # (B,n+k,n)
+    mean = np.concatenate([np.broadcast_to(x_a, (Bn, n)), np.broadcast_to(u_a, (Bn, k)), mu, du_mean], axis=1)
+    D = 2 * n + 2 * k
+    cov = np.zeros((Bn, D, D))
+    lo = n + k
+    blk = A @ Sigma @ np.swapaxes(A, 1, 2)
+    w = blk.shape[1]
+    cov[:, lo:lo + w, lo:lo + w] = blk
+    return mean, cov
+
+
+class ResidualBeliefDynamics:
+    """PIREM-iLQR belief dynamics over ``Delta x`` (eqs. 2.58-2.62, 2.66), time-varying.
+
+    ``b_t = pack(mu_t, Sigma_t)`` of ``Delta x_t``; the iLQR control is the total nominal
+    control ``w_t`` (``Delta u_bar_t = w_t - u^a_t``).  The GP input is
+    :func:`superposed_input` at ``(x^a_t, u^a_t)``; ``Delta x_{t+1} = Delta x_t + y_t``:
+    ``mu' = mu + M``, ``Sigma' = Sigma + S + C_dx + C_dx^T + diag(sn^2)`` with
+    ``C_dx = cov[Delta x, y]`` the ``Delta x`` rows of the GP's ``C``.  With ``prior (T,n,n+m)``
+    the GP models ``y - G_t [Delta x; Delta u]`` (a linear prior mean, e.g. the approximate
+    model's linearisation ``G_t = [A_t - I, B_t]``), added exactly to the moments.  The deterministic
+    inputs ``x^a, u^a`` are constants: only derivatives w.r.t. ``(mu, Sigma, w)`` are formed.
+    """
+
+    def __init__(self, gp, x_a, u_a, K_a=None, K_c=None, prior=None):
+        self.gp = frozen_gp(gp)
+        self.x_a = np.asarray(x_a, dtype=np.float64)
+        self.u_a = np.asarray(u_a, dtype=np.float64)
+        self.K_a = None if K_a is None else np.asarray(K_a, dtype=np.float64)
+        self.K_c = None if K_c is None else np.asarray(K_c, dtype=np.float64)
+        self.prior = None if prior is None else np.asarray(prior, dtype=np.float64)
+        self.n = self.x_a.shape[1]
+        self.m = self.u_a.shape[1]
+        self._dx = slice(self.n + self.m, 2 * self.n + self.m)
+        self._du = slice(2 * self.n + self.m, 2 * self.n + 2 * self.m)
+        self._z = slice(self.n + self.m, 2 * self.n + 2 * self.m)
+
+    def _Ka(self, t):
+        return None if self.K_a is None else self.K_a[t]
+
+    def _Kc(self, t):
+        return None if self.K_c is None else self.K_c[t]
+
+    def __call__(self, b, w, t) -> np.ndarray:
+        """Batched ``b (B,L), w (B,m), t (B,) -> b' (B,L)``."""
+        mu, Sig = unpack_batch(b)
+        w = np.atleast_2d(np.asarray(w, dtype=np.float64))
+        t = np.asarray(t, dtype=int).reshape(-1)
+        v = w - self.u_a[t]
+        mx, sx = superposed_input(self.x_a[t], self.u_a[t], self._Ka(t), mu, Sig, v, self._Kc(t))
+        M, S, C = batch_propagate(self.gp, mx, sx)
+        Cx = C[:, self._dx]
+        if self.prior is not None:                   # linear prior mean G_t [dx; du]
+            G = self.prior[t]                                           # (B,n,q)
+            z = self._z
+            sz = sx[:, z, z]
+            GC = G @ C[:, z]
+            M = M + np.einsum("biq,bq->bi", G, mx[:, z])
+            S = S + G @ sz @ np.swapaxes(G, 1, 2) + GC + np.swapaxes(GC, 1, 2)
+            Cx = Cx + sz[:, :self.n] @ np.swapaxes(G, 1, 2)
+        m1 = mu + M
+        s1 = Sig + S + Cx + np.swapaxes(Cx, 1, 2) + np.diag(_noise_var(self.gp))
+        return pack_batch(m1, 0.5 * (s1 + np.swapaxes(s1, 1, 2)))
+
+    def step_packed(self, b, w, t: int):
+        """``(b', db'/db (L,L), db'/dw (L,m))`` of one step; analytic, with the constant
+        ``(x^a_t, u^a_t)`` not differentiated (thesis 2.6)."""
+        n, m = self.n, self.m
+        L = belief_dim(n)
+        mu, Sig = unpack(b)
+        v = np.asarray(w, dtype=np.float64).reshape(m) - self.u_a[t]
+        Ka, Kc = self._Ka(t), self._Kc(t)
+        mx, sx = superposed_input(self.x_a[t], self.u_a[t], None if Ka is None else Ka[None],
+                                  mu[None], Sig[None], v[None], None if Kc is None else Kc[None])
+        dmdb, dsdb = unpack_jacobian(n)
+        D = mx.shape[1]
+        Jm = np.zeros((D, L + m))
+        Jm[self._dx, :L] = dmdb
+        Jm[self._du, L:] = np.eye(m)
+        A = np.eye(n)
+        if Ka is not None:
+            Jm[self._du, :L] = Ka @ dmdb
+        if Ka is not None or Kc is not None:
+            Ksum = (0.0 if Ka is None else Ka) + (0.0 if Kc is None else Kc)
+            A = np.vstack([np.eye(n), np.broadcast_to(Ksum, (m, n))])   # cov block = A Sigma A^T
+        lo = self._dx.start
+        Js = np.zeros((A.shape[0], A.shape[0], L + m))
+        Js[:, :, :L] = np.einsum("ik,jl,klp->ijp", A, A, dsdb)
+        prior = None if self.prior is None else (self.prior[t], self._z)
+        (M, S, Cx), J = _gp_belief_jacobian(self.gp, mx[0], sx[0], Jm, Js, n, self._dx,
+                                            slice(lo, lo + A.shape[0]), prior)
+        s1 = Sig + S + Cx + Cx.T + np.diag(_noise_var(self.gp))
+        return pack(mu + M, s1), J[:, :L], J[:, L:]
+
+    def derivatives(self, b, w, t):
+        """Analytic Jacobians along a trajectory: ``fx (T,L,L)``, ``fu (T,L,m)``."""
+        out = [self.step_packed(bi, wi, int(ti))[1:] for bi, wi, ti in
+               zip(np.atleast_2d(b), np.atleast_2d(w), np.asarray(t).reshape(-1))]
+        return np.stack([o[0] for o in out]), np.stack([o[1] for o in out])
+
+
+# ----------------------------------------------------------------------------- iLQR
+@dataclass
+class BeliefPlan:
+    """Result of :func:`belief_ilqr`: the iLQR result and the unpacked belief trajectory."""
+
+    result: ILQRResult
+    mean: np.ndarray     # (T+1, n)
+    cov: np.ndarray      # (T+1, n, n)
+
+    @property
+    def K_mean(self) -> np.ndarray:
+        """Feedback on the mean part of the belief, ``(T, m, n)``."""
+        return self.result.K[:, :, :self.mean.shape[1]]
+
+
+def belief_trajectory(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unpack a belief trajectory ``(T+1, L)`` into ``(mean (T+1,n), cov (T+1,n,n))``."""
+    return unpack_batch(b)
+
+
+def belief_ilqr(dynamics, cost: BeliefCost, b0, u_init, u_max, ilqr_spec, time_varying: bool = False,
+                alphas=None, max_iter: int | None = None, tol: float | None = None) -> BeliefPlan:
+    """Control-limited iLQR (thesis 2.5) in belief space with analytic dynamics Jacobians."""
+    if alphas is None:
+        alphas = ilqr_spec.belief_alphas
+    kw = {} if alphas is None else {"alphas": np.asarray(alphas, dtype=np.float64)}
+    if max_iter is None:
+        max_iter = ilqr_spec.belief_max_iter or ilqr_spec.max_iter
+    if tol is None:
+        tol = ilqr_spec.belief_tol or ilqr_spec.tol
+    res = ilqr(dynamics, cost.running, cost.final, b0, u_init, u_min=-u_max, u_max=u_max,
+               max_iter=max_iter, tol=tol, grad_tol=ilqr_spec.grad_tol,
+               reg_init=ilqr_spec.reg_init, reg_factor=ilqr_spec.reg_factor,
+               reg_min=ilqr_spec.reg_min, reg_max=ilqr_spec.reg_max,
+               dynamics_derivatives=dynamics.derivatives,
+               running_cost_derivatives=cost.running_derivatives,
+               final_cost_derivatives=cost.final_derivatives, time_varying=time_varying, **kw)
+    mean, cov = belief_trajectory(res.x)
+    return BeliefPlan(res, mean, cov)
+
+
+def belief_cost_from_spec(spec, offset=None) -> BeliefCost:
+    """The :class:`BeliefCost` of a spec with a saturating cost (``spec.cost``): trig
+    features on ``angle_dims(spec)``, width/weights/variance and control weights."""
+    from ..spec import SaturatingCostSpec
+    from ..systems import angle_dims
+
+    c = spec.cost
+    if not isinstance(c, SaturatingCostSpec):
+        raise ValueError("belief-space iLQR needs cost.kind: saturating (eq. 2.50)")
+    n = len(spec.target)
+    sat = TrigSaturatingCost(spec.target, c.weights, c.width, angle_dims(spec))
+    return BeliefCost(sat, n, c.variance_weight, c.variance_weights, c.control_weight, offset)
+
+
+def start_belief(spec) -> np.ndarray:
+    """Packed start belief ``pack(start.mean, diag(start.std^2))``."""
+    std = np.asarray(spec.start.std_vector(), dtype=np.float64)
+    return pack(np.asarray(spec.start.mean, dtype=np.float64), np.diag(std**2))
+
+
+def belief_ilqr_restarts(dynamics, cost: BeliefCost, b0, u_init, u_max, ilqr_spec, rng,
+                         stalled_ok: bool, time_varying: bool = False) -> tuple[BeliefPlan, int]:
+    """:func:`belief_ilqr` from ``u_init``; if it stalls (at most 2 iterations) and
+    ``stalled_ok`` (the last real rollout failed), ``ilqr.belief_restarts`` further runs
+    from ``clip(u_init + N(0, (u_max/2)^2))`` (drawn from ``rng``); the plan with the lowest
+    predicted cost is returned with the number of restarts made."""
+    best = belief_ilqr(dynamics, cost, b0, u_init, u_max, ilqr_spec, time_varying)
+    restarts = 0
+    if stalled_ok and best.result.iterations <= 2:
+        for _ in range(ilqr_spec.belief_restarts):
+            u0 = np.clip(u_init + 0.5 * u_max * rng.standard_normal(np.shape(u_init)), -u_max, u_max)
+            cand = belief_ilqr(dynamics, cost, b0, u0, u_max, ilqr_spec, time_varying)
+            restarts += 1
+            if cand.result.cost < best.result.cost:
+                best = cand
+    return best, restarts

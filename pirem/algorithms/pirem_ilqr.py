@@ -1,0 +1,149 @@
+"""PIREM-iLQR, open-loop and closed-loop (thesis Algorithm 4, section 2.6).
+
+* Init: control-limited iLQR on the approximate model (:func:`plan_on_model`, cost
+  ``ilqr.model_cost`` if given, else the deterministic saturating cost on trig features
+  with the control penalty) gives ``x^a, u^a, K^a``.  The first real rollout executes
+  ``u^a_t`` (open-loop) or ``u^a_t + K^a_t (x^r_t - x^a_t)`` (closed-loop).
+* Later: a residual GP on ``xi = [x^a_t, u^a_t, Delta x_t, Delta u_t]`` with targets
+  ``Delta x_{t+1} - Delta x_t`` (eqs. 2.58-2.62), ``Delta x = x^r - x^a``,
+  ``Delta u = u^r - u^a``; belief-space iLQR on the residual system
+  (:class:`~pirem.algorithms.belief_ilqr.ResidualBeliefDynamics`), the cost being the
+  expected saturating cost of ``x^a_t + Delta x_t`` (moving target, eq. 2.67) plus the
+  covariance and control terms; iLQR warm-started from the previous iteration.
+* Optionally (``gp.residual_prior: model``, not in the thesis) the residual GP has the
+  approximate model's linearisation ``[A_t - I, B_t] [Delta x; Delta u]`` as prior mean, so
+  that away from the data the residual system responds like the model does.
+* Executed policy: ``SuperposedPolicy`` of ``u^a_t + K^a_t (x - x^a_t)`` (``K^a = 0``
+  open-loop) and ``Delta u_bar_t + K^r_t (x - x^a_t - Delta mu_bar_t)``, i.e.
+  ``u = u^a + K^a Delta x + Delta u_bar + K^r (Delta x - Delta mu_bar)``, clipped.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..control.cost import QuadraticCost
+from ..control.ilqr import finite_difference_derivatives
+from ..control.policies import SuperposedPolicy, TimeVaryingAffinePolicy
+from ..spec import ExperimentSpec
+from ..systems import Model, Rollout, angle_dims
+from .belief_ilqr import (ResidualBeliefDynamics, TrigSaturatingCost, belief_cost_from_spec,
+                          belief_ilqr_restarts, start_belief)
+from .dataset import residual_dataset
+from .ilqr_plan import DeterministicCost, plan_on_model
+from .loop import Plan, is_success
+from .pilco_ilqr import fit_dynamics_gp
+
+__all__ = ["PiremIlqr", "residual_dataset", "model_plan_cost", "superposed_policy"]
+
+
+def model_plan_cost(spec: ExperimentSpec, control_dim: int) -> DeterministicCost:
+    """Cost of the approximate-model plan: ``ilqr.model_cost`` (quadratic) or the
+    deterministic trig saturating cost (eq. 2.48) with ``control_weight |u|^2 / 2``."""
+    mc = spec.ilqr.model_cost
+    target = np.asarray(spec.target, dtype=np.float64)
+    if mc is not None:
+        q = QuadraticCost(np.diag(mc.Q), np.diag(mc.R), np.diag(mc.Qf), target)
+        return DeterministicCost(lambda x, u, t: q.running(x, u, t), q.final,
+                                 lambda x, u, t: q.running_derivatives(x, u), q.final_derivatives)
+    c = spec.cost
+    sat = TrigSaturatingCost(target, c.weights, c.width, angle_dims(spec))
+    rw = getattr(c, "control_weight", 0.0)
+    return DeterministicCost(lambda x, u, t: sat(x) + 0.5 * rw * np.sum(np.asarray(u) ** 2, axis=-1), sat)
+
+
+def superposed_policy(x_a, u_a, K_a, dmu, du_bar, K_r, u_max) -> SuperposedPolicy:
+    """``u = clip(u^a + K^a (x - x^a) + du_bar + K^r (x - x^a - dmu))`` (Algorithm 4)."""
+    T, m, n = K_r.shape
+    base = TimeVaryingAffinePolicy(x_a, u_a, np.zeros((T, m, n)) if K_a is None else K_a)
+    residual = TimeVaryingAffinePolicy(np.asarray(x_a) + dmu, du_bar, K_r)
+    return SuperposedPolicy(base, residual, -u_max, u_max)
+
+
+class PiremIlqr:
+    """Algorithms ``pirem-ilqr-open`` and ``pirem-ilqr-closed``."""
+
+    learns = True
+
+    def __init__(self, spec: ExperimentSpec, model: Model, u_max: np.ndarray, closed_loop: bool):
+        self.spec = spec
+        self.model = model
+        self.u_max = np.asarray(u_max, dtype=np.float64)
+        self.closed_loop = bool(closed_loop)
+        self.name = "pirem-ilqr-closed" if closed_loop else "pirem-ilqr-open"
+        self.n = len(spec.target)
+        self._nominal = None
+        self._prior: np.ndarray | None = None
+        self._w_prev: np.ndarray | None = None
+        self._Kr_prev: np.ndarray | None = None
+        self._log_hyp: np.ndarray | None = None
+
+    def nominal(self):
+        """The approximate-model iLQR result ``(res, seconds)`` (computed once; deterministic)."""
+        if self._nominal is None:
+            t0 = time.perf_counter()
+            res = plan_on_model(self.spec, self.model, model_plan_cost(self.spec, self.u_max.size), self.u_max)
+            self._nominal = (res, time.perf_counter() - t0)
+        return self._nominal
+
+    def restore(self, policy, gp_snapshot: dict | None) -> None:
+        """Warm starts of a resumed run: the last residual plan and GP hyperparameters."""
+        if isinstance(policy, SuperposedPolicy):
+            self._w_prev = np.asarray(policy.base.u_ref) + np.asarray(policy.residual.u_ref)
+            self._Kr_prev = np.array(policy.residual.K)
+        if gp_snapshot is not None:
+            self._log_hyp = np.asarray(gp_snapshot["log_hyp"], dtype=np.float64)
+
+    def prior_gains(self) -> np.ndarray:
+        """``G_t = [A_t - I, B_t] (T, n, n+m)``: the approximate model's linearisation along
+        its plan (central differences), the residual GP's prior mean ``G_t [dx; du]``."""
+        if self._prior is None:
+            res = self.nominal()[0]
+            A, B = finite_difference_derivatives(self.model.step, res.x[:-1], res.u)
+            self._prior = np.concatenate([A - np.eye(self.n), B], axis=2)
+        return self._prior
+
+    def plan(self, iteration: int, history: list[Rollout], rng: np.random.Generator) -> Plan:
+        spec = self.spec
+        res_a, t_model = self.nominal()
+        x_a, u_a = res_a.x, res_a.u
+        K_a = res_a.K if self.closed_loop else None
+        T, m, n = res_a.K.shape
+        if iteration == 0 or not history:
+            policy = TimeVaryingAffinePolicy(x_a, u_a, res_a.K if self.closed_loop else np.zeros((T, m, n)),
+                                             -self.u_max, self.u_max)
+            return Plan(policy=policy, policy_search_s=t_model, ilqr_trace=res_a.trace,
+                        trajectory=dict(x=x_a, u=u_a, k=res_a.k, K=res_a.K, name="model-plan"),
+                        prediction=(x_a, np.zeros((T + 1, n, n))),
+                        extras={"converged": res_a.converged, "iterations": res_a.iterations,
+                                "plan_cost": res_a.cost, "message": res_a.message})
+        t0 = time.perf_counter()
+        X, Y = residual_dataset(history, x_a, u_a)
+        G = self.prior_gains() if spec.gp.residual_prior == "model" else None
+        if G is not None:                       # the GP models y - G_t [dx; du]
+            t_rows = np.concatenate([np.arange(min(r.steps, T)) for r in history if r.steps])
+            Y = Y - np.einsum("tiq,tq->ti", G[t_rows], X[:, n + m:])
+        gp = fit_dynamics_gp(spec, X, Y, rng, self._log_hyp)
+        t_gp = time.perf_counter() - t0
+        K_c = self._Kr_prev if spec.ilqr.belief_feedback else None
+        dyn = ResidualBeliefDynamics(gp, x_a, u_a, K_a, K_c, prior=G)
+        cost = belief_cost_from_spec(spec, offset=x_a)
+        b0 = start_belief(spec)
+        b0[:n] -= x_a[0]
+        w_init = u_a if self._w_prev is None else self._w_prev
+        failed = not is_success(history[-1], spec)
+        bp, restarts = belief_ilqr_restarts(dyn, cost, b0, w_init, self.u_max, spec.ilqr, rng, failed,
+                                            time_varying=True)
+        elapsed = time.perf_counter() - t0
+        res = bp.result
+        self._w_prev = res.u.copy()
+        self._Kr_prev = bp.K_mean.copy()
+        self._log_hyp = np.array(gp.log_hyp)
+        policy = superposed_policy(x_a, u_a, K_a, bp.mean, res.u - u_a, bp.K_mean, self.u_max)
+        return Plan(policy=policy, policy_search_s=elapsed, ilqr_trace=res.trace,
+                    trajectory=dict(x=res.x, u=res.u, k=res.k, K=res.K, name="residual-belief-plan"),
+                    prediction=(x_a + bp.mean, bp.cov), gp_snapshot=gp.to_snapshot(),
+                    extras={"converged": res.converged, "iterations": res.iterations,
+                            "plan_cost": res.cost, "restarts": restarts, "gp_s": t_gp, "ilqr_s": elapsed - t_gp,
+                            "message": res.message})

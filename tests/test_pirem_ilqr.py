@@ -1,0 +1,106 @@
+"""PIREM-iLQR (Algorithm 4): residual dataset, superposed policy algebra, end-to-end."""
+import numpy as np
+import pytest
+
+from pirem.algorithms.pirem_ilqr import PiremIlqr, residual_dataset, superposed_policy
+from pirem.control.policies import SuperposedPolicy, policy_from_dict
+from pirem.spec import load_spec
+from pirem.systems import Rollout, make_system
+from tests.test_pilco_ilqr import ROOT, reduced_spec, train
+
+SPECS = {mode: ROOT / "experiments" / "pendulum" / f"pirem-ilqr-{mode}.yaml" for mode in ("open", "closed")}
+
+
+def test_residual_dataset():
+    rng = np.random.default_rng(0)
+    x_a, u_a = rng.normal(size=(4, 2)), rng.normal(size=(3, 1))
+    x_r, u_r = rng.normal(size=(4, 2)), rng.normal(size=(3, 1))
+    X, Y = residual_dataset([Rollout(x=x_r, u=u_r, t=np.arange(4))], x_a, u_a)
+    dx = x_r - x_a
+    np.testing.assert_allclose(X[1], np.r_[x_a[1], u_a[1], dx[1], u_r[1] - u_a[1]])
+    np.testing.assert_allclose(Y, dx[1:] - dx[:-1])
+
+
+@pytest.mark.parametrize("closed", [True, False])
+def test_superposed_policy_algebra(closed):
+    rng = np.random.default_rng(1)
+    T, m, n = 5, 1, 2
+    x_a, u_a = rng.normal(size=(T + 1, n)), rng.normal(size=(T, m))
+    K_a = rng.normal(size=(T, m, n)) if closed else None
+    dmu, du_bar, K_r = rng.normal(size=(T + 1, n)), rng.normal(size=(T, m)), rng.normal(size=(T, m, n))
+    pol = superposed_policy(x_a, u_a, K_a, dmu, du_bar, K_r, np.array([100.0]))
+    assert isinstance(pol, SuperposedPolicy)
+    x, t = rng.normal(size=n), 2
+    dx = x - x_a[t]
+    expect = u_a[t] + du_bar[t] + K_r[t] @ (dx - dmu[t]) + (K_a[t] @ dx if closed else 0.0)
+    np.testing.assert_allclose(pol(x, t), expect)
+    np.testing.assert_allclose(policy_from_dict(pol.to_dict())(x, t), expect)
+    tight = superposed_policy(x_a, u_a, K_a, dmu, du_bar + 50.0, K_r, np.array([1.0]))
+    assert tight(x, t) == pytest.approx(1.0)          # the sum is clipped, not the parts
+
+
+@pytest.mark.parametrize("mode", ["open", "closed"])
+def test_first_rollout_is_the_model_plan(mode):
+    spec = load_spec(SPECS[mode])
+    spec = spec.model_copy(update={"ilqr": spec.ilqr.model_copy(update={"max_iter": 15})})
+    _, model = make_system(spec)
+    alg = PiremIlqr(spec, model, np.array([5.0]), closed_loop=mode == "closed")
+    plan = alg.plan(0, [], np.random.default_rng(0))
+    res = alg.nominal()[0]
+    x = res.x[4] + np.array([0.3, -0.2])
+    K = res.K[4] if mode == "closed" else 0 * res.K[4]
+    np.testing.assert_allclose(plan.policy(x, 4), np.clip(res.u[4] + K @ (x - res.x[4]), -5, 5))
+    assert plan.policy_search_s > 0
+
+
+@pytest.mark.parametrize("mode", ["open", "closed"])
+def test_train_smoke(tmp_path, mode):
+    spec = reduced_spec(SPECS[mode], tmp_path, max_iter=15)
+    res = train(spec, tmp_path / "runs")
+    assert res.returncode == 0, res.stderr
+    from pirem.store import RunReader
+
+    (run,) = [p for p in (tmp_path / "runs").iterdir() if p.is_dir()]
+    reader = RunReader(run)
+    n = len(reader.rollouts(kind="train"))
+    assert 1 <= n <= 2
+    if n == 2:      # the learned residual plan and its GP were stored
+        assert reader.summaries()[-1]["policy_search_s"] > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["open", "closed"])
+def test_train_swings_up_within_ten_rollouts(tmp_path, mode):
+    res = train(SPECS[mode], tmp_path)
+    assert res.returncode == 0, res.stderr
+    from pirem.store import RunReader
+
+    (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    summaries = RunReader(run).summaries()
+    assert summaries[-1]["success"] and len(summaries) <= 10
+
+
+@pytest.mark.parametrize("alg", ["pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-closed"])
+def test_restore_gives_the_uninterrupted_plan(alg):
+    """``restore(policy, gp_snapshot)`` (used by ``--resume``) reproduces the warm starts."""
+    import json
+
+    from pirem.algorithms.build import build_experiment
+    from pirem.algorithms.loop import execute, policy_from_message, policy_message
+
+    spec = load_spec(ROOT / "experiments" / "pendulum" / f"{alg}.yaml")
+    spec = spec.model_copy(update={"horizon": 10, "ilqr": spec.ilqr.model_copy(
+        update={"belief_max_iter": 4, "max_iter": 15})})
+    exp = build_experiment(spec)
+    hist, plans = [], []
+    for k in range(3):
+        rng = np.random.default_rng([0, k])
+        plans.append(exp.algorithm.plan(k, hist, rng))
+        hist.append(execute(exp, plans[-1].policy, rng))
+    fresh = build_experiment(spec).algorithm
+    msg = json.loads(json.dumps(policy_message(plans[1].policy)))      # as stored
+    fresh.restore(policy_from_message(msg), json.loads(json.dumps(plans[1].gp_snapshot)))
+    again = fresh.plan(2, hist[:2], np.random.default_rng([0, 2]))
+    x = np.array([0.3, 1.0])
+    for t in (0, 5, 9):
+        np.testing.assert_allclose(again.policy(x, t), plans[2].policy(x, t), atol=1e-9)
