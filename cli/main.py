@@ -78,8 +78,9 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def _progress_bar() -> Progress:
+    # redrawn on progress events only: a refresh thread would steal CPU from policy search
     return Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                    TimeElapsedColumn(), console=err, transient=False)
+                    TimeElapsedColumn(), console=err, transient=False, auto_refresh=False)
 
 
 def _fmt_state(x: list[float]) -> str:
@@ -103,6 +104,7 @@ def _train_one(spec, writer) -> bool:
                     bar.update(task, completed=k + 1)
                     if event["summary"]["success"]:
                         bar.update(task, total=k + 1)
+                bar.refresh()
 
             summaries = train(exp, writer, progress, scene_function(spec))
     finally:
