@@ -157,3 +157,45 @@ def augment_moments(m, s, angle_idx, derivatives: bool = False):
         dCds=dSds[:n].copy(),
     )
     return M, S, C, d
+
+
+def batch_augment_moments(m: np.ndarray, s: np.ndarray, angle_idx) -> tuple[np.ndarray, np.ndarray]:
+    """Moments of ``y = [x, sin x_i, cos x_i ..]`` for a batch ``x ~ N(m (B,n), s (B,n,n))``.
+
+    Same (exact) formulas as :func:`augment_moments`, vectorised over beliefs; returns
+    ``M (B,n+2k)``, ``S (B,n+2k,n+2k)``.
+    """
+    idx = np.asarray(list(angle_idx), dtype=int).reshape(-1)
+    if idx.size == 0:
+        return m.copy(), s.copy()
+    Bn, n = m.shape
+    k = idx.size
+    F = 2 * k
+    Wf = np.zeros((F, n))
+    Wf[np.arange(0, F, 2), idx] = 1.0
+    Wf[np.arange(1, F, 2), idx] = 1.0
+    ph = np.tile([0.0, 0.5 * np.pi], k)
+    a = m @ Wf.T + ph                                       # (B,F)
+    sw = s @ Wf.T                                           # (B,n,F): columns s w_a
+    qa = np.einsum("bia,ai->ba", sw, Wf)
+    ea = np.exp(-0.5 * qa)
+    mu = ea * np.sin(a)
+    Cf = sw * (ea * np.cos(a))[:, None, :]                  # cov[x, f] (Stein)
+    Dw = Wf[:, None, :] - Wf[None, :, :]
+    Pw = Wf[:, None, :] + Wf[None, :, :]
+
+    def g(U, p):
+        q = np.einsum("aci,zij,acj->zac", U, s, U)
+        arg = np.einsum("aci,zi->zac", U, m) + p
+        return np.exp(-0.5 * q) * np.cos(arg)
+
+    Eff = 0.5 * (g(Dw, ph[:, None] - ph[None, :]) - g(Pw, ph[:, None] + ph[None, :]))
+    Sf = Eff - mu[:, :, None] * mu[:, None, :]
+    E = n + F
+    M = np.concatenate([m, mu], axis=1)
+    S = np.zeros((Bn, E, E))
+    S[:, :n, :n] = s
+    S[:, :n, n:] = Cf
+    S[:, n:, :n] = np.swapaxes(Cf, 1, 2)
+    S[:, n:, n:] = 0.5 * (Sf + np.swapaxes(Sf, 1, 2))
+    return M, S

@@ -2,12 +2,12 @@
 import numpy as np
 import pytest
 
-from pirem.algorithms.belief_ilqr import (BeliefCost, GPBeliefDynamics, ResidualBeliefDynamics,
-                                          TrigSaturatingCost, batch_augment_moments, batch_propagate,
+from pirem.algorithms.belief_ilqr import (BeliefCost, GPBeliefDynamics, ResidualBeliefDynamics, batch_propagate,
                                           pack_batch, superposed_input, unpack_batch)
+from pirem.algorithms.trig_cost import TrigSaturatingCost
 from pirem.belief import belief_step, pack, unpack
 from pirem.control.ilqr import ilqr
-from pirem.features import augment_moments
+from pirem.features import augment_moments, batch_augment_moments
 from pirem.gp import ExactGP, propagate
 
 

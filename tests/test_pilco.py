@@ -8,7 +8,8 @@ import pytest
 import yaml
 
 from pirem.algorithms.dataset import transition_columns, transition_dataset
-from pirem.algorithms.policy_search import TrigCost, expected_cost, predict_trajectory
+from pirem.algorithms.policy_search import expected_cost, predict_trajectory
+from pirem.algorithms.trig_cost import TrigSaturatingCost
 from pirem.belief import next_state
 from pirem.control.policies import RBFPolicy
 from pirem.features import augment_moments
@@ -28,7 +29,7 @@ def small_problem(seed=0, N=15, nb=4, sf=0.6, noise=0.05):
     lh = np.tile(np.r_[np.log([1.5, 2.0, 1.0, 1.0, 2.0]), np.log(sf), np.log(noise)], (2, 1))
     gp = ExactGP.from_log_hyp(Xin, Y, lh)
     pol = RBFPolicy.random(nb, [0.0, 0.0], [1.0, 1.0], [2.0], rng)
-    cost = TrigCost([0.0, np.pi], [0.1, 1.0], 1.0, ANG)
+    cost = TrigSaturatingCost([0.0, np.pi], [0.1, 1.0], 1.0, ANG)
     return gp, pol, cost
 
 

@@ -3,8 +3,9 @@ import numpy as np
 import pytest
 
 from pirem.algorithms.dataset import residual_columns, residual_dataset
-from pirem.algorithms.policy_search import (ResidualTask, TrigCost, deterministic_cost_and_grad, expected_cost,
+from pirem.algorithms.policy_search import (ResidualTask, deterministic_cost_and_grad, expected_cost,
                                             predict_trajectory)
+from pirem.algorithms.trig_cost import TrigSaturatingCost
 from pirem.control.policies import RBFPolicy, ResidualPolicy, policy_from_dict
 from pirem.control.squash import squash
 from pirem.gp import ExactGP
@@ -46,7 +47,7 @@ def residual_problem(seed=0, N=20, nb=4, T=5):
     lh = np.tile(np.r_[np.log([2.0, 2.0, 3.0, 0.5, 0.5, 1.0]), np.log(0.3), np.log(0.02)], (2, 1))
     gp = ExactGP.from_log_hyp(Xin, Y, lh)
     pol = RBFPolicy.random(nb, [0.0, 0.0], [0.3, 0.3], [3.0], rng)
-    cost = TrigCost([0.0, np.pi], [0.1, 1.0], 1.0, (1,))
+    cost = TrigSaturatingCost([0.0, np.pi], [0.1, 1.0], 1.0, (1,))
     return gp, pol, cost, ResidualTask(x_a=x_a, u_a=u_a, p_a=p_a)
 
 
@@ -95,7 +96,7 @@ def test_deterministic_gradient_matches_central_differences():
     rng = np.random.default_rng(0)
     model = Pendulum(friction=0.1)
     pol = RBFPolicy.random(4, [0.0, 1.0], [2.0, 1.5], [5.0], rng)
-    cost = TrigCost([0.0, np.pi], [0.1, 1.0], 3.0, (1,))  # wide: a well-scaled gradient
+    cost = TrigSaturatingCost([0.0, np.pi], [0.1, 1.0], 3.0, (1,))  # wide: a well-scaled gradient
     X0 = np.array([[0.0, 0.0], [0.1, -0.1]])
     out = deterministic_cost_and_grad(pol, model, X0, 6, cost)
     th = pol.get_params()

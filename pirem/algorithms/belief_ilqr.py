@@ -30,7 +30,7 @@ prior mean, ``ilqr.belief_restarts`` restarts a stalled iLQR from perturbed cont
 (:func:`belief_ilqr_restarts`).
 
 Forward passes evaluate all line-search candidates at once: :func:`batch_propagate` and
-:func:`batch_augment_moments` are batched (``B`` inputs) versions of
+:func:`pirem.features.batch_augment_moments` are batched (``B`` inputs) versions of
 :func:`pirem.gp.propagate` and :func:`pirem.features.augment_moments` (no derivatives).
 """
 from __future__ import annotations
@@ -43,16 +43,14 @@ import numpy as np
 
 from ..belief import belief_dim
 from ..belief import unpack_jacobian as _unpack_jacobian
-from ..control.cost import SaturatingCost
 from ..control.ilqr import ILQRResult, ilqr
-from ..features import augment, augment_moments
+from ..features import augment_moments, batch_augment_moments
+from .trig_cost import TrigSaturatingCost
 
 __all__ = [
     "pack_batch",
     "unpack_batch",
-    "batch_augment_moments",
     "batch_propagate",
-    "TrigSaturatingCost",
     "BeliefCost",
     "GPBeliefDynamics",
     "ResidualBeliefDynamics",
@@ -126,48 +124,6 @@ def pack_batch(m: np.ndarray, s: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- batched moments
-def batch_augment_moments(m: np.ndarray, s: np.ndarray, angle_idx) -> tuple[np.ndarray, np.ndarray]:
-    """Moments of ``y = [x, sin x_i, cos x_i ..]`` for a batch ``x ~ N(m (B,n), s (B,n,n))``.
-
-    Same (exact) formulas as :func:`pirem.features.augment_moments`; returns
-    ``M (B,n+2k)``, ``S (B,n+2k,n+2k)``.
-    """
-    idx = np.asarray(list(angle_idx), dtype=int).reshape(-1)
-    if idx.size == 0:
-        return m.copy(), s.copy()
-    Bn, n = m.shape
-    k = idx.size
-    F = 2 * k
-    Wf = np.zeros((F, n))
-    Wf[np.arange(0, F, 2), idx] = 1.0
-    Wf[np.arange(1, F, 2), idx] = 1.0
-    ph = np.tile([0.0, 0.5 * np.pi], k)
-    a = m @ Wf.T + ph                                       # (B,F)
-    sw = s @ Wf.T                                           # (B,n,F): columns s w_a
-    qa = np.einsum("bia,ai->ba", sw, Wf)
-    ea = np.exp(-0.5 * qa)
-    mu = ea * np.sin(a)
-    Cf = sw * (ea * np.cos(a))[:, None, :]                  # cov[x, f] (Stein)
-    Dw = Wf[:, None, :] - Wf[None, :, :]
-    Pw = Wf[:, None, :] + Wf[None, :, :]
-
-    def g(U, p):
-        q = np.einsum("aci,zij,acj->zac", U, s, U)
-        arg = np.einsum("aci,zi->zac", U, m) + p
-        return np.exp(-0.5 * q) * np.cos(arg)
-
-    Eff = 0.5 * (g(Dw, ph[:, None] - ph[None, :]) - g(Pw, ph[:, None] + ph[None, :]))
-    Sf = Eff - mu[:, :, None] * mu[:, None, :]
-    E = n + F
-    M = np.concatenate([m, mu], axis=1)
-    S = np.zeros((Bn, E, E))
-    S[:, :n, :n] = s
-    S[:, :n, n:] = Cf
-    S[:, n:, :n] = np.swapaxes(Cf, 1, 2)
-    S[:, n:, n:] = 0.5 * (Sf + np.swapaxes(Sf, 1, 2))
-    return M, S
-
-
 def batch_propagate(gp, m: np.ndarray, s: np.ndarray):
     """Batched moment matching of a GP (exact or FITC) for inputs ``N(m (B,D), s (B,D,D))``.
 
@@ -243,56 +199,6 @@ def _noise_var(gp) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------ cost
-class TrigSaturatingCost:
-    """Saturating cost (eq. 2.48) on trig features ``y = [x, sin x_i, cos x_i]`` of the state.
-
-    ``W_y`` puts the state weight ``w_j / width^2`` on every non-angle dimension and, for
-    an angle ``i``, on both ``sin x_i`` and ``cos x_i`` (raw angle weight zero), so
-    ``(y - z_y)^T W_y (y - z_y) = sum_j w_j d_j^2 / width^2`` with the chord distance
-    ``d_i^2 = 2 - 2 cos(x_i - z_i)`` for angles: upright from either side is the target.
-    The expectation (eq. 2.50) uses the exact Gaussian moments of ``y`` (moment matching,
-    as PILCO does).
-    """
-
-    def __init__(self, target, weights, width: float, angle_idx=()):
-        self.target = np.asarray(target, dtype=np.float64).reshape(-1)
-        n = self.target.size
-        self.angle_idx = tuple(int(i) for i in angle_idx)
-        w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64).reshape(n)
-        wy = np.concatenate([w, np.repeat(w[list(self.angle_idx)], 2)]) / width**2
-        wy[list(self.angle_idx)] = 0.0
-        self.sat = SaturatingCost(augment(self.target, self.angle_idx), np.diag(wy))
-
-    def __call__(self, x) -> np.ndarray:
-        """Deterministic cost of states ``x (B,n)`` (or ``(n,)``)."""
-        return self.sat(augment(np.asarray(x, dtype=np.float64), self.angle_idx))
-
-    def expected_batch(self, m: np.ndarray, s: np.ndarray) -> np.ndarray:
-        """``E[c(x)]`` (eq. 2.50) for a batch ``N(m (B,n), s (B,n,n))`` -> ``(B,)``."""
-        M, S = batch_augment_moments(m, s, self.angle_idx)
-        V = self.sat._V
-        r = V.shape[0]
-        d = M - self.sat.target
-        Bm = np.eye(r) + np.einsum("ri,bij,sj->brs", V, S, V)
-        Lc = np.linalg.cholesky(0.5 * (Bm + np.swapaxes(Bm, 1, 2)))
-        logdet = 2.0 * np.sum(np.log(np.diagonal(Lc, axis1=-2, axis2=-1)), axis=-1)
-        y = d @ V.T
-        z = np.linalg.solve(Lc, y[:, :, None])[:, :, 0]
-        return 1.0 - np.exp(-0.5 * logdet - 0.5 * np.sum(z * z, axis=1))
-
-    def expected(self, m, s, derivatives: bool = False):
-        """``E[c(x)]`` for one belief; with derivatives ``(value, dm (n,), ds (n,n))``
-        (chain rule through the trig moments, ``ds`` symmetric)."""
-        out = augment_moments(m, s, self.angle_idx, derivatives=derivatives)
-        if not derivatives:
-            return float(self.sat.expected(out[0], out[1]))
-        M, S, _, d = out
-        val, gM, gS = self.sat.expected(M, S, derivatives=True)
-        dm = gM @ d.dMdm + np.einsum("ij,ijk->k", gS, d.dSdm)
-        ds = np.einsum("i,ikl->kl", gM, d.dMds) + np.einsum("ij,ijkl->kl", gS, d.dSds)
-        return float(val), dm, 0.5 * (ds + ds.T)
-
-
 def _fd_hessian(fun, z: np.ndarray, eps: float = 1e-4) -> np.ndarray:
     """Hessian of a batched scalar ``fun(z (B,d)) -> (B,)`` at every row of ``z (T,d)`` by
     second differences (step ``eps max(1, |z_j|)``), all points in one call."""
@@ -752,13 +658,12 @@ def belief_cost_from_spec(spec, offset=None) -> BeliefCost:
     """The :class:`BeliefCost` of a spec with a saturating cost (``spec.cost``): trig
     features on ``angle_dims(spec)``, width/weights/variance and control weights."""
     from ..spec import SaturatingCostSpec
-    from ..systems import angle_dims
 
     c = spec.cost
     if not isinstance(c, SaturatingCostSpec):
         raise ValueError("belief-space iLQR needs cost.kind: saturating (eq. 2.50)")
     n = len(spec.target)
-    sat = TrigSaturatingCost(spec.target, c.weights, c.width, angle_dims(spec))
+    sat = TrigSaturatingCost.from_spec(spec)
     return BeliefCost(sat, n, c.variance_weight, c.variance_weights, c.control_weight, offset)
 
 

@@ -3,32 +3,28 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control.cost import QuadraticCost, SaturatingCost
-from ..spec import ExperimentSpec, QuadraticCostSpec, SaturatingCostSpec
-from ..systems import control_limit, make_system
+from ..control.cost import QuadraticCost
+from ..spec import CostSpec, ExperimentSpec, QuadraticCostSpec
+from ..systems import angle_dims, control_limit, make_system
 from .ilqr_plan import DeterministicCost, ModelIlqr
 from .loop import Experiment
+from .trig_cost import TrigSaturatingCost
 
 
-def saturating_cost(spec: ExperimentSpec) -> SaturatingCost:
-    """``SaturatingCost`` with ``W = diag(weights) / width^2`` (eq. 2.48)."""
-    c = spec.cost
-    assert isinstance(c, SaturatingCostSpec)
-    n = len(spec.target)
-    weights = np.ones(n) if c.weights is None else np.asarray(c.weights, float)
-    return SaturatingCost(np.asarray(spec.target, float), np.diag(weights) / c.width**2)
+def deterministic_cost(spec: ExperimentSpec, cost: CostSpec | None = None) -> DeterministicCost:
+    """``cost`` (default: the spec's) as a batched running/final pair on states and controls.
 
-
-def deterministic_cost(spec: ExperimentSpec, control_dim: int) -> DeterministicCost:
-    """The spec's cost as a batched running/final pair on states and controls."""
-    c = spec.cost
+    Quadratic: ``½(x-z)^T Q (x-z) + ½u^T R u`` with analytic derivatives.  Saturating:
+    eq. 2.48 on the trig features of the state plus ``½ control_weight |u|^2``.
+    """
+    c = spec.cost if cost is None else cost
     target = np.asarray(spec.target, float)
     if isinstance(c, QuadraticCostSpec):
         q = QuadraticCost(np.diag(c.Q), np.diag(c.R), np.diag(c.Qf), target)
         return DeterministicCost(lambda x, u, t: q.running(x, u, t), q.final,
                                  lambda x, u, t: q.running_derivatives(x, u),
                                  q.final_derivatives)
-    sat = saturating_cost(spec)
+    sat = TrigSaturatingCost(target, c.weights, c.width, angle_dims(spec))  # either side of an angle counts
     rw = c.control_weight
 
     def running(x, u, t):
@@ -41,7 +37,7 @@ def build_experiment(spec: ExperimentSpec) -> Experiment:
     """Plant, approximate model, cost and algorithm of ``spec``."""
     plant, model = make_system(spec)
     u_max = control_limit(spec)
-    cost = deterministic_cost(spec, model.control_dim)
+    cost = deterministic_cost(spec)
 
     def step_cost(x, u, t):
         x = np.atleast_2d(x)

@@ -24,7 +24,8 @@ from ..spec import ExperimentSpec
 from ..systems import Model, Rollout, angle_dims
 from .dataset import transition_dataset
 from .loop import Plan
-from .policy_search import expected_cost, minimize_policy, predict_trajectory, prepare_gp, trig_cost
+from .policy_search import expected_cost, minimize_policy, predict_trajectory, prepare_gp
+from .trig_cost import TrigSaturatingCost
 
 __all__ = ["Pilco", "random_policy", "fit_dynamics_gp", "init_rbf_policy", "start_distribution"]
 
@@ -97,7 +98,7 @@ class Pilco:
         self.model = model
         self.u_max = np.asarray(u_max, dtype=np.float64)
         self.angle_idx = angle_dims(spec)
-        self.cost = trig_cost(spec)
+        self.cost = TrigSaturatingCost.from_spec(spec)
         self.theta: np.ndarray | None = None
         self.log_hyp: np.ndarray | None = None
 

@@ -39,8 +39,8 @@ from ..systems import Model, Rollout, angle_dims
 from .dataset import residual_dataset
 from .loop import Plan
 from .pilco import fit_dynamics_gp, init_rbf_policy, optimise_policy, start_distribution
-from .policy_search import (ResidualTask, TrigCost, deterministic_cost_and_grad, expected_cost,
-                            predict_trajectory, prepare_gp, trig_cost)
+from .policy_search import ResidualTask, deterministic_cost_and_grad, expected_cost, predict_trajectory, prepare_gp
+from .trig_cost import TrigSaturatingCost
 
 __all__ = ["Pirem", "optimise_approximate_policy", "sigma_points"]
 
@@ -83,7 +83,7 @@ def optimise_approximate_policy(spec: ExperimentSpec, model: Model, u_max, rng, 
     from .build import deterministic_cost
     from .ilqr_plan import plan_on_model
 
-    cost = cost or trig_cost(spec)
+    cost = cost or TrigSaturatingCost.from_spec(spec)
     T = spec.horizon
     m0 = np.asarray(spec.start.mean, dtype=np.float64)
     c = spec.cost
@@ -92,7 +92,7 @@ def optimise_approximate_policy(spec: ExperimentSpec, model: Model, u_max, rng, 
         # 4x wider, and a small control penalty for a smooth (fittable) hold at the target
         plan_spec = spec.model_copy(update={"cost": c.model_copy(update={
             "width": 4.0 * c.width, "control_weight": max(c.control_weight, 1e-3)})})
-    lq = plan_on_model(plan_spec, model, deterministic_cost(plan_spec, u_max.size), u_max)
+    lq = plan_on_model(plan_spec, model, deterministic_cost(plan_spec), u_max)
     N = spec.policy.n_basis
     idx = np.unique(np.linspace(0, T, N).round().astype(int))
     idx = np.concatenate([idx, rng.choice(np.setdiff1d(np.arange(T), idx), size=max(0, N - idx.size), replace=False)])
@@ -122,7 +122,7 @@ class Pirem:
         self.model = model
         self.u_max = np.asarray(u_max, dtype=np.float64)
         self.angle_idx = angle_dims(spec)
-        self.cost = trig_cost(spec)
+        self.cost = TrigSaturatingCost.from_spec(spec)
         self.nominal: ResidualTask | None = None
         self.pi_a: RBFPolicy | None = None
         self.theta: np.ndarray | None = None
@@ -169,7 +169,6 @@ class Pirem:
         gp = fit_dynamics_gp(spec, X, Y, rng, self.log_hyp)
         t_gp = time.perf_counter() - t0
         self.log_hyp = np.array(gp.log_hyp)
-        n = nom.x_a.shape[1]
         dxs = np.concatenate([r.x[: nom.u_a.shape[0] + 1] - nom.x_a[: r.x.shape[0]] for r in history])
         inner = init_rbf_policy(spec.policy.n_basis, dxs, self.u_max, rng)
         if self.theta is not None and self.theta.size == inner.get_params().size:

@@ -23,13 +23,12 @@ import time
 
 import numpy as np
 
-from ..control.cost import QuadraticCost
 from ..control.ilqr import finite_difference_derivatives
 from ..control.policies import SuperposedPolicy, TimeVaryingAffinePolicy
 from ..spec import ExperimentSpec
-from ..systems import Model, Rollout, angle_dims
-from .belief_ilqr import (ResidualBeliefDynamics, TrigSaturatingCost, belief_cost_from_spec,
-                          belief_ilqr_restarts, start_belief)
+from ..systems import Model, Rollout
+from .belief_ilqr import ResidualBeliefDynamics, belief_cost_from_spec, belief_ilqr_restarts, start_belief
+from .build import deterministic_cost
 from .dataset import residual_dataset
 from .ilqr_plan import DeterministicCost, plan_on_model
 from .loop import Plan, is_success
@@ -38,19 +37,10 @@ from .pilco_ilqr import fit_dynamics_gp
 __all__ = ["PiremIlqr", "residual_dataset", "model_plan_cost", "superposed_policy"]
 
 
-def model_plan_cost(spec: ExperimentSpec, control_dim: int) -> DeterministicCost:
-    """Cost of the approximate-model plan: ``ilqr.model_cost`` (quadratic) or the
-    deterministic trig saturating cost (eq. 2.48) with ``control_weight |u|^2 / 2``."""
-    mc = spec.ilqr.model_cost
-    target = np.asarray(spec.target, dtype=np.float64)
-    if mc is not None:
-        q = QuadraticCost(np.diag(mc.Q), np.diag(mc.R), np.diag(mc.Qf), target)
-        return DeterministicCost(lambda x, u, t: q.running(x, u, t), q.final,
-                                 lambda x, u, t: q.running_derivatives(x, u), q.final_derivatives)
-    c = spec.cost
-    sat = TrigSaturatingCost(target, c.weights, c.width, angle_dims(spec))
-    rw = getattr(c, "control_weight", 0.0)
-    return DeterministicCost(lambda x, u, t: sat(x) + 0.5 * rw * np.sum(np.asarray(u) ** 2, axis=-1), sat)
+def model_plan_cost(spec: ExperimentSpec) -> DeterministicCost:
+    """Cost of the approximate-model plan: ``ilqr.model_cost`` (quadratic) if given, else
+    the spec's cost as a deterministic cost (eq. 2.48 on trig features)."""
+    return deterministic_cost(spec, spec.ilqr.model_cost)
 
 
 def superposed_policy(x_a, u_a, K_a, dmu, du_bar, K_r, u_max) -> SuperposedPolicy:
@@ -83,7 +73,7 @@ class PiremIlqr:
         """The approximate-model iLQR result ``(res, seconds)`` (computed once; deterministic)."""
         if self._nominal is None:
             t0 = time.perf_counter()
-            res = plan_on_model(self.spec, self.model, model_plan_cost(self.spec, self.u_max.size), self.u_max)
+            res = plan_on_model(self.spec, self.model, model_plan_cost(self.spec), self.u_max)
             self._nominal = (res, time.perf_counter() - t0)
         return self._nominal
 

@@ -26,18 +26,15 @@ import math
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 from scipy.optimize import minimize
 
-from ..control.cost import SaturatingCost
 from ..control.policies import RBFPolicy
-from ..features import augment
+from .trig_cost import TrigSaturatingCost
 
 __all__ = [
-    "TrigCost",
-    "trig_cost",
     "pilco_step_inputs",
     "prepare_gp",
     "expected_cost",
@@ -53,79 +50,6 @@ _SQ_FREQ = np.array([1.0, 3.0])
 
 
 # ============================================================================ cost
-class TrigCost:
-    """Saturating cost (eq. 2.48) on the trig-augmented state ``y = [x, sin x_i, cos x_i]``.
-
-    ``target`` and ``weights`` are per *state* dimension: an angle dimension's weight is
-    moved onto its sin and cos features (target ``sin z_i, cos z_i``), so upright from
-    either side costs the same; ``W = diag(weights') / width^2`` (eq. 2.49).
-    """
-
-    def __init__(self, target, weights, width: float, angle_idx=()):
-        target = np.asarray(target, dtype=np.float64).reshape(-1)
-        n = target.size
-        w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64).reshape(n)
-        self.angle_idx = tuple(int(i) for i in angle_idx)
-        self.n = n
-        wa = w.copy()
-        trig_w, trig_z = [], []
-        for i in self.angle_idx:
-            wa[i] = 0.0
-            trig_w += [w[i], w[i]]
-            trig_z += [np.sin(target[i]), np.cos(target[i])]
-        z = np.concatenate([target, trig_z])
-        W = np.diag(np.concatenate([wa, trig_w])) / width**2
-        self.sat = SaturatingCost(z, W)
-
-    def __call__(self, x) -> np.ndarray:
-        """Deterministic cost of states ``x (..., n)``."""
-        return self.sat(augment(x, self.angle_idx))
-
-    def gradient(self, x) -> tuple[np.ndarray, np.ndarray]:
-        """Cost and its gradient for a batch ``x (B, n)``: ``(B,), (B, n)``."""
-        y = augment(x, self.angle_idx)
-        d = y - self.sat.target
-        Wd = d @ self.sat.W
-        e = np.exp(-0.5 * np.sum(d * Wd, axis=1))
-        gy = e[:, None] * Wd  # dc/dy
-        gx = gy[:, : self.n].copy()
-        for j, i in enumerate(self.angle_idx):
-            gx[:, i] += gy[:, self.n + 2 * j] * np.cos(x[:, i]) - gy[:, self.n + 2 * j + 1] * np.sin(x[:, i])
-        return 1.0 - e, gx
-
-    def expected(self, m, s, dm=None, ds=None):
-        """``E[c(x)]`` for ``x ~ N(m, s)`` (eq. 2.50); with tangents ``dm (n,K), ds (n,n,K)``
-        also the tangent ``(K,)`` of the expectation."""
-        my, sy, dmy, dsy = _trig_tangent(np.asarray(m, float), np.asarray(s, float), dm, ds, self.angle_idx)
-        return self.expected_augmented(my, sy, dmy, dsy)
-
-    def expected_augmented(self, my, sy, dmy=None, dsy=None):
-        """:meth:`expected` from the moments of the augmented state ``y`` (eq. 2.50):
-        ``1 - |B|^{-1/2} exp(-y^T B^{-1} y / 2)``, ``B = I + V s V^T``, ``W = V^T V``."""
-        V = self.sat._V
-        d = my - self.sat.target
-        B = np.eye(V.shape[0]) + V @ sy @ V.T
-        L = np.linalg.cholesky(B)
-        y = V @ d
-        sol = np.linalg.solve(B, np.column_stack([y, V]))
-        z, BV = sol[:, 0], sol[:, 1:]
-        q = float(np.exp(-np.sum(np.log(np.diag(L))) - 0.5 * y @ z))
-        if dmy is None:
-            return 1.0 - q
-        w = V.T @ z
-        gm = q * w
-        gs = 0.5 * q * (V.T @ BV - np.outer(w, w))
-        return 1.0 - q, gm @ dmy + np.einsum("ij,ijk->k", gs, dsy)
-
-
-def trig_cost(spec) -> TrigCost:
-    """The spec's saturating cost as a :class:`TrigCost` (``cost.width``, ``cost.weights``)."""
-    from ..systems import angle_dims
-
-    c = spec.cost
-    return TrigCost(spec.target, c.weights, c.width, angle_dims(spec))
-
-
 # ============================================================================ small blocks (tangent form)
 def _trig_tangent(m, s, dm, ds, angle_idx):
     """Moments of ``y = [x, sin x_i, cos x_i ..]`` for ``x ~ N(m, s)`` and their tangents.
@@ -709,10 +633,10 @@ def _rollout(policy, gp, m0, s0, horizon, cost, angle_idx=(), residual: Residual
         mr = real(t + 1, m)
         if residual is not None or t == horizon - 1:
             if gradient:
-                c, dc = cost.expected(mr, s, dm, ds)
+                c, dc = cost.expected_augmented(*_trig_tangent(mr, s, dm, ds, cost.angle_idx))
                 dJ += dc
             else:
-                c = cost.expected(mr, s)
+                c = cost.expected(mr, s)  # the Gaussian of the real state (eq. 2.50)
             J += c
         if keep:
             means.append(mr)
@@ -810,7 +734,7 @@ def _fd_jacobians(model, X, U, eps=1e-5):
     return x1, Jz[:, :, :n], Jz[:, :, n:]
 
 
-def deterministic_cost_and_grad(policy: RBFPolicy, model, X0, horizon, cost: TrigCost, gradient=True,
+def deterministic_cost_and_grad(policy: RBFPolicy, model, X0, horizon, cost: TrigSaturatingCost, gradient=True,
                                 keep=False):
     """Mean over start states ``X0 (B,n)`` of ``sum_{t=1..T} c(x_t)`` for the deterministic
     closed loop ``x_{t+1} = f(x_t, pi(x_t))`` of the approximate model, and its gradient

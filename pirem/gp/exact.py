@@ -257,7 +257,6 @@ def exact_nlml(
 
     ``dL/dtheta = 1/2 tr((Ky^{-1} - alpha alpha^T) dKy/dtheta)``.
     """
-    N = X.shape[0]
     K, L, alpha, nlml, jitter = _exact_factor(X, Y, log_hyp)
     ll, lsf, lsn = split_log_hyp(log_hyp)
     Kinv = chol_inverse(L)

@@ -58,7 +58,7 @@ def validate_inducing(inducing, D: int, E: int) -> np.ndarray:
 def _fitc_factor(X, Y, log_hyp, U):
     """Shared FITC quantities for likelihood, gradient and prediction."""
     ll, lsf, lsn = split_log_hyp(log_hyp)
-    E, N = Y.shape[1], X.shape[0]
+    N = X.shape[0]
     sf2, sn2 = np.exp(2.0 * lsf), np.exp(2.0 * lsn)
     Kmm_raw = se_kernel(U, U, ll, lsf)  # (E, M, M)
     M = Kmm_raw.shape[-1]
