@@ -152,7 +152,17 @@ THESIS_FINAL = {
     "ball_plate_1d": {"pilco": [-1.28, 0.0], "pirem": [0.5, 0.3], "pilco-ilqr": [1.0, 0.8],
                       "pirem-ilqr-open": [-1.0, 0.1], "pirem-ilqr-closed": [0.4, 0.02]},
 }
+#: Angles shown as the equivalent angle nearest to this value (upright from either side is 180 deg).
+WRAP_AROUND = {("pendulum", 1): np.pi}
 THESIS_TABLES = {"pendulum": ("3.1", "3.2"), "ball_plate_2d": ("3.3", "3.4"), "ball_plate_1d": ("3.5", "3.6")}
+
+
+def display_value(system: str, index: int, value: float) -> float:
+    """A final-state value as the report shows it: angles wrapped next to :data:`WRAP_AROUND`."""
+    centre = WRAP_AROUND.get((system, index))
+    if centre is None:
+        return value
+    return centre + float(np.angle(np.exp(1j * (value - centre))))
 
 
 def _markdown(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -188,7 +198,7 @@ def system_tables(system: str, records: list[RunRecord]) -> list[str]:
         for (sys_name, algorithm), rs in _groups(records).items():
             if sys_name != system:
                 continue
-            ours = [_mean_std([r.final_state[i] * f for r in rs]) for _, i, f in cols]
+            ours = [_mean_std([display_value(system, i, r.final_state[i]) * f for r in rs]) for _, i, f in cols]
             thesis = THESIS_FINAL.get(system, {}).get(algorithm)
             body.append([algorithm, *ours, *([f"{v:g}" for v in thesis] if thesis else [""] * len(cols))])
         out += _markdown(["algorithm", *(c[0] for c in cols), *(f"thesis {c[0]}" for c in cols)], body)
