@@ -82,14 +82,17 @@ def pend_jacobians(x, u, p=PEND):
         # d f / d[x0, u] = F_z(z) J_z + F_u e_u
         return np.einsum("bij,bjk->bik", fz(z)[:, :, :2], Jz) + fu
 
+    def f(z, u):  # state derivative [theta'', theta'] (eq. 3.1)
+        return np.stack([p.acceleration(z[:, 0], z[:, 1], u[:, 0]), z[:, 0]], axis=-1)
+
     z = np.array(x, dtype=float)
     J = np.zeros((T, 2, 3))
     J[:, 0, 0] = J[:, 1, 1] = 1.0
     for _ in range(p.substeps):
-        k1 = p.derivative(z, u); d1 = d(z, J)
-        z2 = z + 0.5 * h * k1; k2 = p.derivative(z2, u); d2 = d(z2, J + 0.5 * h * d1)
-        z3 = z + 0.5 * h * k2; k3 = p.derivative(z3, u); d3 = d(z3, J + 0.5 * h * d2)
-        z4 = z + h * k3; k4 = p.derivative(z4, u); d4 = d(z4, J + h * d3)
+        k1 = f(z, u); d1 = d(z, J)
+        z2 = z + 0.5 * h * k1; k2 = f(z2, u); d2 = d(z2, J + 0.5 * h * d1)
+        z3 = z + 0.5 * h * k2; k3 = f(z3, u); d3 = d(z3, J + 0.5 * h * d2)
+        z4 = z + h * k3; k4 = f(z4, u); d4 = d(z4, J + h * d3)
         z = z + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
         J = J + (h / 6.0) * (d1 + 2 * d2 + 2 * d3 + d4)
     return J[:, :, :2].copy(), J[:, :, 2:].copy()

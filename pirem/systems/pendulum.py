@@ -28,26 +28,29 @@ class Pendulum:
     control_dim: int = 1
     angle_dims: tuple[int, ...] = (1,)
 
-    def derivative(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Time derivative ``[theta'', theta']`` of a batch of states under torques ``u``."""
-        dtheta, theta = x[..., 0], x[..., 1]
+    def acceleration(self, dtheta: np.ndarray, theta: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """``theta''`` of eq. 3.1 for batches of angular velocities, angles and torques."""
         inertia = self.mass * self.length**2 / 3.0
-        ddtheta = (u[..., 0] - self.friction * dtheta
-                   - self.mass * self.gravity * self.length * np.sin(theta) / 2.0) / inertia
-        return np.stack([ddtheta, dtheta], axis=-1)
+        return (u - self.friction * dtheta - 0.5 * self.mass * self.gravity * self.length * np.sin(theta)) / inertia
 
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """One control step of length ``dt`` with the torque held constant (RK4)."""
+        """One control step of length ``dt`` with the torque held constant (RK4 substeps)."""
         x = np.asarray(x, dtype=float)
-        u = np.asarray(u, dtype=float)
+        w, th = x[..., 0], x[..., 1]
+        tau = np.asarray(u, dtype=float)[..., 0]
         h = self.dt / self.substeps
+        acc = self.acceleration
         for _ in range(self.substeps):
-            k1 = self.derivative(x, u)
-            k2 = self.derivative(x + 0.5 * h * k1, u)
-            k3 = self.derivative(x + 0.5 * h * k2, u)
-            k4 = self.derivative(x + h * k3, u)
-            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        return x
+            a1 = acc(w, th, tau)
+            w2 = w + 0.5 * h * a1
+            a2 = acc(w2, th + 0.5 * h * w, tau)
+            w3 = w + 0.5 * h * a2
+            a3 = acc(w3, th + 0.5 * h * w2, tau)
+            w4 = w + h * a3
+            a4 = acc(w4, th + h * w3, tau)
+            th = th + (h / 6.0) * (w + 2.0 * w2 + 2.0 * w3 + w4)
+            w = w + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        return np.stack([w, th], axis=-1)
 
 
 @dataclass
