@@ -33,6 +33,7 @@ import time
 
 import numpy as np
 
+from ..control.cost import SaturatingCost
 from ..control.policies import RBFPolicy, ResidualPolicy
 from ..spec import ExperimentSpec, SaturatingCostSpec
 from ..systems import Model, Rollout, angle_dims
@@ -81,18 +82,23 @@ def optimise_approximate_policy(spec: ExperimentSpec, model: Model, u_max, rng, 
     Returns ``(policy, OptimResult of step 3, iLQR result)``.
     """
     from .build import deterministic_cost
-    from .ilqr_plan import plan_on_model
+    from .ilqr_plan import DeterministicCost, plan_on_model
 
     cost = cost or TrigSaturatingCost.from_spec(spec)
     T = spec.horizon
     m0 = np.asarray(spec.start.mean, dtype=np.float64)
     c = spec.cost
-    plan_spec = spec
     if isinstance(c, SaturatingCostSpec):
-        # 4x wider, and a small control penalty for a smooth (fittable) hold at the target
-        plan_spec = spec.model_copy(update={"cost": c.model_copy(update={
-            "width": 4.0 * c.width, "control_weight": max(c.control_weight, 1e-3)})})
-    lq = plan_on_model(plan_spec, model, deterministic_cost(plan_spec), u_max)
+        # the saturating cost on the raw state, 4x wider (a gradient all the way down to
+        # the hanging start), and a small control penalty for a smooth, fittable hold
+        n = len(spec.target)
+        w = np.ones(n) if c.weights is None else np.asarray(c.weights, dtype=np.float64)
+        sat = SaturatingCost(np.asarray(spec.target, dtype=np.float64), np.diag(w) / (4.0 * c.width) ** 2)
+        rw = max(c.control_weight, 1e-3)
+        plan_cost = DeterministicCost(lambda x, u, t: sat(x) + 0.5 * rw * np.sum(np.asarray(u) ** 2, axis=-1), sat)
+    else:
+        plan_cost = deterministic_cost(spec)
+    lq = plan_on_model(spec, model, plan_cost, u_max)
     N = spec.policy.n_basis
     idx = np.unique(np.linspace(0, T, N).round().astype(int))
     idx = np.concatenate([idx, rng.choice(np.setdiff1d(np.arange(T), idx), size=max(0, N - idx.size), replace=False)])
