@@ -155,3 +155,37 @@ def test_sigkill_then_resume_continues_a_learning_run(tmp_path):
     assert resumed.iterations() == uninterrupted.iterations()
     for a, b in zip(resumed.rollouts(kind="train"), uninterrupted.rollouts(kind="train")):
         np.testing.assert_allclose(a["x"], b["x"], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("algorithm", ["ilqr", "pilco", "pirem-ilqr-open"])
+def test_every_stored_message_validates_against_its_schema(tmp_path, algorithm):
+    """Each MCAP file of a real run reads back with the mcap reader; every message is
+    valid JSON for the jsonschema stored with it (learning runs: GP, prediction, L-BFGS/iLQR)."""
+    import jsonschema
+    import yaml
+    from mcap.reader import make_reader
+
+    spec = yaml.safe_load((ROOT / "experiments" / "pendulum" / f"{algorithm}.yaml").read_text())
+    spec["stop"]["max_rollouts"] = 2
+    spec["stop"]["success"]["tolerance"] = 1e-9        # run both iterations
+    path = tmp_path / "spec.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    res = pirem("train", path, "--out", tmp_path / "runs")
+    assert res.returncode == 0, res.stderr
+    (run,) = [p for p in (tmp_path / "runs").iterdir() if p.is_dir()]
+    topics, files = set(), sorted(run.glob("*.mcap"))
+    assert [f.name for f in files][:2] == ["iter_000.mcap", "iter_001.mcap"] or algorithm == "ilqr"
+    for f in files:
+        with open(f, "rb") as fh:
+            reader = make_reader(fh)
+            if f.name == "meta.mcap":
+                assert {m.name for m in reader.iter_metadata()} >= {"spec", "run"}
+                continue
+            for schema, channel, message in reader.iter_messages():
+                assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+                jsonschema.validate(json.loads(message.data), json.loads(schema.data))
+                topics.add(channel.topic)
+    assert {"/rollout/step", "/rollout/summary", "/policy", "/iteration/summary"} <= topics
+    if algorithm != "ilqr":
+        assert {"/gp", "/prediction"} <= topics
+        assert ("/policy_search/iteration" if algorithm == "pilco" else "/ilqr/iteration") in topics
