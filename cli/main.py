@@ -197,7 +197,8 @@ def rollout(
                 for j, child in enumerate(base.spawn(episodes)):
                     r = execute(exp, policy, np.random.default_rng(child))
                     costs = rollout_cost(exp, r)
-                    it.write_rollout(r, kind="eval", episode=j, cost=costs, scene=scene_of(r) if scene_of else None)
+                    it.write_rollout(r, kind="eval", episode=j, cost=costs, scene=scene_of(r) if scene_of else None,
+                                     policy_iteration=k)
                     table.add_row(str(j), _fmt_state(r.x[-1].tolist()), f"{costs.sum():.4g}", r.status)
         finally:
             exp.plant.close()

@@ -72,6 +72,7 @@ def test_rollout_adds_episodes(trained):
     evals = RunReader(run).rollouts(kind="eval")
     assert len(evals) == 2
     assert not np.allclose(evals[0]["x"][0], evals[1]["x"][0])  # fresh start-state samples
+    assert all(e["policy_iteration"] == 0 for e in evals)      # whose policy ran is recorded
 
 
 def test_report_formats(trained):
