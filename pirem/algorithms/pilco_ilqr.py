@@ -22,14 +22,14 @@ import time
 import numpy as np
 
 from ..control.policies import TimeVaryingAffinePolicy
-from ..gp import fit_gp
 from ..spec import ExperimentSpec
 from ..systems import Model, Rollout, angle_dims
 from .dataset import transition_dataset
 from .belief_ilqr import GPBeliefDynamics, belief_cost_from_spec, belief_ilqr_restarts, start_belief
 from .loop import Plan, is_success
+from .pilco import fit_dynamics_gp
 
-__all__ = ["PilcoIlqr", "transition_dataset", "random_policy", "fit_dynamics_gp"]
+__all__ = ["PilcoIlqr", "random_policy"]
 
 
 def random_policy(spec: ExperimentSpec, u_max: np.ndarray, rng: np.random.Generator) -> TimeVaryingAffinePolicy:
@@ -37,16 +37,6 @@ def random_policy(spec: ExperimentSpec, u_max: np.ndarray, rng: np.random.Genera
     T, n, m = spec.horizon, len(spec.target), u_max.size
     u = rng.uniform(-u_max, u_max, size=(T, m))
     return TimeVaryingAffinePolicy(np.zeros((T + 1, n)), u, np.zeros((T, m, n)), -u_max, u_max)
-
-
-def fit_dynamics_gp(spec: ExperimentSpec, X, Y, rng, init_log_hyp=None):
-    """Evidence maximisation (eq. 2.17) with the spec's GP settings, warm-started."""
-    g = spec.gp
-    kw = {"max_iter": g.max_iter}
-    if init_log_hyp is not None and np.shape(init_log_hyp) == (Y.shape[1], X.shape[1] + 2):
-        kw["init_log_hyp"] = init_log_hyp
-    return fit_gp(X, Y, rng, sparse_above=g.sparse_above, n_inducing=g.n_inducing,
-                  restarts=g.restarts, **kw)
 
 
 class PilcoIlqr:

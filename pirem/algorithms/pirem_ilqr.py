@@ -32,7 +32,7 @@ from .build import deterministic_cost
 from .dataset import residual_dataset
 from .ilqr_plan import DeterministicCost, plan_on_model
 from .loop import Plan, is_success
-from .pilco_ilqr import fit_dynamics_gp
+from .pilco import fit_dynamics_gp
 
 __all__ = ["PiremIlqr", "residual_dataset", "model_plan_cost", "superposed_policy"]
 
