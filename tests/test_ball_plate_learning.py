@@ -6,11 +6,11 @@ the centre) within ``stop.max_rollouts`` real rollouts.
 """
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+
+from .cli_runner import train
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -18,8 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def train_and_summarise(spec: Path, out: Path) -> list[dict]:
     from pirem.store import RunReader
 
-    res = subprocess.run([sys.executable, "-m", "cli.main", "train", str(spec), "--out", str(out)],
-                         capture_output=True, text=True, cwd=ROOT, timeout=1200)
+    res = train(spec, out)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     (run,) = [p for p in out.iterdir() if p.is_dir()]
     return RunReader(run).summaries()

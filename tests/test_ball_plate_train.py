@@ -1,20 +1,15 @@
 """The ball-and-plate iLQR experiments end to end, with Foxglove scenes validated."""
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import jsonschema
 import numpy as np
 import pytest
 
+from .cli_runner import run_cli as pirem
+
 ROOT = Path(__file__).resolve().parents[1]
 FOXGLOVE = ROOT.parent / "shared" / "reference" / "foxglove"
-
-
-def pirem(*args):
-    return subprocess.run([sys.executable, "-m", "cli.main", *map(str, args)], capture_output=True, text=True,
-                          cwd=ROOT, timeout=600)
 
 
 @pytest.mark.parametrize("dims", ["1d", "2d"])

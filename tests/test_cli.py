@@ -7,13 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from .cli_runner import run_cli as pirem
+
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = ROOT / "experiments" / "pendulum" / "ilqr.yaml"
-
-
-def pirem(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "cli.main", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd or ROOT, timeout=300)
 
 
 def test_help_lists_the_commands():

@@ -1,11 +1,11 @@
 """PILCO (Algorithm 1): transition set, expected cost and its analytic gradient, CLI run."""
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+
+from .cli_runner import train
 
 from pirem.algorithms.dataset import transition_columns, transition_dataset
 from pirem.algorithms.policy_search import expected_cost, predict_trajectory
@@ -130,15 +130,10 @@ def _write_spec(tmp_path, algorithm, **over):
     return path
 
 
-def _train(spec, out):
-    return subprocess.run([sys.executable, "-m", "cli.main", "train", str(spec), "--out", str(out)],
-                          cwd=ROOT, capture_output=True, text=True, timeout=600)
-
-
 def test_pilco_train_smoke(tmp_path):
     spec = _write_spec(tmp_path, "pilco", horizon=10, policy={"n_basis": 4, "max_iter": 3},
                        gp={"restarts": 0, "max_iter": 20}, stop={"max_rollouts": 2})
-    proc = _train(spec, tmp_path / "runs")
+    proc = train(spec, tmp_path / "runs")
     assert proc.returncode == 0, proc.stderr[-2000:]
     runs = list((tmp_path / "runs").iterdir())
     assert len(runs) == 1 and any(runs[0].glob("*.mcap"))
@@ -148,7 +143,7 @@ def test_pilco_train_smoke(tmp_path):
 def test_pilco_pendulum_learns(tmp_path):
     from pirem.store import RunReader
 
-    proc = _train(ROOT / "experiments" / "pendulum" / "pilco.yaml", tmp_path / "runs")
+    proc = train(ROOT / "experiments" / "pendulum" / "pilco.yaml", tmp_path / "runs")
     assert proc.returncode == 0, proc.stderr[-2000:]
     run = next((tmp_path / "runs").iterdir())
     summaries = RunReader(run).summaries()

@@ -1,12 +1,11 @@
 """PILCO-iLQR (Algorithm 3): dataset, executed policy algebra, end-to-end through the CLI."""
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+
+from tests.cli_runner import train
 
 from pirem.algorithms.pilco_ilqr import PilcoIlqr, transition_dataset
 from pirem.control.policies import TimeVaryingAffinePolicy, policy_from_dict
@@ -15,12 +14,6 @@ from pirem.systems import Rollout
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = ROOT / "experiments" / "pendulum" / "pilco-ilqr.yaml"
-
-
-def train(spec_path, out):
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
-    return subprocess.run([sys.executable, "-m", "cli.main", "train", str(spec_path), "--out", str(out)],
-                          capture_output=True, text=True, cwd=ROOT, timeout=900, env=env)
 
 
 def reduced_spec(path: Path, tmp: Path, **ilqr) -> Path:

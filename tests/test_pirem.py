@@ -12,7 +12,8 @@ from pirem.gp import ExactGP
 from pirem.systems import Rollout
 from pirem.systems.pendulum import Pendulum
 
-from .test_pilco import ROOT, _train, _write_spec
+from .cli_runner import train
+from .test_pilco import ROOT, _write_spec
 
 
 def test_residual_dataset_by_hand():
@@ -134,7 +135,7 @@ def test_pirem_train_smoke(tmp_path):
     spec = _write_spec(tmp_path, "pirem", horizon=10,
                        policy={"n_basis": 4, "max_iter": 3, "approx_max_iter": 3},
                        gp={"restarts": 0, "max_iter": 20}, stop={"max_rollouts": 2})
-    proc = _train(spec, tmp_path / "runs")
+    proc = train(spec, tmp_path / "runs")
     assert proc.returncode == 0, proc.stderr[-2000:]
     runs = list((tmp_path / "runs").iterdir())
     assert len(runs) == 1 and any(runs[0].glob("*.mcap"))
@@ -144,7 +145,7 @@ def test_pirem_train_smoke(tmp_path):
 def test_pirem_pendulum_learns(tmp_path):
     from pirem.store import RunReader
 
-    proc = _train(ROOT / "experiments" / "pendulum" / "pirem.yaml", tmp_path / "runs")
+    proc = train(ROOT / "experiments" / "pendulum" / "pirem.yaml", tmp_path / "runs")
     assert proc.returncode == 0, proc.stderr[-2000:]
     run = next((tmp_path / "runs").iterdir())
     assert RunReader(run).summaries()[-1]["success"]

@@ -6,7 +6,8 @@ from pirem.algorithms.pirem_ilqr import PiremIlqr, residual_dataset, superposed_
 from pirem.control.policies import SuperposedPolicy, policy_from_dict
 from pirem.spec import load_spec
 from pirem.systems import Rollout, make_system
-from tests.test_pilco_ilqr import ROOT, reduced_spec, train
+from tests.cli_runner import train
+from tests.test_pilco_ilqr import ROOT, reduced_spec
 
 SPECS = {mode: ROOT / "experiments" / "pendulum" / f"pirem-ilqr-{mode}.yaml" for mode in ("open", "closed")}
 
