@@ -48,7 +48,24 @@ class PendulumSystem(Strict):
     kind: Literal["pendulum"] = "pendulum"
     real: PendulumParams = PendulumParams(friction=0.7)
     approx: PendulumParams = PendulumParams(friction=0.1)
-    measurement_noise_std: float = Field(0.0, ge=0.0, description="std of Gaussian noise on measured states")
+    measurement_noise_std: float | list[float] = Field(
+        0.0, description="std of Gaussian noise on the measured states: a scalar, or one value per "
+        "state [dtheta, theta]")
+
+    @field_validator("measurement_noise_std")
+    @classmethod
+    def _noise(cls, v: float | list[float]) -> float | list[float]:
+        values = v if isinstance(v, list) else [v]
+        if isinstance(v, list) and len(v) != 2:
+            raise ValueError(f"needs one value per state [dtheta, theta] (2), got {len(v)}")
+        if not all(math.isfinite(x) and x >= 0.0 for x in values):
+            raise ValueError("values must be finite and non-negative")
+        return v
+
+    def noise_vector(self) -> list[float]:
+        """The measurement-noise std of each state ``[dtheta, theta]``."""
+        v = self.measurement_noise_std
+        return list(v) if isinstance(v, list) else [float(v)] * 2
 
 
 class ActuatorSpec(Strict):

@@ -36,7 +36,8 @@ def make_system(spec: ExperimentSpec) -> tuple[Plant, Model]:
         real = Pendulum(**system.real.model_dump(), dt=spec.dt)
         approx = Pendulum(**system.approx.model_dump(), dt=spec.dt)
         std = np.asarray(spec.start.std_vector(), dtype=float)
-        plant = PendulumPlant(real, np.asarray(spec.start.mean, float), std, system.measurement_noise_std)
+        plant = PendulumPlant(real, np.asarray(spec.start.mean, float), std,
+                              np.asarray(system.noise_vector(), dtype=float))
         return plant, approx
     if isinstance(system, BallPlateSystem):
         from .ball_plate import make_ball_plate

@@ -55,7 +55,8 @@ class Pendulum:
 
 @dataclass
 class PendulumPlant:
-    """The "real" pendulum: Gaussian start state, optional Gaussian measurement noise.
+    """The "real" pendulum: Gaussian start state, optional Gaussian measurement noise
+    (``noise_std``: a scalar or one std per state).
 
     ``reset(rng)`` samples the start state; the same generator then draws the
     measurement noise, so one seed gives one rollout.
@@ -64,7 +65,7 @@ class PendulumPlant:
     model: Pendulum
     start_mean: np.ndarray
     start_std: np.ndarray
-    noise_std: float = 0.0
+    noise_std: float | np.ndarray = 0.0
     _state: np.ndarray | None = field(default=None, repr=False)
     _rng: np.random.Generator | None = field(default=None, repr=False)
 
@@ -81,9 +82,10 @@ class PendulumPlant:
         return self.model.dt
 
     def _measure(self) -> np.ndarray:
-        if self.noise_std == 0.0:
+        std = np.broadcast_to(np.asarray(self.noise_std, dtype=float), (self.state_dim,))
+        if not np.any(std):
             return self._state.copy()
-        return self._state + self.noise_std * self._rng.standard_normal(self.state_dim)
+        return self._state + std * self._rng.standard_normal(self.state_dim)
 
     def reset(self, rng: np.random.Generator) -> np.ndarray:
         self._rng = rng

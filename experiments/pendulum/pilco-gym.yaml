@@ -1,0 +1,29 @@
+# PILCO on the gym pendulum of nrontsis/PILCO, examples/pendulum_swing_up.py (gym
+# Pendulum: theta'' = 3 g / (2 l) sin(phi) + 3 / (m l^2) u with phi = 0 upright, i.e. a
+# rod with the torque at the pivot, our eq. 3.1 with theta = phi + pi, theta = 0 hanging).
+# The torque limit (2 N m) is well below the gravity torque (m g l / 2 = 5 N m): the
+# swing-up needs several swings.  gym integrates semi-implicit Euler at 0.05 s (and clips
+# |dtheta| at 8 rad/s); we integrate the same ODE by RK4.
+name: pendulum-pilco-gym
+seed: 0
+algorithm: pilco
+system:
+  kind: pendulum
+  real: {friction: 0.0, mass: 1.0, length: 1.0, gravity: 10.0}    # gym: m = l = 1, g = 10, no friction
+  approx: {friction: 0.0, mass: 1.0, length: 1.0, gravity: 10.0}   # unused by PILCO
+  measurement_noise_std: 0.0  # the example observes the state exactly
+dt: 0.15                     # env dt 0.05 s x SUBS = 3
+horizon: 40                  # T = 40 (6 s)
+start: {mean: [0.0, 0.0], std: 0.01}   # myPendulum.reset: hanging, uniform noise of ~0.01
+target: [0.0, 3.141592653589793]      # ExponentialReward t = [1, 0, 0] (cos phi, sin phi, dphi): upright
+u_max: [2.0]                 # max_action = 2 (env.max_torque)
+cost:                        # ExponentialReward: exp(-(x - t)^T W (x - t) / 2); ours: 1 - the same shape
+  kind: saturating
+  width: 0.5                 # our pendulum default (the example: W = diag([2, 2, 0.3]), width ~0.707)
+  weights: [0.0, 1.0]        # tip distance only (the example also weights dphi)
+gp: {restarts: 1, max_iter: 100, sparse_above: 400, n_inducing: 100}
+policy: {kind: rbf, n_basis: 20, max_iter: 25}   # num_basis_functions = 30 in the example
+stop:
+  max_rollouts: 10
+  initial_random_rollouts: 1 # J = 4 random rollouts in the example
+  success: {last_steps: 4, dims: [1], tolerance: 0.2}   # last 4 states (0.6 s, at least 0.5 s) within 0.2 rad
