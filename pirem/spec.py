@@ -158,6 +158,10 @@ class IlqrSpec(Strict):
     belief_feedback: bool = Field(
         False, description="propagate the belief with the previous policy search's feedback on x - mu "
         "(closed-loop covariance); False: deterministic control as in thesis 2.6")
+    belief_feedback_init: Literal["none", "model"] = Field(
+        "none", description="with belief_feedback, the feedback of the first residual search, which has "
+        "no previous one: none (deterministic control) or model (the approximate-model plan's gains K^a; "
+        "not in the thesis)")
     belief_restarts: int = Field(
         0, ge=0, description="extra belief-iLQR runs from perturbed controls when the warm-started run "
         "stalls (<= 2 iterations) after a failed rollout; the lowest predicted cost wins")
@@ -182,6 +186,12 @@ class PolicySpec(Strict):
     n_basis: int = Field(50, ge=1)
     max_iter: int = Field(100, ge=1, description="L-BFGS iterations per policy improvement")
     approx_max_iter: int = Field(100, ge=1, description="L-BFGS iterations of PIREM's approximate-model policy (init)")
+    init_ell_factor: float = Field(
+        1.0, gt=0.0, description="PILCO: initial RBF length-scales as this fraction of the std of the "
+        "visited states (1: the data's std)")
+    restarts: int = Field(
+        0, ge=0, description="PILCO: extra policy searches per iteration from fresh random policies "
+        "(besides the warm start); the lowest expected cost wins (not in the thesis)")
 
 
 class SuccessSpec(Strict):
@@ -195,6 +205,10 @@ class SuccessSpec(Strict):
 class StopSpec(Strict):
     max_rollouts: int = Field(10, ge=1)
     initial_random_rollouts: int = Field(1, ge=0)
+    random_levels: Literal["uniform", "extremes"] = Field(
+        "uniform", description="PILCO's random rollouts: torque levels drawn U(-u_max, u_max) (uniform) "
+        "or +-u_max with random signs (extremes, a random telegraph signal; not in the thesis)")
+    random_hold_s: float = Field(0.5, gt=0.0, description="PILCO's random rollouts: seconds each level is held")
     success: SuccessSpec = SuccessSpec()
 
 

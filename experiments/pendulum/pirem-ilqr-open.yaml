@@ -32,7 +32,12 @@ ilqr:
   # Propagate the belief with the previous search's residual feedback K^r on Delta x - Delta mu
   # (not in the thesis; without it the covariance explodes at the upright).
   belief_feedback: true
-gp: {restarts: 0, max_iter: 200, sparse_above: 400, n_inducing: 100}   # warm-started hyperparameters
+  # The first residual search has no previous K^r: propagate it with the model plan's gains K^a
+  # (not in the thesis; without it its covariance explodes and the second rollout barely changes).
+  belief_feedback_init: model
+# residual_prior: the approximate model's linearisation as the residual GP's prior mean (not in
+# the thesis; with both switches 3, 3, 4, 3, 3 real rollouts over seeds 0-4, without them 4 on each).
+gp: {restarts: 0, max_iter: 200, sparse_above: 400, n_inducing: 100, residual_prior: model}   # warm-started hyperparameters
 stop:
   max_rollouts: 10
   success: {last_steps: 5, dims: [1], tolerance: 0.2}

@@ -6,7 +6,8 @@ Every later iteration fits the dynamics GP on all real transitions so far
 targets ``x_{t+1} - x_t``) and minimises the expected long-term saturating cost
 ``J(theta)`` (eq. 2.15) of the squashed RBF policy by L-BFGS-B with the analytic
 gradient (eqs. 2.36-2.39, :mod:`~pirem.algorithms.policy_search`), warm-started from
-the previous iteration's policy.
+the previous iteration's policy.  With ``policy.restarts`` (not in the thesis) further
+searches start from fresh random policies and the lowest expected cost wins.
 
 ``policy_search_s`` is the wall time of GP training plus policy optimisation (thesis
 table 3.1).  Warm starts (GP hyperparameters, policy parameters) live in the
@@ -36,13 +37,19 @@ def start_distribution(spec: ExperimentSpec) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(spec.start.mean, dtype=np.float64), np.diag(std**2)
 
 
-def random_policy(spec: ExperimentSpec, n: int, u_max: np.ndarray, rng: np.random.Generator, hold_s: float = 0.5):
-    """Smooth random controls as an open-loop affine policy (``K = 0``): values drawn
-    ``U(-u_max, u_max)`` and held for ``hold_s`` seconds (piecewise constant), which
-    excites the system far more than independent per-step draws that average out."""
+def random_policy(spec: ExperimentSpec, n: int, u_max: np.ndarray, rng: np.random.Generator):
+    """Smooth random controls as an open-loop affine policy (``K = 0``): levels held for
+    ``stop.random_hold_s`` seconds (piecewise constant), which excites the system far more
+    than independent per-step draws that average out.  Levels are ``U(-u_max, u_max)``
+    (``stop.random_levels: uniform``) or ``+-u_max`` with random signs (``extremes``: a
+    random telegraph signal, which pumps more energy into an under-actuated swing)."""
     T, m = spec.horizon, u_max.size
-    hold = max(1, int(round(hold_s / spec.dt)))
-    levels = rng.uniform(-1.0, 1.0, size=(-(-T // hold), m)) * u_max
+    hold = max(1, int(round(spec.stop.random_hold_s / spec.dt)))
+    shape = (-(-T // hold), m)
+    if spec.stop.random_levels == "extremes":
+        levels = rng.choice([-1.0, 1.0], size=shape) * u_max
+    else:
+        levels = rng.uniform(-1.0, 1.0, size=shape) * u_max
     u = np.repeat(levels, hold, axis=0)[:T]
     return TimeVaryingAffinePolicy(np.zeros((T + 1, n)), u, np.zeros((T, m, n)), -u_max, u_max)
 
@@ -61,16 +68,17 @@ def fit_dynamics_gp(spec: ExperimentSpec, X, Y, rng, previous=None):
 
 
 def init_rbf_policy(n_basis: int, states: np.ndarray, u_max: np.ndarray, rng: np.random.Generator,
-                    target_scale: float = 0.1) -> RBFPolicy:
+                    target_scale: float = 0.1, ell_factor: float = 1.0) -> RBFPolicy:
     """PILCO-style random RBF policy: centres drawn from ``states`` (rows, with a little
-    noise), length-scales the std of ``states``, pseudo-targets ``target_scale * N(0, 1)``."""
+    noise), length-scales ``ell_factor`` times the std of ``states``, pseudo-targets
+    ``target_scale * N(0, 1)``."""
     states = np.atleast_2d(np.asarray(states, dtype=np.float64))
     std = np.std(states, axis=0)
     std = np.where(std > 1e-6, std, 1.0)
     rows = rng.choice(states.shape[0], size=n_basis, replace=states.shape[0] < n_basis)
     centres = states[rows] + 0.1 * std * rng.standard_normal((n_basis, states.shape[1]))
     targets = target_scale * rng.standard_normal((n_basis, u_max.size))
-    log_ell = np.tile(np.log(std), (u_max.size, 1))
+    log_ell = np.tile(np.log(ell_factor * std), (u_max.size, 1))
     return RBFPolicy(centres, targets, log_ell, u_max)
 
 
@@ -121,7 +129,8 @@ class Pilco:
         t_gp = time.perf_counter() - t0
         self.log_hyp = np.array(gp.log_hyp)
         states = np.concatenate([r.x for r in history])
-        policy = init_rbf_policy(spec.policy.n_basis, states, self.u_max, rng)
+        policy = init_rbf_policy(spec.policy.n_basis, states, self.u_max, rng,
+                                    ell_factor=spec.policy.init_ell_factor)
         if self.theta is not None and self.theta.size == policy.get_params().size:
             policy.set_params(self.theta)
         m0, s0 = start_distribution(spec)
@@ -132,6 +141,14 @@ class Pilco:
             return expected_cost(pol, g, m0, s0, T, self.cost, self.angle_idx)
 
         res = optimise_policy(policy, objective, spec.policy.max_iter)
+        searches = [res.cost]
+        for _ in range(spec.policy.restarts):
+            fresh = init_rbf_policy(spec.policy.n_basis, states, self.u_max, rng,
+                                    ell_factor=spec.policy.init_ell_factor)
+            other = optimise_policy(fresh, objective, spec.policy.max_iter)
+            searches.append(other.cost)
+            if other.cost < res.cost:
+                policy, res = fresh, other
         self.theta = policy.get_params()
         elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
         mean, cov, J = predict_trajectory(policy, g, m0, s0, T, self.cost, self.angle_idx)
@@ -140,4 +157,4 @@ class Pilco:
                     extras={"kind": "pilco", "predicted_cost": float(J), "initial_cost": res.initial_cost,
                             "lbfgs_iterations": res.iterations, "evaluations": res.evaluations,
                             "message": res.message, "gp_fit_s": t_gp, "n_data": int(X.shape[0]),
-                            "policy_search_cpu_s": cpu})
+                            "policy_search_cpu_s": cpu, "search_costs": searches})

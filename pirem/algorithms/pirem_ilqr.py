@@ -13,6 +13,10 @@
 * Optionally (``gp.residual_prior: model``, not in the thesis) the residual GP has the
   approximate model's linearisation ``[A_t - I, B_t] [Delta x; Delta u]`` as prior mean, so
   that away from the data the residual system responds like the model does.
+* With ``ilqr.belief_feedback`` the belief is propagated with the previous search's
+  residual feedback; the first residual search has none, and ``ilqr.belief_feedback_init:
+  model`` (not in the thesis) gives it the model plan's gains ``K^a`` instead of letting
+  its covariance grow under deterministic controls.
 * Executed policy: ``SuperposedPolicy`` of ``u^a_t + K^a_t (x - x^a_t)`` (``K^a = 0``
   open-loop) and ``Delta u_bar_t + K^r_t (x - x^a_t - Delta mu_bar_t)``, i.e.
   ``u = u^a + K^a Delta x + Delta u_bar + K^r (Delta x - Delta mu_bar)``, clipped.
@@ -117,6 +121,8 @@ class PiremIlqr:
         gp = fit_dynamics_gp(spec, X, Y, rng, self._log_hyp)
         t_gp = time.perf_counter() - t0
         K_c = self._Kr_prev if spec.ilqr.belief_feedback else None
+        if K_c is None and spec.ilqr.belief_feedback and spec.ilqr.belief_feedback_init == "model":
+            K_c = res_a.K                       # first residual search: the model plan's gains
         dyn = ResidualBeliefDynamics(gp, x_a, u_a, K_a, K_c, prior=G)
         cost = belief_cost_from_spec(spec, offset=x_a)
         b0 = start_belief(spec)
