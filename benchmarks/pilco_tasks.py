@@ -6,7 +6,8 @@ Usage: python benchmarks/pilco_tasks.py [--tasks reference,gym] [--seeds 0-4]
 Runs ``experiments/pendulum/pilco-<task>.yaml`` for each seed exactly as ``pirem train``
 does (runs stored under --out, default a temporary folder) and prints per seed the real
 rollouts (the random ones included), the total policy-search time (GP training plus
-policy learning) and success (last 0.5 s within 0.2 rad of upright); per task the
+policy learning; wall time as ``pirem train`` reports it, and the process' CPU time, which the
+other jobs on a shared machine inflate less) and success (last 0.5 s within 0.2 rad of upright); per task the
 successes and medians beside the public implementation's figures measured on this
 machine (quoted, not re-run: UCL-SML/pilco-matlab in GNU Octave 7.3, nrontsis/PILCO
 in TensorFlow + GPflow) and the targets of issue 13.  ``--set key=value`` overrides a
@@ -30,7 +31,7 @@ sys.path.insert(0, str(ROOT))
 from cli.main import parse_seeds  # noqa: E402
 from pirem.algorithms import build_experiment, train  # noqa: E402
 from pirem.spec import parse_spec  # noqa: E402
-from pirem.store import RunWriter  # noqa: E402
+from pirem.store import RunReader, RunWriter  # noqa: E402
 
 #: Public implementations on their own task, as measured on this machine (issue 13):
 #: successes / seeds, real rollouts to success, seconds of GP training plus policy learning.
@@ -62,8 +63,8 @@ def main() -> None:
     out = args.out or Path(tempfile.mkdtemp(prefix="pilco-tasks-"))
     seeds = parse_seeds(args.seeds)
     print(f"runs in {out}; load average {os.getloadavg()[0]:.2f}; overrides {args.set or 'none'}")
-    print(f"{'task':<10} {'seed':>4} {'rollouts':>8} {'search [s]':>10} {'wall [s]':>9} success")
-    results: dict[str, list[tuple[int, float, bool]]] = {}
+    print(f"{'task':<10} {'seed':>4} {'rollouts':>8} {'search [s]':>10} {'CPU [s]':>8} {'wall [s]':>9} success")
+    results: dict[str, list[tuple[int, float, float, bool]]] = {}
     for task in args.tasks.split(","):
         path = ROOT / "experiments" / "pendulum" / f"pilco-{task}.yaml"
         data = yaml.safe_load(path.read_text())
@@ -82,16 +83,18 @@ def main() -> None:
             wall = time.perf_counter() - t0
             last = summaries[-1]
             search = sum(s.policy_search_s for s in summaries)
-            results.setdefault(task, []).append((last.real_rollouts, search, last.success))
-            print(f"{task:<10} {seed:>4} {last.real_rollouts:>8} {search:>10.2f} {wall:>9.1f} "
+            cpu = sum(s.get("plan", {}).get("policy_search_cpu_s", 0.0) for s in RunReader(writer.run_dir).summaries())
+            results.setdefault(task, []).append((last.real_rollouts, search, cpu, last.success))
+            print(f"{task:<10} {seed:>4} {last.real_rollouts:>8} {search:>10.2f} {cpu:>8.2f} {wall:>9.1f} "
                   f"{'yes' if last.success else 'no'}", flush=True)
     print()
-    print(f"{'task':<10} {'success':>7} {'med. rollouts':>13} {'med. search [s]':>15} {'target':>14}   public implementation")
+    print(f"{'task':<10} {'success':>7} {'med. rollouts':>13} {'med. search [s]':>15} {'(CPU [s])':>9} "
+          f"{'target':>14}   public implementation")
     for task, rows in results.items():
-        n, s, ok = (np.array(c) for c in zip(*rows))
+        n, s, c, ok = (np.array(v) for v in zip(*rows))
         t_ok, t_n, t_s = TARGETS[task]
         pub = PUBLIC[task]
-        print(f"{task:<10} {int(ok.sum()):>3}/{len(ok):<3} {np.median(n):>13g} {np.median(s):>15.2f} "
+        print(f"{task:<10} {int(ok.sum()):>3}/{len(ok):<3} {np.median(n):>13g} {np.median(s):>15.2f} {np.median(c):>9.2f} "
               f"{f'{t_ok}/5, {t_n}, {t_s:g} s':>14}   {pub['name']}: {pub['successes']}, rollouts {pub['rollouts']}, "
               f"{pub['search_s']} s")
     print(f"load average at the end {os.getloadavg()[0]:.2f}")

@@ -22,8 +22,14 @@ cost:                        # ExponentialReward: exp(-(x - t)^T W (x - t) / 2);
   width: 0.5                 # our pendulum default (the example: W = diag([2, 2, 0.3]), width ~0.707)
   weights: [0.0, 1.0]        # tip distance only (the example also weights dphi)
 gp: {restarts: 1, max_iter: 100, sparse_above: 400, n_inducing: 100}
-policy: {kind: rbf, n_basis: 20, max_iter: 25}   # num_basis_functions = 30 in the example
+# The example: RbfController with num_basis_functions = 30, optimised by scipy L-BFGS-B
+# (maxiter 100, with restarts).  Ours: 20 centres, 50 L-BFGS iterations from length-scales half
+# the visited states' std, warm-started, plus one search from a fresh random policy per
+# iteration (the lower expected cost wins): without it one seed in five stays stuck.
+policy: {kind: rbf, n_basis: 20, max_iter: 50, init_ell_factor: 0.5, restarts: 1}
 stop:
   max_rollouts: 10
-  initial_random_rollouts: 1 # J = 4 random rollouts in the example
+  initial_random_rollouts: 1 # J = 4 random rollouts (env.action_space.sample() per step) in the example
+  random_levels: extremes    # ours: +-u_max with random signs, each held 0.45 s (3 steps)
+  random_hold_s: 0.45
   success: {last_steps: 4, dims: [1], tolerance: 0.2}   # last 4 states (0.6 s, at least 0.5 s) within 0.2 rad
