@@ -179,3 +179,18 @@ def test_policy_restarts_keep_the_lowest_expected_cost():
         costs[restarts] = searches
     assert costs[3][0] == pytest.approx(costs[0][0], rel=1e-9)
     assert min(costs[3]) <= costs[0][0]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", ["reference", "gym"])
+def test_pilco_swings_up_the_public_tasks(tmp_path, task):
+    """The whole run through the CLI (seed 0: 3 real rollouts on either task)."""
+    from pirem.store import RunReader
+
+    from .cli_runner import train
+
+    proc = train(TASKS / f"pilco-{task}.yaml", tmp_path / "runs")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    run = next((tmp_path / "runs").iterdir())
+    summaries = RunReader(run).summaries()
+    assert summaries[-1]["success"] and len(summaries) <= 10

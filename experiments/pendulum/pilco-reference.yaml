@@ -27,7 +27,7 @@ stop:
   max_rollouts: 10           # N (the reference runs 15 learning episodes)
   initial_random_rollouts: 1 # J = 1
   # The reference's random rollout draws U(-maxU, maxU) each step; ours holds +-u_max with
-  # random signs for 0.5 s (a random telegraph signal), which swings the pendulum far wider.
+  # random signs for 0.4 s (a random telegraph signal), which swings the pendulum far wider.
   random_levels: extremes
-  random_hold_s: 0.5
+  random_hold_s: 0.4
   success: {last_steps: 5, dims: [1], tolerance: 0.2}   # last 0.5 s within 0.2 rad of upright
