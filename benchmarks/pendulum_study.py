@@ -29,6 +29,18 @@ from pirem.store import RunWriter  # noqa: E402
 ALGORITHMS = ["pilco", "pirem", "pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-closed"]
 
 
+def train_seed(spec, out: Path):
+    """Run ``spec`` as ``pirem train`` does, stored under ``out``: ``(summaries, wall seconds, run dir)``."""
+    writer = RunWriter.create(out, spec.model_dump(mode="json"), spec.seed)
+    exp = build_experiment(spec)
+    t0 = time.perf_counter()
+    try:
+        summaries = train(exp, writer)
+    finally:
+        exp.plant.close()
+    return summaries, time.perf_counter() - t0, writer.run_dir
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", default="0-4")
@@ -43,15 +55,7 @@ def main() -> None:
     for name in args.algorithms.split(","):
         base = load_spec(ROOT / "experiments" / "pendulum" / f"{name}.yaml")
         for seed in seeds:
-            spec = base.model_copy(update={"seed": seed})
-            writer = RunWriter.create(out, spec.model_dump(mode="json"), seed)
-            exp = build_experiment(spec)
-            t0 = time.perf_counter()
-            try:
-                summaries = train(exp, writer)
-            finally:
-                exp.plant.close()
-            wall = time.perf_counter() - t0
+            summaries, wall, _ = train_seed(base.model_copy(update={"seed": seed}), out)
             last = summaries[-1]
             search = sum(s.policy_search_s for s in summaries)
             results.setdefault(name, []).append((last.real_rollouts, search, last.success))

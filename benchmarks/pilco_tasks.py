@@ -19,7 +19,6 @@ import argparse
 import os
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -29,9 +28,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from cli.main import parse_seeds  # noqa: E402
-from pirem.algorithms import build_experiment, train  # noqa: E402
+from pendulum_study import train_seed  # noqa: E402
 from pirem.spec import parse_spec  # noqa: E402
-from pirem.store import RunReader, RunWriter  # noqa: E402
+from pirem.store import RunReader  # noqa: E402
 
 #: Public implementations on their own task, as measured on this machine (issue 13):
 #: successes / seeds, real rollouts to success, seconds of GP training plus policy learning.
@@ -72,18 +71,10 @@ def main() -> None:
             key, _, value = item.partition("=")
             set_key(data, key, yaml.safe_load(value))
         for seed in seeds:
-            spec = parse_spec({**data, "seed": seed}, str(path))
-            writer = RunWriter.create(out, spec.model_dump(mode="json"), seed)
-            exp = build_experiment(spec)
-            t0 = time.perf_counter()
-            try:
-                summaries = train(exp, writer)
-            finally:
-                exp.plant.close()
-            wall = time.perf_counter() - t0
+            summaries, wall, run_dir = train_seed(parse_spec({**data, "seed": seed}, str(path)), out)
             last = summaries[-1]
             search = sum(s.policy_search_s for s in summaries)
-            cpu = sum(s.get("plan", {}).get("policy_search_cpu_s", 0.0) for s in RunReader(writer.run_dir).summaries())
+            cpu = sum(s.get("plan", {}).get("policy_search_cpu_s", 0.0) for s in RunReader(run_dir).summaries())
             results.setdefault(task, []).append((last.real_rollouts, search, cpu, last.success))
             print(f"{task:<10} {seed:>4} {last.real_rollouts:>8} {search:>10.2f} {cpu:>8.2f} {wall:>9.1f} "
                   f"{'yes' if last.success else 'no'}", flush=True)

@@ -51,3 +51,15 @@ def mc_check(x, y, M, S, C, k=5.0):
 def random_cov(rng, D, scale=0.5):
     A = rng.normal(size=(D, D)) * scale
     return A @ A.T + 0.05 * np.eye(D)
+
+
+def oscillation_period(step, x0, dt: float, t_max: float) -> float:
+    """Time between the first two downward zero crossings of the angle ``x[:, 1]`` when
+    ``x <- step(x, 0)`` advances ``dt`` per call from ``x0 (1, 2)`` for up to ``t_max``."""
+    x, th = np.asarray(x0, float), []
+    for _ in range(int(t_max / dt)):
+        x = step(x, np.zeros((1, 1)))
+        th.append(x[0, 1])
+    th = np.array(th)
+    down = np.where((th[:-1] > 0) & (th[1:] <= 0))[0]
+    return float((down[1] - down[0]) * dt)

@@ -4,6 +4,8 @@ from scipy.integrate import solve_ivp
 
 from pirem.systems.pendulum import Pendulum, PendulumPlant
 
+from .oracles import oscillation_period
+
 
 def rhs(b, u):
     def f(t, y):
@@ -28,14 +30,7 @@ def test_small_oscillation_period():
     # theta'' = -(3 g / 2l) theta  ->  period 2 pi sqrt(2 l / (3 g))
     period = 2 * np.pi * np.sqrt(2 / (3 * 9.82))
     p = Pendulum(friction=0.0, dt=0.001, substeps=1)
-    x = np.array([[0.0, 1e-3]])
-    thetas = []
-    for _ in range(int(2 * period / 0.001)):
-        x = p.step(x, np.zeros((1, 1)))
-        thetas.append(x[0, 1])
-    thetas = np.array(thetas)
-    crossings = np.where((thetas[:-1] > 0) & (thetas[1:] <= 0))[0]
-    assert abs((crossings[1] - crossings[0]) * 0.001 - period) < 2e-3
+    assert abs(oscillation_period(p.step, [[0.0, 1e-3]], 0.001, 2 * period) - period) < 2e-3
 
 
 def test_energy_conserved_without_friction():

@@ -14,6 +14,8 @@ from pirem.spec import SpecError, load_spec, parse_spec
 from pirem.systems import Rollout, make_system
 from pirem.systems.pendulum import Pendulum, PendulumPlant
 
+from .oracles import oscillation_period
+
 ROOT = Path(__file__).resolve().parents[1]
 TASKS = ROOT / "experiments" / "pendulum"
 
@@ -86,14 +88,7 @@ def test_task_small_angle_frequency(task):
     params = {**spec.system.real.model_dump(), "friction": 0.0, "substeps": 1}
     p = Pendulum(**params, dt=0.001)
     period = 2 * np.pi / np.sqrt(3 * params["gravity"] / (2 * params["length"]))
-    x = np.array([[0.0, 1e-3]])
-    th = []
-    for _ in range(int(2.2 * period / 0.001)):
-        x = p.step(x, np.zeros((1, 1)))
-        th.append(x[0, 1])
-    th = np.array(th)
-    down = np.where((th[:-1] > 0) & (th[1:] <= 0))[0]
-    assert abs((down[1] - down[0]) * 0.001 - period) < 2e-3
+    assert abs(oscillation_period(p.step, [[0.0, 1e-3]], 0.001, 2.2 * period) - period) < 2e-3
 
 
 def test_energy_without_friction_at_gym_gravity():
