@@ -14,22 +14,21 @@ system:
   measurement_noise_std: 0.0  # the example observes the state exactly
 dt: 0.15                     # env dt 0.05 s x SUBS = 3
 horizon: 40                  # T = 40 (6 s)
-start: {mean: [0.0, 0.0], std: 0.01}   # myPendulum.reset: hanging, uniform noise of ~0.01
+start: {mean: [0.0, 0.0], std: 0.01}   # the example's reset: hanging, with small noise
 target: [0.0, 3.141592653589793]      # ExponentialReward t = [1, 0, 0] (cos phi, sin phi, dphi): upright
 u_max: [2.0]                 # max_action = 2 (env.max_torque)
 cost:                        # ExponentialReward: exp(-(x - t)^T W (x - t) / 2); ours: 1 - the same shape
   kind: saturating
-  width: 0.5                 # our pendulum default (the example: W = diag([2, 2, 0.3]), width ~0.707)
+  width: 0.5                 # PILCO's pendulum width (the example's reward: about 0.707, with a velocity term)
   weights: [0.0, 1.0]        # tip distance only (the example also weights dphi)
 gp: {restarts: 1, max_iter: 100, sparse_above: 400, n_inducing: 100}
-# The example: RbfController with num_basis_functions = 30, optimised by scipy L-BFGS-B
-# (maxiter 100, with restarts).  Ours: 20 centres, 50 L-BFGS iterations from length-scales half
+# The example: RbfController with num_basis_functions = 30, optimised with restarts.  Ours: 20 centres, 50 L-BFGS iterations from length-scales half
 # the visited states' std, warm-started, plus one search from a fresh random policy per
 # iteration (the lower expected cost wins): without it one seed in five stays stuck.
 policy: {kind: rbf, n_basis: 20, max_iter: 50, init_ell_factor: 0.5, restarts: 1}
 stop:
   max_rollouts: 10
-  initial_random_rollouts: 1 # J = 4 random rollouts (env.action_space.sample() per step) in the example
+  initial_random_rollouts: 1 # the example: 4 random rollouts (env.action_space.sample() per step)
   random_levels: extremes    # ours: +-u_max with random signs, each held 0.45 s (3 steps)
   random_hold_s: 0.45
   success: {last_steps: 4, dims: [1], tolerance: 0.2}   # last 4 states (0.6 s, at least 0.5 s) within 0.2 rad

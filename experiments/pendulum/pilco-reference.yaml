@@ -20,11 +20,11 @@ cost:                        # loss.m: 1 - exp(-d^2 / (2 cost.width^2)), d the t
   width: 0.5                 # cost.width
   weights: [0.0, 1.0]        # cost.p = l = 1: the angle acts through (sin, cos), i.e. the tip distance
 gp: {restarts: 1, max_iter: 100, sparse_above: 400, n_inducing: 100}   # dynmodel (trainGP); ours, warm-started
-# nc = 20 centres (conCat(@congp, @gSat)); the reference line-searches opt.length = 150 times,
-# we run 75 L-BFGS iterations from length-scales half the visited states' std.
+# nc = 20 centres (conCat(@congp, @gSat)); the reference bounds its optimiser by opt.length line
+# searches, we run 75 L-BFGS iterations from length-scales half the visited states' std.
 policy: {kind: rbf, n_basis: 20, max_iter: 75, init_ell_factor: 0.5}
 stop:
-  max_rollouts: 10           # N (the reference runs 15 learning episodes)
+  max_rollouts: 10           # N: learning episodes (ours: 10 real rollouts in all)
   initial_random_rollouts: 1 # J = 1
   # The reference's random rollout draws U(-maxU, maxU) each step; ours holds +-u_max with
   # random signs for 0.4 s (a random telegraph signal), which swings the pendulum far wider.
