@@ -55,18 +55,12 @@ def test_augment_no_angles():
 
 # ---------------------------------------------------------------- belief dynamics
 
-from pirem.belief import (  # noqa: E402
-    belief_dim,
-    belief_step,
-    gp_input_moments,
-    joint_state_control,
-    next_state,
-    pack,
-    pack_jacobian,
-    unpack,
-    unpack_jacobian,
-)
-from pirem.control.policies import LinearPolicy, RBFPolicy  # noqa: E402
+from pirem.gaussian import belief_dim, pack, unpack, unpack_jacobian  # noqa: E402
+
+from .reference import belief_step, gp_input_moments, joint_state_control, next_state, pack_jacobian  # noqa: E402
+from pirem.control.policies import RBFPolicy  # noqa: E402
+
+from .reference import LinearPolicy, random_rbf_policy  # noqa: E402
 from pirem.gp import ExactGP  # noqa: E402
 
 
@@ -136,7 +130,7 @@ def test_next_state_derivatives(kind):
         pol = LinearPolicy(rng.normal(size=(k, n)), [0.1], [1.5])
         make = lambda: LinearPolicy.from_dict(pol.to_dict())  # noqa: E731
     else:
-        pol = RBFPolicy.random(4, np.array([0.0, 2.5]), np.array([1.0, 0.5]), [1.5], rng)
+        pol = random_rbf_policy(4, np.array([0.0, 2.5]), np.array([1.0, 0.5]), [1.5], rng)
         pol.set_params(np.r_[pol.centres.ravel(), rng.normal(size=4), pol.log_ell.ravel()])
         make = lambda: RBFPolicy.from_dict(pol.to_dict())  # noqa: E731
     gp = _gp(rng, n + 2 + k)

@@ -2,13 +2,15 @@
 import numpy as np
 import pytest
 
-from pirem.algorithms.belief_ilqr import (BeliefCost, GPBeliefDynamics, ResidualBeliefDynamics, batch_propagate,
-                                          pack_batch, superposed_input, unpack_batch)
-from pirem.algorithms.trig_cost import TrigSaturatingCost
-from pirem.belief import belief_step, pack, unpack
+from pirem.algorithms.belief_ilqr import BeliefCost, GPBeliefDynamics, ResidualBeliefDynamics, superposed_input
 from pirem.control.ilqr import ilqr
-from pirem.features import augment_moments, batch_augment_moments
+from pirem.control.trig_cost import TrigSaturatingCost
+from pirem.features import augment_moments
+from pirem.gaussian import pack, unpack
 from pirem.gp import ExactGP, propagate
+from pirem.gp.moments import propagate_batch
+
+from .reference import belief_step
 
 
 def _gp(rng, N, D, E, scale=0.5):
@@ -45,7 +47,7 @@ def test_batch_propagate_matches_propagate_including_singular_inputs():
     s = np.stack([_spd(rng, 5) for _ in range(4)])
     s[1, 4, :] = s[1, :, 4] = 0.0          # a deterministic input dimension
     s[2] = 0.0                             # a fully deterministic input
-    M, S, C = batch_propagate(gp, m, s)
+    M, S, C = propagate_batch(gp, m, s)
     for i in range(4):
         M1, S1, C1 = propagate(gp, m[i], s[i])
         np.testing.assert_allclose(M[i], M1, atol=1e-12)
@@ -57,7 +59,7 @@ def test_batch_augment_moments_matches_features():
     rng = np.random.default_rng(1)
     m = rng.normal(size=(3, 3))
     s = np.stack([_spd(rng, 3, 0.5) for _ in range(3)])
-    M, S = batch_augment_moments(m, s, (0, 2))
+    M, S, _ = augment_moments(m, s, (0, 2))
     for i in range(3):
         M1, S1, _ = augment_moments(m[i], s[i], (0, 2))
         np.testing.assert_allclose(M[i], M1, atol=1e-13)
@@ -68,9 +70,9 @@ def test_pack_unpack_batch_roundtrip():
     rng = np.random.default_rng(2)
     m = rng.normal(size=(2, 3))
     s = np.stack([_spd(rng, 3) for _ in range(2)])
-    b = pack_batch(m, s)
+    b = pack(m, s)
     np.testing.assert_allclose(b[1], pack(m[1], s[1]))
-    m2, s2 = unpack_batch(b)
+    m2, s2 = unpack(b)
     np.testing.assert_allclose(m2, m)
     np.testing.assert_allclose(s2, s)
 
@@ -163,7 +165,7 @@ def test_trig_saturating_cost_gradient_and_batch():
     c = TrigSaturatingCost([0.0, np.pi], [0.1, 1.0], 0.8, (1,))
     m, s = np.array([0.3, 2.6]), _spd(rng, 2, 0.05)
     v, dm, ds = c.expected(m, s, derivatives=True)
-    assert v == pytest.approx(c.expected_batch(m[None], s[None])[0], abs=1e-14)
+    assert v == pytest.approx(c.expected(m[None], s[None])[0], abs=1e-14)
     np.testing.assert_allclose(dm, _central_fd(lambda z: np.array(c.expected(z, s)), m), rtol=1e-6)
     # symmetric perturbation of one off-diagonal entry changes E by 2 ds_01 h
     h = 1e-6

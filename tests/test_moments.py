@@ -12,7 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from pirem.gp.moments import MomentDerivatives, ParamDerivatives, mean_moments, propagate
+from pirem.gaussian import Derivatives
+from pirem.gp.moments import propagate
+
+from .reference import ParamDerivatives, mean_moments
 
 # ----------------------------------------------------------------------------- fixtures
 
@@ -283,7 +286,7 @@ def test_propagate_derivatives_fd(kind, D, E, n_det):
     gp = make_gp(kind, rng, D, E, 10)
     m, s, _ = random_input(rng, D, n_det)
     M, S, C, d = propagate(gp, m, s, derivatives=True)
-    assert isinstance(d, MomentDerivatives)
+    assert isinstance(d, Derivatives)
     assert d.dMdm.shape == (E, D) and d.dMds.shape == (E, D, D)
     assert d.dSdm.shape == (E, E, D) and d.dSds.shape == (E, E, D, D)
     assert d.dCdm.shape == (D, E, D) and d.dCds.shape == (D, E, D, D)

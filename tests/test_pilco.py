@@ -6,11 +6,11 @@ import pytest
 import yaml
 
 from .cli_runner import train
+from .reference import next_state, random_rbf_policy
 
 from pirem.algorithms.dataset import transition_columns, transition_dataset
 from pirem.algorithms.policy_search import expected_cost, predict_trajectory
-from pirem.algorithms.trig_cost import TrigSaturatingCost
-from pirem.belief import next_state
+from pirem.control.trig_cost import TrigSaturatingCost
 from pirem.control.policies import RBFPolicy
 from pirem.features import augment_moments
 from pirem.gp import ExactGP
@@ -28,7 +28,7 @@ def small_problem(seed=0, N=15, nb=4, sf=0.6, noise=0.05):
     Y = np.column_stack([0.3 * U[:, 0] - 0.2 * np.sin(X[:, 1]), 0.1 * X[:, 0]]) + 0.01 * rng.standard_normal((N, 2))
     lh = np.tile(np.r_[np.log([1.5, 2.0, 1.0, 1.0, 2.0]), np.log(sf), np.log(noise)], (2, 1))
     gp = ExactGP.from_log_hyp(Xin, Y, lh)
-    pol = RBFPolicy.random(nb, [0.0, 0.0], [1.0, 1.0], [2.0], rng)
+    pol = random_rbf_policy(nb, [0.0, 0.0], [1.0, 1.0], [2.0], rng)
     cost = TrigSaturatingCost([0.0, np.pi], [0.1, 1.0], 1.0, ANG)
     return gp, pol, cost
 

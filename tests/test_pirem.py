@@ -5,7 +5,7 @@ import pytest
 from pirem.algorithms.dataset import residual_columns, residual_dataset
 from pirem.algorithms.policy_search import (ResidualTask, deterministic_cost_and_grad, expected_cost,
                                             predict_trajectory)
-from pirem.algorithms.trig_cost import TrigSaturatingCost
+from pirem.control.trig_cost import TrigSaturatingCost
 from pirem.control.policies import RBFPolicy, ResidualPolicy, policy_from_dict
 from pirem.control.squash import squash
 from pirem.gp import ExactGP
@@ -13,6 +13,7 @@ from pirem.systems import Rollout
 from pirem.systems.pendulum import Pendulum
 
 from .cli_runner import train
+from .reference import random_rbf_policy
 from .test_pilco import ROOT, _write_spec
 
 
@@ -47,7 +48,7 @@ def residual_problem(seed=0, N=20, nb=4, T=5):
     Y = np.column_stack([-0.1 * Xin[:, 3] + 0.2 * Xin[:, 5], 0.1 * Xin[:, 3]]) + 0.01 * rng.standard_normal((N, 2))
     lh = np.tile(np.r_[np.log([2.0, 2.0, 3.0, 0.5, 0.5, 1.0]), np.log(0.3), np.log(0.02)], (2, 1))
     gp = ExactGP.from_log_hyp(Xin, Y, lh)
-    pol = RBFPolicy.random(nb, [0.0, 0.0], [0.3, 0.3], [3.0], rng)
+    pol = random_rbf_policy(nb, [0.0, 0.0], [0.3, 0.3], [3.0], rng)
     cost = TrigSaturatingCost([0.0, np.pi], [0.1, 1.0], 1.0, (1,))
     return gp, pol, cost, ResidualTask(x_a=x_a, u_a=u_a, p_a=p_a)
 
@@ -96,7 +97,7 @@ def test_residual_prediction_against_monte_carlo():
 def test_deterministic_gradient_matches_central_differences():
     rng = np.random.default_rng(0)
     model = Pendulum(friction=0.1)
-    pol = RBFPolicy.random(4, [0.0, 1.0], [2.0, 1.5], [5.0], rng)
+    pol = random_rbf_policy(4, [0.0, 1.0], [2.0, 1.5], [5.0], rng)
     cost = TrigSaturatingCost([0.0, np.pi], [0.1, 1.0], 3.0, (1,))  # wide: a well-scaled gradient
     X0 = np.array([[0.0, 0.0], [0.1, -0.1]])
     out = deterministic_cost_and_grad(pol, model, X0, 6, cost)
@@ -117,7 +118,7 @@ def test_deterministic_gradient_matches_central_differences():
 
 def test_residual_policy_superposition_and_roundtrip():
     rng = np.random.default_rng(0)
-    inner = RBFPolicy.random(3, [0.0, 0.0], [0.2, 0.2], [5.0], rng)
+    inner = random_rbf_policy(3, [0.0, 0.0], [0.2, 0.2], [5.0], rng)
     x_ref = rng.normal(size=(4, 2))
     p_ref = rng.normal(size=(3, 1))
     pol = ResidualPolicy(inner, x_ref, p_ref, [5.0])

@@ -68,7 +68,9 @@ def test_superposed_and_roundtrip():
 
 # ---------------------------------------------------------------- PILCO policies
 
-from pirem.control.policies import LinearPolicy, RBFPolicy  # noqa: E402
+from pirem.control.policies import RBFPolicy  # noqa: E402
+
+from .reference import LinearPolicy, random_rbf_policy  # noqa: E402
 from pirem.control.squash import squash  # noqa: E402
 from tests.test_squash_cost import fd_m, fd_s, mc_check, random_cov, rel_err  # noqa: E402
 
@@ -105,7 +107,7 @@ def test_linear_policy_moments_and_derivatives():
 
 
 def _rbf(rng, n=3, k=2, N=6):
-    pol = RBFPolicy.random(N, np.zeros(n), np.ones(n), [2.0, 1.0][:k], rng)
+    pol = random_rbf_policy(N, np.zeros(n), np.ones(n), [2.0, 1.0][:k], rng)
     pol.set_params(np.r_[pol.centres.ravel(), rng.normal(size=N * k), pol.log_ell.ravel()])
     return pol
 
@@ -136,7 +138,7 @@ def test_rbf_policy_moments_monte_carlo():
     n = 3
     m = rng.normal(size=n) * 0.5
     s = random_cov(rng, n, 0.5)
-    Mp, Sp, Cp, _ = pol._prelim(m, s, False, False)
+    Mp, Sp, Cp, _, _ = pol._prelim(m, s, False)
     x = rng.multivariate_normal(m, s, size=N_MC)
     mc_check(x, pol._prelim_eval(x), Mp, Sp, Cp)
     J = np.block([[s, Cp], [Cp.T, Sp]])

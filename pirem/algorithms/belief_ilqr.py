@@ -29,33 +29,31 @@ covariance otherwise explodes at an unstable target and iLQR lets the mean fall)
 prior mean, ``ilqr.belief_restarts`` restarts a stalled iLQR from perturbed controls
 (:func:`belief_ilqr_restarts`).
 
-Forward passes evaluate all line-search candidates at once: :func:`batch_propagate` and
-:func:`pirem.features.batch_augment_moments` are batched (``B`` inputs) versions of
-:func:`pirem.gp.propagate` and :func:`pirem.features.augment_moments` (no derivatives).
+Forward passes evaluate all line-search candidates at once through the batched Gaussian
+blocks (:func:`pirem.gp.moments.propagate_batch`, :func:`pirem.features.augment_moments`);
+a candidate whose covariance stops being positive definite is an infinite-cost candidate
+(:func:`rowwise`), counted in the plan's record.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 from types import SimpleNamespace
 
 import numpy as np
 
-from ..belief import belief_dim
-from ..belief import unpack_jacobian as _unpack_jacobian
-from ..control.ilqr import ILQRResult, ilqr
-from ..features import augment_moments, batch_augment_moments
-from .trig_cost import TrigSaturatingCost
+from ..control.ilqr import ILQRResult, NonFiniteRolloutError, ilqr
+from ..control.trig_cost import TrigSaturatingCost
+from ..features import augment_moments
+from ..gaussian import belief_dim, pack, unpack, unpack_jacobian
+from ..gp.moments import propagate, propagate_batch
+from .costs import saturating_cost
 
 __all__ = [
-    "pack_batch",
-    "unpack_batch",
-    "batch_propagate",
+    "rowwise",
     "BeliefCost",
     "GPBeliefDynamics",
     "ResidualBeliefDynamics",
     "superposed_input",
-    "residual_inputs",
     "belief_ilqr",
     "belief_ilqr_restarts",
     "belief_trajectory",
@@ -64,128 +62,28 @@ __all__ = [
 ]
 
 
-# ---------------------------------------------------------------------------- packing
-@lru_cache(maxsize=None)
-def _tril(n: int):
-    r, c = np.tril_indices(n)
-    r.flags.writeable = False
-    c.flags.writeable = False
-    return r, c
-
-
-@lru_cache(maxsize=None)
-def _unpack_jac(n: int):
-    dmdb, dsdb = _unpack_jacobian(n)
-    dmdb.flags.writeable = False
-    dsdb.flags.writeable = False
-    return dmdb, dsdb
-
-
-def unpack_jacobian(n: int):
-    """Cached :func:`pirem.belief.unpack_jacobian` (read-only arrays)."""
-    return _unpack_jac(n)
-
-
-def pack(m, s) -> np.ndarray:
-    """:func:`pirem.belief.pack` (``[m, vech s]``) with cached indices."""
-    m = np.asarray(m, dtype=np.float64).reshape(-1)
-    r, c = _tril(m.size)
-    return np.concatenate([m, 0.5 * (s[r, c] + s[c, r])])
-
-
-def unpack(b):
-    """:func:`pirem.belief.unpack` with cached indices."""
-    b = np.asarray(b, dtype=np.float64).reshape(-1)
-    n = int(round((-3 + np.sqrt(9 + 8 * b.size)) / 2))
-    r, c = _tril(n)
-    s = np.zeros((n, n))
-    s[r, c] = b[n:]
-    s[c, r] = b[n:]
-    return b[:n].copy(), s
-
-
-def unpack_batch(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Batched :func:`pirem.belief.unpack`: ``b (B,L) -> (m (B,n), s (B,n,n))``."""
-    b = np.atleast_2d(np.asarray(b, dtype=np.float64))
-    L = b.shape[1]
-    n = int(round((-3 + np.sqrt(9 + 8 * L)) / 2))
-    r, c = _tril(n)
-    s = np.zeros((b.shape[0], n, n))
-    s[:, r, c] = b[:, n:]
-    s[:, c, r] = b[:, n:]
-    return b[:, :n].copy(), s
-
-
-def pack_batch(m: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Batched :func:`pirem.belief.pack`: ``(m (B,n), s (B,n,n)) -> b (B,L)``."""
-    n = m.shape[1]
-    r, c = _tril(n)
-    return np.concatenate([m, 0.5 * (s[:, r, c] + s[:, c, r])], axis=1)
-
-
-# ---------------------------------------------------------------------- batched moments
-def batch_propagate(gp, m: np.ndarray, s: np.ndarray):
-    """Batched moment matching of a GP (exact or FITC) for inputs ``N(m (B,D), s (B,D,D))``.
-
-    The formulas of :func:`pirem.gp.propagate` (eqs. 2.23-2.35), vectorised over the
-    batch: returns ``M (B,E)``, latent ``S (B,E,E)`` (eq. 2.25 with ``E[var_f] = sf^2 -
-    tr(W Q)``, eq. 2.30 without noise) and raw ``C = cov[x, f(x)] (B,D,E)``.  ``s`` may be
-    singular (only ``s + Lambda`` and ``s (Lambda_a^-1 + Lambda_b^-1) + I`` are factorised).
-    """
-    m = np.atleast_2d(np.asarray(m, dtype=np.float64))
-    s = np.asarray(s, dtype=np.float64).reshape(m.shape[0], m.shape[1], m.shape[1])
-    s = 0.5 * (s + np.swapaxes(s, 1, 2))
-    X = np.asarray(gp.support, dtype=np.float64)
-    beta = np.asarray(gp.beta, dtype=np.float64)
-    Wgp = np.asarray(gp.W, dtype=np.float64)
-    lh = np.asarray(gp.log_hyp, dtype=np.float64)
-    Bn, D = m.shape
-    E, P, _ = X.shape
-    ell2 = np.exp(2.0 * lh[:, :D])                          # (E,D)
-    lam = 1.0 / ell2
-    sf2 = np.exp(2.0 * lh[:, D])                            # (E,)
-    nu = X[None] - m[:, None, None, :]                      # (B,E,P,D)
-    # ---- per output: q (eq. 2.24), M (eq. 2.23), C (eq. 2.35)
-    SL = s[:, None] + ell2[None, :, None, :] * np.eye(D)    # s + Lambda_e, (B,E,D,D)
-    Lc = np.linalg.cholesky(SL)
-    logdet = 2.0 * np.sum(np.log(np.diagonal(Lc, axis1=-2, axis2=-1)), axis=-1)  # (B,E)
-    logdet_ratio = logdet - np.sum(np.log(ell2), axis=1)[None]  # log |s Lambda^-1 + I|
-    iSLnu = np.linalg.solve(SL, np.swapaxes(nu, -1, -2))   # (B,E,D,P)
-    quad = np.einsum("bepd,bedp->bep", nu, iSLnu)
-    q = sf2[None, :, None] * np.exp(-0.5 * logdet_ratio)[:, :, None] * np.exp(-0.5 * quad)
-    bq = beta[None] * q                                     # (B,E,P)
-    M = bq.sum(-1)
-    cvec = np.einsum("bep,bedp->bed", bq, iSLnu)            # (s+Lambda)^-1 sum beta q nu
-    C = np.einsum("bij,bej->bie", s, cvec)                  # (B,D,E)
-    # ---- pairs (eqs. 2.26-2.30)
-    zeta = nu * lam[None, :, None, :]                       # Lambda^-1 nu
-    logk = np.log(sf2)[None, :, None] - 0.5 * np.sum(nu * zeta, axis=-1)  # (B,E,P)
-    S = np.zeros((Bn, E, E))
-    I = np.eye(D)
-    for a in range(E):
-        for b in range(a, E):
-            R = s * (lam[a] + lam[b])[None, None, :] + I    # s (La^-1 + Lb^-1) + I
-            Phi = np.linalg.solve(R, s)                     # R^-1 s (symmetric)
-            Phi = 0.5 * (Phi + np.swapaxes(Phi, 1, 2))
-            logdetR = np.linalg.slogdet(R)[1]
-            za, zb = zeta[:, a], zeta[:, b]                 # (B,P,D)
-            Pza = za @ Phi
-            la = logk[:, a] + 0.5 * np.sum(Pza * za, axis=-1) - 0.5 * logdetR[:, None]
-            if a == b:
-                lb = la + 0.5 * logdetR[:, None]
-            else:
-                lb = logk[:, b] + 0.5 * np.sum((zb @ Phi) * zb, axis=-1)
-            Q = Pza @ np.swapaxes(zb, 1, 2)                 # cross terms z_a^T Phi z_b, (B,P,P)
-            Q += la[:, :, None]
-            Q += lb[:, None, :]
-            np.exp(Q, out=Q)                                # Q_pr (eq. 2.28)
-            Eab = np.einsum("bp,bp->b", (Q @ beta[b]), np.broadcast_to(beta[a], (Bn, P)))
-            if a == b:
-                Eab = Eab + sf2[a] - Q.reshape(Bn, -1) @ Wgp[a].ravel()
-            S[:, a, b] = Eab
-            S[:, b, a] = Eab
-    S -= M[:, :, None] * M[:, None, :]
-    return M, S, C
+# ------------------------------------------------------------------ failing candidates
+def rowwise(fn, *batched, failures: list | None = None):
+    """``fn(*batched)`` on the whole batch; where a Cholesky fails (``LinAlgError``: some
+    row's covariance is not positive definite) the rows are evaluated one by one and the
+    failing rows return NaN, so that a line search rejects exactly those candidates.  Each
+    failing row appends its message to ``failures``."""
+    try:
+        return fn(*batched)
+    except np.linalg.LinAlgError:
+        pass
+    rows = []
+    for i in range(np.shape(batched[0])[0]):
+        try:
+            rows.append(fn(*(b[i:i + 1] for b in batched)))
+        except np.linalg.LinAlgError as e:
+            rows.append(None)
+            if failures is not None:
+                failures.append(str(e))
+    shape = next(r.shape[1:] for r in rows if r is not None) if any(r is not None for r in rows) else None
+    if shape is None:
+        raise np.linalg.LinAlgError("every candidate of the batch failed")
+    return np.concatenate([np.full((1,) + shape, np.nan) if r is None else r for r in rows])
 
 
 def frozen_gp(gp) -> SimpleNamespace:
@@ -251,6 +149,7 @@ class BeliefCost:
         diag_slot = np.flatnonzero(r == c)
         self._var_grad[n + diag_slot] = self.var_diag[r[diag_slot]]
         self._dmdb, self._dsdb = unpack_jacobian(n)
+        self.failures: list[str] = []
 
     def _offset(self, t):
         if self.offset is None:
@@ -258,8 +157,12 @@ class BeliefCost:
         return self.offset[np.asarray(t, dtype=int)]
 
     def _state_value(self, b, t):
-        m, s = unpack_batch(b)
-        return self.sat.expected_batch(m + self._offset(t), s) + b @ self._var_grad
+        def value(b, off):
+            m, s = unpack(b)
+            return self.sat.expected(m + off, s)
+
+        off = np.broadcast_to(self._offset(t), (b.shape[0], self.n))
+        return rowwise(value, b, off, failures=self.failures) + b @ self._var_grad
 
     def running(self, b, u, t) -> np.ndarray:
         b = np.atleast_2d(b)
@@ -281,8 +184,8 @@ class BeliefCost:
         tt = None if t is None else np.repeat(np.asarray(t, dtype=int), 1 + 2 * self.L + self.L * (self.L - 1))
 
         def fun(z):
-            m, s = unpack_batch(z)
-            return self.sat.expected_batch(m + self._offset(tt), s)
+            m, s = unpack(z)
+            return self.sat.expected(m + self._offset(tt), s)
 
         return _fd_hessian(fun, b, self.hess_eps)
 
@@ -328,8 +231,6 @@ def _gp_belief_jacobian(gp, mt, st, Jm, Js, n: int, x_rows: slice, blk: slice, p
     ``prior = (G (n,q), zs)`` adds a linear prior mean ``G z`` of the inputs ``z = input[zs]``
     (``zs`` starts at ``blk.start`` and contains ``blk`` and ``x_rows``).
     """
-    from ..gp import propagate
-
     M, S, C, g = propagate(gp, mt, st, derivatives=True)
     E = M.size
     D = mt.size
@@ -371,8 +272,7 @@ def _gp_belief_jacobian(gp, mt, st, Jm, Js, n: int, x_rows: slice, blk: slice, p
     Jb_s[:, :, :L] = dsdb
     dm1 = Jb_m + dM
     ds1 = Jb_s + dS + dC + np.swapaxes(dC, 0, 1)
-    r, c = _tril(n)
-    return (M, S, Cx), np.concatenate([dm1, ds1[r, c]], axis=0)
+    return (M, S, Cx), pack(dm1.T, np.moveaxis(ds1, -1, 0)).T
 
 
 class GPBeliefDynamics:
@@ -390,6 +290,7 @@ class GPBeliefDynamics:
         self.n = n
         self.angle_idx = tuple(angle_idx)
         self.K_c = None if K_c is None else np.asarray(K_c, dtype=np.float64)
+        self.failures: list[str] = []
 
     @property
     def time_varying(self) -> bool:
@@ -399,15 +300,15 @@ class GPBeliefDynamics:
         Bn, n = m.shape
         k = u.shape[1]
         if self.K_c is None:
-            My, Sy = batch_augment_moments(m, s, self.angle_idx)
+            My, Sy, _ = augment_moments(m, s, self.angle_idx)
             Dy = My.shape[1]
             st = np.zeros((Bn, Dy + k, Dy + k))
             st[:, :Dy, :Dy] = Sy
             return np.concatenate([My, u], axis=1), st
         K = self.K_c[np.asarray(t, dtype=int)]                    # (B,m,n)
         A = np.concatenate([np.broadcast_to(np.eye(n), (Bn, n, n)), K], axis=1)
-        Mz, Sz = batch_augment_moments(np.concatenate([m, u], axis=1), A @ s @ np.swapaxes(A, 1, 2),
-                                       self.angle_idx)
+        Mz, Sz, _ = augment_moments(np.concatenate([m, u], axis=1), A @ s @ np.swapaxes(A, 1, 2),
+                                    self.angle_idx)
         perm = self._perm(n, k)
         return Mz[:, perm], Sz[:, perm][:, :, perm]
 
@@ -416,16 +317,21 @@ class GPBeliefDynamics:
         return np.r_[np.arange(n), np.arange(J, J + 2 * len(self.angle_idx)), np.arange(n, J)]
 
     def __call__(self, b, u, t=None) -> np.ndarray:
-        """Batched ``b (B,L), u (B,m) [, t (B,)] -> b' (B,L)`` (eqs. 2.21-2.22)."""
-        m, s = unpack_batch(b)
+        """Batched ``b (B,L), u (B,m) [, t (B,)] -> b' (B,L)`` (eqs. 2.21-2.22); rows whose
+        covariance fails to factorise come back as NaN (:func:`rowwise`)."""
+        b = np.atleast_2d(b)
         u = np.atleast_2d(np.asarray(u, dtype=np.float64))
+        t = np.zeros(b.shape[0], dtype=int) if t is None else np.broadcast_to(np.asarray(t, dtype=int), b.shape[:1])
+        return rowwise(self._step, b, u, t, failures=self.failures)
+
+    def _step(self, b, u, t):
+        m, s = unpack(b)
         n = m.shape[1]
         mt, st = self._input_batch(m, s, u, t)
-        MD, SD, CD = batch_propagate(self.gp, mt, st)
+        MD, SD, CD = propagate_batch(self.gp, mt, st)
         Cx = CD[:, :n]
-        m1 = m + MD
         s1 = s + SD + Cx + np.swapaxes(Cx, 1, 2) + np.diag(_noise_var(self.gp))
-        return pack_batch(m1, 0.5 * (s1 + np.swapaxes(s1, 1, 2)))
+        return pack(m + MD, s1)
 
     def step_packed(self, b, u, t: int | None = None):
         """``(b', db'/db (L,L), db'/du (L,m))`` of one step (analytic, eqs. 2.21-2.22)."""
@@ -482,12 +388,6 @@ class GPBeliefDynamics:
         tt = np.arange(b.shape[0]) if t is None else np.asarray(t).reshape(-1)
         out = [self.step_packed(bi, ui, int(ti))[1:] for bi, ui, ti in zip(b, u, tt)]
         return np.stack([o[0] for o in out]), np.stack([o[1] for o in out])
-
-
-def residual_inputs(x_a, u_a, dx, du) -> np.ndarray:
-    """Residual GP inputs ``xi = [x^a, u^a, Delta x, Delta u]`` (eq. 2.61c), row-wise."""
-    return np.concatenate([np.atleast_2d(x_a), np.atleast_2d(u_a), np.atleast_2d(dx),
-                           np.atleast_2d(du)], axis=1)
 
 
 def superposed_input(x_a, u_a, K_a, mu, Sigma, v, K_c=None):
@@ -548,6 +448,7 @@ class ResidualBeliefDynamics:
         self._dx = slice(self.n + self.m, 2 * self.n + self.m)
         self._du = slice(2 * self.n + self.m, 2 * self.n + 2 * self.m)
         self._z = slice(self.n + self.m, 2 * self.n + 2 * self.m)
+        self.failures: list[str] = []
 
     def _Ka(self, t):
         return None if self.K_a is None else self.K_a[t]
@@ -556,13 +457,18 @@ class ResidualBeliefDynamics:
         return None if self.K_c is None else self.K_c[t]
 
     def __call__(self, b, w, t) -> np.ndarray:
-        """Batched ``b (B,L), w (B,m), t (B,) -> b' (B,L)``."""
-        mu, Sig = unpack_batch(b)
+        """Batched ``b (B,L), w (B,m), t (B,) -> b' (B,L)``; rows whose covariance fails to
+        factorise come back as NaN (:func:`rowwise`)."""
+        b = np.atleast_2d(b)
         w = np.atleast_2d(np.asarray(w, dtype=np.float64))
-        t = np.asarray(t, dtype=int).reshape(-1)
+        t = np.broadcast_to(np.asarray(t, dtype=int).reshape(-1), b.shape[:1])
+        return rowwise(self._step, b, w, t, failures=self.failures)
+
+    def _step(self, b, w, t):
+        mu, Sig = unpack(b)
         v = w - self.u_a[t]
         mx, sx = superposed_input(self.x_a[t], self.u_a[t], self._Ka(t), mu, Sig, v, self._Kc(t))
-        M, S, C = batch_propagate(self.gp, mx, sx)
+        M, S, C = propagate_batch(self.gp, mx, sx)
         Cx = C[:, self._dx]
         if self.prior is not None:                   # linear prior mean G_t [dx; du]
             G = self.prior[t]                                           # (B,n,q)
@@ -572,9 +478,8 @@ class ResidualBeliefDynamics:
             M = M + np.einsum("biq,bq->bi", G, mx[:, z])
             S = S + G @ sz @ np.swapaxes(G, 1, 2) + GC + np.swapaxes(GC, 1, 2)
             Cx = Cx + sz[:, :self.n] @ np.swapaxes(G, 1, 2)
-        m1 = mu + M
         s1 = Sig + S + Cx + np.swapaxes(Cx, 1, 2) + np.diag(_noise_var(self.gp))
-        return pack_batch(m1, 0.5 * (s1 + np.swapaxes(s1, 1, 2)))
+        return pack(mu + M, s1)
 
     def step_packed(self, b, w, t: int):
         """``(b', db'/db (L,L), db'/dw (L,m))`` of one step; analytic, with the constant
@@ -621,16 +526,14 @@ class BeliefPlan:
     result: ILQRResult
     mean: np.ndarray     # (T+1, n)
     cov: np.ndarray      # (T+1, n, n)
+    restarts: int = 0
+    warm_start_failed: bool = False
+    failed_candidates: int = 0
 
     @property
     def K_mean(self) -> np.ndarray:
         """Feedback on the mean part of the belief, ``(T, m, n)``."""
         return self.result.K[:, :, :self.mean.shape[1]]
-
-
-def belief_trajectory(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unpack a belief trajectory ``(T+1, L)`` into ``(mean (T+1,n), cov (T+1,n,n))``."""
-    return unpack_batch(b)
 
 
 def belief_ilqr(dynamics, cost: BeliefCost, b0, u_init, u_max, ilqr_spec, time_varying: bool = False,
@@ -650,21 +553,16 @@ def belief_ilqr(dynamics, cost: BeliefCost, b0, u_init, u_max, ilqr_spec, time_v
                dynamics_derivatives=dynamics.derivatives,
                running_cost_derivatives=cost.running_derivatives,
                final_cost_derivatives=cost.final_derivatives, time_varying=time_varying, **kw)
-    mean, cov = belief_trajectory(res.x)
+    mean, cov = unpack(res.x)
     return BeliefPlan(res, mean, cov)
 
 
 def belief_cost_from_spec(spec, offset=None) -> BeliefCost:
     """The :class:`BeliefCost` of a spec with a saturating cost (``spec.cost``): trig
     features on ``angle_dims(spec)``, width/weights/variance and control weights."""
-    from ..spec import SaturatingCostSpec
-
     c = spec.cost
-    if not isinstance(c, SaturatingCostSpec):
-        raise ValueError("belief-space iLQR needs cost.kind: saturating (eq. 2.50)")
-    n = len(spec.target)
-    sat = TrigSaturatingCost.from_spec(spec)
-    return BeliefCost(sat, n, c.variance_weight, c.variance_weights, c.control_weight, offset)
+    sat = saturating_cost(spec)
+    return BeliefCost(sat, len(spec.target), c.variance_weight, c.variance_weights, c.control_weight, offset)
 
 
 def start_belief(spec) -> np.ndarray:
@@ -674,12 +572,23 @@ def start_belief(spec) -> np.ndarray:
 
 
 def belief_ilqr_restarts(dynamics, cost: BeliefCost, b0, u_init, u_max, ilqr_spec, rng,
-                         stalled_ok: bool, time_varying: bool = False) -> tuple[BeliefPlan, int]:
+                         stalled_ok: bool, time_varying: bool = False, fresh_u=None) -> BeliefPlan:
     """:func:`belief_ilqr` from ``u_init``; if it stalls (at most 2 iterations) and
     ``stalled_ok`` (the last real rollout failed), ``ilqr.belief_restarts`` further runs
     from ``clip(u_init + N(0, (u_max/2)^2))`` (drawn from ``rng``); the plan with the lowest
-    predicted cost is returned with the number of restarts made."""
-    best = belief_ilqr(dynamics, cost, b0, u_init, u_max, ilqr_spec, time_varying)
+    predicted cost is returned, with ``restarts`` made.  A warm start ``u_init`` whose
+    belief rollout is not finite falls back to ``fresh_u`` (``warm_start_failed``).
+    ``failed_candidates``: line-search candidates rejected for an indefinite covariance."""
+    cost.failures.clear()
+    warm_failed = False
+    try:
+        best = belief_ilqr(dynamics, cost, b0, u_init, u_max, ilqr_spec, time_varying)
+    except NonFiniteRolloutError:
+        if fresh_u is None:
+            raise
+        warm_failed = True
+        u_init = fresh_u
+        best = belief_ilqr(dynamics, cost, b0, u_init, u_max, ilqr_spec, time_varying)
     restarts = 0
     if stalled_ok and best.result.iterations <= 2:
         for _ in range(ilqr_spec.belief_restarts):
@@ -688,4 +597,7 @@ def belief_ilqr_restarts(dynamics, cost: BeliefCost, b0, u_init, u_max, ilqr_spe
             restarts += 1
             if cand.result.cost < best.result.cost:
                 best = cand
-    return best, restarts
+    best.restarts = restarts
+    best.warm_start_failed = warm_failed
+    best.failed_candidates = len(dynamics.failures) + len(cost.failures)
+    return best

@@ -3,34 +3,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control.cost import QuadraticCost
-from ..spec import CostSpec, ExperimentSpec, QuadraticCostSpec
-from ..systems import angle_dims, control_limit, make_system
-from .ilqr_plan import DeterministicCost, ModelIlqr
+from ..spec import ExperimentSpec
+from ..systems import control_limit, make_system
+from .costs import deterministic_cost
+from .ilqr_plan import ModelIlqr
+from .learning import make_algorithm
 from .loop import Experiment
-from .trig_cost import TrigSaturatingCost
-
-
-def deterministic_cost(spec: ExperimentSpec, cost: CostSpec | None = None) -> DeterministicCost:
-    """``cost`` (default: the spec's) as a batched running/final pair on states and controls.
-
-    Quadratic: ``½(x-z)^T Q (x-z) + ½u^T R u`` with analytic derivatives.  Saturating:
-    eq. 2.48 on the trig features of the state plus ``½ control_weight |u|^2``.
-    """
-    c = spec.cost if cost is None else cost
-    target = np.asarray(spec.target, float)
-    if isinstance(c, QuadraticCostSpec):
-        q = QuadraticCost(np.diag(c.Q), np.diag(c.R), np.diag(c.Qf), target)
-        return DeterministicCost(lambda x, u, t: q.running(x, u, t), q.final,
-                                 lambda x, u, t: q.running_derivatives(x, u),
-                                 q.final_derivatives)
-    sat = TrigSaturatingCost(target, c.weights, c.width, angle_dims(spec))  # either side of an angle counts
-    rw = c.control_weight
-
-    def running(x, u, t):
-        return sat(x) + 0.5 * rw * np.sum(np.asarray(u) ** 2, axis=-1)
-
-    return DeterministicCost(running, sat)
 
 
 def build_experiment(spec: ExperimentSpec) -> Experiment:
@@ -48,9 +26,7 @@ def build_experiment(spec: ExperimentSpec) -> Experiment:
     if spec.algorithm == "ilqr":
         algorithm = ModelIlqr(spec, model, cost, u_max)
     else:
-        from . import learning
-
-        algorithm = learning.make_algorithm(spec, plant, model, u_max)
+        algorithm = make_algorithm(spec, plant, model, u_max)
     return Experiment(spec=spec, plant=plant, model=model, algorithm=algorithm, step_cost=step_cost)
 
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -17,17 +16,26 @@ from ..control.ilqr import ilqr
 from ..control.policies import TimeVaryingAffinePolicy
 from ..spec import ExperimentSpec
 from ..systems import Model, Rollout
-from .loop import Plan
+from .costs import DeterministicCost
+from .loop import Plan, PlanRecord
 
 
-@dataclass
-class DeterministicCost:
-    """A batched running/final cost pair for iLQR (with optional analytic derivatives)."""
+def ilqr_record(kind: str, res, gp_fit_s: float | None, improve_s: float, n_data: int | None = None,
+                restarts: int | None = None) -> PlanRecord:
+    """The :class:`PlanRecord` of an iLQR plan (``res`` an :class:`~pirem.control.ilqr.ILQRResult`)."""
+    return PlanRecord(kind, gp_fit_s=gp_fit_s, improve_s=improve_s, n_data=n_data,
+                      initial_cost=float(res.trace[0]["cost"]) if res.trace else None,
+                      predicted_cost=float(res.cost), iterations=res.iterations, converged=bool(res.converged),
+                      restarts=restarts, message=res.message)
 
-    running: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
-    final: Callable[[np.ndarray], np.ndarray]
-    running_derivatives: Callable | None = None
-    final_derivatives: Callable | None = None
+
+def belief_record(bp, gp_fit_s: float, improve_s: float, n_data: int) -> PlanRecord:
+    """The :class:`PlanRecord` of a belief-space iLQR plan (a ``BeliefPlan``)."""
+    rec = ilqr_record("belief-ilqr", bp.result, gp_fit_s, improve_s, n_data, bp.restarts)
+    rec.failed_evaluations = bp.failed_candidates
+    if bp.warm_start_failed:
+        rec.message = f"warm start not finite, planned from a fresh start; {rec.message}"
+    return rec
 
 
 def initial_controls(spec: ExperimentSpec, control_dim: int) -> np.ndarray:
@@ -67,4 +75,4 @@ class ModelIlqr:
         policy = TimeVaryingAffinePolicy(res.x, res.u, res.K, -self.u_max, self.u_max)
         return Plan(policy=policy, policy_search_s=elapsed, ilqr_trace=res.trace,
                     trajectory=dict(x=res.x, u=res.u, k=res.k, K=res.K, name="plan"),
-                    extras={"converged": res.converged, "iterations": res.iterations, "plan_cost": res.cost})
+                    record=ilqr_record("model-ilqr", res, None, elapsed))

@@ -16,7 +16,7 @@ def make_algorithm(spec: ExperimentSpec, plant: Plant, model: Model, u_max: np.n
 
         return Pilco(spec, model, u_max)
     if name == "pirem":
-        from .pirem import Pirem
+        from .pirem_rbf import Pirem
 
         return Pirem(spec, model, u_max)
     if name == "pilco-ilqr":

@@ -8,7 +8,6 @@ run continues exactly as an uninterrupted one would.
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
@@ -39,7 +38,32 @@ class Plan:
     trajectory: dict[str, np.ndarray] | None = None
     prediction: tuple[np.ndarray, np.ndarray] | None = None
     gp_snapshot: dict | None = None
-    extras: dict[str, Any] = field(default_factory=dict)
+    record: "PlanRecord" = field(default_factory=lambda: PlanRecord("random"))
+
+
+@dataclass
+class PlanRecord:
+    """How a plan came about; one key set for every algorithm (stored as the summary's
+    ``plan``).  ``kind``: ``random``, ``model-ilqr``, ``approximate-policy``, ``pilco``,
+    ``pirem`` or ``belief-ilqr``.  Times in seconds (wall); ``iterations`` of L-BFGS or
+    iLQR; ``failed_evaluations``: numerical failures the policy search tolerated;
+    ``converged``: whether iLQR met its tolerance (``None`` where nothing iterates to one)."""
+
+    kind: str
+    gp_fit_s: float | None = None
+    improve_s: float | None = None
+    n_data: int | None = None
+    initial_cost: float | None = None
+    predicted_cost: float | None = None
+    iterations: int | None = None
+    evaluations: int | None = None
+    failed_evaluations: int | None = None
+    converged: bool | None = None
+    restarts: int | None = None
+    message: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
 
 
 class Algorithm(Protocol):
@@ -68,6 +92,7 @@ class IterationSummary:
     total_cost: float
     status: str
     message: str = ""
+    plan_converged: bool | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -158,7 +183,7 @@ def train(exp: Experiment, writer: Any, progress: Progress | None = None,
             iteration=k, success=is_success(rollout, spec), real_rollouts=len(history),
             policy_search_s=plan.policy_search_s, final_state=rollout.x[-1].tolist(),
             final_cost=float(costs[-1]), total_cost=float(costs.sum()), status=rollout.status,
-            message=rollout.message)
+            message=rollout.message, plan_converged=plan.record.converged)
         with writer.iteration(k) as it:
             if plan.trajectory is not None:
                 it.write_ilqr_trajectory(**plan.trajectory)
@@ -174,7 +199,7 @@ def train(exp: Experiment, writer: Any, progress: Progress | None = None,
             it.write_policy(policy_message(plan.policy))
             it.write_rollout(rollout, kind="train", episode=0, cost=costs,
                              scene=scene_of(rollout) if scene_of else None)
-            it.write_summary({**summary.to_dict(), "plan": plan.extras})
+            it.write_summary({**summary.to_dict(), "plan": plan.record.to_dict()})
         summaries.append(summary)
         notify({"stage": "done", "iteration": k, "max_iterations": max_iter, "summary": summary.to_dict()})
         if summary.success:
@@ -205,9 +230,3 @@ def _summary_from_dict(d: dict) -> IterationSummary:
     fields = IterationSummary.__dataclass_fields__
     return IterationSummary(**{k: d[k] for k in fields if k in d})
 
-
-def timed(fn: Callable[[], Any]) -> tuple[Any, float]:
-    """``(fn(), wall seconds)``."""
-    t0 = time.perf_counter()
-    out = fn()
-    return out, time.perf_counter() - t0

@@ -22,10 +22,10 @@ from ..control.policies import RBFPolicy, TimeVaryingAffinePolicy
 from ..gp import GPError, fit_gp
 from ..spec import ExperimentSpec
 from ..systems import Model, Rollout, angle_dims
+from .costs import saturating_cost
 from .dataset import transition_dataset
-from .loop import Plan
+from .loop import Plan, PlanRecord
 from .policy_search import expected_cost, minimize_policy, predict_trajectory, prepare_gp
-from .trig_cost import TrigSaturatingCost
 
 __all__ = ["Pilco", "random_policy", "fit_dynamics_gp", "init_rbf_policy", "start_distribution"]
 
@@ -36,11 +36,13 @@ def start_distribution(spec: ExperimentSpec) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(spec.start.mean, dtype=np.float64), np.diag(std**2)
 
 
-def random_policy(spec: ExperimentSpec, n: int, u_max: np.ndarray, rng: np.random.Generator, hold_s: float = 0.5):
-    """Smooth random controls as an open-loop affine policy (``K = 0``): values drawn
-    ``U(-u_max, u_max)`` and held for ``hold_s`` seconds (piecewise constant), which
-    excites the system far more than independent per-step draws that average out."""
-    T, m = spec.horizon, u_max.size
+def random_policy(spec: ExperimentSpec, u_max: np.ndarray, rng: np.random.Generator,
+                  hold_s: float = 0.5) -> TimeVaryingAffinePolicy:
+    """Random controls as an open-loop affine policy (``K = 0``): values drawn
+    ``U(-u_max, u_max)`` and held for ``hold_s`` seconds (piecewise constant; one step:
+    i.i.d. per step).  Held values excite the system far more than per-step draws that
+    average out."""
+    T, n, m = spec.horizon, len(spec.target), u_max.size
     hold = max(1, int(round(hold_s / spec.dt)))
     levels = rng.uniform(-1.0, 1.0, size=(-(-T // hold), m)) * u_max
     u = np.repeat(levels, hold, axis=0)[:T]
@@ -74,6 +76,15 @@ def init_rbf_policy(n_basis: int, states: np.ndarray, u_max: np.ndarray, rng: np
     return RBFPolicy(centres, targets, log_ell, u_max)
 
 
+def search_record(kind: str, res, predicted_cost: float, gp_fit_s: float | None, improve_s: float,
+                  n_data: int | None) -> PlanRecord:
+    """The :class:`PlanRecord` of an L-BFGS policy search (:class:`OptimResult` ``res``)."""
+    return PlanRecord(kind, gp_fit_s=gp_fit_s, improve_s=improve_s, n_data=n_data,
+                      initial_cost=res.initial_cost, predicted_cost=float(predicted_cost),
+                      iterations=res.iterations, evaluations=res.evaluations,
+                      failed_evaluations=res.failed_evaluations, message=res.message)
+
+
 def optimise_policy(policy: RBFPolicy, objective, max_iter: int):
     """Minimise ``objective(policy) -> (J, dJ)`` over ``policy.get_params()`` (L-BFGS-B);
     leaves the best parameters in ``policy`` and returns the :class:`OptimResult`."""
@@ -98,7 +109,7 @@ class Pilco:
         self.model = model
         self.u_max = np.asarray(u_max, dtype=np.float64)
         self.angle_idx = angle_dims(spec)
-        self.cost = TrigSaturatingCost.from_spec(spec)
+        self.cost = saturating_cost(spec)
         self.theta: np.ndarray | None = None
         self.log_hyp: np.ndarray | None = None
 
@@ -113,9 +124,8 @@ class Pilco:
         spec = self.spec
         n = len(spec.start.mean)
         if len(history) < max(1, spec.stop.initial_random_rollouts):
-            return Plan(policy=random_policy(spec, n, self.u_max, rng), policy_search_s=0.0,
-                        extras={"kind": "random"})
-        t0, c0 = time.perf_counter(), time.process_time()
+            return Plan(policy=random_policy(spec, self.u_max, rng), policy_search_s=0.0)
+        t0 = time.perf_counter()
         X, Y = transition_dataset(history, self.angle_idx)
         gp = fit_dynamics_gp(spec, X, Y, rng, self.log_hyp)
         t_gp = time.perf_counter() - t0
@@ -133,11 +143,8 @@ class Pilco:
 
         res = optimise_policy(policy, objective, spec.policy.max_iter)
         self.theta = policy.get_params()
-        elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
+        elapsed = time.perf_counter() - t0
         mean, cov, J = predict_trajectory(policy, g, m0, s0, T, self.cost, self.angle_idx)
         return Plan(policy=policy, policy_search_s=elapsed, optimizer_trace=res.trace,
                     prediction=(mean, cov), gp_snapshot=gp.to_snapshot(),
-                    extras={"kind": "pilco", "predicted_cost": float(J), "initial_cost": res.initial_cost,
-                            "lbfgs_iterations": res.iterations, "evaluations": res.evaluations,
-                            "message": res.message, "gp_fit_s": t_gp, "n_data": int(X.shape[0]),
-                            "policy_search_cpu_s": cpu})
+                    record=search_record("pilco", res, J, t_gp, elapsed - t_gp, X.shape[0]))

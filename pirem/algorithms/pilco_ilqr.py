@@ -26,17 +26,11 @@ from ..spec import ExperimentSpec
 from ..systems import Model, Rollout, angle_dims
 from .dataset import transition_dataset
 from .belief_ilqr import GPBeliefDynamics, belief_cost_from_spec, belief_ilqr_restarts, start_belief
+from .ilqr_plan import belief_record
 from .loop import Plan, is_success
-from .pilco import fit_dynamics_gp
+from .pilco import fit_dynamics_gp, random_policy
 
-__all__ = ["PilcoIlqr", "random_policy"]
-
-
-def random_policy(spec: ExperimentSpec, u_max: np.ndarray, rng: np.random.Generator) -> TimeVaryingAffinePolicy:
-    """Open-loop i.i.d. uniform controls in ``[-u_max, u_max]`` (Algorithm 3, init)."""
-    T, n, m = spec.horizon, len(spec.target), u_max.size
-    u = rng.uniform(-u_max, u_max, size=(T, m))
-    return TimeVaryingAffinePolicy(np.zeros((T + 1, n)), u, np.zeros((T, m, n)), -u_max, u_max)
+__all__ = ["PilcoIlqr"]
 
 
 class PilcoIlqr:
@@ -64,9 +58,11 @@ class PilcoIlqr:
             self._log_hyp = np.asarray(gp_snapshot["log_hyp"], dtype=np.float64)
 
     def _warm_start(self, history: list[Rollout]) -> np.ndarray:
+        """The previous plan's controls, else those of the last rollout."""
+        return self._u_prev if self._u_prev is not None else self._fresh_start(history)
+
+    def _fresh_start(self, history: list[Rollout]) -> np.ndarray:
         T, m = self.spec.horizon, self.u_max.size
-        if self._u_prev is not None:
-            return self._u_prev
         u = np.zeros((T, m))
         last = history[-1].u
         u[:len(last)] = last[:T]
@@ -75,7 +71,8 @@ class PilcoIlqr:
     def plan(self, iteration: int, history: list[Rollout], rng: np.random.Generator) -> Plan:
         spec = self.spec
         if iteration < spec.stop.initial_random_rollouts or not history:
-            return Plan(policy=random_policy(spec, self.u_max, rng), extras={"random": True})
+            # Algorithm 3, init: i.i.d. uniform controls in [-u_max, u_max]
+            return Plan(policy=random_policy(spec, self.u_max, rng, hold_s=spec.dt))
         t0 = time.perf_counter()
         X, Y = transition_dataset(history, self.angle_idx)
         gp = fit_dynamics_gp(spec, X, Y, rng, self._log_hyp)
@@ -83,8 +80,9 @@ class PilcoIlqr:
         K_c = self._K_prev if spec.ilqr.belief_feedback else None
         dyn = GPBeliefDynamics(gp, self.n, self.angle_idx, K_c)
         failed = not is_success(history[-1], spec)
-        bp, restarts = belief_ilqr_restarts(dyn, self.cost, start_belief(spec), self._warm_start(history),
-                                            self.u_max, spec.ilqr, rng, failed, dyn.time_varying)
+        bp = belief_ilqr_restarts(dyn, self.cost, start_belief(spec), self._warm_start(history),
+                                  self.u_max, spec.ilqr, rng, failed, dyn.time_varying,
+                                  fresh_u=self._fresh_start(history))
         elapsed = time.perf_counter() - t0
         res = bp.result
         self._u_prev = res.u.copy()
@@ -94,6 +92,4 @@ class PilcoIlqr:
         return Plan(policy=policy, policy_search_s=elapsed, ilqr_trace=res.trace,
                     trajectory=dict(x=res.x, u=res.u, k=res.k, K=res.K, name="belief-plan"),
                     prediction=(bp.mean, bp.cov), gp_snapshot=gp.to_snapshot(),
-                    extras={"converged": res.converged, "iterations": res.iterations,
-                            "plan_cost": res.cost, "restarts": restarts, "gp_s": t_gp, "ilqr_s": elapsed - t_gp,
-                            "message": res.message})
+                    record=belief_record(bp, t_gp, elapsed - t_gp, X.shape[0]))

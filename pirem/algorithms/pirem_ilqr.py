@@ -28,9 +28,9 @@ from ..control.policies import SuperposedPolicy, TimeVaryingAffinePolicy
 from ..spec import ExperimentSpec
 from ..systems import Model, Rollout
 from .belief_ilqr import ResidualBeliefDynamics, belief_cost_from_spec, belief_ilqr_restarts, start_belief
-from .build import deterministic_cost
+from .costs import DeterministicCost, deterministic_cost
 from .dataset import residual_dataset
-from .ilqr_plan import DeterministicCost, plan_on_model
+from .ilqr_plan import belief_record, ilqr_record, plan_on_model
 from .loop import Plan, is_success
 from .pilco import fit_dynamics_gp
 
@@ -106,8 +106,7 @@ class PiremIlqr:
             return Plan(policy=policy, policy_search_s=t_model, ilqr_trace=res_a.trace,
                         trajectory=dict(x=x_a, u=u_a, k=res_a.k, K=res_a.K, name="model-plan"),
                         prediction=(x_a, np.zeros((T + 1, n, n))),
-                        extras={"converged": res_a.converged, "iterations": res_a.iterations,
-                                "plan_cost": res_a.cost, "message": res_a.message})
+                        record=ilqr_record("model-ilqr", res_a, None, t_model))
         t0 = time.perf_counter()
         X, Y = residual_dataset(history, x_a, u_a)
         G = self.prior_gains() if spec.gp.residual_prior == "model" else None
@@ -123,8 +122,8 @@ class PiremIlqr:
         b0[:n] -= x_a[0]
         w_init = u_a if self._w_prev is None else self._w_prev
         failed = not is_success(history[-1], spec)
-        bp, restarts = belief_ilqr_restarts(dyn, cost, b0, w_init, self.u_max, spec.ilqr, rng, failed,
-                                            time_varying=True)
+        bp = belief_ilqr_restarts(dyn, cost, b0, w_init, self.u_max, spec.ilqr, rng, failed,
+                                  time_varying=True, fresh_u=u_a)
         elapsed = time.perf_counter() - t0
         res = bp.result
         self._w_prev = res.u.copy()
@@ -134,6 +133,4 @@ class PiremIlqr:
         return Plan(policy=policy, policy_search_s=elapsed, ilqr_trace=res.trace,
                     trajectory=dict(x=res.x, u=res.u, k=res.k, K=res.K, name="residual-belief-plan"),
                     prediction=(x_a + bp.mean, bp.cov), gp_snapshot=gp.to_snapshot(),
-                    extras={"converged": res.converged, "iterations": res.iterations,
-                            "plan_cost": res.cost, "restarts": restarts, "gp_s": t_gp, "ilqr_s": elapsed - t_gp,
-                            "message": res.message})
+                    record=belief_record(bp, t_gp, elapsed - t_gp, X.shape[0]))

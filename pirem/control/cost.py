@@ -9,7 +9,6 @@ symmetric positive-definite ``B = I_r + V s V^T``:
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
 
 __all__ = ["SaturatingCost", "QuadraticCost"]
 
@@ -43,54 +42,64 @@ class SaturatingCost:
         return 1.0 - np.exp(-0.5 * np.einsum("...i,ij,...j->...", d, self.W, d))
 
     def _q(self, m, s, V, derivatives):
-        """``q = E[exp(-d^T V^T V d / 2)] = |B|^{-1/2} exp(-y^T B^{-1} y / 2)``, ``y = V d``."""
-        m = np.asarray(m, dtype=np.float64).reshape(-1)
-        s = np.asarray(s, dtype=np.float64)
+        """``q = E[exp(-d^T V^T V d / 2)] = |B|^{-1/2} exp(-y^T B^{-1} y / 2)``, ``y = V d``, for a
+        batch ``m (B,n)``, ``s (B,n,n)``; with derivatives also ``dq/dm (B,n)``, ``dq/ds (B,n,n)``."""
         d = m - self.target
         r = V.shape[0]
         if r == 0:
-            q = 1.0
+            q = np.ones(m.shape[0])
             return (q, np.zeros_like(m), np.zeros_like(s)) if derivatives else q
         Bm = np.eye(r) + V @ s @ V.T
-        Bm = 0.5 * (Bm + Bm.T)
-        cf = cho_factor(Bm, lower=True)
-        logdet = 2.0 * np.sum(np.log(np.diag(cf[0])))
-        y = V @ d
-        z = cho_solve(cf, y)
-        q = float(np.exp(-0.5 * logdet - 0.5 * y @ z))
+        L = np.linalg.cholesky(0.5 * (Bm + np.swapaxes(Bm, -1, -2)))
+        logdet = 2.0 * np.sum(np.log(np.diagonal(L, axis1=-2, axis2=-1)), axis=-1)
+        y = d @ V.T                                       # (B,r)
+        rhs = np.concatenate([y[..., None], np.broadcast_to(V, (m.shape[0],) + V.shape)], axis=-1)
+        sol = np.linalg.solve(Bm, rhs) if derivatives else np.linalg.solve(Bm, y[..., None])
+        z = sol[..., 0]
+        q = np.exp(-0.5 * logdet - 0.5 * np.sum(y * z, axis=-1))
         if not derivatives:
             return q
-        Wt = V.T @ cho_solve(cf, V)  # W (I + s W)^{-1}, symmetric
-        Wt = 0.5 * (Wt + Wt.T)
-        w = V.T @ z  # = Wt d
-        dqdm = -q * w
-        dqds = -0.5 * q * (Wt - np.outer(w, w))
-        return q, dqdm, dqds
+        Wt = V.T @ sol[..., 1:]                           # W (I + s W)^{-1}
+        Wt = 0.5 * (Wt + np.swapaxes(Wt, -1, -2))
+        w = z @ V                                         # = Wt d
+        return q, -q[:, None] * w, -0.5 * q[:, None, None] * (Wt - w[:, :, None] * w[:, None, :])
+
+    def _batched(self, fn, m, s, derivatives):
+        m = np.asarray(m, dtype=np.float64)
+        single = m.ndim == 1
+        m2 = np.atleast_2d(m)
+        s2 = np.asarray(s, dtype=np.float64).reshape(m2.shape + (m2.shape[1],))
+        out = fn(m2, s2, derivatives)
+        if not single:
+            return out
+        return float(out[0]) if not derivatives else tuple(o[0] if i else float(o[0]) for i, o in enumerate(out))
 
     def expected(self, m, s, derivatives: bool = False):
-        """``E[c(x)]`` for ``x ~ N(m, s)`` (eq. 2.50).
+        """``E[c(x)]`` for ``x ~ N(m, s)`` (eq. 2.50); ``m (n,)`` or a batch ``(B,n)``.
 
-        With ``derivatives=True`` returns ``(value, dm (n,), ds (n,n))`` with ``ds``
-        symmetric (convention: ``dE = dm.dm_ + sum(ds * ds_)``).
+        With ``derivatives=True`` returns ``(value, dm, ds)`` with ``ds`` symmetric
+        (convention: ``dE = dm.dm_ + sum(ds * ds_)``).
         """
-        out = self._q(m, s, self._V, derivatives)
-        if not derivatives:
-            return 1.0 - out
-        q, dqdm, dqds = out
-        return 1.0 - q, -dqdm, -dqds
+        def fn(m, s, derivatives):
+            out = self._q(m, s, self._V, derivatives)
+            return 1.0 - out if not derivatives else (1.0 - out[0], -out[1], -out[2])
+
+        return self._batched(fn, m, s, derivatives)
 
     def variance(self, m, s, derivatives: bool = False):
         """``var[c(x)] = E[e^2] - E[e]^2`` with ``e = exp(-d^T W d / 2)``, ``x ~ N(m, s)``.
 
         With ``derivatives=True`` returns ``(value, dm, ds)``.
         """
-        o1 = self._q(m, s, self._V, derivatives)
-        o2 = self._q(m, s, np.sqrt(2.0) * self._V, derivatives)
-        if not derivatives:
-            return max(o2 - o1**2, 0.0)
-        q1, dm1, ds1 = o1
-        q2, dm2, ds2 = o2
-        return q2 - q1**2, dm2 - 2 * q1 * dm1, ds2 - 2 * q1 * ds1
+        def fn(m, s, derivatives):
+            o1 = self._q(m, s, self._V, derivatives)
+            o2 = self._q(m, s, np.sqrt(2.0) * self._V, derivatives)
+            if not derivatives:
+                return np.maximum(o2 - o1**2, 0.0)
+            return (o2[0] - o1[0] ** 2, o2[1] - 2 * o1[0][:, None] * o1[1],
+                    o2[2] - 2 * o1[0][:, None, None] * o1[2])
+
+        return self._batched(fn, m, s, derivatives)
 
     def to_dict(self) -> dict:
         return {"kind": "saturating", "target": self.target.tolist(), "W": self.W.tolist()}

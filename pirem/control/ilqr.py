@@ -33,6 +33,7 @@ from .boxqp import box_qp
 
 __all__ = [
     "ILQRResult",
+    "NonFiniteRolloutError",
     "ilqr",
     "rollout",
     "finite_difference_derivatives",
@@ -151,6 +152,10 @@ def finite_difference_final_cost_derivatives(final_cost: Callable, x, eps: float
 # ----------------------------------------------------------------------------------
 # result
 # ----------------------------------------------------------------------------------
+class NonFiniteRolloutError(ValueError):
+    """The rollout of the initial controls is not finite (state or cost)."""
+
+
 @dataclass
 class ILQRResult:
     """Result of :func:`ilqr`.
@@ -377,11 +382,11 @@ def ilqr(
         raise ValueError(f"ilqr: dynamics must return shape (B, {n})")
     bad = np.flatnonzero(~np.all(np.isfinite(x), axis=1))
     if bad.size:
-        raise ValueError(f"ilqr: dynamics returned a non-finite state at step {bad[0]} "
-                         "of the initial rollout")
+        raise NonFiniteRolloutError(f"ilqr: dynamics returned a non-finite state at step {bad[0]} "
+                                    "of the initial rollout")
     cost = float(c.sum() + cf)
     if not np.isfinite(cost):
-        raise ValueError("ilqr: the cost of the initial rollout is not finite")
+        raise NonFiniteRolloutError("ilqr: the cost of the initial rollout is not finite")
 
     lam = float(reg_init)
     dlam = 1.0

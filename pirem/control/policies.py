@@ -1,12 +1,12 @@
-"""Policies: time-varying affine (iLQR), superposition (PIREM), linear and RBF (PILCO).
+"""Policies: time-varying affine (iLQR), superposition and residual (PIREM), RBF (PILCO).
 
 Deterministic evaluation: ``policy(x, t) -> u`` with ``x`` of shape ``(n,)`` (or a batch
 ``(B, n)``) and ``t`` an integer time index.  Every policy serialises to a JSON-friendly
 dict (nested lists) with a ``"kind"`` key; :func:`policy_from_dict` dispatches on it.
 
-The PILCO policies (:class:`LinearPolicy`, :class:`RBFPolicy`) also propagate a
-Gaussian state ``N(m, s)`` through the squashed policy ``u = u_max * sigma(pi~(x))``
-(eqs. 2.40-2.47) and return ``(M, S, C)`` of the control with ``C = cov[x, u]``.
+PILCO's :class:`RBFPolicy` also propagates a Gaussian state ``N(m, s)`` through the
+squashed policy ``u = u_max * sigma(pi~(x))`` (eqs. 2.40-2.47): a Gaussian block
+returning ``(M, S, C)`` of the control with ``C = cov[x, u]``.
 """
 
 from __future__ import annotations
@@ -16,14 +16,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
-from pirem.control.squash import squash, squash_gain, squash_moments, sym
+from ..gaussian import Derivatives, sym
+from ..gp.moments import se_moments
+from .squash import squash, squash_with_gain
 
 __all__ = [
     "TimeVaryingAffinePolicy",
     "SuperposedPolicy",
-    "LinearPolicy",
     "RBFPolicy",
-    "PolicyDerivatives",
     "policy_from_dict",
     "ResidualPolicy",
 ]
@@ -148,7 +148,6 @@ def policy_from_dict(d: dict):
     kinds = {
         "affine": TimeVaryingAffinePolicy,
         "superposed": SuperposedPolicy,
-        "linear": LinearPolicy,
         "rbf": RBFPolicy,
         "residual": ResidualPolicy,
     }
@@ -159,166 +158,11 @@ def policy_from_dict(d: dict):
 
 
 # ----------------------------------------------------------------------------------
-# PILCO policies: preliminary policy, then sin squashing scaled by u_max (eq. 2.40)
+# PILCO's RBF policy: preliminary RBF network, then sin squashing scaled by u_max (eq. 2.40)
 # ----------------------------------------------------------------------------------
 
 
-@dataclass
-class PolicyDerivatives:
-    """Derivatives of the squashed control moments ``(M, S, C)`` of a policy.
-
-    ``dMdm (m,n)``, ``dMds (m,n,n)``, ``dSdm (m,m,n)``, ``dSds (m,m,n,n)``,
-    ``dCdm (n,m,n)``, ``dCds (n,m,n,n)`` (block convention: ``d*ds`` symmetrised) and,
-    with ``param_derivatives=True``, ``dMdp (m,P)``, ``dSdp (m,m,P)``, ``dCdp (n,m,P)``
-    w.r.t. the flat vector of ``get_params()``.
-    """
-
-    dMdm: np.ndarray
-    dMds: np.ndarray
-    dSdm: np.ndarray
-    dSds: np.ndarray
-    dCdm: np.ndarray
-    dCds: np.ndarray
-    dMdp: np.ndarray | None = None
-    dSdp: np.ndarray | None = None
-    dCdp: np.ndarray | None = None
-
-
-def _chain(YM, YS, XM, XS):
-    """``dY/dz = dY/dM . dM/dz + dY/dS : dS/dz`` for an intermediate Gaussian (M, S)."""
-    return np.tensordot(YM, XM, axes=([-1], [0])) + np.tensordot(YS, XS, axes=([-2, -1], [0, 1]))
-
-
-class _SquashedPolicy:
-    """``u = u_max * sigma(pi~(x))`` (eq. 2.40); subclasses give the preliminary ``pi~``.
-
-    Subclasses implement ``_prelim_eval(x (B,n)) -> (B,m)`` and
-    ``_prelim(m, s, derivatives, param_derivatives) -> (Mp, Sp, Cp, dp)`` with ``dp`` a
-    dict of ``dMdm dMds dSdm dSds dCdm dCds`` (and ``dMdp dSdp dCdp``).
-
-    The control moments combine the preliminary moments with :func:`squash_moments`;
-    ``cov[x, u] = cov[x, p] diag(E[du/dp])`` (Stein's lemma under the Gaussian
-    approximation of ``p``, identical to ``cov[x,p] cov[p,p]^{-1} cov[p,u]`` but
-    without a solve, so a singular preliminary covariance needs no jitter).
-    """
-
-    u_max: np.ndarray
-
-    def __call__(self, x, t=None) -> np.ndarray:
-        """Deterministic control ``u_max * sigma(pi~(x))`` for ``x (n,)`` or ``(B,n)``."""
-        x = np.asarray(x, dtype=np.float64)
-        p = self._prelim_eval(np.atleast_2d(x))
-        u = squash(p, self.u_max)
-        return u[0] if x.ndim == 1 else u
-
-    def moments(self, m, s, derivatives: bool = False, param_derivatives: bool = False):
-        """Moments ``(M, S, C = cov[x, u])`` of the squashed control for ``x ~ N(m, s)``.
-
-        With ``derivatives=True`` (or ``param_derivatives=True``) also returns a
-        :class:`PolicyDerivatives`.
-        """
-        m = np.asarray(m, dtype=np.float64).reshape(-1)
-        s = np.asarray(s, dtype=np.float64)
-        s = 0.5 * (s + s.T)
-        want = derivatives or param_derivatives
-        Mp, Sp, Cp, dp = self._prelim(m, s, want, param_derivatives)
-        if not want:
-            M, S, _ = squash_moments(Mp, Sp, self.u_max)
-            g = squash_gain(Mp, Sp, self.u_max)
-            return M, S, Cp * g[None, :]
-        M, S, _, dq = squash_moments(Mp, Sp, self.u_max, derivatives=True)
-        g, dgdM, dgdS = squash_gain(Mp, Sp, self.u_max, derivatives=True)
-        C = Cp * g[None, :]
-        out = {}
-        zs = [("m", 1), ("s", 2)] + ([("p", 1)] if param_derivatives else [])
-        for z, nz in zs:
-            XM, XS, XC = dp[f"dMd{z}"], dp[f"dSd{z}"], dp[f"dCd{z}"]
-            out[f"dMd{z}"] = _chain(dq.dMdm, dq.dMds, XM, XS)
-            out[f"dSd{z}"] = _chain(dq.dSdm, dq.dSds, XM, XS)
-            dg = _chain(dgdM, dgdS, XM, XS)  # (m, *z)
-            gb = g.reshape((1, -1) + (1,) * nz)
-            out[f"dCd{z}"] = XC * gb + Cp.reshape(Cp.shape + (1,) * nz) * dg[None]
-        return M, S, C, PolicyDerivatives(**out)
-
-
-class LinearPolicy(_SquashedPolicy):
-    """Preliminary linear policy ``pi~(x) = A x + b`` then squashed: ``u = u_max sigma(pi~)``.
-
-    Parameters (``get_params``): ``[A.ravel() (row-major, m*n), b (m)]``.
-    """
-
-    kind = "linear"
-
-    def __init__(self, A, b, u_max):
-        self.A = np.atleast_2d(np.asarray(A, dtype=np.float64)).copy()
-        mu = self.A.shape[0]
-        self.b = np.asarray(b, dtype=np.float64).reshape(mu).copy()
-        self.u_max = np.broadcast_to(np.asarray(u_max, dtype=np.float64), (mu,)).copy()
-
-    @property
-    def state_dim(self) -> int:
-        return self.A.shape[1]
-
-    @property
-    def control_dim(self) -> int:
-        return self.A.shape[0]
-
-    def get_params(self) -> np.ndarray:
-        return np.concatenate([self.A.ravel(), self.b])
-
-    def set_params(self, theta) -> None:
-        theta = np.asarray(theta, dtype=np.float64)
-        k = self.A.size
-        self.A = theta[:k].reshape(self.A.shape).copy()
-        self.b = theta[k : k + self.b.size].copy()
-
-    def _prelim_eval(self, x):
-        return x @ self.A.T + self.b
-
-    def _prelim(self, m, s, derivatives, param_derivatives):
-        A, b = self.A, self.b
-        E, D = A.shape
-        Mp = A @ m + b
-        Sp = A @ s @ A.T
-        Sp = 0.5 * (Sp + Sp.T)
-        Cp = s @ A.T
-        if not derivatives:
-            return Mp, Sp, Cp, None
-        I = np.eye(D)
-        IE = np.eye(E)
-        dp = {
-            "dMdm": A.copy(),
-            "dMds": np.zeros((E, D, D)),
-            "dSdm": np.zeros((E, E, D)),
-            "dSds": sym(A[:, None, :, None] * A[None, :, None, :]),
-            "dCdm": np.zeros((D, E, D)),
-            "dCds": sym(I[:, None, :, None] * A[None, :, None, :]),
-        }
-        if param_derivatives:
-            sAT = s @ A.T  # (D,E)
-            dMdA = IE[:, :, None] * m[None, None, :]  # (a, c, i)
-            dSdA = IE[:, None, :, None] * sAT.T[None, :, None, :] + IE[None, :, :, None] * (A @ s)[:, None, None, :]
-            dCdA = IE[None, :, :, None] * s[:, None, None, :]  # (p, a, c, i)
-            dp["dMdp"] = np.concatenate([dMdA.reshape(E, -1), IE], axis=1)
-            dp["dSdp"] = np.concatenate([dSdA.reshape(E, E, -1), np.zeros((E, E, E))], axis=2)
-            dp["dCdp"] = np.concatenate([dCdA.reshape(D, E, -1), np.zeros((D, E, E))], axis=2)
-        return Mp, Sp, Cp, dp
-
-    def to_dict(self) -> dict:
-        return {"kind": self.kind, "A": self.A.tolist(), "b": self.b.tolist(), "u_max": self.u_max.tolist()}
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "LinearPolicy":
-        return cls(d["A"], d["b"], d["u_max"])
-
-
-def _mean_moments():
-    from pirem.gp.moments import mean_moments  # noqa: PLC0415
-
-    return mean_moments
-
-
-class RBFPolicy(_SquashedPolicy):
+class RBFPolicy:
     """PILCO's RBF policy (eqs. 2.41-2.47) followed by the sin squashing scaled by ``u_max``.
 
     Preliminary policy ``pi~_a(x) = sum_i alpha_ai k_a(c_i, x)`` with unit signal
@@ -326,9 +170,12 @@ class RBFPolicy(_SquashedPolicy):
     diag(exp(2 log_ell[a]))`` and ``alpha_a = (K_a + sigma_pi^2 I)^{-1} t_a`` (Cholesky),
     i.e. a GP mean through the pseudo-targets ``targets[:, a]`` at ``centres``.
 
-    Parameters (``get_params``), in this order: ``centres.ravel()`` (N*n, row-major),
-    ``targets.ravel()`` (N*m, row-major), ``log_ell.ravel()`` (m*n, row-major).
-    Moments of the preliminary policy come from :func:`pirem.gp.moments.mean_moments`.
+    Flat parameters (``get_params``), in this order: ``centres.ravel()`` (N*n, row-major),
+    ``targets.ravel()`` (N*m), ``log_ell.ravel()`` (m*n).  Policy search differentiates
+    w.r.t. the *raw* parameters ``[centres.ravel(), alpha.ravel(), log_ell.ravel()]``
+    (``n_raw`` of them) and chains the summed gradient once with :meth:`raw_to_flat`.
+    Moments: the SE core :func:`pirem.gp.moments.se_moments` and the squashing block
+    :func:`pirem.control.squash.squash_with_gain` (``cov[x, u] = cov[x, pi~] diag(g)``).
     """
 
     kind = "rbf"
@@ -356,6 +203,13 @@ class RBFPolicy(_SquashedPolicy):
     def n_basis(self) -> int:
         return self.centres.shape[0]
 
+    @property
+    def n_raw(self) -> int:
+        """Number of raw parameters ``(centres, alpha, log_ell)``."""
+        N, n = self.centres.shape
+        mu = self.control_dim
+        return N * n + mu * N + mu * n
+
     def _update(self):
         c, ell2 = self.centres, np.exp(2.0 * self.log_ell)  # (N,n), (m,n)
         diff = c[:, None, :] - c[None, :, :]  # (N,N,n)
@@ -370,6 +224,7 @@ class RBFPolicy(_SquashedPolicy):
             self._cho.append(cf)
             alpha[a] = cho_solve(cf, self.targets[:, a])
         self.alpha = alpha  # (m,N), eq. 2.41
+        self.lam = np.exp(-2.0 * self.log_ell)
 
     def get_params(self) -> np.ndarray:
         return np.concatenate([self.centres.ravel(), self.targets.ravel(), self.log_ell.ravel()])
@@ -384,76 +239,124 @@ class RBFPolicy(_SquashedPolicy):
         self.log_ell = theta[a + b :].reshape(self.log_ell.shape).copy()
         self._update()
 
-    @property
-    def n_params(self) -> int:
-        return self.centres.size + self.targets.size + self.log_ell.size
-
-    # ------------------------------------------------------------------ evaluation
-    def _prelim_eval(self, x):
-        ell2 = np.exp(2.0 * self.log_ell)  # (m,n)
-        d = x[:, None, :] - self.centres[None]  # (B,N,n)
-        q = np.einsum("bik,ak->bai", d**2, 1.0 / ell2)  # (B,m,N)
-        return np.einsum("bai,ai->ba", np.exp(-0.5 * q), self.alpha)
-
-    def _prelim(self, m, s, derivatives, param_derivatives):
-        mu, (N, n) = self.control_dim, self.centres.shape
-        support = np.broadcast_to(self.centres, (mu, N, n))
-        out = _mean_moments()(
-            support, self.alpha, self.log_ell, np.zeros(mu), m, s,
-            derivatives=derivatives, param_derivatives=param_derivatives,
-        )
-        Mp, Sp, Cp = out[0], out[1], out[2]
-        if not derivatives:
-            return Mp, Sp, Cp, None
-        d = out[3]
-        dp = {k: getattr(d, k) for k in ("dMdm", "dMds", "dSdm", "dSds", "dCdm", "dCds")}
-        if param_derivatives:
-            pd = out[4]
-            for Y in "MSC":
-                dp[f"d{Y}dp"] = self._flat_param_grad(
-                    getattr(pd, f"d{Y}dsupport"), getattr(pd, f"d{Y}dbeta"), getattr(pd, f"d{Y}dlog_ell")
-                )
-        return Mp, Sp, Cp, dp
-
-    def _flat_param_grad(self, Gs, Gb, Gl):
-        """Chain ``d/d(support, beta, log_ell)`` to ``d/d(centres, targets, log_ell)``.
+    def raw_to_flat(self, g: np.ndarray) -> np.ndarray:
+        """Chain derivatives ``g (..., n_raw)`` w.r.t. the raw parameters to ``get_params()``.
 
         ``alpha_a = A_a^{-1} t_a``, ``A_a = K_a + sigma_pi^2 I``: with
         ``lam_a = A_a^{-1} dY/dalpha_a``, ``dY/dt[:, a] = lam_a`` and
         ``dY/dK_a = -lam_a alpha_a^T``, then ``K_a``'s dependence on centres/log_ell.
         """
         mu, (N, n) = self.control_dim, self.centres.shape
-        lead = Gb.shape[:-2]
-        L = int(np.prod(lead)) if lead else 1
-        Gs = Gs.reshape(L, mu, N, n)
-        Gb = Gb.reshape(L, mu, N)
-        Gl = Gl.reshape(L, mu, n)
+        g = np.asarray(g, dtype=np.float64)
+        lead = g.shape[:-1]
+        g2 = g.reshape(-1, g.shape[-1])
+        L = g2.shape[0]
+        gc = g2[:, : N * n].reshape(L, N, n)
+        Gb = g2[:, N * n : N * n + mu * N].reshape(L, mu, N)
+        Gl = g2[:, N * n + mu * N :].reshape(L, mu, n)
         lam = np.empty_like(Gb)
         for a in range(mu):
             lam[:, a] = cho_solve(self._cho[a], Gb[:, a].T).T
         dt = np.swapaxes(lam, 1, 2)  # (L,N,m)
         H = lam[:, :, :, None] * self.alpha[None, :, None, :] * self._K[None]  # (L,m,N,N)
         Hs = H + np.swapaxes(H, -1, -2)
-        dc = Gs.sum(axis=1) + np.einsum("lajk,ajkd->ljd", Hs, self._Delta)
+        dc = gc + np.einsum("lajk,ajkd->ljd", Hs, self._Delta)
         dl = Gl - np.einsum("lajk,ajkd->lad", H, self._sq)
         flat = np.concatenate([dc.reshape(L, -1), dt.reshape(L, -1), dl.reshape(L, -1)], axis=1)
         return flat.reshape(lead + (flat.shape[1],))
 
-    # ------------------------------------------------------------------ construction
-    @classmethod
-    def random(cls, n_basis: int, state_mean, state_std, u_max, rng: np.random.Generator,
-               sigma_pi2: float = 0.01) -> "RBFPolicy":
-        """PILCO-style initialisation: centres ~ N(state_mean, diag(state_std^2)),
-        targets ~ 0.1 N(0, 1), length-scales = state_std (per control dimension)."""
-        mean = np.asarray(state_mean, dtype=np.float64).reshape(-1)
-        std = np.broadcast_to(np.asarray(state_std, dtype=np.float64), mean.shape)
-        u_max = np.atleast_1d(np.asarray(u_max, dtype=np.float64))
-        mu = u_max.size
-        centres = mean + std * rng.standard_normal((n_basis, mean.size))
-        targets = 0.1 * rng.standard_normal((n_basis, mu))
-        log_ell = np.tile(np.log(np.maximum(std, 1e-8)), (mu, 1))
-        return cls(centres, targets, log_ell, u_max, sigma_pi2)
+    # ------------------------------------------------------------------ evaluation
+    def _prelim_eval(self, x):
+        d = x[:, None, :] - self.centres[None]  # (B,N,n)
+        q = np.einsum("bik,ak->bai", d**2, self.lam)  # (B,m,N)
+        return np.einsum("bai,ai->ba", np.exp(-0.5 * q), self.alpha)
 
+    def __call__(self, x, t=None) -> np.ndarray:
+        """Deterministic control ``u_max * sigma(pi~(x))`` for ``x (n,)`` or ``(B,n)``."""
+        x = np.asarray(x, dtype=np.float64)
+        u = squash(self._prelim_eval(np.atleast_2d(x)), self.u_max)
+        return u[0] if x.ndim == 1 else u
+
+    def _prelim(self, m, s, derivatives: bool):
+        """Preliminary moments ``(Mp, Sp, Cp)``, their Jacobians w.r.t. ``(m, s)`` and the dense
+        Jacobians ``(dMp (m,K), dSp (m,m,K), dCp (n,m,K))`` w.r.t. the raw parameters."""
+        mu, (N, n) = self.control_dim, self.centres.shape
+        r = se_moments(np.broadcast_to(self.centres, (mu, N, n)), self.alpha, self.lam, np.ones(mu),
+                       m[None], s[None], derivatives=derivatives, params=derivatives)
+        Mp, Sp, Cp = r.M[0], r.S[0], r.C[0]
+        if not derivatives:
+            return Mp, Sp, Cp, None, None
+        p, K = r.p, self.n_raw
+        oa, ol = N * n, N * n + mu * N
+        dM, dS, dC = np.zeros((mu, K)), np.zeros((mu, mu, K)), np.zeros((n, mu, K))
+        for e in range(mu):
+            be, le = slice(oa + e * N, oa + (e + 1) * N), slice(ol + e * n, ol + (e + 1) * n)
+            dM[e, :oa] = p["M_X"][e].ravel()
+            dM[e, be] = p["M_b"][e]
+            dM[e, le] = p["M_l"][e]
+            dC[:, e, :oa] = p["C_X"][e].transpose(1, 0, 2).reshape(n, oa)
+            dC[:, e, be] = p["C_b"][e].T
+            dC[:, e, le] = p["C_l"][e]
+        ia, ib = np.triu_indices(mu)
+        for k, (a, b) in enumerate(zip(ia, ib)):  # S = E[f f^T] - M M^T per output pair
+            row = np.zeros(K)
+            row[:oa] = (p["xa"][k] + p["xb"][k]).ravel() - (p["M_X"][a] * Mp[b] + Mp[a] * p["M_X"][b]).ravel()
+            row[oa + a * N: oa + (a + 1) * N] += p["ba"][k] - p["M_b"][a] * Mp[b]
+            row[oa + b * N: oa + (b + 1) * N] += p["bb"][k] - Mp[a] * p["M_b"][b]
+            row[ol + a * n: ol + (a + 1) * n] += p["la"][k] - p["M_l"][a] * Mp[b]
+            row[ol + b * n: ol + (b + 1) * n] += p["lb"][k] - Mp[a] * p["M_l"][b]
+            dS[a, b] += row
+            if a != b:
+                dS[b, a] += row
+        return Mp, Sp, Cp, r.d.at(0), (dM, dS, dC)
+
+    def propagate(self, m, s, dm=None, ds=None, offset=None, param_cols=slice(None)):
+        """Squashed control moments ``(Mu, Su, Cu = cov[x, u])`` for ``x ~ N(m, s)`` (eqs.
+        2.40-2.47) and, given input tangents ``dm (n,K)``, ``ds (n,n,K)``, the output tangents
+        ``(dMu, dSu, dCu)``; the raw parameters' direct effect enters the tangent columns
+        ``param_cols`` (default: all, i.e. ``K = n_raw``; ``None``: not at all).  ``offset (m,)`` is added to the
+        preliminary policy (PIREM's pre-squash superposition)."""
+        tangents = dm is not None
+        Mp, Sp, Cp, d, dp = self._prelim(m, s, tangents)
+        if offset is not None:
+            Mp = Mp + offset
+        if not tangents:
+            Mu, Su, g, *_ = squash_with_gain(Mp, Sp, self.u_max)
+            return Mu, Su, Cp * g[None, :]
+        dMp, dSp, dCp = d.push(dm, ds)
+        if param_cols is not None:
+            dMp[:, param_cols] += dp[0]
+            dSp[:, :, param_cols] += dp[1]
+            dCp[:, :, param_cols] += dp[2]
+        Mu, Su, g, dq, dgdm, dgds = squash_with_gain(Mp, Sp, self.u_max, derivatives=True)
+        dMu, dSu, _ = dq.push(dMp, dSp)
+        mu = Mu.size
+        dg = dgdm @ dMp + dgds.reshape(mu, mu * mu) @ dSp.reshape(mu * mu, -1)
+        return Mu, Su, Cp * g[None, :], dMu, dSu, dCp * g[None, :, None] + Cp[:, :, None] * dg[None]
+
+    def moments(self, m, s, derivatives: bool = False, param_derivatives: bool = False):
+        """``(M, S, C = cov[x, u])`` of the control for ``x ~ N(m, s)`` and, if asked, a
+        :class:`~pirem.gaussian.Derivatives` w.r.t. ``(m, s)`` and ``get_params()``
+        (:meth:`propagate` with the unit tangents of ``m``, ``s`` and the parameters)."""
+        m = np.asarray(m, dtype=np.float64).reshape(-1)
+        s = sym(np.asarray(s, dtype=np.float64))
+        if not (derivatives or param_derivatives):
+            return self.propagate(m, s)
+        n = m.size
+        K0 = n + n * n
+        K = K0 + (self.n_raw if param_derivatives else 0)
+        dm = np.zeros((n, K))
+        dm[:, :n] = np.eye(n)
+        ds = np.zeros((n, n, K))
+        ds.reshape(n * n, K)[:, n:K0] = np.eye(n * n)
+        M, S, C, dM, dS, dC = self.propagate(m, s, dm, ds, param_cols=slice(K0, K) if param_derivatives else None)
+        split = [(x[..., :n], x[..., n:K0].reshape(x.shape[:-1] + (n, n)), x[..., K0:]) for x in (dM, dS, dC)]
+        d = Derivatives(split[0][0], split[0][1], split[1][0], split[1][1], split[2][0], split[2][1])
+        if param_derivatives:
+            d.dMdp, d.dSdp, d.dCdp = (self.raw_to_flat(x[2]) for x in split)
+        return M, S, C, d
+
+    # ------------------------------------------------------------------ serialisation
     def to_dict(self) -> dict:
         return {
             "kind": self.kind,

@@ -1,149 +1,158 @@
 """Sin squashing ``u = e * (9 sin x + sin 3x) / 8`` and its Gaussian moments (eq. 2.40).
 
-For ``x ~ N(m, s)`` every dimension is squashed elementwise.  The moments are exact
-(the squashing is a trigonometric polynomial):
+``sigma(x) = sum_k c_k sin(a_k x)`` with ``c = (9/8, 1/8)``, ``a = (1, 3)`` (:data:`COEF`,
+:data:`FREQ`, the only place these numbers stand).  For ``x ~ N(m, s)`` every dimension
+is squashed elementwise and the moments are exact (a trigonometric polynomial):
 
 * ``E[sin(a x_i)] = exp(-a^2 s_ii / 2) sin(a m_i)``
 * ``E[sin(a x_i) sin(b x_j)] = (E[cos(a x_i - b x_j)] - E[cos(a x_i + b x_j)]) / 2`` with
   ``E[cos(w^T x)] = exp(-w^T s w / 2) cos(w^T m)``
 * ``cov[x, sin(a x_j)] = s[:, j] a exp(-a^2 s_jj / 2) cos(a m_j)`` (Stein's lemma),
 
-so ``C = cov[x, u] = s * g`` with ``g_j = E[du_j/dx_j]``.
-
-Derivative convention (shared by all probabilistic blocks): derivatives w.r.t. ``s``
-treat it as ``D*D`` independent entries and are symmetrised over the last two axes, so
-``dX = sum(dXds * ds)`` for a symmetric perturbation ``ds``.
+so ``C = cov[x, u] = s diag(g)`` with the expected slope ``g_j = E[du_j/dx_j]``, and for
+any ``y`` jointly Gaussian with ``x``, ``cov[y, u] = cov[y, x] diag(g)``: a squashing
+chains after a preliminary policy without a solve.  Derivatives follow
+:mod:`pirem.gaussian`.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from ..gp.moments import MomentDerivatives
+from ..gaussian import Derivatives, sym
 
-__all__ = ["MomentDerivatives", "squash", "squash_gain", "squash_moments", "sym"]
+__all__ = ["COEF", "FREQ", "squash", "squash_slope", "inverse_squash", "squash_moments", "squash_with_gain"]
 
-_COEF = np.array([9.0 / 8.0, 1.0 / 8.0])  # sigma(x) = sum_k c_k sin(a_k x)   (eq. 2.40)
-_FREQ = np.array([1.0, 3.0])
-
-
-def sym(a: np.ndarray) -> np.ndarray:
-    """Symmetrise over the last two axes: ``(A + A^T) / 2``."""
-    return 0.5 * (a + np.swapaxes(a, -1, -2))
+COEF = np.array([9.0 / 8.0, 1.0 / 8.0])  # sigma(x) = sum_k c_k sin(a_k x)   (eq. 2.40)
+FREQ = np.array([1.0, 3.0])
+_TERMS = tuple(zip(COEF.tolist(), FREQ.tolist()))
 
 
 def squash(x, scale) -> np.ndarray:
-    """Deterministic squashing ``scale * (9 sin x + sin 3x) / 8`` (eq. 2.40), batched."""
+    """Deterministic squashing ``scale * sigma(x)`` (eq. 2.40), elementwise."""
     x = np.asarray(x, dtype=np.float64)
-    return np.asarray(scale, dtype=np.float64) * (9.0 * np.sin(x) + np.sin(3.0 * x)) / 8.0
+    return np.asarray(scale, dtype=np.float64) * np.tensordot(COEF, np.sin(FREQ.reshape((2,) + (1,) * x.ndim) * x), 1)
+
+
+def squash_slope(x, scale) -> np.ndarray:
+    """Derivative ``scale * sigma'(x)``, elementwise."""
+    x = np.asarray(x, dtype=np.float64)
+    return np.asarray(scale, dtype=np.float64) * np.tensordot(
+        COEF * FREQ, np.cos(FREQ.reshape((2,) + (1,) * x.ndim) * x), 1)
+
+
+def inverse_squash(u, scale, limit: float = 0.98) -> np.ndarray:
+    """``x`` with ``scale * sigma(x) = u`` (eq. 2.40 inverted on ``[-pi/2, pi/2]``, Newton),
+    ``|u / scale|`` clipped to ``limit`` so that the squashing keeps a slope there."""
+    y = np.clip(np.asarray(u, dtype=np.float64) / scale, -limit, limit)
+    x = np.arcsin(y)
+    for _ in range(30):
+        x = x - (squash(x, 1.0) - y) / squash_slope(x, 1.0)
+    return x
+
+
+def _scalar(mu: float, v: float, e: float, derivatives: bool):
+    """:func:`squash_with_gain` for one dimension, in scalar arithmetic (the policy search's
+    hot path: one control)."""
+    M = g = Mm = Mv = gm = gv = 0.0
+    for c, a in _TERMS:
+        ek = math.exp(-0.5 * a * a * v)
+        sk, ck = math.sin(a * mu), math.cos(a * mu)
+        M += c * ek * sk
+        g += c * a * ek * ck
+        Mv -= 0.5 * c * a * a * ek * sk
+        gm -= c * a * a * ek * sk
+        gv -= 0.5 * c * a ** 3 * ek * ck
+    Mm = g
+    E2 = E2m = E2v = 0.0
+    for c1, a1 in _TERMS:
+        for c2, a2 in _TERMS:
+            w = 0.5 * c1 * c2
+            for sign, f in ((1.0, a1 - a2), (-1.0, a1 + a2)):
+                ex = math.exp(-0.5 * f * f * v)
+                cf = math.cos(f * mu)
+                E2 += sign * w * ex * cf
+                E2m -= sign * w * f * ex * math.sin(f * mu)
+                E2v -= sign * w * 0.5 * f * f * ex * cf
+    S = np.array([[e * e * (E2 - M * M)]])
+    Mu, gu = np.array([e * M]), np.array([e * g])
+    if not derivatives:
+        return Mu, S, gu, None, None, None
+    Sm = e * e * (E2m - 2 * M * Mm)
+    Sv = e * e * (E2v - 2 * M * Mv)
+    d = Derivatives(np.array([[e * Mm]]), np.array([[[e * Mv]]]), np.array([[[Sm]]]), np.array([[[[Sv]]]]))
+    return Mu, S, gu, d, np.array([[e * gm]]), np.array([[[e * gv]]])
+
+
+def squash_with_gain(m, s, scale, derivatives: bool = False):
+    """Moments ``(M, S)`` of ``u = scale * sigma(x)``, ``x ~ N(m, s)``, the expected slope
+    ``g = E[du/dx]`` and, with ``derivatives``, ``(d, dg/dm (D,D), dg/ds (D,D,D))`` where
+    ``d`` is a :class:`~pirem.gaussian.Derivatives` of ``(M, S)`` (no ``C`` fields)."""
+    m = np.asarray(m, dtype=np.float64).reshape(-1)
+    s = np.asarray(s, dtype=np.float64)
+    D = m.size
+    e = np.broadcast_to(np.asarray(scale, dtype=np.float64), (D,))
+    if D == 1:
+        return _scalar(float(m[0]), float(s[0, 0]), float(e[0]), derivatives)
+    v = np.diag(s)
+    a, c = FREQ[:, None], COEF[:, None]
+    ex = np.exp(-0.5 * a**2 * v[None, :])                # (2,D)
+    sn, cs = np.sin(a * m[None, :]), np.cos(a * m[None, :])
+    M = e * np.sum(c * ex * sn, axis=0)
+    g = e * np.sum(c * a * ex * cs, axis=0)
+    # pairs (i, j, k, l): frequencies a_k on x_i and a_l on x_j
+    A = FREQ[None, None, :, None]
+    Bf = FREQ[None, None, None, :]
+    w = (e[:, None] * e[None, :])[:, :, None, None] * (0.5 * COEF[:, None] * COEF[None, :])[None, None]
+    base = A**2 * v[:, None, None, None] + Bf**2 * v[None, :, None, None]
+    cross = 2 * A * Bf * s[:, :, None, None]
+    am = A * m[:, None, None, None] - Bf * m[None, :, None, None]
+    ap = A * m[:, None, None, None] + Bf * m[None, :, None, None]
+    em, ep = np.exp(-0.5 * (base - cross)), np.exp(-0.5 * (base + cross))
+    S = sym(np.sum(w * (em * np.cos(am) - ep * np.cos(ap)), axis=(2, 3)) - np.outer(M, M))
+    if not derivatives:
+        return M, S, g, None, None, None
+    I = np.eye(D)
+    idx = np.arange(D)
+    dMdm = np.diag(g)
+    dMds = np.zeros((D, D, D))
+    dMds[idx, idx, idx] = e * np.sum(c * (-0.5 * a**2) * ex * sn, axis=0)
+    # d/dm_p of E[u_i u_j]: through am, ap (coefficients A on m_i, B on m_j)
+    tm, tp = w * em * np.sin(am), w * ep * np.sin(ap)      # (D,D,2,2)
+    dEdm = (-np.sum(tm * A - tp * A, axis=(2, 3))[:, :, None] * I[:, None, :]
+            + np.sum(tm * Bf + tp * Bf, axis=(2, 3))[:, :, None] * I[None, :, :])
+    # d/ds_pq: through base (s_ii, s_jj) and cross (s_ij)
+    cm, cp = w * em * np.cos(am), w * ep * np.cos(ap)
+    dii = np.sum(-0.5 * A**2 * (cm - cp), axis=(2, 3))
+    djj = np.sum(-0.5 * Bf**2 * (cm - cp), axis=(2, 3))
+    dij = np.sum(A * Bf * (cm + cp), axis=(2, 3))
+    Pii = I[:, None, :, None] * I[:, None, None, :]        # (i,1,p,q): d s_ii / d s_pq
+    Pjj = I[None, :, :, None] * I[None, :, None, :]
+    Pij = I[:, None, :, None] * I[None, :, None, :]
+    dEds = dii[..., None, None] * Pii + djj[..., None, None] * Pjj + dij[..., None, None] * Pij
+    dSdm = dEdm - dMdm[:, None, :] * M[None, :, None] - M[:, None, None] * dMdm[None, :, :]
+    dSds = dEds - dMds[:, None] * M[None, :, None, None] - M[:, None, None, None] * dMds[None]
+    dgdm = np.diag(-e * np.sum(c * a**2 * ex * sn, axis=0))
+    dgds = np.zeros((D, D, D))
+    dgds[idx, idx, idx] = e * np.sum(c * a * (-0.5 * a**2) * ex * cs, axis=0)
+    return M, S, g, Derivatives(dMdm, sym(dMds), dSdm, sym(dSds)), dgdm, dgds
 
 
 def squash_moments(m, s, scale, derivatives: bool = False):
-    """Moments of ``u = scale * sigma(x)``, ``x ~ N(m, s)`` (eq. 2.40).
-
-    Returns ``M (D,)``, ``S (D,D)``, ``C = cov[x, u] (D,D)`` and, with
-    ``derivatives=True``, a :data:`MomentDerivatives` as fourth element.
-    """
-    m = np.asarray(m, dtype=np.float64).reshape(-1)
+    """Moments of ``u = scale * sigma(x)``, ``x ~ N(m, s)`` (eq. 2.40): ``M (D,)``,
+    ``S (D,D)``, ``C = cov[x, u] (D,D)`` and, with ``derivatives``, a
+    :class:`~pirem.gaussian.Derivatives`."""
     s = np.asarray(s, dtype=np.float64)
-    D = m.size
-    e = np.broadcast_to(np.asarray(scale, dtype=np.float64), (D,))
-    v = np.diag(s)
-    a = _FREQ[:, None]  # (K,1)
-    c = _COEF[:, None]
-    ex = np.exp(-0.5 * a**2 * v[None, :])  # (K,D)
-    sn = np.sin(a * m[None, :])
-    cs = np.cos(a * m[None, :])
-
-    M = e * np.sum(c * ex * sn, axis=0)
-    g = e * np.sum(c * a * ex * cs, axis=0)  # E[du/dx]
+    M, S, g, d, dgdm, dgds = squash_with_gain(m, s, scale, derivatives)
     C = s * g[None, :]
-
-    # E[u_i u_j] = e_i e_j sum_{k,l} c_k c_l E[sin(a_k x_i) sin(a_l x_j)]
-    ee = e[:, None] * e[None, :]
-    Euu = np.zeros((D, D))
-    if derivatives:
-        I = np.eye(D)
-        dEdm = np.zeros((D, D, D))
-        dEds = np.zeros((D, D, D, D))
-        Pii = (I[:, :, None] * I[:, None, :])[:, None, :, :]  # (i,1,p,q) d s_ii / d s_pq
-        Pjj = (I[:, :, None] * I[:, None, :])[None, :, :, :]  # (1,j,p,q)
-        Pij = I[:, None, :, None] * I[None, :, None, :]  # (i,j,p,q) d s_ij / d s_pq
-        Di = I[:, None, :]  # (i,1,p) d m_i / d m_p
-        Dj = I[None, :, :]
-    for k in range(2):
-        for l in range(2):
-            A, B = _FREQ[k], _FREQ[l]
-            w = ee * _COEF[k] * _COEF[l] * 0.5
-            base = A**2 * v[:, None] + B**2 * v[None, :]
-            qm = -0.5 * (base - 2 * A * B * s)
-            qp = -0.5 * (base + 2 * A * B * s)
-            am = A * m[:, None] - B * m[None, :]
-            ap = A * m[:, None] + B * m[None, :]
-            em, ep = np.exp(qm), np.exp(qp)
-            Euu += w * (em * np.cos(am) - ep * np.cos(ap))
-            if derivatives:
-                dEdm += w[:, :, None] * (
-                    -em[:, :, None] * np.sin(am)[:, :, None] * (A * Di - B * Dj)
-                    + ep[:, :, None] * np.sin(ap)[:, :, None] * (A * Di + B * Dj)
-                )
-                dqm = -0.5 * (A**2 * Pii + B**2 * Pjj) + A * B * Pij
-                dqp = -0.5 * (A**2 * Pii + B**2 * Pjj) - A * B * Pij
-                dEds += w[:, :, None, None] * (
-                    (em * np.cos(am))[:, :, None, None] * dqm
-                    - (ep * np.cos(ap))[:, :, None, None] * dqp
-                )
-    S = Euu - np.outer(M, M)
-    S = 0.5 * (S + S.T)
     if not derivatives:
         return M, S, C
-
+    D = M.size
     I = np.eye(D)
-    dMdm = np.diag(g)
-    dMds = np.zeros((D, D, D))
-    dM_dv = e * np.sum(c * (-0.5 * a**2) * ex * sn, axis=0)
-    idx = np.arange(D)
-    dMds[idx, idx, idx] = dM_dv
-    dSdm = dEdm - dMdm[:, None, :] * M[None, :, None] - M[:, None, None] * dMdm[None, :, :]
-    dSds = dEds - dMds[:, None] * M[None, :, None, None] - M[:, None, None, None] * dMds[None]
-    dg_dm = -e * np.sum(c * a**2 * ex * sn, axis=0)
-    dg_dv = e * np.sum(c * a * (-0.5 * a**2) * ex * cs, axis=0)
-    # C[p,j] = s[p,j] g_j
-    dCdm = s[:, :, None] * (I * dg_dm[None, :])[None, :, :]  # (p,j,r): delta_jr g'_j
-    dCds = I[:, None, :, None] * (I * g[None, :])[None, :, None, :]  # delta_pq delta_jr g_j
-    dCds = dCds + (s[:, :, None, None] * (I[:, :, None] * I[:, None, :] * dg_dv[:, None, None])[None])
-    d = MomentDerivatives(
-        dMdm=dMdm,
-        dMds=sym(dMds),
-        dSdm=dSdm,
-        dSds=sym(dSds),
-        dCdm=dCdm,
-        dCds=sym(dCds),
-    )
+    d.dCdm = s[:, :, None] * (I * np.diag(dgdm)[None, :])[None, :, :]      # delta_jr g'_j
+    dCds = I[:, None, :, None] * (I * g[None, :])[None, :, None, :]           # delta_pq delta_jr g_j
+    d.dCds = sym(dCds + s[:, :, None, None] * (I[:, :, None] * I[:, None, :] * dgds[np.arange(D), np.arange(D),
+                                                                                      np.arange(D)][:, None, None])[None])
     return M, S, C, d
-
-
-def squash_gain(m, s, scale, derivatives: bool = False):
-    """Expected slope ``g = E[du/dx]`` (elementwise) of the squashing, ``x ~ N(m, s)``.
-
-    By Stein's lemma ``cov[y, u] = cov[y, x] diag(g)`` for any ``y`` jointly Gaussian
-    with ``x``; this chains the squashing after a preliminary policy without solving
-    with the preliminary covariance.  With ``derivatives=True`` also returns
-    ``dg/dm (D,D)`` and ``dg/ds (D,D,D)`` (symmetrised).
-    """
-    m = np.asarray(m, dtype=np.float64).reshape(-1)
-    s = np.asarray(s, dtype=np.float64)
-    D = m.size
-    e = np.broadcast_to(np.asarray(scale, dtype=np.float64), (D,))
-    v = np.diag(s)
-    a = _FREQ[:, None]
-    c = _COEF[:, None]
-    ex = np.exp(-0.5 * a**2 * v[None, :])
-    g = e * np.sum(c * a * ex * np.cos(a * m[None, :]), axis=0)
-    if not derivatives:
-        return g
-    idx = np.arange(D)
-    dgdm = np.diag(-e * np.sum(c * a**2 * ex * np.sin(a * m[None, :]), axis=0))
-    dgds = np.zeros((D, D, D))
-    dgds[idx, idx, idx] = e * np.sum(c * a * (-0.5 * a**2) * ex * np.cos(a * m[None, :]), axis=0)
-    return g, dgdm, dgds

@@ -4,10 +4,10 @@ from __future__ import annotations
 import numpy as np
 
 from .exact import ExactGP, GPError
-from .moments import MomentDerivatives, mean_moments, propagate
+from .moments import propagate, propagate_batch
 from .sparse import SparseGP
 
-__all__ = ["ExactGP", "SparseGP", "GPError", "fit_gp", "propagate", "mean_moments", "MomentDerivatives"]
+__all__ = ["ExactGP", "SparseGP", "GPError", "fit_gp", "propagate", "propagate_batch"]
 
 
 def fit_gp(

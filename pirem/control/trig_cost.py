@@ -2,14 +2,16 @@
 
 One class serves every algorithm: deterministic values and gradients (iLQR on a model,
 deterministic policy search), expectations under a Gaussian state with derivatives
-(PILCO's policy gradient, belief-space iLQR), batched over beliefs (line searches).
+(PILCO's policy gradient, belief-space iLQR), batched over beliefs (line searches): the
+expectation is the trig-feature block (:func:`pirem.features.augment_moments`) followed
+by the saturating cost's expectation (:meth:`pirem.control.cost.SaturatingCost.expected`).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from ..control.cost import SaturatingCost
-from ..features import augment, augment_moments, batch_augment_moments
+from ..features import augment, augment_moments
+from .cost import SaturatingCost
 
 __all__ = ["TrigSaturatingCost"]
 
@@ -46,30 +48,18 @@ class TrigSaturatingCost:
         """Deterministic cost of states ``x (B,n)`` (or ``(n,)``)."""
         return self.sat(augment(np.asarray(x, dtype=np.float64), self.angle_idx))
 
-    def expected_batch(self, m: np.ndarray, s: np.ndarray) -> np.ndarray:
-        """``E[c(x)]`` (eq. 2.50) for a batch ``N(m (B,n), s (B,n,n))`` -> ``(B,)``."""
-        M, S = batch_augment_moments(m, s, self.angle_idx)
-        V = self.sat._V
-        r = V.shape[0]
-        d = M - self.sat.target
-        Bm = np.eye(r) + np.einsum("ri,bij,sj->brs", V, S, V)
-        Lc = np.linalg.cholesky(0.5 * (Bm + np.swapaxes(Bm, 1, 2)))
-        logdet = 2.0 * np.sum(np.log(np.diagonal(Lc, axis1=-2, axis2=-1)), axis=-1)
-        y = d @ V.T
-        z = np.linalg.solve(Lc, y[:, :, None])[:, :, 0]
-        return 1.0 - np.exp(-0.5 * logdet - 0.5 * np.sum(z * z, axis=1))
-
     def expected(self, m, s, derivatives: bool = False):
-        """``E[c(x)]`` for one belief; with derivatives ``(value, dm (n,), ds (n,n))``
-        (chain rule through the trig moments, ``ds`` symmetric)."""
+        """``E[c(x)]`` (eq. 2.50) for ``x ~ N(m, s)``, one belief ``(n,)`` or a batch ``(B,n)``;
+        with derivatives ``(value, dm, ds)`` (chain rule through the trig moments, ``ds``
+        symmetric)."""
         out = augment_moments(m, s, self.angle_idx, derivatives=derivatives)
         if not derivatives:
-            return float(self.sat.expected(out[0], out[1]))
+            return self.sat.expected(out[0], out[1])
         M, S, _, d = out
         val, gM, gS = self.sat.expected(M, S, derivatives=True)
-        dm = gM @ d.dMdm + np.einsum("ij,ijk->k", gS, d.dSdm)
-        ds = np.einsum("i,ikl->kl", gM, d.dMds) + np.einsum("ij,ijkl->kl", gS, d.dSds)
-        return float(val), dm, 0.5 * (ds + ds.T)
+        dm = np.einsum("...i,...ik->...k", gM, d.dMdm) + np.einsum("...ij,...ijk->...k", gS, d.dSdm)
+        ds = np.einsum("...i,...ikl->...kl", gM, d.dMds) + np.einsum("...ij,...ijkl->...kl", gS, d.dSds)
+        return val, dm, 0.5 * (ds + np.swapaxes(ds, -1, -2))
 
     def gradient(self, x) -> tuple[np.ndarray, np.ndarray]:
         """Cost and its gradient for a batch ``x (B, n)``: ``(B,), (B, n)``."""
@@ -83,21 +73,3 @@ class TrigSaturatingCost:
         for j, i in enumerate(self.angle_idx):
             gx[:, i] += gy[:, n + 2 * j] * np.cos(x[:, i]) - gy[:, n + 2 * j + 1] * np.sin(x[:, i])
         return 1.0 - e, gx
-
-    def expected_augmented(self, my, sy, dmy=None, dsy=None):
-        """:meth:`expected` from the moments of the augmented state ``y`` (eq. 2.50):
-        ``1 - |B|^{-1/2} exp(-y^T B^{-1} y / 2)``, ``B = I + V s V^T``, ``W = V^T V``."""
-        V = self.sat._V
-        d = my - self.sat.target
-        B = np.eye(V.shape[0]) + V @ sy @ V.T
-        L = np.linalg.cholesky(B)
-        y = V @ d
-        sol = np.linalg.solve(B, np.column_stack([y, V]))
-        z, BV = sol[:, 0], sol[:, 1:]
-        q = float(np.exp(-np.sum(np.log(np.diag(L))) - 0.5 * y @ z))
-        if dmy is None:
-            return 1.0 - q
-        w = V.T @ z
-        gm = q * w
-        gs = 0.5 * q * (V.T @ BV - np.outer(w, w))
-        return 1.0 - q, gm @ dmy + np.einsum("ij,ijk->k", gs, dsy)

@@ -35,13 +35,15 @@ import numpy as np
 
 from ..control.cost import SaturatingCost
 from ..control.policies import RBFPolicy, ResidualPolicy
+from ..control.squash import inverse_squash
 from ..spec import ExperimentSpec, SaturatingCostSpec
 from ..systems import Model, Rollout, angle_dims
+from .costs import DeterministicCost, deterministic_cost, saturating_cost
 from .dataset import residual_dataset
+from .ilqr_plan import plan_on_model
 from .loop import Plan
-from .pilco import fit_dynamics_gp, init_rbf_policy, optimise_policy, start_distribution
+from .pilco import fit_dynamics_gp, init_rbf_policy, optimise_policy, search_record, start_distribution
 from .policy_search import ResidualTask, deterministic_cost_and_grad, expected_cost, predict_trajectory, prepare_gp
-from .trig_cost import TrigSaturatingCost
 
 __all__ = ["Pirem", "optimise_approximate_policy", "sigma_points"]
 
@@ -53,18 +55,6 @@ def sigma_points(mean, std) -> np.ndarray:
     n = mean.size
     D = np.sqrt(n) * np.diag(std)
     return np.concatenate([mean[None], mean + D, mean - D])
-
-
-def inverse_squash(u, u_max, limit: float = 0.98) -> np.ndarray:
-    """``p`` with ``u_max sigma(p) = u`` (eq. 2.40 inverted on ``[-pi/2, pi/2]``, Newton),
-    ``|u / u_max|`` clipped to ``limit`` so that the squashing keeps a slope there."""
-    y = np.clip(np.asarray(u, dtype=np.float64) / u_max, -limit, limit)
-    p = np.arcsin(y)
-    for _ in range(30):
-        f = (9.0 * np.sin(p) + np.sin(3.0 * p)) / 8.0 - y
-        df = (9.0 * np.cos(p) + 3.0 * np.cos(3.0 * p)) / 8.0
-        p = p - f / df
-    return p
 
 
 def optimise_approximate_policy(spec: ExperimentSpec, model: Model, u_max, rng, cost=None, max_iter=None):
@@ -81,10 +71,7 @@ def optimise_approximate_policy(spec: ExperimentSpec, model: Model, u_max, rng, 
 
     Returns ``(policy, OptimResult of step 3, iLQR result)``.
     """
-    from .build import deterministic_cost
-    from .ilqr_plan import DeterministicCost, plan_on_model
-
-    cost = cost or TrigSaturatingCost.from_spec(spec)
+    cost = cost or saturating_cost(spec)
     T = spec.horizon
     m0 = np.asarray(spec.start.mean, dtype=np.float64)
     c = spec.cost
@@ -128,14 +115,14 @@ class Pirem:
         self.model = model
         self.u_max = np.asarray(u_max, dtype=np.float64)
         self.angle_idx = angle_dims(spec)
-        self.cost = TrigSaturatingCost.from_spec(spec)
+        self.cost = saturating_cost(spec)
         self.nominal: ResidualTask | None = None
         self.pi_a: RBFPolicy | None = None
         self.theta: np.ndarray | None = None
         self.log_hyp: np.ndarray | None = None
 
     def _init(self, rng):
-        t0, c0 = time.perf_counter(), time.process_time()
+        t0 = time.perf_counter()
         pi_a, res, lq = optimise_approximate_policy(self.spec, self.model, self.u_max, rng, self.cost)
         self._ilqr = lq
         m0 = np.asarray(self.spec.start.mean, dtype=np.float64)
@@ -143,7 +130,6 @@ class Pirem:
                                           gradient=False, keep=True)
         self.nominal = ResidualTask(x_a=out["x"][0], u_a=out["u"][0], p_a=out["p"][0])
         self.pi_a = pi_a
-        self._init_cpu = time.process_time() - c0
         return res, time.perf_counter() - t0, float(out["J"])
 
     def restore(self, policy, gp_snapshot: dict | None) -> None:
@@ -165,12 +151,9 @@ class Pirem:
                 return Plan(policy=self.pi_a, policy_search_s=elapsed, optimizer_trace=res.trace,
                             trajectory=dict(x=nom.x_a, u=nom.u_a, k=nom.u_a,
                                             K=np.zeros(nom.u_a.shape + (nom.x_a.shape[1],)), name="approximate"),
-                            extras={"kind": "approximate_policy", "nominal_cost": J_nom,
-                                    "initial_cost": res.initial_cost, "predicted_cost": res.cost,
-                                    "lbfgs_iterations": res.iterations, "evaluations": res.evaluations,
-                                    "message": res.message, "policy_search_cpu_s": self._init_cpu})
+                            record=search_record("approximate-policy", res, J_nom, None, elapsed, None))
         nom = self.nominal
-        t0, c0 = time.perf_counter(), time.process_time()
+        t0 = time.perf_counter()
         X, Y = residual_dataset(history, nom.x_a, nom.u_a)
         gp = fit_dynamics_gp(spec, X, Y, rng, self.log_hyp)
         t_gp = time.perf_counter() - t0
@@ -189,12 +172,9 @@ class Pirem:
 
         res = optimise_policy(inner, objective, spec.policy.max_iter)
         self.theta = inner.get_params()
-        elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
+        elapsed = time.perf_counter() - t0
         mean, cov, J = predict_trajectory(inner, g, dm0, s0, T, self.cost, residual=nom)
         policy = ResidualPolicy(inner, nom.x_a, nom.p_a, self.u_max)
         return Plan(policy=policy, policy_search_s=elapsed, optimizer_trace=res.trace,
                     prediction=(mean, cov), gp_snapshot=gp.to_snapshot(),
-                    extras={"kind": "pirem", "predicted_cost": float(J), "initial_cost": res.initial_cost,
-                            "lbfgs_iterations": res.iterations, "evaluations": res.evaluations,
-                            "message": res.message, "gp_fit_s": t_gp, "n_data": int(X.shape[0]),
-                            "policy_search_cpu_s": cpu})
+                    record=search_record("pirem", res, J, t_gp, elapsed - t_gp, X.shape[0]))
