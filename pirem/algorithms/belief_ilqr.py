@@ -37,7 +37,6 @@ a candidate whose covariance stops being positive definite is an infinite-cost c
 from __future__ import annotations
 
 from dataclasses import dataclass
-from types import SimpleNamespace
 
 import numpy as np
 
@@ -45,7 +44,7 @@ from ..control.ilqr import ILQRResult, NonFiniteRolloutError, ilqr
 from ..control.trig_cost import TrigSaturatingCost
 from ..features import augment_moments
 from ..gaussian import belief_dim, pack, unpack, unpack_jacobian
-from ..gp.moments import propagate, propagate_batch
+from ..gp.moments import gp_arrays, propagate, propagate_batch
 from .costs import saturating_cost
 
 __all__ = [
@@ -84,16 +83,6 @@ def rowwise(fn, *batched, failures: list | None = None):
     if shape is None:
         raise np.linalg.LinAlgError("every candidate of the batch failed")
     return np.concatenate([np.full((1,) + shape, np.nan) if r is None else r for r in rows])
-
-
-def frozen_gp(gp) -> SimpleNamespace:
-    """The arrays moment matching reads (``support, beta, W, log_hyp``), fetched once."""
-    return SimpleNamespace(support=np.asarray(gp.support), beta=np.asarray(gp.beta),
-                           W=np.asarray(gp.W), log_hyp=np.asarray(gp.log_hyp))
-
-
-def _noise_var(gp) -> np.ndarray:
-    return np.exp(2.0 * np.asarray(gp.log_hyp, dtype=np.float64)[:, -1])
 
 
 # ------------------------------------------------------------------------------ cost
@@ -286,7 +275,7 @@ class GPBeliefDynamics:
     """
 
     def __init__(self, gp, n: int, angle_idx=(), K_c=None):
-        self.gp = frozen_gp(gp)
+        self.gp = gp_arrays(gp)
         self.n = n
         self.angle_idx = tuple(angle_idx)
         self.K_c = None if K_c is None else np.asarray(K_c, dtype=np.float64)
@@ -330,7 +319,7 @@ class GPBeliefDynamics:
         mt, st = self._input_batch(m, s, u, t)
         MD, SD, CD = propagate_batch(self.gp, mt, st)
         Cx = CD[:, :n]
-        s1 = s + SD + Cx + np.swapaxes(Cx, 1, 2) + np.diag(_noise_var(self.gp))
+        s1 = s + SD + Cx + np.swapaxes(Cx, 1, 2) + np.diag(self.gp.sn2)
         return pack(m + MD, s1)
 
     def step_packed(self, b, u, t: int | None = None):
@@ -379,7 +368,7 @@ class GPBeliefDynamics:
             Js[:, :, :L] = dSy
             blk = slice(0, Dy)
         (M, S, Cx), Jb = _gp_belief_jacobian(self.gp, mt, st, Jm, Js, n, slice(0, n), blk)
-        s1 = Sig + S + Cx + Cx.T + np.diag(_noise_var(self.gp))
+        s1 = Sig + S + Cx + Cx.T + np.diag(self.gp.sn2)
         return pack(mu + M, s1), Jb[:, :L], Jb[:, L:]
 
     def derivatives(self, b, u, t=None):
@@ -437,7 +426,7 @@ class ResidualBeliefDynamics:
     """
 
     def __init__(self, gp, x_a, u_a, K_a=None, K_c=None, prior=None):
-        self.gp = frozen_gp(gp)
+        self.gp = gp_arrays(gp)
         self.x_a = np.asarray(x_a, dtype=np.float64)
         self.u_a = np.asarray(u_a, dtype=np.float64)
         self.K_a = None if K_a is None else np.asarray(K_a, dtype=np.float64)
@@ -478,7 +467,7 @@ class ResidualBeliefDynamics:
             M = M + np.einsum("biq,bq->bi", G, mx[:, z])
             S = S + G @ sz @ np.swapaxes(G, 1, 2) + GC + np.swapaxes(GC, 1, 2)
             Cx = Cx + sz[:, :self.n] @ np.swapaxes(G, 1, 2)
-        s1 = Sig + S + Cx + np.swapaxes(Cx, 1, 2) + np.diag(_noise_var(self.gp))
+        s1 = Sig + S + Cx + np.swapaxes(Cx, 1, 2) + np.diag(self.gp.sn2)
         return pack(mu + M, s1)
 
     def step_packed(self, b, w, t: int):
@@ -508,7 +497,7 @@ class ResidualBeliefDynamics:
         prior = None if self.prior is None else (self.prior[t], self._z)
         (M, S, Cx), J = _gp_belief_jacobian(self.gp, mx[0], sx[0], Jm, Js, n, self._dx,
                                             slice(lo, lo + A.shape[0]), prior)
-        s1 = Sig + S + Cx + Cx.T + np.diag(_noise_var(self.gp))
+        s1 = Sig + S + Cx + Cx.T + np.diag(self.gp.sn2)
         return pack(mu + M, s1), J[:, :L], J[:, L:]
 
     def derivatives(self, b, w, t):

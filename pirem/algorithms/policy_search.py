@@ -26,10 +26,9 @@ from ..control.policies import RBFPolicy
 from ..control.squash import squash, squash_slope
 from ..control.trig_cost import TrigSaturatingCost
 from ..features import augment_moments
-from ..gp.moments import se_moments
+from ..gp.moments import GPArrays, gp_arrays, se_moments
 
 __all__ = [
-    "GPArrays",
     "prepare_gp",
     "expected_cost",
     "predict_trajectory",
@@ -41,28 +40,10 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
-class GPArrays:
-    """The arrays of a GP that every belief step reads (``lam = 1/l^2``, ``sf2``, ``sn2``)."""
-
-    X: np.ndarray
-    beta: np.ndarray
-    W: np.ndarray
-    lam: np.ndarray
-    sf2: np.ndarray
-    sn2: np.ndarray
-
-
 def prepare_gp(gp) -> GPArrays:
-    """The :class:`GPArrays` of ``gp``; pass them instead of ``gp`` to :func:`expected_cost`
-    to fetch them once for many evaluations."""
-    if isinstance(gp, GPArrays):
-        return gp
-    lh = np.asarray(gp.log_hyp, dtype=np.float64)
-    D = lh.shape[1] - 2
-    return GPArrays(np.asarray(gp.support, dtype=np.float64), np.asarray(gp.beta, dtype=np.float64),
-                    np.asarray(gp.W, dtype=np.float64), np.exp(-2.0 * lh[:, :D]), np.exp(2.0 * lh[:, D]),
-                    np.exp(2.0 * lh[:, D + 1]))
+    """The arrays of ``gp`` that every belief step reads (:func:`~pirem.gp.moments.gp_arrays`);
+    pass them instead of ``gp`` to :func:`expected_cost` to fetch them once."""
+    return gp_arrays(gp)
 
 
 def _joint(m, s, dm, ds, Mu, Su, Cu, dMu, dSu, dCu):
@@ -97,7 +78,7 @@ def _trig(m, s, dm, ds, angle_idx):
 def _gp_step(g: GPArrays, mt, st, dmt, dst, rows):
     """GP moment matching on the input Gaussian and the change ``(M, S + C + C^T + sn^2)``
     of the state whose input rows are ``rows`` (eqs. 2.21-2.22), with tangents."""
-    r = se_moments(g.X, g.beta, g.lam, g.sf2, mt[None], st[None], g.W, derivatives=dmt is not None, rows=rows)
+    r = se_moments(g.support, g.beta, g.lam, g.sf2, mt[None], st[None], g.W, derivatives=dmt is not None, rows=rows)
     Cx = r.C[0]
     dS_tot = r.S[0] + Cx + Cx.T + np.diag(g.sn2)
     if dmt is None:
