@@ -56,6 +56,7 @@ def test_augment_no_angles():
 # ---------------------------------------------------------------- belief dynamics
 
 from pirem.gaussian import belief_dim, pack, unpack, unpack_jacobian  # noqa: E402
+from pirem.gp import propagate  # noqa: E402
 
 from .reference import belief_step, gp_input_moments, joint_state_control, next_state, pack_jacobian  # noqa: E402
 from pirem.control.policies import RBFPolicy  # noqa: E402
@@ -79,6 +80,11 @@ def _sample_next(gp, xt, x, rng):
     return x + mean + np.sqrt(var + sn2) * rng.standard_normal(mean.shape)
 
 
+def _cov_x_next(gp, mt, st, n):
+    """Analytic ``cov[x_t, x_{t+1}] = cov[x, x] + cov[x, Delta]`` (the GP's ``C``, eq. 2.22)."""
+    return st[:n, :n] + propagate(gp, mt, st)[2][:n]
+
+
 def test_next_state_monte_carlo_fixed_control():
     """Deterministic control, no angles: the GP input is exactly Gaussian -> exact check."""
     rng = np.random.default_rng(40)
@@ -91,9 +97,9 @@ def test_next_state_monte_carlo_fixed_control():
     x = rng.multivariate_normal(m, s, size=N_MC)
     xt = np.concatenate([x, np.broadcast_to(u, (N_MC, k))], 1)
     x1 = _sample_next(gp, xt, x, rng)
-    mc_check(x, x1, m1, s1, np.cov(np.c_[x, x1].T)[:n, n:])  # C not returned: check M, S
-    se = x1.std(0) / np.sqrt(N_MC)
-    assert np.all(np.abs(x1.mean(0) - m1) < 5 * se)
+    st = np.zeros((n + k, n + k))
+    st[:n, :n] = s
+    mc_check(x, x1, m1, s1, _cov_x_next(gp, np.r_[m, u], st, n))
 
 
 def test_next_state_monte_carlo_policy_and_angles():
@@ -119,7 +125,7 @@ def test_next_state_monte_carlo_policy_and_angles():
     m1, s1 = next_state(m, s, pol, gp, idx)
     z = rng.multivariate_normal(mt, st, size=N_MC)
     x1 = _sample_next(gp, z, z[:, :n], rng)
-    mc_check(z[:, :n], x1, m1, s1, np.cov(np.c_[z[:, :n], x1].T)[:n, n:])
+    mc_check(z[:, :n], x1, m1, s1, _cov_x_next(gp, mt, st, n))
 
 
 @pytest.mark.parametrize("kind", ["linear", "rbf"])

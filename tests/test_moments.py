@@ -384,17 +384,10 @@ def test_shared_support_2d_and_zero_s_derivatives():
 
 # ----------------------------------------------------------------------------- real GP classes
 
-try:
-    from pirem.gp.exact import ExactGP
-except Exception:  # pragma: no cover - other agents' module
-    ExactGP = None
-try:
-    from pirem.gp.sparse import SparseGP
-except Exception:  # pragma: no cover
-    SparseGP = None
+from pirem.gp.exact import ExactGP  # noqa: E402
+from pirem.gp.sparse import SparseGP  # noqa: E402
 
 
-@pytest.mark.skipif(ExactGP is None, reason="ExactGP not available")
 def test_exact_gp_class_monte_carlo_and_fd():
     rng = np.random.default_rng(21)
     D, E, N = 5, 2, 40
@@ -427,7 +420,6 @@ def test_exact_gp_class_monte_carlo_and_fd():
     assert np.all(np.abs(yS.mean(0) - a[1]) < 5 * yS.std(0) / np.sqrt(n) + 1e-12)
 
 
-@pytest.mark.skipif(SparseGP is None, reason="SparseGP not available")
 def test_sparse_gp_class_monte_carlo_and_fd():
     rng = np.random.default_rng(22)
     D, E, N, Mi = 4, 3, 80, 15
@@ -456,5 +448,4 @@ def test_sparse_gp_class_monte_carlo_and_fd():
 def test_public_import():
     import pirem.gp
 
-    if hasattr(pirem.gp, "propagate"):
-        assert pirem.gp.propagate is propagate
+    assert pirem.gp.propagate is propagate

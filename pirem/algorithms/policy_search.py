@@ -238,7 +238,7 @@ def minimize_policy(fun: Callable[[np.ndarray], tuple[float, np.ndarray]], theta
     Only genuine numerical failures of an evaluation are tolerated: a Cholesky that fails
     (``LinAlgError``) or a non-finite cost or gradient.  They are counted (and their first
     messages kept in ``failures``); the optimiser sees a large cost with zero gradient and
-    backs off.  If the first evaluation fails, or more than half of all evaluations do,
+    backs off.  If the first evaluation fails, or at least half of all evaluations do,
     :class:`PolicySearchError` is raised.  Any other exception propagates.
     """
     t0 = time.perf_counter()
@@ -279,7 +279,7 @@ def minimize_policy(fun: Callable[[np.ndarray], tuple[float, np.ndarray]], theta
 
     res = minimize(f, np.asarray(theta0, float), jac=True, method="L-BFGS-B", bounds=bounds, callback=cb,
                    options={"maxiter": int(max_iter), "maxfun": int(2 * max_iter + 10), "ftol": 1e-13, "gtol": 1e-12})
-    if len(failures) > count[0] / 2:
+    if 2 * len(failures) >= count[0]:
         raise PolicySearchError(f"policy search: {len(failures)} of {count[0]} evaluations of the expected cost "
                                 f"failed (first: {failures[0]})")
     return OptimResult(theta=best["theta"], cost=float(best["J"]), initial_cost=float(J0),

@@ -326,9 +326,6 @@ class GPBase:
         """``-log p(y | X, theta)`` summed over outputs (eq. 2.17 / 2.57), no penalty."""
         return float(np.sum(self._nlml))
 
-    def nlml_per_output(self) -> np.ndarray:
-        return self._nlml.copy()
-
     def to_snapshot(self) -> dict:
         """JSON-friendly summary of the model (no training data)."""
         return {

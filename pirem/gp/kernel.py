@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["se_kernel", "se_kernel_diag", "scaled_sqdist", "split_log_hyp"]
+__all__ = ["se_kernel", "scaled_sqdist", "split_log_hyp"]
 
 
 def split_log_hyp(log_hyp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -57,10 +57,3 @@ def se_kernel(A: np.ndarray, B: np.ndarray, log_ell: np.ndarray, log_sf: np.ndar
     d2 = scaled_sqdist(A, B, log_ell)
     with np.errstate(over="ignore"):  # overflow -> inf, rejected by the GP's Cholesky
         return np.exp(2.0 * log_sf[:, None, None] - 0.5 * d2)
-
-
-def se_kernel_diag(A: np.ndarray, log_sf: np.ndarray) -> np.ndarray:
-    """Diagonal ``k(a, a) = sf^2`` for every row of ``A``: ``(E, P)``."""
-    log_sf = np.atleast_1d(np.asarray(log_sf, dtype=np.float64))
-    P = np.asarray(A).shape[-2]
-    return np.broadcast_to(np.exp(2.0 * log_sf)[:, None], (log_sf.shape[0], P)).copy()
