@@ -202,7 +202,10 @@ def expected_cost(policy, gp, m0, s0, horizon, cost, angle_idx=(), residual=None
                    angle_idx, residual, gradient)
     if not gradient:
         return out["J"]
-    return out["J"], policy.raw_to_flat(out["dJ_raw"])
+    dJ = out["dJ_raw"]
+    if not np.all(np.isfinite(dJ)):  # a numerical failure: reported, not chained
+        return out["J"], np.full(policy.get_params().size, np.nan)
+    return out["J"], policy.raw_to_flat(dJ)
 
 
 def predict_trajectory(policy, gp, m0, s0, horizon, cost, angle_idx=(), residual=None):
