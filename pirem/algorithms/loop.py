@@ -162,7 +162,7 @@ def train(exp: Experiment, writer: Any, progress: Progress | None = None,
     max_iter = spec.stop.max_rollouts if exp.algorithm.learns else 1
     reader = RunReader(writer.run_dir)
     done = writer.finished_iterations()
-    history = [_rollout_from_record(r) for r in reader.rollouts(kind="train")]
+    history = [rollout_from_record(r) for r in reader.rollouts(kind="train")]
     summaries = [_summary_from_dict(s) for s in reader.summaries()]
     if summaries and summaries[-1].success:
         return summaries
@@ -220,7 +220,8 @@ def policy_from_message(data: dict) -> Any:
     return policy_from_dict({"kind": data["kind"], **data["params"]})
 
 
-def _rollout_from_record(rec: dict) -> Rollout:
+def rollout_from_record(rec: dict) -> Rollout:
+    """The :class:`~pirem.systems.Rollout` of a stored rollout record (``RunReader.rollouts``)."""
     return Rollout(x=np.asarray(rec["x"], float), u=np.asarray(rec["u"], float).reshape(len(rec["x"]) - 1, -1),
                    t=np.asarray(rec["t"], float), status=rec.get("status", "ok"), message=rec.get("message", ""),
                    extras={k: np.asarray(v) for k, v in (rec.get("extras") or {}).items()})

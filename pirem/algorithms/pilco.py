@@ -23,7 +23,7 @@ from ..gp import GPError, fit_gp
 from ..spec import ExperimentSpec
 from ..systems import Model, Rollout, angle_dims
 from .costs import saturating_cost
-from .dataset import transition_dataset
+from .dataset import gp_snapshot, training_record, transition_dataset
 from .loop import Plan, PlanRecord
 from .policy_search import expected_cost, minimize_policy, predict_trajectory, prepare_gp
 
@@ -146,5 +146,6 @@ class Pilco:
         elapsed = time.perf_counter() - t0
         mean, cov, J = predict_trajectory(policy, g, m0, s0, T, self.cost, self.angle_idx)
         return Plan(policy=policy, policy_search_s=elapsed, optimizer_trace=res.trace,
-                    prediction=(mean, cov), gp_snapshot=gp.to_snapshot(),
+                    prediction=(mean, cov),
+                    gp_snapshot=gp_snapshot(gp, training_record(history, "transition", angle_idx=self.angle_idx), X),
                     record=search_record("pilco", res, J, t_gp, elapsed - t_gp, X.shape[0]))

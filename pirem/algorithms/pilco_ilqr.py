@@ -24,7 +24,7 @@ import numpy as np
 from ..control.policies import TimeVaryingAffinePolicy
 from ..spec import ExperimentSpec
 from ..systems import Model, Rollout, angle_dims
-from .dataset import transition_dataset
+from .dataset import gp_snapshot, training_record, transition_dataset
 from .belief_ilqr import GPBeliefDynamics, belief_cost_from_spec, belief_ilqr_restarts, start_belief
 from .ilqr_plan import belief_record
 from .loop import Plan, is_success
@@ -91,5 +91,6 @@ class PilcoIlqr:
         policy = TimeVaryingAffinePolicy(bp.mean, res.u, bp.K_mean, -self.u_max, self.u_max)
         return Plan(policy=policy, policy_search_s=elapsed, ilqr_trace=res.trace,
                     trajectory=dict(x=res.x, u=res.u, k=res.k, K=res.K, name="belief-plan"),
-                    prediction=(bp.mean, bp.cov), gp_snapshot=gp.to_snapshot(),
+                    prediction=(bp.mean, bp.cov),
+                    gp_snapshot=gp_snapshot(gp, training_record(history, "transition", angle_idx=self.angle_idx), X),
                     record=belief_record(bp, t_gp, elapsed - t_gp, X.shape[0]))

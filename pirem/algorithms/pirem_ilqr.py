@@ -29,12 +29,12 @@ from ..spec import ExperimentSpec
 from ..systems import Model, Rollout
 from .belief_ilqr import ResidualBeliefDynamics, belief_cost_from_spec, belief_ilqr_restarts, start_belief
 from .costs import DeterministicCost, deterministic_cost
-from .dataset import residual_dataset
+from .dataset import gp_snapshot, residual_dataset, training_record
 from .ilqr_plan import belief_record, ilqr_record, plan_on_model
 from .loop import Plan, is_success
 from .pilco import fit_dynamics_gp
 
-__all__ = ["PiremIlqr", "residual_dataset", "model_plan_cost", "superposed_policy"]
+__all__ = ["PiremIlqr", "model_plan_cost", "superposed_policy"]
 
 
 def model_plan_cost(spec: ExperimentSpec) -> DeterministicCost:
@@ -108,11 +108,8 @@ class PiremIlqr:
                         prediction=(x_a, np.zeros((T + 1, n, n))),
                         record=ilqr_record("model-ilqr", res_a, None, t_model))
         t0 = time.perf_counter()
-        X, Y = residual_dataset(history, x_a, u_a)
         G = self.prior_gains() if spec.gp.residual_prior == "model" else None
-        if G is not None:                       # the GP models y - G_t [dx; du]
-            t_rows = np.concatenate([np.arange(min(r.steps, T)) for r in history if r.steps])
-            Y = Y - np.einsum("tiq,tq->ti", G[t_rows], X[:, n + m:])
+        X, Y = residual_dataset(history, x_a, u_a, prior=G)     # the GP models y - G_t [dx; du]
         gp = fit_dynamics_gp(spec, X, Y, rng, self._log_hyp)
         t_gp = time.perf_counter() - t0
         K_c = self._Kr_prev if spec.ilqr.belief_feedback else None
@@ -132,5 +129,6 @@ class PiremIlqr:
         policy = superposed_policy(x_a, u_a, K_a, bp.mean, res.u - u_a, bp.K_mean, self.u_max)
         return Plan(policy=policy, policy_search_s=elapsed, ilqr_trace=res.trace,
                     trajectory=dict(x=res.x, u=res.u, k=res.k, K=res.K, name="residual-belief-plan"),
-                    prediction=(x_a + bp.mean, bp.cov), gp_snapshot=gp.to_snapshot(),
+                    prediction=(x_a + bp.mean, bp.cov),
+                    gp_snapshot=gp_snapshot(gp, training_record(history, "residual", x_a=x_a, u_a=u_a, prior=G), X),
                     record=belief_record(bp, t_gp, elapsed - t_gp, X.shape[0]))

@@ -39,7 +39,7 @@ from ..control.squash import inverse_squash
 from ..spec import ExperimentSpec, SaturatingCostSpec
 from ..systems import Model, Rollout, angle_dims
 from .costs import DeterministicCost, deterministic_cost, saturating_cost
-from .dataset import residual_dataset
+from .dataset import gp_snapshot, residual_dataset, training_record
 from .ilqr_plan import plan_on_model
 from .loop import Plan
 from .pilco import fit_dynamics_gp, init_rbf_policy, optimise_policy, search_record, start_distribution
@@ -176,5 +176,6 @@ class Pirem:
         mean, cov, J = predict_trajectory(inner, g, dm0, s0, T, self.cost, residual=nom)
         policy = ResidualPolicy(inner, nom.x_a, nom.p_a, self.u_max)
         return Plan(policy=policy, policy_search_s=elapsed, optimizer_trace=res.trace,
-                    prediction=(mean, cov), gp_snapshot=gp.to_snapshot(),
+                    prediction=(mean, cov),
+                    gp_snapshot=gp_snapshot(gp, training_record(history, "residual", x_a=nom.x_a, u_a=nom.u_a), X),
                     record=search_record("pirem", res, J, t_gp, elapsed - t_gp, X.shape[0]))
