@@ -1,6 +1,6 @@
 """``pirem`` command line: thin commands that parse, call :mod:`pirem`, and print.
 
-Exit codes (DESIGN section 7): 0 done; 1 the run failed; 2 bad input (spec, path,
+Exit codes: 0 done; 1 the run failed; 2 bad input (spec, path,
 arguments) with one line per problem and no traceback.
 """
 from __future__ import annotations

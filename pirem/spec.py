@@ -35,7 +35,7 @@ class Strict(BaseModel):
 
 # ---------------------------------------------------------------- systems
 class PendulumParams(Strict):
-    """Physical parameters of the pendulum (thesis eq. 3.1, DESIGN section 5)."""
+    """Physical parameters of the pendulum (thesis eq. 3.1)."""
 
     friction: float = Field(0.7, ge=0.0, description="viscous friction b [N m s]")
     mass: float = Field(1.0, gt=0.0)

@@ -245,7 +245,7 @@ def test_nan_control_and_ball_through_plate():
 
 
 def test_exploding_soft_ball_is_reported(monkeypatch):
-    """DESIGN probe: stiffness 5000 at 1 kHz explodes; the first step reports it."""
+    """A probe of PyBullet: stiffness 5000 at 1 kHz explodes; the first step reports it."""
     stiff = balls.replace(balls.SOFT_BALLS["sponge"], stiffness=5000.0, damping=0.02)
     monkeypatch.setitem(balls.SOFT_BALLS, "sponge", stiff)
     pl = plant(ball="sponge", start_mean=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0))

@@ -1,7 +1,7 @@
 # Pendulum swing-up by control-limited iLQR on the approximate model (friction 0.1),
 # executed as u = u_bar + K (x - x_bar) on the real pendulum (friction 0.7).
 # The main job of the README: nothing is learned, so this is the baseline the five
-# learning algorithms are compared with.  Settings: thesis 3.1 and DESIGN section 5.
+# learning algorithms are compared with.  Settings: thesis 3.1.
 name: pendulum-ilqr
 seed: 0
 algorithm: ilqr

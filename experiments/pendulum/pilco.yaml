@@ -1,4 +1,4 @@
-# Pendulum swing-up with PILCO (thesis Algorithm 1, section 3.1; DESIGN section 5).
+# Pendulum swing-up with PILCO (thesis Algorithm 1, section 3.1).
 # Rollout 0 applies random torques; then: GP on all real transitions (inputs
 # [dtheta, theta, sin theta, cos theta, u], targets x_{t+1} - x_t), expected
 # saturating cost by moment matching, L-BFGS on the squashed RBF policy.

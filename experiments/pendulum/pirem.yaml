@@ -1,4 +1,4 @@
-# Pendulum swing-up with PIREM (thesis Algorithm 2, section 3.1; DESIGN section 5).
+# Pendulum swing-up with PIREM (thesis Algorithm 2, section 3.1).
 # Init: an RBF policy pi^a for the approximate model (friction 0.1), seeded by iLQR and
 # refined on deterministic model rollouts; pi^a is executed first.  Then: GP on the
 # residuals w.r.t. the nominal approximate trajectory (inputs [x^a, u^a, dx, du],

@@ -1,4 +1,4 @@
-"""The learning loop shared by every algorithm (DESIGN section 2).
+"""The learning loop shared by every algorithm (docs/architecture.md, section 2).
 
 Each iteration: the algorithm improves its policy from the rollouts seen so far
 (``Algorithm.plan``), the policy is executed once on the real plant, everything is

@@ -13,7 +13,7 @@ __all__ = ["Model", "Plant", "Rollout", "run_episode", "make_system", "control_l
 def control_limit(spec: ExperimentSpec) -> np.ndarray:
     """Symmetric control limit ``u_max`` of an experiment (spec value or system default).
 
-    Pendulum: 5 N m (DESIGN section 5).  Ball and plate: the tilt-rate limit times ``dt``
+    Pendulum: 5 N m (docs/architecture.md, section 4).  Ball and plate: the tilt-rate limit times ``dt``
     (the control is the change of tilt per step, thesis 3.2), per tilt axis.
     """
     if spec.u_max is not None:

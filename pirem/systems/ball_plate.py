@@ -1,6 +1,6 @@
 """Ball on a tilting plate (thesis 3.2): analytic approximate model and the factory.
 
-States and controls (DESIGN section 5)::
+States and controls (docs/architecture.md, section 4)::
 
     1D  x = [x, vx, theta_x]                     u = [dtheta_x]
     2D  x = [x, y, vx, vy, theta_x, theta_y]     u = [dtheta_x, dtheta_y]
