@@ -1,12 +1,12 @@
 """Belief-space dynamics and cost for iLQR (PILCO-iLQR and PIREM-iLQR, thesis 2.6).
 
-The iLQR "state" is the packed belief ``b = [mu, vech Sigma]`` (:func:`pirem.belief.pack`);
+The iLQR "state" is the packed belief ``b = [mu, vech Sigma]`` (:func:`pirem.gaussian.pack`);
 without the covariance neither variant converges (thesis 2.6).  The control is
 deterministic, i.e. the state-control covariance is zero at prediction (thesis 2.6).
 
 * :class:`GPBeliefDynamics` -- PILCO-iLQR: ``b' = F(b, u)`` by moment matching of the
   transition GP on ``[x, sin/cos(angles), u]`` (eqs. 2.20-2.22); analytic Jacobians
-  (same formulas as :func:`pirem.belief.belief_step`, leaner chain rule).
+  (:func:`pirem.gp.propagate` derivatives chained through the trig features).
 * :class:`ResidualBeliefDynamics` -- PIREM-iLQR: belief over ``Delta x = x^r - x^a``,
   residual GP on ``xi = [x^a_t, u^a_t, Delta x, Delta u]`` predicting
   ``Delta x_{t+1} - Delta x_t`` (eqs. 2.58-2.62, 2.66), time-varying through the constant
@@ -267,8 +267,8 @@ def _gp_belief_jacobian(gp, mt, st, Jm, Js, n: int, x_rows: slice, blk: slice, p
 class GPBeliefDynamics:
     """PILCO-iLQR belief dynamics ``b' = F(b, u)`` with a deterministic control (thesis 2.6).
 
-    The GP input is ``[x, sin/cos(x[angle_idx]), u]`` (full state kept, see
-    :mod:`pirem.belief`), the target ``x_{t+1} - x_t``; ``u`` has zero covariance.
+    The GP input is ``[x, sin/cos(x[angle_idx]), u]`` (full state kept, the columns of
+    :func:`~pirem.algorithms.dataset.transition_dataset`), the target ``x_{t+1} - x_t``; ``u`` has zero covariance.
     With ``K_c (T,m,n)`` (``ilqr.belief_feedback``) the control is ``u + K_c[t] (x - mu)``
     instead: same mean, joint covariance ``[[S, S K^T], [K S, K S K^T]]`` (the feedback that
     will be executed), and the dynamics are time-varying: ``F(b, u, t)``.

@@ -24,8 +24,8 @@ __all__ = ["transition_dataset", "residual_dataset", "transition_columns", "resi
 def transition_dataset(rollouts: Sequence, angle_idx=()) -> tuple[np.ndarray, np.ndarray]:
     """PILCO's transitions ``(x_t, u_t) -> x_{t+1} - x_t`` (eqs. 2.18-2.19).
 
-    Columns of ``X`` (``D = n + 2k + m``), the order :func:`pirem.belief.gp_input_moments`
-    and :mod:`pirem.algorithms.policy_search` use::
+    Columns of ``X`` (``D = n + 2k + m``), the order :mod:`pirem.algorithms.policy_search`
+    and :mod:`pirem.algorithms.belief_ilqr` use::
 
         [x_t (n) | sin x_t[i_1], cos x_t[i_1], ..., sin x_t[i_k], cos x_t[i_k] | u_t (m)]
 

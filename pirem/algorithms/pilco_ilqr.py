@@ -3,7 +3,7 @@
 * Iterations ``k < stop.initial_random_rollouts``: random controls, i.i.d. uniform in
   ``[-u_max, u_max]`` per step.
 * Later: a GP on all real transitions, inputs ``[x, sin/cos(angles), u]`` (the raw
-  angle is kept, as :mod:`pirem.belief` expects), targets ``x_{t+1} - x_t`` (eq. 2.18);
+  angle is kept, as the policy search and belief iLQR expect), targets ``x_{t+1} - x_t`` (eq. 2.18);
   control-limited iLQR in belief space ``b = (mu, vech Sigma)`` with a deterministic
   control (zero state-control covariance, thesis 2.6), analytic belief Jacobians and the
   expected saturating cost plus covariance and control terms
