@@ -27,7 +27,8 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["Derivatives", "sym", "spd_inv_logdet", "belief_dim", "pack", "unpack", "unpack_jacobian"]
+__all__ = ["Derivatives", "sym", "eye", "triu_pairs", "spd_inv_logdet", "belief_dim", "pack", "unpack",
+           "unpack_jacobian"]
 
 
 def sym(a: np.ndarray) -> np.ndarray:
@@ -36,10 +37,28 @@ def sym(a: np.ndarray) -> np.ndarray:
 
 
 @lru_cache(maxsize=None)
-def _eye(n: int) -> np.ndarray:
+def eye(n: int) -> np.ndarray:
+    """The ``n x n`` identity, cached and read-only (hot paths build it once)."""
     e = np.eye(n)
     e.flags.writeable = False
     return e
+
+
+def _read_only_indices(rows: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    rows.flags.writeable = False
+    cols.flags.writeable = False
+    return rows, cols
+
+
+@lru_cache(maxsize=None)
+def triu_pairs(E: int) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs ``(a <= b)`` of ``E`` outputs (``np.triu_indices``), cached and read-only."""
+    return _read_only_indices(*np.triu_indices(E))
+
+
+@lru_cache(maxsize=None)
+def _tril(n: int) -> tuple[np.ndarray, np.ndarray]:
+    return _read_only_indices(*np.tril_indices(n))
 
 
 def spd_inv_logdet(H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -51,7 +70,7 @@ def spd_inv_logdet(H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if n == 0:
         return np.zeros(H.shape), np.zeros(H.shape[:-2])
     L = np.linalg.cholesky(H)
-    Linv = np.linalg.solve(L, np.broadcast_to(_eye(n), H.shape))
+    Linv = np.linalg.solve(L, np.broadcast_to(eye(n), H.shape))
     return np.swapaxes(Linv, -1, -2) @ Linv, 2.0 * np.log(np.diagonal(L, axis1=-2, axis2=-1)).sum(-1)
 
 
@@ -107,14 +126,6 @@ def _n_from_len(L: int) -> int:
     if belief_dim(n) != L:
         raise ValueError(f"{L} is not a packed belief length")
     return n
-
-
-@lru_cache(maxsize=None)
-def _tril(n: int):
-    r, c = np.tril_indices(n)
-    r.flags.writeable = False
-    c.flags.writeable = False
-    return r, c
 
 
 def pack(m, s) -> np.ndarray:

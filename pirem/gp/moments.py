@@ -35,32 +35,16 @@ stay below ``_CHUNK_ELEMS`` elements.  float64, Cholesky and triangular solves o
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
-from ..gaussian import Derivatives, spd_inv_logdet, sym
+from ..gaussian import Derivatives, eye, spd_inv_logdet, sym, triu_pairs
 
 __all__ = ["SEMoments", "se_moments", "GPArrays", "gp_arrays", "propagate", "propagate_batch"]
 
 #: maximum number of elements of one (B, pairs, P, P) temporary
 _CHUNK_ELEMS = 1 << 21
-
-
-@lru_cache(maxsize=None)
-def _triu(E: int):
-    ia, ib = np.triu_indices(E)
-    ia.flags.writeable = False
-    ib.flags.writeable = False
-    return ia, ib
-
-
-@lru_cache(maxsize=None)
-def _eye(D: int) -> np.ndarray:
-    e = np.eye(D)
-    e.flags.writeable = False
-    return e
 
 
 @dataclass
@@ -97,7 +81,7 @@ def _pair_chunk(sl, *, ia, ib, lam, sqAR, FR, ldR, nu, zeta, logk, beta, W, rnd,
     a, b = ia[sl], ib[sl]
     full = det.size == 0
     Fk, sq = FR[:, sl], sqAR[sl]
-    XiR = sym((_eye(rnd.size) - Fk) / (sq[None, :, :, None] * sq[None, :, None, :]))  # R^-1 s
+    XiR = sym((eye(rnd.size) - Fk) / (sq[None, :, :, None] * sq[None, :, None, :]))  # R^-1 s
     za, zb = zeta[:, a], zeta[:, b]                     # (B,k,P,D)
     zaR, zbR = (za, zb) if full else (za[..., rnd], zb[..., rnd])
     ua = zaR @ XiR
@@ -186,10 +170,10 @@ def se_moments(X, beta, lam, sf2, m, s, W=None, *, derivatives: bool = False, ro
     Dr = rnd.size
     sR = s if full else s[:, rnd[:, None], rnd]
     nu = X[None] - m[:, None, None, :]                   # (B,E,P,D)
-    ia, ib = _triu(E)
+    ia, ib = triu_pairs(E)
     lamR = lam[:, rnd]
     sqAR = np.sqrt(lamR[ia] + lamR[ib])
-    IR = _eye(Dr)
+    IR = eye(Dr)
     # one batched factorisation of the random blocks: s + Lambda_e per output,
     # A^1/2 s A^1/2 + I per pair (the deterministic blocks are Lambda_e and I)
     H = np.concatenate([sR[:, None] + (1.0 / lamR)[None, :, :, None] * IR,
@@ -236,7 +220,7 @@ def se_moments(X, beta, lam, sf2, m, s, W=None, *, derivatives: bool = False, ro
         dSds -= dMds[:, :, None] * M[:, None, :, None, None] + M[:, :, None, None, None] * dMds[:, None]
         dCdm = 2.0 * np.swapaxes(sr[:, None] @ dMds, 1, 2)   # (B,R,E,D)
         siB = np.swapaxes(sr[:, None] @ iB, 1, 2)            # s iB rows, (B,R,E,D)
-        dCds = (_eye(D)[rows][None, :, None, :, None] - siB[..., None]) * v[:, None, :, None, :]
+        dCds = (eye(D)[rows][None, :, None, :, None] - siB[..., None]) * v[:, None, :, None, :]
         dCds -= 0.5 * C[..., None, None] * iB[:, None]
         # + 1/2 sum_p beta q (s t_p)_r t_p t_p^T, only rows r of s that are not zero
         rr = np.flatnonzero(random[rows])
@@ -273,7 +257,7 @@ def _param_derivatives(X, beta, lam, nu, t, iB, q, bq, M, sr, pr) -> dict:
     iBc = np.einsum("eij,ej->ei", iB, np.einsum("ep,epd->ed", bq, nu))
     Nmat = np.swapaxes(bq[:, :, None] * nu, 1, 2) @ dlogq
     out["C_l"] = siB @ Nmat - 2.0 * ell2[:, None, :] * siB * iBc[:, None, :]
-    ia, ib = _triu(beta.shape[0])
+    ia, ib = triu_pairs(beta.shape[0])
     Q = pr["Q"]
     out.update(xa=pr["xa"], xb=pr["xb"], la=pr["la"], lb=pr["lb"],
                ba=(Q @ beta[ib][:, :, None])[..., 0], bb=(np.swapaxes(Q, 1, 2) @ beta[ia][:, :, None])[..., 0])
