@@ -67,9 +67,14 @@ def _geometry(n: int, idx: tuple[int, ...]) -> SimpleNamespace:
     ph = np.tile([0.0, 0.5 * np.pi], k)
     Dw = Wf[:, None, :] - Wf[None, :, :]
     Pw = Wf[:, None, :] + Wf[None, :, :]
+    E, I = n + F, np.eye(n)
+    dMdm = np.zeros((E, n))  # the derivative skeleton: y = [x, f(x)], the x part is the identity
+    dMdm[:n] = I
+    dSds = np.zeros((E, E, n, n))
+    dSds[:n, :n] = sym(I[:, None, :, None] * I[None, :, None, :])  # d s_ij / d s_pq
     g = SimpleNamespace(Wf=Wf, ph=ph, Dw=Dw, Pw=Pw, Dp=ph[:, None] - ph[None, :], Pp=ph[:, None] + ph[None, :],
                         ww=Wf[:, :, None] * Wf[:, None, :], DD=Dw[..., :, None] * Dw[..., None, :],
-                        PP=Pw[..., :, None] * Pw[..., None, :], I=np.eye(n))
+                        PP=Pw[..., :, None] * Pw[..., None, :], I=I, dMdm=dMdm, dSds=dSds)
     for v in vars(g).values():
         v.flags.writeable = False
     return g
@@ -109,12 +114,13 @@ def _trig_moments(m, s, g, derivatives):
     return mu, Sf, Cf, (dmu_dm, dmu_ds, dS_dm, dS_ds, dC_dm, sym(dC_ds))
 
 
-def augment_moments(m, s, angle_idx, derivatives: bool = False):
+def augment_moments(m, s, angle_idx, derivatives: bool = False, cross: bool = True):
     """Moments of ``y = [x, sin x_i, cos x_i ..]`` for ``x ~ N(m, s)`` (a Gaussian block).
 
     ``m (n,)``, ``s (n,n)`` or a batch ``m (B,n)``, ``s (B,n,n)``.  Returns ``M (n+2k,)``,
     ``S (n+2k, n+2k)``, ``C = cov[x, y] (n, n+2k)`` (batched: leading ``B``) and, with
-    ``derivatives``, a :class:`~pirem.gaussian.Derivatives` (``E = n+2k``, ``D = n``).
+    ``derivatives``, a :class:`~pirem.gaussian.Derivatives` (``E = n+2k``, ``D = n``);
+    ``cross=False`` leaves out the derivatives of ``C`` (they are rows of those of ``S``).
     """
     m = np.asarray(m, dtype=np.float64)
     single = m.ndim == 1
@@ -137,13 +143,11 @@ def augment_moments(m, s, angle_idx, derivatives: bool = False):
     C = S[:, :n].copy()
     out: tuple = (M, S, C)
     if derivatives:
-        I = np.eye(n)
-        dMdm = np.zeros((Bn, E, n))
-        dMdm[:, :n] = I
+        g = _geometry(n, idx)
+        dMdm = np.repeat(g.dMdm[None], Bn, axis=0)
         dMds = np.zeros((Bn, E, n, n))
         dSdm = np.zeros((Bn, E, E, n))
-        dSds = np.zeros((Bn, E, E, n, n))
-        dSds[:, :n, :n] = sym(I[:, None, :, None] * I[None, :, None, :])  # d s_ij / d s_pq
+        dSds = np.repeat(g.dSds[None], Bn, axis=0)
         if dd is not None:
             dmu_dm, dmu_ds, dSf_dm, dSf_ds, dCf_dm, dCf_ds = dd
             dMdm[:, n:] = dmu_dm
@@ -154,7 +158,7 @@ def augment_moments(m, s, angle_idx, derivatives: bool = False):
             dSds[:, :n, n:] = dCf_ds
             dSds[:, n:, :n] = np.swapaxes(dCf_ds, 1, 2)
             dSds[:, n:, n:] = dSf_ds
-        out += (Derivatives(dMdm, dMds, dSdm, dSds, dSdm[:, :n].copy(), dSds[:, :n].copy()),)
+        out += (Derivatives(dMdm, dMds, dSdm, dSds, *((dSdm[:, :n], dSds[:, :n]) if cross else ())),)
     if single:
         out = tuple(x[0] for x in out[:3]) + ((out[3].at(0),) if derivatives else ())
     return out

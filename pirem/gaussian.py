@@ -22,7 +22,7 @@ belief-space iLQR: :func:`pack`, :func:`unpack`, :func:`unpack_jacobian`.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -33,7 +33,7 @@ __all__ = ["Derivatives", "sym", "eye", "triu_pairs", "spd_inv_logdet", "belief_
 
 def sym(a: np.ndarray) -> np.ndarray:
     """Symmetrise over the last two axes: ``(A + A^T) / 2``."""
-    return 0.5 * (a + np.swapaxes(a, -1, -2))
+    return 0.5 * (a + a.mT)
 
 
 @lru_cache(maxsize=None)
@@ -71,7 +71,7 @@ def spd_inv_logdet(H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros(H.shape), np.zeros(H.shape[:-2])
     L = np.linalg.cholesky(H)
     Linv = np.linalg.solve(L, np.broadcast_to(eye(n), H.shape))
-    return np.swapaxes(Linv, -1, -2) @ Linv, 2.0 * np.log(np.diagonal(L, axis1=-2, axis2=-1)).sum(-1)
+    return Linv.mT @ Linv, 2.0 * np.log(np.diagonal(L, axis1=-2, axis2=-1)).sum(-1)
 
 
 def _push(Jm: np.ndarray, Js: np.ndarray, dm: np.ndarray, ds: np.ndarray) -> np.ndarray:
@@ -98,8 +98,8 @@ class Derivatives:
 
     def at(self, i: int) -> "Derivatives":
         """Element ``i`` of a batched bundle."""
-        return Derivatives(**{f.name: None if getattr(self, f.name) is None else getattr(self, f.name)[i]
-                              for f in fields(self)})
+        return Derivatives(*(None if x is None else x[i] for x in (
+            self.dMdm, self.dMds, self.dSdm, self.dSds, self.dCdm, self.dCds, self.dMdp, self.dSdp, self.dCdp)))
 
     def push(self, dm: np.ndarray, ds: np.ndarray):
         """Tangents ``(dM (E,K), dS (E,E,K), dC (R,E,K))`` from input tangents ``dm (D,K)``,

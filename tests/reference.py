@@ -18,7 +18,7 @@ import numpy as np
 from pirem.control.squash import squash, squash_with_gain
 from pirem.features import augment_moments
 from pirem.gaussian import Derivatives, pack, sym, unpack, unpack_jacobian
-from pirem.gp.moments import propagate, se_moments
+from pirem.gp.moments import SEFunction, propagate, se_moments
 
 # ----------------------------------------------------------------------------- RBF networks
 @dataclass
@@ -110,7 +110,7 @@ def mean_moments(support, beta, log_ell, log_sf, m, s, derivatives: bool = False
     s = sym(np.asarray(s, dtype=np.float64).reshape(D, D))
     lam = np.exp(-2.0 * np.asarray(log_ell, dtype=np.float64).reshape(E, D))
     sf2 = np.exp(2.0 * np.asarray(log_sf, dtype=np.float64).reshape(E))
-    r = se_moments(X, beta, lam, sf2, m[None], s[None], derivatives=derivatives or param_derivatives,
+    r = se_moments(SEFunction(X, beta, lam, sf2), m[None], s[None], derivatives=derivatives or param_derivatives,
                    params=param_derivatives, factorise=factorise)
     out: tuple = (r.M[0], r.S[0], r.C[0])
     if derivatives:

@@ -193,7 +193,7 @@ class BeliefCost:
     def _psd(self, H: np.ndarray) -> np.ndarray:
         """Symmetrise and, with ``psd_hessian``, clip negative eigenvalues to zero (a
         Gauss-Newton-like convexification of the saturating cost's curvature)."""
-        H = 0.5 * (H + np.swapaxes(H, -1, -2))
+        H = 0.5 * (H + H.mT)
         if not self.psd_hessian:
             return H
         lam, U = np.linalg.eigh(H)

@@ -26,7 +26,7 @@ from ..control.policies import RBFPolicy
 from ..control.squash import squash, squash_slope
 from ..control.trig_cost import TrigSaturatingCost
 from ..features import augment_moments
-from ..gp.moments import GPArrays, gp_arrays, se_moments
+from ..gp.moments import SEFunction, gp_arrays, se_moments
 
 __all__ = [
     "prepare_gp",
@@ -40,10 +40,11 @@ __all__ = [
 ]
 
 
-def prepare_gp(gp) -> GPArrays:
-    """The arrays of ``gp`` that every belief step reads (:func:`~pirem.gp.moments.gp_arrays`);
-    pass them instead of ``gp`` to :func:`expected_cost` to fetch them once."""
-    return gp_arrays(gp)
+def prepare_gp(gp) -> SEFunction:
+    """The arrays of ``gp`` that every belief step reads, with its pair matrices
+    (:func:`~pirem.gp.moments.gp_arrays`); pass them instead of ``gp`` to
+    :func:`expected_cost` to form them once for many evaluations."""
+    return gp_arrays(gp, pair_matrices=True)
 
 
 def _joint(m, s, dm, ds, Mu, Su, Cu, dMu, dSu, dCu):
@@ -70,15 +71,15 @@ def _trig(m, s, dm, ds, angle_idx):
     if dm is None:
         My, Sy, _ = augment_moments(m, s, angle_idx)
         return My, Sy, None, None
-    My, Sy, _, d = augment_moments(m, s, angle_idx, derivatives=True)
+    My, Sy, _, d = augment_moments(m, s, angle_idx, derivatives=True, cross=False)
     dMy, dSy, _ = d.push(dm, ds)
     return My, Sy, dMy, dSy
 
 
-def _gp_step(g: GPArrays, mt, st, dmt, dst, rows):
+def _gp_step(g: SEFunction, mt, st, dmt, dst, rows):
     """GP moment matching on the input Gaussian and the change ``(M, S + C + C^T + sn^2)``
     of the state whose input rows are ``rows`` (eqs. 2.21-2.22), with tangents."""
-    r = se_moments(g.support, g.beta, g.lam, g.sf2, mt[None], st[None], g.W, derivatives=dmt is not None, rows=rows)
+    r = se_moments(g, mt[None], st[None], derivatives=dmt is not None, rows=rows)
     Cx = r.C[0]
     dS_tot = r.S[0] + Cx + Cx.T + np.diag(g.sn2)
     if dmt is None:

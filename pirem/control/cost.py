@@ -49,18 +49,19 @@ class SaturatingCost:
         if r == 0:
             q = np.ones(m.shape[0])
             return (q, np.zeros_like(m), np.zeros_like(s)) if derivatives else q
-        Bm = np.eye(r) + V @ s @ V.T
-        L = np.linalg.cholesky(0.5 * (Bm + np.swapaxes(Bm, -1, -2)))
+        Bm = V @ s @ V.T
+        Bm += np.eye(r)
+        L = np.linalg.cholesky(Bm)                        # reads the lower triangle only
         logdet = 2.0 * np.sum(np.log(np.diagonal(L, axis1=-2, axis2=-1)), axis=-1)
         y = d @ V.T                                       # (B,r)
-        rhs = np.concatenate([y[..., None], np.broadcast_to(V, (m.shape[0],) + V.shape)], axis=-1)
-        sol = np.linalg.solve(Bm, rhs) if derivatives else np.linalg.solve(Bm, y[..., None])
+        sol = np.linalg.solve(Bm, np.concatenate([y[..., None], np.broadcast_to(V, (m.shape[0],) + V.shape)],
+                                                 axis=-1) if derivatives else y[..., None])
         z = sol[..., 0]
         q = np.exp(-0.5 * logdet - 0.5 * np.sum(y * z, axis=-1))
         if not derivatives:
             return q
         Wt = V.T @ sol[..., 1:]                           # W (I + s W)^{-1}
-        Wt = 0.5 * (Wt + np.swapaxes(Wt, -1, -2))
+        Wt = 0.5 * (Wt + Wt.mT)
         w = z @ V                                         # = Wt d
         return q, -q[:, None] * w, -0.5 * q[:, None, None] * (Wt - w[:, :, None] * w[:, None, :])
 

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
-from ..gaussian import Derivatives, sym
-from ..gp.moments import se_moments
+from ..gaussian import Derivatives, sym, triu_pairs
+from ..gp.moments import SEFunction, se_moments
 from .squash import squash, squash_with_gain
 
 __all__ = [
@@ -225,6 +225,8 @@ class RBFPolicy:
             alpha[a] = cho_solve(cf, self.targets[:, a])
         self.alpha = alpha  # (m,N), eq. 2.41
         self.lam = np.exp(-2.0 * self.log_ell)
+        self._se = SEFunction(np.broadcast_to(self.centres, (self.control_dim,) + self.centres.shape),
+                              self.alpha, self.lam, np.ones(self.control_dim))
 
     def get_params(self) -> np.ndarray:
         return np.concatenate([self.centres.ravel(), self.targets.ravel(), self.log_ell.ravel()])
@@ -259,7 +261,7 @@ class RBFPolicy:
             lam[:, a] = cho_solve(self._cho[a], Gb[:, a].T).T
         dt = np.swapaxes(lam, 1, 2)  # (L,N,m)
         H = lam[:, :, :, None] * self.alpha[None, :, None, :] * self._K[None]  # (L,m,N,N)
-        Hs = H + np.swapaxes(H, -1, -2)
+        Hs = H + H.mT
         dc = gc + np.einsum("lajk,ajkd->ljd", Hs, self._Delta)
         dl = Gl - np.einsum("lajk,ajkd->lad", H, self._sq)
         flat = np.concatenate([dc.reshape(L, -1), dt.reshape(L, -1), dl.reshape(L, -1)], axis=1)
@@ -278,56 +280,54 @@ class RBFPolicy:
         return u[0] if x.ndim == 1 else u
 
     def _prelim(self, m, s, derivatives: bool):
-        """Preliminary moments ``(Mp, Sp, Cp)``, their Jacobians w.r.t. ``(m, s)`` and the dense
-        Jacobians ``(dMp (m,K), dSp (m,m,K), dCp (n,m,K))`` w.r.t. the raw parameters."""
-        mu, (N, n) = self.control_dim, self.centres.shape
-        r = se_moments(np.broadcast_to(self.centres, (mu, N, n)), self.alpha, self.lam, np.ones(mu),
-                       m[None], s[None], derivatives=derivatives, params=derivatives)
-        Mp, Sp, Cp = r.M[0], r.S[0], r.C[0]
+        """Preliminary moments ``(Mp, Sp, Cp)``, their Jacobians w.r.t. ``(m, s)`` and the
+        core's compact derivatives w.r.t. the raw parameters."""
+        r = se_moments(self._se, m[None], s[None], derivatives=derivatives, params=derivatives)
         if not derivatives:
-            return Mp, Sp, Cp, None, None
-        p, K = r.p, self.n_raw
-        oa, ol = N * n, N * n + mu * N
-        dM, dS, dC = np.zeros((mu, K)), np.zeros((mu, mu, K)), np.zeros((n, mu, K))
+            return r.M[0], r.S[0], r.C[0], None, None
+        return r.M[0], r.S[0], r.C[0], r.d.at(0), r.p
+
+    def _add_param_tangents(self, p, Mp, dM, dS, dC, c0: int) -> None:
+        """Add the raw parameters' direct effect (compact derivatives ``p``) to the tangents
+        ``dM (m,K)``, ``dS (m,m,K)``, ``dC (n,m,K)`` whose columns ``c0 ..`` are the raw
+        parameters ``[centres, alpha, log_ell]``."""
+        mu, (N, n) = self.control_dim, self.centres.shape
+        oa, ol = c0 + N * n, c0 + N * n + mu * N
         for e in range(mu):
             be, le = slice(oa + e * N, oa + (e + 1) * N), slice(ol + e * n, ol + (e + 1) * n)
-            dM[e, :oa] = p["M_X"][e].ravel()
-            dM[e, be] = p["M_b"][e]
-            dM[e, le] = p["M_l"][e]
-            dC[:, e, :oa] = p["C_X"][e].transpose(1, 0, 2).reshape(n, oa)
-            dC[:, e, be] = p["C_b"][e].T
-            dC[:, e, le] = p["C_l"][e]
-        ia, ib = np.triu_indices(mu)
+            dM[e, c0:oa] += p["M_X"][e].ravel()
+            dM[e, be] += p["M_b"][e]
+            dM[e, le] += p["M_l"][e]
+            dC[:, e, c0:oa] += p["C_X"][e].transpose(1, 0, 2).reshape(n, N * n)
+            dC[:, e, be] += p["C_b"][e].T
+            dC[:, e, le] += p["C_l"][e]
+        ia, ib = triu_pairs(mu)
         for k, (a, b) in enumerate(zip(ia, ib)):  # S = E[f f^T] - M M^T per output pair
-            row = np.zeros(K)
-            row[:oa] = (p["xa"][k] + p["xb"][k]).ravel() - (p["M_X"][a] * Mp[b] + Mp[a] * p["M_X"][b]).ravel()
-            row[oa + a * N: oa + (a + 1) * N] += p["ba"][k] - p["M_b"][a] * Mp[b]
-            row[oa + b * N: oa + (b + 1) * N] += p["bb"][k] - Mp[a] * p["M_b"][b]
-            row[ol + a * n: ol + (a + 1) * n] += p["la"][k] - p["M_l"][a] * Mp[b]
-            row[ol + b * n: ol + (b + 1) * n] += p["lb"][k] - Mp[a] * p["M_l"][b]
-            dS[a, b] += row
-            if a != b:
-                dS[b, a] += row
-        return Mp, Sp, Cp, r.d.at(0), (dM, dS, dC)
+            for (i, j) in ((a, b), (b, a)) if a != b else ((a, b),):
+                row = dS[i, j]
+                row[c0:oa] += ((p["xa"][k] + p["xb"][k]).ravel()
+                               - (p["M_X"][a] * Mp[b] + Mp[a] * p["M_X"][b]).ravel())
+                row[oa + a * N: oa + (a + 1) * N] += p["ba"][k] - p["M_b"][a] * Mp[b]
+                row[oa + b * N: oa + (b + 1) * N] += p["bb"][k] - Mp[a] * p["M_b"][b]
+                row[ol + a * n: ol + (a + 1) * n] += p["la"][k] - p["M_l"][a] * Mp[b]
+                row[ol + b * n: ol + (b + 1) * n] += p["lb"][k] - Mp[a] * p["M_l"][b]
 
-    def propagate(self, m, s, dm=None, ds=None, offset=None, param_cols=slice(None)):
+    def propagate(self, m, s, dm=None, ds=None, offset=None, param_col: int | None = 0):
         """Squashed control moments ``(Mu, Su, Cu = cov[x, u])`` for ``x ~ N(m, s)`` (eqs.
         2.40-2.47) and, given input tangents ``dm (n,K)``, ``ds (n,n,K)``, the output tangents
         ``(dMu, dSu, dCu)``; the raw parameters' direct effect enters the tangent columns
-        ``param_cols`` (default: all, i.e. ``K = n_raw``; ``None``: not at all).  ``offset (m,)`` is added to the
-        preliminary policy (PIREM's pre-squash superposition)."""
+        from ``param_col`` on (default 0, i.e. ``K = n_raw``; ``None``: not at all).
+        ``offset (m,)`` is added to the preliminary policy (PIREM's pre-squash superposition)."""
         tangents = dm is not None
-        Mp, Sp, Cp, d, dp = self._prelim(m, s, tangents)
+        Mp, Sp, Cp, d, p = self._prelim(m, s, tangents)
         if offset is not None:
             Mp = Mp + offset
         if not tangents:
             Mu, Su, g, *_ = squash_with_gain(Mp, Sp, self.u_max)
             return Mu, Su, Cp * g[None, :]
         dMp, dSp, dCp = d.push(dm, ds)
-        if param_cols is not None:
-            dMp[:, param_cols] += dp[0]
-            dSp[:, :, param_cols] += dp[1]
-            dCp[:, :, param_cols] += dp[2]
+        if param_col is not None:
+            self._add_param_tangents(p, Mp if offset is None else Mp - offset, dMp, dSp, dCp, param_col)
         Mu, Su, g, dq, dgdm, dgds = squash_with_gain(Mp, Sp, self.u_max, derivatives=True)
         dMu, dSu, _ = dq.push(dMp, dSp)
         mu = Mu.size
@@ -349,7 +349,7 @@ class RBFPolicy:
         dm[:, :n] = np.eye(n)
         ds = np.zeros((n, n, K))
         ds.reshape(n * n, K)[:, n:K0] = np.eye(n * n)
-        M, S, C, dM, dS, dC = self.propagate(m, s, dm, ds, param_cols=slice(K0, K) if param_derivatives else None)
+        M, S, C, dM, dS, dC = self.propagate(m, s, dm, ds, param_col=K0 if param_derivatives else None)
         split = [(x[..., :n], x[..., n:K0].reshape(x.shape[:-1] + (n, n)), x[..., K0:]) for x in (dM, dS, dC)]
         d = Derivatives(split[0][0], split[0][1], split[1][0], split[1][1], split[2][0], split[2][1])
         if param_derivatives:

@@ -59,7 +59,7 @@ class TrigSaturatingCost:
         val, gM, gS = self.sat.expected(M, S, derivatives=True)
         dm = np.einsum("...i,...ik->...k", gM, d.dMdm) + np.einsum("...ij,...ijk->...k", gS, d.dSdm)
         ds = np.einsum("...i,...ikl->...kl", gM, d.dMds) + np.einsum("...ij,...ijkl->...kl", gS, d.dSds)
-        return val, dm, 0.5 * (ds + np.swapaxes(ds, -1, -2))
+        return val, dm, 0.5 * (ds + ds.mT)
 
     def gradient(self, x) -> tuple[np.ndarray, np.ndarray]:
         """Cost and its gradient for a batch ``x (B, n)``: ``(B,), (B, n)``."""

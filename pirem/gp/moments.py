@@ -35,16 +35,45 @@ stay below ``_CHUNK_ELEMS`` elements.  float64, Cholesky and triangular solves o
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
 from ..gaussian import Derivatives, eye, spd_inv_logdet, sym, triu_pairs
 
-__all__ = ["SEMoments", "se_moments", "GPArrays", "gp_arrays", "propagate", "propagate_batch"]
+__all__ = ["SEFunction", "SEMoments", "se_moments", "gp_arrays", "propagate", "propagate_batch"]
 
 #: maximum number of elements of one (B, pairs, P, P) temporary
 _CHUNK_ELEMS = 1 << 21
+
+
+_EMPTY = np.zeros(0, dtype=int)
+_EMPTY.flags.writeable = False
+
+
+@lru_cache(maxsize=None)
+def _arange(D: int) -> np.ndarray:
+    a = np.arange(D)
+    a.flags.writeable = False
+    return a
+
+
+@lru_cache(maxsize=None)
+def _all_true(D: int) -> np.ndarray:
+    a = np.ones(D, dtype=bool)
+    a.flags.writeable = False
+    return a
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Positions of the pairs ``a == b`` (the variance term's pairs)."""
+    return np.flatnonzero(a == b)
+
+
+def _wsum(w: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``sum_p w[..., p] x[..., p, d]`` as a matrix product: ``(..., D)``."""
+    return (w[..., None, :] @ x)[..., 0, :]
 
 
 @dataclass
@@ -60,6 +89,43 @@ class SEMoments:
     p: dict | None = None
 
 
+@dataclass(frozen=True)
+class SEFunction:
+    """``f_e(x) = sum_p beta[e,p] sf2_e exp(-(X_ep - x)^T diag(lam_e) (X_ep - x) / 2)``,
+    prepared for moment matching: ``support X (E,P,D)``, ``beta (E,P)``, ``lam = 1/l^2
+    (E,D)``, ``sf2 (E,)``; ``W (E,P,P)`` makes it a GP (variance ``sf2 - k^T W k``), ``sn2``
+    and ``log_hyp`` are the GP's noise variances and hyperparameters.  The output pairs
+    ``a <= b`` and their constants are formed once; with ``pair_matrices`` also
+    ``G_ab = beta_a beta_b^T - delta_ab W_a`` (``(E(E+1)/2, P, P)``)."""
+
+    support: np.ndarray
+    beta: np.ndarray
+    lam: np.ndarray
+    sf2: np.ndarray
+    W: np.ndarray | None = None
+    pair_matrices: bool = False
+    sn2: np.ndarray | None = None
+    log_hyp: np.ndarray | None = None
+
+    def __post_init__(self):
+        E = self.beta.shape[0]
+        ia, ib = triu_pairs(E)
+        put = object.__setattr__
+        put(self, "ia", ia)
+        put(self, "ib", ib)
+        put(self, "same", _same(ia, ib))
+        put(self, "ell2", 1.0 / self.lam)
+        put(self, "log_sf2", np.log(self.sf2))
+        put(self, "sqA", np.sqrt(self.lam[ia] + self.lam[ib]))
+        put(self, "sum_log_lam", np.sum(np.log(self.lam), axis=1))
+        G = None
+        if self.pair_matrices:
+            G = self.beta[ia][:, :, None] * self.beta[ib][:, None, :]
+            if self.W is not None:
+                G[self.same] -= self.W[ia[self.same]]
+        put(self, "G", G)
+
+
 def _embed(xR: np.ndarray, rnd: np.ndarray, det: np.ndarray, det_diag) -> np.ndarray:
     """A ``(..., D, D)`` matrix with block ``xR`` on the random dimensions ``rnd`` and the
     diagonal ``det_diag`` (broadcast) on the deterministic ones ``det``."""
@@ -70,11 +136,11 @@ def _embed(xR: np.ndarray, rnd: np.ndarray, det: np.ndarray, det_diag) -> np.nda
     return out
 
 
-def _pair_chunk(sl, *, ia, ib, lam, sqAR, FR, ldR, nu, zeta, logk, beta, W, rnd, det, derivatives, params):
+def _pair_chunk(sl, *, ia, ib, lam, sqAR, FR, ldR, nu, zeta, logk, beta, W, G, rnd, det, derivatives, params):
     """``E'_ab = |R|^{-1/2} sum_ij G_ij Q_ij`` for the output pairs ``sl`` (eqs. 2.26-2.30).
 
     ``Q_ij = k_a(x_i, m) k_b(x_j, m) exp(1/2 z_ij^T R^{-1} s z_ij)`` (eq. 2.28, PILCO form),
-    ``G = beta_a beta_b^T - delta_ab W_a``.  ``R^{-1} s`` is zero outside the random
+    ``G = beta_a beta_b^T - delta_ab W_a`` (given, or formed here).  ``R^{-1} s`` is zero outside the random
     dimensions ``rnd``; ``FR`` and ``sqAR`` are the random blocks of
     ``(A^1/2 s A^1/2 + I)^{-1}`` and ``A^1/2`` (``A = Lambda_a^{-1} + Lambda_b^{-1}``).
     """
@@ -93,7 +159,7 @@ def _pair_chunk(sl, *, ia, ib, lam, sqAR, FR, ldR, nu, zeta, logk, beta, W, rnd,
     GQ = np.concatenate([ua, al[..., None], one], axis=-1) @ np.swapaxes(
         np.concatenate([zbR, one, ga[..., None]], axis=-1), -1, -2)
     np.exp(GQ, out=GQ)                                  # |R|^-1/2 Q
-    same = np.flatnonzero(a == b) if W is not None else ()
+    same = _same(a, b) if W is not None else ()
     out: dict[str, Any] = {}
     if not (derivatives or params):
         Ep = (beta[a][None, :, None, :] @ (GQ @ beta[b][None, :, :, None]))[..., 0, 0]
@@ -103,11 +169,13 @@ def _pair_chunk(sl, *, ia, ib, lam, sqAR, FR, ldR, nu, zeta, logk, beta, W, rnd,
         return out
     if params:
         out["Q"] = GQ[0].copy()
-    WQ = [GQ[:, k] * W[a[k]] for k in same]
-    GQ *= beta[a][None, :, :, None]                     # G = beta_a beta_b^T - delta_ab W_a
-    GQ *= beta[b][None, :, None, :]
-    for k, wq in zip(same, WQ):
-        GQ[:, k] -= wq
+    if G is not None:
+        GQ *= G[sl]
+    else:                                               # G = beta_a beta_b^T - delta_ab W_a
+        WQ = [GQ[:, k] * W[a[k]] for k in same]
+        GQ *= beta[a][None, :, :, None] * beta[b][None, :, None, :]
+        for k, wq in zip(same, WQ):
+            GQ[:, k] -= wq
     r = GQ.sum(-1)                                      # (B,k,P)
     c = GQ.sum(-2)
     Esum = r.sum(-1)
@@ -117,84 +185,83 @@ def _pair_chunk(sl, *, ia, ib, lam, sqAR, FR, ldR, nu, zeta, logk, beta, W, rnd,
     if not full:
         RinvT = _embed(RinvT, rnd, det, 1.0)
     GQzb = GQ @ zb
-    w = (np.swapaxes(za, -1, -2) @ r[..., None] + np.swapaxes(zb, -1, -2) @ c[..., None])  # (B,k,D,1)
+    w = (za.mT @ r[..., None] + zb.mT @ c[..., None])  # (B,k,D,1)
     out["dEdm"] = (RinvT @ w)[..., 0]
-    Tz = np.swapaxes(za, -1, -2) @ GQzb
+    Tz = za.mT @ GQzb
     Z = (np.swapaxes(za * r[..., None], -1, -2) @ za + np.swapaxes(zb * c[..., None], -1, -2) @ zb
-         + Tz + np.swapaxes(Tz, -1, -2))
+         + Tz + Tz.mT)
     out["dEds"] = sym(-0.5 * Esum[..., None, None] * RinvT * A[None, :, None, :]) + 0.5 * (
-        RinvT @ Z @ np.swapaxes(RinvT, -1, -2))
+        RinvT @ Z @ RinvT.mT)
     if params:
         XiF = XiR[0] if full else _embed(XiR[0], rnd, det, 0.0)
-        uaF, ubF = za[0] @ XiF, zb[0] @ XiF
+        uaF, ubF = (ua[0], ub[0]) if full else (za[0] @ XiF, zb[0] @ XiF)
         GQ0, r0, c0 = GQ[0], r[0], c[0]
         GQub = GQzb[0] @ XiF
-        GQtua = (np.swapaxes(GQ0, -1, -2) @ za[0]) @ XiF
+        GQtua = (GQ0.mT @ za[0]) @ XiF
         rr, cc = r0[..., None], c0[..., None]
         la, lb = lam[a][:, None, :], lam[b][:, None, :]
         out["xa"] = -za[0] * rr + la * (uaF * rr + GQub)
         out["xb"] = -zb[0] * cc + lb * (ubF * cc + GQtua)
         common = -0.5 * np.diagonal(XiF, axis1=-2, axis2=-1) * Esum[0][:, None] - 0.5 * (
-            np.einsum("kp,kpd->kd", r0, uaF * uaF) + np.einsum("kp,kpd->kd", c0, ubF * ubF)
-            + 2.0 * np.sum(uaF * GQub, axis=1))
+            _wsum(r0, uaF * uaF) + _wsum(c0, ubF * ubF) + 2.0 * np.sum(uaF * GQub, axis=1))
         na, nb = nu[0, a], nu[0, b]
-        dla = common - 0.5 * np.einsum("kp,kpd->kd", r0, na * na) + np.sum(na * (uaF * rr + GQub), axis=1)
-        dlb = common - 0.5 * np.einsum("kp,kpd->kd", c0, nb * nb) + np.sum(nb * (ubF * cc + GQtua), axis=1)
+        dla = common - 0.5 * _wsum(r0, na * na) + np.sum(na * (uaF * rr + GQub), axis=1)
+        dlb = common - 0.5 * _wsum(c0, nb * nb) + np.sum(nb * (ubF * cc + GQtua), axis=1)
         out["la"] = -2.0 * lam[a] * dla                 # d/dlog l = -2 lambda d/dlambda
         out["lb"] = -2.0 * lam[b] * dlb
     return out
 
 
-def se_moments(X, beta, lam, sf2, m, s, W=None, *, derivatives: bool = False, rows=None,
-               params: bool = False, factorise: bool = True) -> SEMoments:
-    """Moments of ``f_e(x) = sum_p beta[e,p] sf2_e exp(-(X_ep - x)^T diag(lam_e) (X_ep - x) / 2)``
-    for a batch of inputs ``x ~ N(m (B,D), s (B,D,D))`` (eqs. 2.23-2.35).
-
-    ``X (E,P,D)``, ``beta (E,P)``, ``lam = 1/l^2 (E,D)``, ``sf2 (E,)``; ``W (E,P,P)`` adds
-    the GP variance term (eq. 2.30).  ``rows`` selects the rows of ``C`` returned (default
-    all).  ``derivatives``: Jacobians w.r.t. ``(m, s)``.  ``params`` (``B = 1``, no ``W``):
-    compact derivatives w.r.t. ``X``, ``beta``, ``log l`` (:func:`_param_derivatives`).
-    ``s`` may be singular: dimensions whose rows are zero in every batch element are
-    deterministic and only enter through per-point weights.
+def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, params: bool = False,
+               factorise: bool = True) -> SEMoments:
+    """Moments of the :class:`SEFunction` ``f`` for a batch of inputs
+    ``x ~ N(m (B,D), s (B,D,D))`` (eqs. 2.23-2.35); with ``f.W`` the GP variance term
+    (eq. 2.30).  ``rows`` selects the rows of ``C`` returned (default all).
+    ``derivatives``: Jacobians w.r.t. ``(m, s)``.  ``params`` (``B = 1``, no ``W``): compact
+    derivatives w.r.t. ``X``, ``beta``, ``log l`` (:func:`_param_derivatives`).  ``s`` may
+    be singular: dimensions whose rows are zero in every batch element are deterministic
+    and only enter through per-point weights.
     """
-    X = np.asarray(X, dtype=np.float64)
-    beta = np.asarray(beta, dtype=np.float64)
+    X, beta, lam, sf2, W, G = f.support, f.beta, f.lam, f.sf2, f.W, f.G
     m = np.asarray(m, dtype=np.float64)
     s = np.asarray(s, dtype=np.float64)
     B, D = m.shape
     E, P, _ = X.shape
-    rows = np.arange(D) if rows is None else np.asarray(rows)
-    random = np.any(s != 0.0, axis=(0, 1)) if factorise else np.ones(D, dtype=bool)
-    rnd, det = np.flatnonzero(random), np.flatnonzero(~random)
-    full = det.size == 0
+    rows = _arange(D) if rows is None else np.asarray(rows)
+    random = (s != 0.0).any(axis=1).any(axis=0) if factorise else _all_true(D)
+    full = bool(random.all())
+    rnd, det = (_arange(D), _EMPTY) if full else (np.flatnonzero(random), np.flatnonzero(~random))
     Dr = rnd.size
     sR = s if full else s[:, rnd[:, None], rnd]
     nu = X[None] - m[:, None, None, :]                   # (B,E,P,D)
-    ia, ib = triu_pairs(E)
-    lamR = lam[:, rnd]
-    sqAR = np.sqrt(lamR[ia] + lamR[ib])
+    ia, ib = f.ia, f.ib
+    if full:
+        lamR, ell2R, sqAR, sum_log_lamR = lam, f.ell2, f.sqA, f.sum_log_lam
+    else:
+        lamR, ell2R, sqAR = lam[:, rnd], f.ell2[:, rnd], f.sqA[:, rnd]
+        sum_log_lamR = np.sum(np.log(lamR), axis=1)
     IR = eye(Dr)
     # one batched factorisation of the random blocks: s + Lambda_e per output,
     # A^1/2 s A^1/2 + I per pair (the deterministic blocks are Lambda_e and I)
-    H = np.concatenate([sR[:, None] + (1.0 / lamR)[None, :, :, None] * IR,
+    H = np.concatenate([sR[:, None] + ell2R[None, :, :, None] * IR,
                         sqAR[None, :, :, None] * sR[:, None] * sqAR[None, :, None, :] + IR], axis=1)
     inv, lds = spd_inv_logdet(H)
     iB = inv[:, :E] if full else _embed(inv[:, :E], rnd, det, lam[None, :, det])
-    ld = lds[:, :E] + np.sum(np.log(lamR), axis=1)[None]  # log|s Lambda^-1 + I|
+    ld = lds[:, :E] + sum_log_lamR[None]                 # log|s Lambda^-1 + I|
     t = nu @ iB                                          # (B,E,P,D)
     q = (sf2[None] * np.exp(-0.5 * ld))[..., None] * np.exp(-0.5 * np.sum(nu * t, axis=-1))
     bq = beta[None] * q
     M = bq.sum(-1)                                       # (B,E)
     v = (bq[..., None, :] @ t)[..., 0, :]                # dM/dm (B,E,D)
     sr = s[:, rows]                                      # (B,R,D)
-    C = sr @ np.swapaxes(v, -1, -2)                      # (B,R,E)
+    C = sr @ v.mT                      # (B,R,E)
 
     zeta = nu * lam[None, :, None, :]
-    logk = np.log(sf2)[None, :, None] - 0.5 * np.sum(nu * zeta, axis=-1)
+    logk = f.log_sf2[None, :, None] - 0.5 * np.sum(nu * zeta, axis=-1)
     Kp = ia.size
     step = max(1, _CHUNK_ELEMS // max(1, B * P * P))
     parts = [_pair_chunk(slice(k0, min(Kp, k0 + step)), ia=ia, ib=ib, lam=lam, sqAR=sqAR, FR=inv[:, E:],
-                         ldR=lds[:, E:], nu=nu, zeta=zeta, logk=logk, beta=beta, W=W, rnd=rnd, det=det,
+                         ldR=lds[:, E:], nu=nu, zeta=zeta, logk=logk, beta=beta, W=W, G=G, rnd=rnd, det=det,
                          derivatives=derivatives, params=params)
              for k0 in range(0, Kp, step)]
     pr = parts[0] if len(parts) == 1 else {
@@ -202,8 +269,7 @@ def se_moments(X, beta, lam, sf2, m, s, W=None, *, derivatives: bool = False, ro
         for key in parts[0]}
     Eab = pr["E"].copy()
     if W is not None:
-        same = np.flatnonzero(ia == ib)
-        Eab[:, same] += sf2[ia[same]]
+        Eab[:, f.same] += sf2[ia[f.same]]
     S = np.empty((B, E, E))
     S[:, ia, ib] = Eab - M[:, ia] * M[:, ib]
     S[:, ib, ia] = S[:, ia, ib]
@@ -216,10 +282,11 @@ def se_moments(X, beta, lam, sf2, m, s, W=None, *, derivatives: bool = False, ro
         dSds[:, ia, ib] = pr["dEds"]
         dSds[:, ib, ia] = pr["dEds"]
         bqt = bq[..., None] * t
-        dMds = 0.5 * (np.swapaxes(bqt, -1, -2) @ t - M[..., None, None] * iB)
+        dMds = 0.5 * (bqt.mT @ t - M[..., None, None] * iB)
         dSds -= dMds[:, :, None] * M[:, None, :, None, None] + M[:, :, None, None, None] * dMds[:, None]
         dCdm = 2.0 * np.swapaxes(sr[:, None] @ dMds, 1, 2)   # (B,R,E,D)
-        siB = np.swapaxes(sr[:, None] @ iB, 1, 2)            # s iB rows, (B,R,E,D)
+        sriB = sr[:, None] @ iB                              # s iB rows, (B,E,R,D)
+        siB = np.swapaxes(sriB, 1, 2)
         dCds = (eye(D)[rows][None, :, None, :, None] - siB[..., None]) * v[:, None, :, None, :]
         dCds -= 0.5 * C[..., None, None] * iB[:, None]
         # + 1/2 sum_p beta q (s t_p)_r t_p t_p^T, only rows r of s that are not zero
@@ -227,17 +294,17 @@ def se_moments(X, beta, lam, sf2, m, s, W=None, *, derivatives: bool = False, ro
         if rr.size:
             st = t @ np.swapaxes(sr[:, rr], -1, -2)          # (B,E,P,Rr)
             V = ((bq[..., None] * st)[..., :, None] * t[..., None, :]).reshape(B, E, P, rr.size * D)
-            T3 = (np.swapaxes(V, -1, -2) @ t).reshape(B, E, rr.size, D, D)
+            T3 = (V.mT @ t).reshape(B, E, rr.size, D, D)
             dCds[:, rr] += 0.5 * np.swapaxes(T3, 1, 2)
         res.d = Derivatives(v, dMds, dSdm, dSds, dCdm, sym(dCds))
     if params:
         if W is not None or B != 1:
             raise ValueError("parameter derivatives need one input Gaussian and no variance term")
-        res.p = _param_derivatives(X, beta, lam, nu[0], t[0], iB[0], q[0], bq[0], M[0], sr[0], pr)
+        res.p = _param_derivatives(beta, lam, nu[0], t[0], iB[0], q[0], bq[0], sriB[0], pr)
     return res
 
 
-def _param_derivatives(X, beta, lam, nu, t, iB, q, bq, M, sr, pr) -> dict:
+def _param_derivatives(beta, lam, nu, t, iB, q, bq, siB, pr) -> dict:
     """Compact derivatives of ``(M, S, C)`` w.r.t. support ``X``, ``beta`` and ``log l``.
 
     Per output ``e``: ``M_X (E,P,D)``, ``M_b (E,P)``, ``M_l (E,D)``, ``C_X (E,P,R,D)``,
@@ -249,12 +316,11 @@ def _param_derivatives(X, beta, lam, nu, t, iB, q, bq, M, sr, pr) -> dict:
     ell2 = 1.0 / lam
     out = {"M_X": -bq[:, :, None] * t, "M_b": q}
     dlogq = 1.0 - (ell2 * np.diagonal(iB, axis1=1, axis2=2))[:, None, :] + ell2[:, None, :] * t * t
-    out["M_l"] = np.einsum("ep,epd->ed", bq, dlogq)
-    siB = np.einsum("rj,ejk->erk", sr, iB)               # (E,R,D)
-    siBnu = np.einsum("epj,erj->epr", nu, siB)           # (E,P,R)
+    out["M_l"] = _wsum(bq, dlogq)
+    siBnu = nu @ np.swapaxes(siB, 1, 2)                  # (E,P,R)
     out["C_b"] = siBnu * q[:, :, None]
     out["C_X"] = bq[:, :, None, None] * (siB[:, None, :, :] - siBnu[:, :, :, None] * t[:, :, None, :])
-    iBc = np.einsum("eij,ej->ei", iB, np.einsum("ep,epd->ed", bq, nu))
+    iBc = (iB @ _wsum(bq, nu)[..., None])[..., 0]
     Nmat = np.swapaxes(bq[:, :, None] * nu, 1, 2) @ dlogq
     out["C_l"] = siB @ Nmat - 2.0 * ell2[:, None, :] * siB * iBc[:, None, :]
     ia, ib = triu_pairs(beta.shape[0])
@@ -265,30 +331,18 @@ def _param_derivatives(X, beta, lam, nu, t, iB, q, bq, M, sr, pr) -> dict:
 
 
 # ----------------------------------------------------------------------------- GP front ends
-@dataclass(frozen=True)
-class GPArrays:
-    """The arrays of a GP predictor that moment matching reads, fetched once: ``support
-    (E,P,D)``, ``beta (E,P)``, ``W (E,P,P)``, ``log_hyp (E,D+2)`` and from it ``lam = 1/l^2
-    (E,D)``, ``sf2 (E,)`` and the noise variances ``sn2 (E,)``."""
-
-    support: np.ndarray
-    beta: np.ndarray
-    W: np.ndarray
-    log_hyp: np.ndarray
-    lam: np.ndarray
-    sf2: np.ndarray
-    sn2: np.ndarray
-
-
-def gp_arrays(gp: Any) -> GPArrays:
-    """The :class:`GPArrays` of a GP (exact or FITC; a :class:`GPArrays` is returned as is)."""
-    if isinstance(gp, GPArrays):
+def gp_arrays(gp: Any, pair_matrices: bool = False) -> SEFunction:
+    """The :class:`SEFunction` of a GP (exact or FITC): ``support``, ``beta``, ``W``, from
+    ``log_hyp`` the length-scales, signal and noise variances (an :class:`SEFunction` is
+    returned as is).  ``pair_matrices``: also form ``G``, which saves work when one GP
+    serves many moment-matching calls (policy search)."""
+    if isinstance(gp, SEFunction) and (gp.G is not None or not pair_matrices):
         return gp
     lh = np.asarray(gp.log_hyp, dtype=np.float64)
     D = lh.shape[1] - 2
-    return GPArrays(np.asarray(gp.support, dtype=np.float64), np.asarray(gp.beta, dtype=np.float64),
-                    np.asarray(gp.W, dtype=np.float64), lh, np.exp(-2.0 * lh[:, :D]), np.exp(2.0 * lh[:, D]),
-                    np.exp(2.0 * lh[:, D + 1]))
+    return SEFunction(np.asarray(gp.support, dtype=np.float64), np.asarray(gp.beta, dtype=np.float64),
+                      np.exp(-2.0 * lh[:, :D]), np.exp(2.0 * lh[:, D]), np.asarray(gp.W, dtype=np.float64),
+                      pair_matrices=pair_matrices, sn2=np.exp(2.0 * lh[:, D + 1]), log_hyp=lh)
 
 
 def propagate(gp: Any, m: np.ndarray, s: np.ndarray, derivatives: bool = False, *, factorise: bool = True):
@@ -305,9 +359,7 @@ def propagate(gp: Any, m: np.ndarray, s: np.ndarray, derivatives: bool = False, 
     m = np.asarray(m, dtype=np.float64).reshape(-1)
     D = m.size
     s = sym(np.asarray(s, dtype=np.float64).reshape(D, D))
-    g = gp_arrays(gp)
-    r = se_moments(g.support, g.beta, g.lam, g.sf2, m[None], s[None], g.W, derivatives=derivatives,
-                   factorise=factorise)
+    r = se_moments(gp_arrays(gp), m[None], s[None], derivatives=derivatives, factorise=factorise)
     out = (r.M[0], r.S[0], r.C[0])
     return out + (r.d.at(0),) if derivatives else out
 
@@ -316,6 +368,5 @@ def propagate_batch(gp: Any, m: np.ndarray, s: np.ndarray):
     """:func:`propagate` for a batch ``N(m (B,D), s (B,D,D))``: ``M (B,E), S (B,E,E), C (B,D,E)``."""
     m = np.atleast_2d(np.asarray(m, dtype=np.float64))
     s = sym(np.asarray(s, dtype=np.float64).reshape(m.shape + (m.shape[1],)))
-    g = gp_arrays(gp)
-    r = se_moments(g.support, g.beta, g.lam, g.sf2, m, s, g.W)
+    r = se_moments(gp_arrays(gp), m, s)
     return r.M, r.S, r.C
