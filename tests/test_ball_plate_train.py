@@ -9,7 +9,7 @@ import pytest
 from .cli_runner import run_cli as pirem
 
 ROOT = Path(__file__).resolve().parents[1]
-FOXGLOVE = ROOT.parent / "shared" / "reference" / "foxglove"
+FOXGLOVE = Path(__file__).resolve().parent / "data" / "foxglove"  # Foxglove's published JSON schemas
 
 
 @pytest.mark.parametrize("dims", ["1d", "2d"])
@@ -22,8 +22,6 @@ def test_ilqr_experiment_runs_and_publishes_valid_scenes(tmp_path, dims):
     reader = RunReader(run)
     (rollout,) = reader.rollouts(kind="train")
     assert rollout["status"] == "ok" and np.asarray(rollout["u"]).shape[0] == 160
-    if not FOXGLOVE.is_dir():
-        pytest.skip(f"Foxglove reference schemas not found at {FOXGLOVE}")
     schemas = {name: json.loads((FOXGLOVE / f"{name}.json").read_text()) for name in ("SceneUpdate", "FrameTransform")}
     counts = {"/scene": 0, "/tf": 0}
     for msg in reader.messages():

@@ -20,7 +20,7 @@ from pirem.store import BallPlateScene, RunReader, RunWriter, StoreError, frame_
 from pirem.systems.base import Rollout
 
 REPO = Path(__file__).resolve().parents[1]
-FOXGLOVE_REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "foxglove"
+FOXGLOVE_REF = Path(__file__).resolve().parent / "data" / "foxglove"  # Foxglove's published JSON schemas
 FOXGLOVE_FILES = {"foxglove.SceneUpdate": "SceneUpdate.json", "foxglove.FrameTransform": "FrameTransform.json"}
 SPEC = {"name": "bp2d", "system": {"kind": "ball_plate", "dt": 0.025}, "horizon": 6, "w": [1.0, 2.5]}
 
