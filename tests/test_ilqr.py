@@ -101,15 +101,22 @@ def test_lq_one_iteration_reproduces_riccati(analytic):
     np.testing.assert_allclose(tr["actual_reduction"], tr["expected_reduction"], rtol=1e-6)
 
 
-def test_lq_converges_from_default_regularisation():
+@pytest.mark.parametrize("box", [None, 100.0])
+def test_lq_converges_from_default_regularisation(box):
+    """From the default lambda = 1 the last backward pass is still regularised; the
+    returned gains must nevertheless be the Riccati gains (closed-loop execution uses them)."""
     A, B, Q, R, N, Qf, x0, u0 = make_lq(seed=1)
     dyn, rc, fc, dyn_d, rc_d, fc_d = lq_callables(A, B, Q, R, N, Qf)
     K_ref = riccati(A, B, Q, R, N, Qf, u0.shape[0])
+    limits = {} if box is None else dict(u_min=-box, u_max=box)     # box QP path, nothing clamped
     res = ilqr(dyn, rc, fc, x0, u0, dynamics_derivatives=dyn_d,
-               running_cost_derivatives=rc_d, final_cost_derivatives=fc_d)
+               running_cost_derivatives=rc_d, final_cost_derivatives=fc_d, **limits)
     assert res.converged
     assert res.message.startswith("relative cost change")
-    # optimal closed-loop trajectory and cost (K itself still carries the last lambda > 0)
+    assert res.trace[-1]["reg"] > 1e-4                  # the loop ended regularised
+    np.testing.assert_allclose(res.K, K_ref, atol=1e-6 * np.abs(K_ref).max(), rtol=0)
+    np.testing.assert_allclose(res.k, 0.0, atol=1e-4)   # the returned trajectory is (nearly) the optimum
+    # optimal closed-loop trajectory and cost
     x = x0.copy()
     u_ref = []
     cost_ref = 0.0

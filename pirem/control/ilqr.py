@@ -157,9 +157,11 @@ class ILQRResult:
 
     ``x (T+1,n)``, ``u (T,m)`` is the final (accepted) trajectory and ``cost`` its total
     cost (eq. 2.69).  ``k (T,m)``, ``K (T,m,n)`` and ``free (T,m)`` (bool, the box QP's
-    free controls; ``K`` rows of clamped controls are zero) come from the last
-    successful backward pass, i.e. they were computed about the trajectory the last
-    accepted step started from (as in ``iLQG.m``).  ``trace`` holds one dict per
+    free controls; ``K`` rows of clamped controls are zero): after convergence, from one
+    backward pass about the returned trajectory without regularisation (at ``reg_min``
+    where ``Q_uu`` is not positive definite), so that a linear-quadratic problem returns
+    its Riccati gains (eq. 2.78); otherwise from the last successful backward pass, about
+    the trajectory the last accepted step started from (as in ``iLQG.m``).  ``trace`` holds one dict per
     iteration with keys ``iteration, cost, alpha, reg, expected_reduction,
     actual_reduction, grad_norm, accepted, time_s``.
     """
@@ -383,6 +385,26 @@ def ilqr(
     if not np.isfinite(cost):
         raise ValueError("ilqr: the cost of the initial rollout is not finite")
 
+    def _derivatives(x, u, tgrid):
+        """Dynamics and cost derivatives along ``(x, u)`` (eq. 2.76), analytic where given."""
+        xs, xN = x[:-1], x[-1]
+        if dynamics_derivatives is not None:
+            fx, fu = (dynamics_derivatives(xs, u, tgrid) if time_varying
+                      else dynamics_derivatives(xs, u))
+        else:
+            fx, fu = finite_difference_derivatives(dynamics, xs, u, fd_eps, time_varying)
+        if running_cost_derivatives is not None:
+            lx, lu, lxx, luu, lux = running_cost_derivatives(xs, u, tgrid)
+        else:
+            lx, lu, lxx, luu, lux = finite_difference_cost_derivatives(
+                running_cost, xs, u, tgrid, fd_eps)
+        if final_cost_derivatives is not None:
+            Vx_N, Vxx_N = final_cost_derivatives(xN)
+        else:
+            Vx_N, Vxx_N = finite_difference_final_cost_derivatives(final_cost, xN, fd_eps)
+        d = tuple(np.asarray(a, dtype=np.float64) for a in (fx, fu, lx, lu, lxx, luu, lux, Vx_N, Vxx_N))
+        return d[:-1] + (0.5 * (d[-1] + d[-1].T),)
+
     lam = float(reg_init)
     dlam = 1.0
     k = np.zeros((T, m))
@@ -398,24 +420,7 @@ def ilqr(
         t_start = time.perf_counter()
         # ---- derivatives along the current trajectory (only when it changed)
         if derivs is None:
-            xs, xN = x[:-1], x[-1]
-            if dynamics_derivatives is not None:
-                fx, fu = (dynamics_derivatives(xs, u, tgrid) if time_varying
-                          else dynamics_derivatives(xs, u))
-            else:
-                fx, fu = finite_difference_derivatives(dynamics, xs, u, fd_eps, time_varying)
-            if running_cost_derivatives is not None:
-                lx, lu, lxx, luu, lux = running_cost_derivatives(xs, u, tgrid)
-            else:
-                lx, lu, lxx, luu, lux = finite_difference_cost_derivatives(
-                    running_cost, xs, u, tgrid, fd_eps)
-            if final_cost_derivatives is not None:
-                Vx_N, Vxx_N = final_cost_derivatives(xN)
-            else:
-                Vx_N, Vxx_N = finite_difference_final_cost_derivatives(final_cost, xN, fd_eps)
-            derivs = tuple(np.asarray(a, dtype=np.float64) for a in
-                           (fx, fu, lx, lu, lxx, luu, lux, Vx_N, Vxx_N))
-            derivs = derivs[:-1] + (0.5 * (derivs[-1] + derivs[-1].T),)
+            derivs = _derivatives(x, u, tgrid)
 
         # ---- backward pass, increasing lambda until it succeeds
         ok = False
@@ -495,6 +500,17 @@ def ilqr(
         if stop is True:
             message = "stopped by callback"
             break
+
+    if converged:
+        # the gains of a regularised pass differ from the Riccati gains; the executed policy
+        # gets those of one pass about the returned trajectory at lambda = 0 (else reg_min)
+        if derivs is None:
+            derivs = _derivatives(x, u, tgrid)
+        for lam_final in (0.0, reg_min):
+            ok, k_new, K_new, free_new, _ = _backward_pass(*derivs, lam_final, u, u_lo, u_hi, k, limited)
+            if ok:
+                k, K, free = k_new, K_new, free_new
+                break
 
     return ILQRResult(x=x, u=u, k=k, K=K, cost=cost, iterations=it, converged=converged,
                       message=message, trace=trace, free=free, reg=lam)
