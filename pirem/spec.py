@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal, Union, get_args
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -27,10 +27,34 @@ class SpecError(ValueError):
         super().__init__(head + ":\n" + "\n".join("  " + line for line in self.lines))
 
 
+def _admits_bool(annotation: Any) -> bool:
+    """Whether a field's type annotation names ``bool`` (directly or in a union)."""
+    return annotation is bool or any(_admits_bool(a) for a in get_args(annotation))
+
+
 class Strict(BaseModel):
-    """Base model: unknown keys are errors, values are validated on assignment."""
+    """Base model: unknown keys are errors, values are validated on assignment, and
+    ``true``/``false`` is no number (Pydantic would read ``horizon: true`` as 1)."""
 
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_bool_numbers(cls, data: Any) -> Any:
+        """``true``/``false`` where no bool is allowed becomes the text ``'true'``/``'false'``,
+        which the field's own validation then rejects, naming the key and the value."""
+        if not isinstance(data, dict):
+            return data
+
+        def as_text(v: Any) -> Any:
+            return str(v).lower() if isinstance(v, bool) else v
+
+        out = dict(data)
+        for key, value in data.items():
+            field = cls.model_fields.get(key)
+            if field is not None and not _admits_bool(field.annotation):
+                out[key] = [as_text(v) for v in value] if isinstance(value, list) else as_text(value)
+        return out
 
 
 # ---------------------------------------------------------------- systems
@@ -206,6 +230,13 @@ class ExperimentSpec(Strict):
             raise ValueError("values must be finite numbers")
         return v
 
+    @field_validator("u_max")
+    @classmethod
+    def _positive_limits(cls, v: list[float] | None) -> list[float] | None:
+        if v is not None and not all(x > 0 for x in v):
+            raise ValueError("control limits must be positive (the box is [-u_max, u_max])")
+        return v
+
     @model_validator(mode="after")
     def _consistent(self) -> "ExperimentSpec":
         n = len(self.target)
@@ -219,6 +250,14 @@ class ExperimentSpec(Strict):
             raise ValueError(f"cost.weights needs {n} entries (one per state)")
         if any(d < 0 or d >= n for d in self.stop.success.dims):
             raise ValueError(f"stop.success.dims must be state indices in [0, {n})")
+        if self.stop.success.last_steps > self.horizon:
+            raise ValueError(f"stop.success.last_steps ({self.stop.success.last_steps}) exceeds the horizon "
+                             f"({self.horizon} steps)")
+        m = self.system.dims if isinstance(self.system, BallPlateSystem) else 1
+        if self.u_max is not None and len(self.u_max) != m:
+            raise ValueError(f"u_max needs {m} entries (one per control)")
+        if isinstance(self.cost, QuadraticCostSpec) and len(self.cost.R) != m:
+            raise ValueError(f"cost.R needs {m} entries (one per control)")
         return self
 
 
@@ -253,8 +292,10 @@ def parse_spec(data: Any, source: str | None = None) -> ExperimentSpec:
 def load_spec(path: str | Path, overrides: dict[str, Any] | None = None) -> ExperimentSpec:
     """Read, validate and resolve an experiment YAML (``overrides`` replace top-level keys)."""
     path = Path(path)
+    if path.is_dir():
+        raise SpecError([f"{path} is a folder; expected an experiment YAML file (see experiments/)"], str(path))
     if not path.is_file():
-        raise SpecError([f"spec file not found: {path}"], str(path))
+        raise SpecError([f"spec file not found: {path} (expected an experiment YAML file)"], str(path))
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as err:

@@ -55,7 +55,7 @@ def test_broken_yaml_names_the_line(tmp_path):
 def test_missing_file(tmp_path):
     with pytest.raises(SpecError) as e:
         load_spec(tmp_path / "nope.yaml")
-    assert e.value.lines == [f"spec file not found: {tmp_path / 'nope.yaml'}"]
+    assert e.value.lines == [f"spec file not found: {tmp_path / 'nope.yaml'} (expected an experiment YAML file)"]
 
 
 def test_inconsistent_lengths(tmp_path):
@@ -69,3 +69,31 @@ def test_not_a_mapping(tmp_path):
     with pytest.raises(SpecError) as e:
         load_spec(write(tmp_path, "- 1\n- 2\n"))
     assert "mapping" in e.value.lines[0]
+
+
+@pytest.mark.parametrize("edit,expected", [
+    (("u_max: [5.0]", "u_max: [-5.0]"), "u_max: control limits must be positive"),
+    (("u_max: [5.0]", "u_max: [0]"), "u_max: control limits must be positive"),
+    (("u_max: [5.0]", "u_max: [5.0, 5.0]"), "u_max needs 1 entries (one per control)"),
+    (("R: [0.01]", "R: [0.01, 0.01]"), "cost.R needs 1 entries (one per control)"),
+    (("horizon: 40", "horizon: 1"), "stop.success.last_steps (5) exceeds the horizon (1 steps)"),
+    (("horizon: 40", "horizon: true"), "horizon: Input should be a valid integer, unable to parse string as an integer (got 'true')"),
+    (("dt: 0.1", "dt: false"), "dt: Input should be a valid number, unable to parse string as a number (got 'false')"),
+    (("Q: [0.01, 0.1]", "Q: [0.01, true]"), "cost.Q.1: Input should be a valid number"),
+])
+def test_values_that_would_fail_later_are_rejected(tmp_path, edit, expected):
+    assert edit[0] in GOOD
+    with pytest.raises(SpecError) as e:
+        load_spec(write(tmp_path, GOOD.replace(*edit)))
+    assert any(expected in line for line in e.value.lines), e.value.lines
+
+
+def test_true_false_still_valid_for_flags(tmp_path):
+    spec = load_spec(write(tmp_path, GOOD.replace("ilqr: {max_iter: 200", "ilqr: {belief_feedback: true, max_iter: 200")))
+    assert spec.ilqr.belief_feedback is True
+
+
+def test_a_folder_is_not_a_spec(tmp_path):
+    with pytest.raises(SpecError) as e:
+        load_spec(tmp_path)
+    assert e.value.lines == [f"{tmp_path} is a folder; expected an experiment YAML file (see experiments/)"]
