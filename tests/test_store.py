@@ -59,7 +59,7 @@ def raw_messages(path: Path) -> list[tuple]:
 def validate_file(path: Path) -> int:
     """Validate every message of ``path`` against the schema stored in the file; returns the count."""
     validators = {}
-    last_time = -1
+    last_time = {}
     msgs = raw_messages(path)
     for schema, channel, message in msgs:
         assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
@@ -71,8 +71,8 @@ def validate_file(path: Path) -> int:
             if schema.name in FOXGLOVE_FILES and FOXGLOVE_REF.is_dir():
                 assert schema.data == (FOXGLOVE_REF / FOXGLOVE_FILES[schema.name]).read_bytes()
         validators[schema.name].validate(strict_json(message.data))
-        assert message.log_time >= last_time, f"log time goes back on {channel.topic}"
-        last_time = message.log_time
+        assert message.log_time >= last_time.get(channel.topic, -1), f"log time goes back on {channel.topic}"
+        last_time[channel.topic] = message.log_time
     return len(msgs)
 
 
@@ -235,6 +235,107 @@ def test_nan_written_as_null_and_valid(tmp_path):
     np.testing.assert_array_equal(got["u"], ro.u)
     np.testing.assert_array_equal(got["cost"], cost)
     np.testing.assert_array_equal(got["extras"]["true_state"], ro.extras["true_state"])
+
+
+def test_nonfinite_values_are_counted_per_topic_in_the_summary(tmp_path):
+    rng = np.random.default_rng(1)
+    ro = make_rollout(rng)
+    ro.x[2, 1] = np.nan           # in "x" and in the flat "x_1"
+    ro.u[1, 0] = np.inf           # in "u" and "u_0"
+    w = RunWriter.create(tmp_path, SPEC, seed=0, name="count")
+    with w.iteration(0) as it:
+        it.write_rollout(ro)
+        it.write_ilqr_trace([{"iteration": 1, "cost": 1.0, "alpha": float("nan"), "accepted": False}])
+        it.write_summary({"iteration": 0, "success": False, "real_rollouts": 1, "policy_search_s": 0.0,
+                          "final_state": ro.x[-1], "final_cost": 1.0})
+        assert it.nonfinite == {"/rollout/step": 4, "/ilqr/iteration": 1}
+    (summary,) = RunReader(w.run_dir).summaries()
+    assert summary["nonfinite_stored_as_null"] == {"/rollout/step": 4, "/ilqr/iteration": 1}
+
+
+def test_overlaid_prediction_shares_the_rollout_time_axis(tmp_path):
+    rng = np.random.default_rng(4)
+    ro = make_rollout(rng)
+    w = RunWriter.create(tmp_path, SPEC, seed=0, name="overlay")
+    mean, cov = rng.standard_normal((7, 3)), np.tile(np.eye(3), (7, 1, 1))
+    with w.iteration(1) as it:
+        it.write_prediction(mean, cov, t=ro.t, overlay=True)
+        it.write_rollout(ro)
+    times = {}
+    for _, channel, message in raw_messages(w.run_dir / "iter_001.mcap"):
+        times.setdefault(channel.topic, []).append(message.log_time)
+    start = 1 * 1_000_000_000_000
+    expected = [start + round(t * 1e9) for t in ro.t]
+    assert times["/prediction"] == expected and times["/rollout/step"] == expected
+    validate_file(w.run_dir / "iter_001.mcap")
+
+
+def _long_iteration(w, k, rng, rollouts=12):
+    """An iteration file of several MCAP chunks: long rollouts with scenes."""
+    with w.iteration(k) as it:
+        for j in range(rollouts):
+            it.write_rollout(make_rollout(rng, steps=150), episode=j, scene=make_scene(rng, steps=150))
+        it.write_summary({"iteration": k, "success": False, "real_rollouts": k + 1, "policy_search_s": 0.1,
+                          "final_state": [0.0, 0.0, 0.0], "final_cost": 1.0})
+
+
+def test_a_truncated_file_is_read_up_to_the_damage_and_named(tmp_path):
+    rng = np.random.default_rng(5)
+    w = RunWriter.create(tmp_path, SPEC, seed=0, name="cut")
+    _long_iteration(w, 0, rng)
+    _long_iteration(w, 1, rng)
+    path = w.run_dir / "iter_001.mcap"
+    with open(path, "rb") as f:
+        whole = len(list(make_reader(f).iter_messages()))
+    os.truncate(path, path.stat().st_size // 2)
+    r = RunReader(w.run_dir)
+    assert r.iterations() == [0]
+    ((damaged, reason),) = r.damaged_files().items()
+    assert damaged == path and reason.startswith("truncated or corrupt MCAP file")
+    recovered = [m for m in r.messages() if m.file == path]
+    assert 0 < len(recovered) < whole                       # the intact chunks before the cut
+    cut_rollouts = r.rollouts(iteration=1)
+    assert 0 < len(cut_rollouts) < 12 and all(ro["x"].shape == (151, 3) for ro in cut_rollouts)
+    assert len(r.rollouts(damaged=False)) == 12 and [s["iteration"] for s in r.summaries()] == [0]
+    counts = {(c["file"].name, c["topic"]): c for c in r.channel_summary()}
+    assert counts[("iter_001.mcap", "/rollout/step")]["damaged"]
+    assert counts[("iter_000.mcap", "/rollout/step")]["count"] == 12 * 151
+    os.truncate(path, 100)                                 # nothing but the header
+    assert RunReader(w.run_dir).rollouts(iteration=1) == []
+
+
+def test_set_aside_damaged_keeps_every_byte(tmp_path):
+    rng = np.random.default_rng(6)
+    w = RunWriter.create(tmp_path, SPEC, seed=0, name="aside")
+    for k in range(3):
+        _long_iteration(w, k, rng, rollouts=1)
+    data = {k: (w.run_dir / f"iter_00{k}.mcap").read_bytes() for k in range(3)}
+    os.truncate(w.run_dir / "iter_001.mcap", 100)
+    moved = w.set_aside_damaged()
+    assert [(a.name, b.name, why) for a, b, why in moved] == [
+        ("iter_001.mcap", "iter_001.mcap.damaged", "damaged"), ("iter_002.mcap", "iter_002.mcap.superseded", "superseded")]
+    assert w.finished_iterations() == [0] and RunReader(w.run_dir).damaged_files() == {}
+    assert (w.run_dir / "iter_001.mcap.damaged").read_bytes() == data[1][:100]
+    assert (w.run_dir / "iter_002.mcap.superseded").read_bytes() == data[2]
+    assert w.set_aside_damaged() == []
+
+
+def test_interrupted_extra_rollouts_keep_the_finished_episodes(tmp_path):
+    rng = np.random.default_rng(7)
+    w = RunWriter.create(tmp_path, SPEC, seed=0, name="ctrlc")
+    assert w.next_rollouts_index() == 0
+    with pytest.raises(KeyboardInterrupt):
+        with w.extra_rollouts() as it:
+            it.write_rollout(make_rollout(rng), kind="eval", episode=0)
+            it.write_rollout(make_rollout(rng), kind="eval", episode=1)
+            raise KeyboardInterrupt
+    assert [r["episode"] for r in RunReader(w.run_dir).rollouts(kind="eval")] == [0, 1]
+    assert RunReader(w.run_dir).damaged_files() == {} and w.next_rollouts_index() == 1
+    with pytest.raises(KeyboardInterrupt):              # an iteration file is not kept half-written
+        with w.iteration(0) as it:
+            it.write_rollout(make_rollout(rng))
+            raise KeyboardInterrupt
+    assert w.finished_iterations() == []
 
 
 CRASH_SCRIPT = textwrap.dedent("""

@@ -1,17 +1,26 @@
-"""Reading run folders and single MCAP files written by :mod:`pirem.store.writer`."""
+"""Reading run folders and single MCAP files written by :mod:`pirem.store.writer`.
+
+A damaged data file (truncated, or a chunk whose CRC does not match) is read up to the
+damage: every intact chunk before it is decoded.  Such a file does not count as a
+finished iteration (:meth:`RunReader.iterations`); :meth:`RunReader.damaged_files`
+names it and says how many messages were recovered.
+"""
 from __future__ import annotations
 
 import json
 import re
+import struct
 from collections import Counter
 from contextlib import contextmanager
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
+import zstandard
 from mcap.exceptions import McapError
-from mcap.reader import McapReader, make_reader
+from mcap.reader import McapReader, NonSeekingReader, make_reader
 
 from .schemas import StoreError
 
@@ -39,6 +48,10 @@ def indexed_files(run_dir: Path, pattern: re.Pattern) -> dict[int, Path]:
         if match and path.is_file():
             found[int(match.group(1))] = path
     return dict(sorted(found.items()))
+
+
+#: What decoding a damaged MCAP file can raise (record framing, CRC, zstd, JSON of a cut record).
+DECODE_ERRORS = (McapError, zstandard.ZstdError, struct.error, EOFError, ValueError)
 
 
 def _iteration_of(path: Path) -> int | None:
@@ -92,18 +105,24 @@ class RunReader:
             raise StoreError(f"{self.path} is not an MCAP file (expected a .mcap suffix)")
 
     def files(self) -> list[Path]:
-        """The complete MCAP files: meta first, then ``iter_*`` and ``rollouts_*`` by index."""
+        """The data files, intact or damaged: meta first, then ``iter_*`` and ``rollouts_*`` by index."""
         if self.path.is_file():
             return [self.path]
         return ([self.path / META_FILE] + list(indexed_files(self.path, ITER_RE).values())
                 + list(indexed_files(self.path, ROLLOUTS_RE).values()))
 
+    @cached_property
+    def _damage(self) -> dict[Path, str]:
+        return {path: reason for path in self.files() if (reason := _damage_of(path)) is not None}
+
+    def damaged_files(self) -> dict[Path, str]:
+        """Damaged data files and what is wrong with them (empty for an intact run)."""
+        return {path: f"{reason}; {sum(1 for _ in _read(path, None))} messages before the damage were read"
+                for path, reason in self._damage.items()}
+
     def iterations(self) -> list[int]:
-        """Indices of the complete iteration files."""
-        if self.path.is_file():
-            k = _iteration_of(self.path)
-            return [] if k is None else [k]
-        return list(indexed_files(self.path, ITER_RE))
+        """Indices of the intact (finished) iteration files."""
+        return [k for path in self.files() if (k := _iteration_of(path)) is not None and path not in self._damage]
 
     def metadata(self) -> dict[str, dict]:
         """``{"spec": {...}, "run": {...}}`` from ``meta.mcap`` (empty for a single data file).
@@ -122,55 +141,58 @@ class RunReader:
             out["run"]["seed"] = int(out["run"]["seed"])
         return out
 
-    def _selected_files(self, iteration: int | None) -> list[Path]:
-        if iteration is None:
-            return self.files()
-        return [f for f in self.files() if _iteration_of(f) == iteration]
+    def _selected_files(self, iteration: int | None, damaged: bool) -> list[Path]:
+        return [f for f in self.files() if (iteration is None or _iteration_of(f) == iteration)
+                and (damaged or f not in self._damage)]
 
-    def messages(self, topic: str | None = None, iteration: int | None = None) -> Iterator[Message]:
-        """Decoded messages, file by file in :meth:`files` order, by log time within a file."""
-        for path in self._selected_files(iteration):
+    def messages(self, topic: str | None = None, iteration: int | None = None,
+                 damaged: bool = True) -> Iterator[Message]:
+        """Decoded messages, file by file in :meth:`files` order, by log time within a file;
+        with ``damaged``, also those read from damaged files up to the damage."""
+        for path in self._selected_files(iteration, damaged):
             file_iteration = _iteration_of(path)
-            with _open_mcap(path) as reader:
-                for schema, channel, message in reader.iter_messages(topics=topic):
-                    try:
-                        data = json.loads(message.data)
-                    except ValueError as exc:
-                        raise StoreError(f"{path}: message on {channel.topic} is not JSON: {exc}") from exc
-                    yield Message(channel.topic, schema.name if schema else "", data,
-                                  message.log_time, path, file_iteration)
+            for schema, channel, message in _read(path, topic):
+                try:
+                    data = json.loads(message.data)
+                except ValueError as exc:
+                    raise StoreError(f"{path}: message on {channel.topic} is not JSON: {exc}") from exc
+                yield Message(channel.topic, schema.name if schema else "", data,
+                              message.log_time, path, file_iteration)
 
     def channel_summary(self) -> list[dict]:
-        """One row per channel and file: ``{"file", "topic", "schema", "count"}``."""
+        """One row per channel and file: ``{"file", "topic", "schema", "count", "damaged"}``
+        (a damaged file's counts are those of the messages read before the damage)."""
         rows = []
         for path in self.files():
-            with _open_mcap(path) as reader:
-                summary = reader.get_summary()
-                if summary is None:
-                    counts: Counter = Counter()
-                    channels = {}
-                    for schema, channel, _ in reader.iter_messages(log_time_order=False):
-                        counts[channel.id] += 1
-                        channels[channel.id] = (channel, schema)
-                else:
-                    stats = summary.statistics
-                    counts = Counter(stats.channel_message_counts if stats else {})
-                    channels = {cid: (ch, summary.schemas.get(ch.schema_id))
-                                for cid, ch in summary.channels.items()}
+            summary = None
+            if path not in self._damage:
+                with _open_mcap(path) as reader:
+                    summary = reader.get_summary()
+            if summary is None:
+                counts: Counter = Counter()
+                channels = {}
+                for schema, channel, _ in _read(path, None):
+                    counts[channel.id] += 1
+                    channels[channel.id] = (channel, schema)
+            else:
+                stats = summary.statistics
+                counts = Counter(stats.channel_message_counts if stats else {})
+                channels = {cid: (ch, summary.schemas.get(ch.schema_id)) for cid, ch in summary.channels.items()}
             for cid, (channel, schema) in sorted(channels.items()):
-                rows.append({"file": path, "topic": channel.topic,
-                             "schema": schema.name if schema else "", "count": counts[cid]})
+                rows.append({"file": path, "topic": channel.topic, "schema": schema.name if schema else "",
+                             "count": counts[cid], "damaged": path in self._damage})
         return rows
 
-    def rollouts(self, iteration: int | None = None, kind: str | None = None) -> list[dict]:
+    def rollouts(self, iteration: int | None = None, kind: str | None = None, damaged: bool = True) -> list[dict]:
         """Rollouts reassembled from ``/rollout/step`` and ``/rollout/summary``, in file order.
 
         Each is ``{"iteration", "episode", "kind", "status", "message", "t", "x", "u",
         "cost", "extras", "policy_iteration", "file"}``; null values come back as NaN.
+        ``damaged``: include the complete rollouts read from damaged files.
         """
         steps: dict[tuple[Path, int], list[dict]] = {}
         summaries = []
-        for msg in self.messages(iteration=iteration):
+        for msg in self.messages(iteration=iteration, damaged=damaged):
             if msg.topic == "/rollout/step":
                 steps.setdefault((msg.file, msg.data["rollout"]), []).append(msg.data)
             elif msg.topic == "/rollout/summary" and (kind is None or msg.data["kind"] == kind):
@@ -178,8 +200,8 @@ class RunReader:
         return [_assemble(msg, steps.get((msg.file, msg.data["rollout"]), [])) for msg in summaries]
 
     def summaries(self) -> list[dict]:
-        """The ``/iteration/summary`` messages in iteration order."""
-        return [msg.data for msg in self.messages("/iteration/summary")]
+        """The ``/iteration/summary`` messages of the finished (intact) iterations, in order."""
+        return [msg.data for msg in self.messages("/iteration/summary", damaged=False)]
 
 
 def _assemble(summary: Message, steps: list[dict]) -> dict:
@@ -218,5 +240,50 @@ def _open_mcap(path: Path) -> Iterator[McapReader]:
     with stream:
         try:
             yield make_reader(stream)
-        except McapError as exc:
-            raise StoreError(f"{path} is not a valid, complete MCAP file: {exc}") from exc
+        except DECODE_ERRORS:
+            raise StoreError(f"{path} is damaged (truncated or corrupt MCAP file)") from None
+
+
+#: The first bytes of every MCAP file.
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _check_magic(path: Path, stream) -> None:
+    if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+        raise StoreError(f"{path} is not an MCAP file")
+    stream.seek(0)
+
+
+def _damage_of(path: Path) -> str | None:
+    """Why ``path`` is not a complete MCAP file with an index, or None if it is."""
+    try:
+        with open(path, "rb") as stream:
+            _check_magic(path, stream)
+            if make_reader(stream).get_summary() is None:
+                return "truncated or corrupt MCAP file (no summary section)"
+    except OSError as exc:
+        raise StoreError(f"{path}: cannot open: {exc.strerror}") from exc
+    except DECODE_ERRORS:
+        return "truncated or corrupt MCAP file"
+    return None
+
+
+def _read(path: Path, topic: str | None) -> list[tuple]:
+    """``(schema, channel, message)`` of ``path`` by log time; a damaged file is read record
+    by record (chunk CRCs checked) up to the first record that cannot be decoded."""
+    try:
+        with _open_mcap(path) as reader:
+            return list(reader.iter_messages(topics=topic))
+    except StoreError:
+        if not path.is_file():
+            raise
+    records = []
+    with open(path, "rb") as stream:
+        _check_magic(path, stream)
+        try:
+            reader = NonSeekingReader(stream, validate_crcs=True)
+            for record in reader.iter_messages(topics=topic, log_time_order=False):
+                records.append(record)
+        except DECODE_ERRORS:
+            pass
+    return sorted(records, key=lambda r: r[2].log_time)

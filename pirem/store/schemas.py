@@ -3,7 +3,8 @@
 Every message schema is a JSON Schema file in ``pirem/store/schemas/`` named after the
 schema (``pirem.RolloutStep.json``, ``foxglove.SceneUpdate.json``); the file's bytes are
 stored verbatim as the MCAP schema data.  Messages are encoded as strict JSON: numpy
-arrays become nested lists and non-finite floats become ``null``.
+arrays become nested lists and non-finite floats become ``null`` (counted, so that the
+writer can say how many values were stored as null).
 """
 from __future__ import annotations
 
@@ -52,13 +53,18 @@ def schema_bytes(name: str) -> bytes:
     return path.read_bytes()
 
 
-def to_jsonable(obj: Any) -> Any:
-    """Convert ``obj`` to plain JSON types: arrays to nested lists, NaN/inf to None."""
+def to_jsonable(obj: Any, nonfinite: list[int] | None = None) -> Any:
+    """Convert ``obj`` to plain JSON types: arrays to nested lists, NaN/inf to None.
+
+    Each NaN/inf replaced by None is counted in ``nonfinite[0]`` when a counter is given.
+    """
     if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
+        return {str(k): to_jsonable(v, nonfinite) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
+        return [to_jsonable(v, nonfinite) for v in obj]
     if isinstance(obj, np.ndarray):
+        if nonfinite is not None and obj.dtype.kind in "fc":
+            nonfinite[0] += int(obj.size - np.count_nonzero(np.isfinite(obj)))
         return to_jsonable(obj.tolist())
     if isinstance(obj, (bool, np.bool_)):
         return bool(obj)
@@ -66,7 +72,11 @@ def to_jsonable(obj: Any) -> Any:
         return int(obj)
     if isinstance(obj, (float, np.floating)):
         value = float(obj)
-        return value if math.isfinite(value) else None
+        if math.isfinite(value):
+            return value
+        if nonfinite is not None:
+            nonfinite[0] += 1
+        return None
     if obj is None or isinstance(obj, str):
         return obj
     if isinstance(obj, os.PathLike):
@@ -74,6 +84,6 @@ def to_jsonable(obj: Any) -> Any:
     raise TypeError(f"cannot store a value of type {type(obj).__name__} as JSON")
 
 
-def encode(message: Any) -> bytes:
+def encode(message: Any, nonfinite: list[int] | None = None) -> bytes:
     """Compact strict-JSON bytes of ``message`` (see :func:`to_jsonable`)."""
-    return json.dumps(to_jsonable(message), allow_nan=False, separators=(",", ":")).encode()
+    return json.dumps(to_jsonable(message, nonfinite), allow_nan=False, separators=(",", ":")).encode()

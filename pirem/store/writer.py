@@ -6,13 +6,19 @@ keeps every finished iteration readable.
 
 Log times: file ``k`` starts at ``k * FILE_SPAN_NS``; a rollout's steps are logged at
 their time since the rollout start, rollouts follow each other with a one-second gap,
-and messages without a time of their own take the next nanosecond.
+and messages without a time of their own take the next nanosecond.  A prediction
+written with ``overlay=True`` shares the time axis of the rollout written after it, so
+that Foxglove plots the two on top of each other.
+
+Non-finite values are stored as ``null``; every writer counts them per topic
+(:attr:`IterationWriter.nonfinite`) and the iteration summary carries the counts.
 """
 from __future__ import annotations
 
 import os
 import platform
 import subprocess
+from collections import Counter
 from contextlib import contextmanager
 from datetime import datetime
 from importlib import metadata as importlib_metadata
@@ -25,7 +31,7 @@ from mcap.writer import CompressionType, Writer
 import pirem
 from . import schemas as S
 from .foxglove import BallPlateScene, frame_transform, scene_update
-from .reader import (META_FILE, ROLLOUTS_RE, TMP_SUFFIX, RunReader, indexed_files, iter_file_name,
+from .reader import (ITER_RE, META_FILE, ROLLOUTS_RE, TMP_SUFFIX, RunReader, indexed_files, iter_file_name,
                      rollouts_file_name)
 from .schemas import StoreError, encode, schema_bytes
 
@@ -33,6 +39,8 @@ from .schemas import StoreError, encode, schema_bytes
 FILE_SPAN_NS = 1_000_000_000_000
 #: Gap between consecutive rollouts of one file (1 s).
 ROLLOUT_GAP_NS = 1_000_000_000
+#: Uncompressed bytes per MCAP chunk: a damaged file loses at most the chunk it is cut in.
+CHUNK_SIZE = 256 * 1024
 
 _STATUS_OK = "ok"
 _SOURCE_ROOT = Path(__file__).resolve().parents[2]
@@ -80,26 +88,38 @@ def run_info(seed: int, name: str, created: datetime) -> dict[str, str]:
 
 
 def _start_writer(stream: IO[bytes]) -> Writer:
-    writer = Writer(stream, compression=CompressionType.ZSTD)
+    writer = Writer(stream, compression=CompressionType.ZSTD, chunk_size=CHUNK_SIZE)
     writer.start(profile="", library=f"pirem {pirem_version()}")
     return writer
 
 
+def _commit(stream: IO[bytes], tmp: Path, path: Path) -> None:
+    stream.flush()
+    os.fsync(stream.fileno())
+    stream.close()
+    os.replace(tmp, path)
+
+
 @contextmanager
-def _atomic_file(path: Path) -> Iterator[IO[bytes]]:
-    """A binary stream on ``path.tmp`` renamed to ``path`` on clean exit, deleted otherwise."""
+def _atomic_file(path: Path, keep_on_interrupt: bool = False) -> Iterator[IO[bytes]]:
+    """A binary stream on ``path.tmp`` renamed to ``path`` on clean exit, deleted otherwise
+    (``keep_on_interrupt``: renamed also when the block ends by Ctrl-C)."""
     tmp = path.with_name(path.name + TMP_SUFFIX)
     stream = open(tmp, "wb")
     try:
         yield stream
-        stream.flush()
-        os.fsync(stream.fileno())
+    except KeyboardInterrupt:
+        if keep_on_interrupt:
+            _commit(stream, tmp, path)
+        else:
+            stream.close()
+            tmp.unlink(missing_ok=True)
+        raise
     except BaseException:
         stream.close()
         tmp.unlink(missing_ok=True)
         raise
-    stream.close()
-    os.replace(tmp, path)
+    _commit(stream, tmp, path)
 
 
 def _require(message: dict, keys: tuple[str, ...], what: str) -> None:
@@ -123,9 +143,11 @@ class IterationWriter:
         self._channels: dict[str, tuple[int, str]] = {}
         self._sequence: dict[int, int] = {}
         self._next_time = time_offset_ns
-        self._last_time = time_offset_ns
+        self._last_time: dict[str, int] = {}
         self._rollouts = 0
         self.closed = False
+        #: NaN/inf values stored as null, per topic.
+        self.nonfinite: Counter = Counter()
 
     def close(self, finish: bool = True) -> None:
         """Write the summary section (``finish``) and refuse further messages."""
@@ -150,20 +172,25 @@ class IterationWriter:
     def write(self, topic: str, schema_name: str, message: dict, log_time_ns: int | None = None) -> None:
         """Write ``message`` on ``topic`` with the known schema ``schema_name``.
 
-        ``log_time_ns`` must not precede the previous message's; default: the next nanosecond.
+        ``log_time_ns`` must not precede the previous message's on the same topic;
+        default: the next nanosecond.
         """
         if self.closed:
             raise StoreError("this iteration file is already closed")
         if log_time_ns is None:
             log_time_ns = self._next_time
-        elif log_time_ns < self._last_time:
-            raise StoreError(f"log time {log_time_ns} ns precedes the previous message ({self._last_time} ns)")
+        elif log_time_ns < self._last_time.get(topic, 0):
+            raise StoreError(f"log time {log_time_ns} ns precedes the previous message on {topic} "
+                             f"({self._last_time[topic]} ns)")
         channel_id = self._channel(topic, schema_name)
-        self._writer.add_message(channel_id, log_time=int(log_time_ns), data=encode(message),
+        nonfinite = [0]
+        self._writer.add_message(channel_id, log_time=int(log_time_ns), data=encode(message, nonfinite),
                                  publish_time=int(log_time_ns), sequence=self._sequence[channel_id])
+        if nonfinite[0]:
+            self.nonfinite[topic] += nonfinite[0]
         self._sequence[channel_id] += 1
-        self._last_time = int(log_time_ns)
-        self._next_time = max(self._next_time, self._last_time + 1)
+        self._last_time[topic] = int(log_time_ns)
+        self._next_time = max(self._next_time, int(log_time_ns) + 1)
 
     def _times(self, t: np.ndarray) -> np.ndarray:
         """Log times of a time series starting at the next free time."""
@@ -225,10 +252,11 @@ class IterationWriter:
         self._next_time = int(times[-1]) + ROLLOUT_GAP_NS
 
     def write_prediction(self, mean: np.ndarray, cov: np.ndarray, episode: int = 0,
-                         t: np.ndarray | None = None) -> None:
+                         t: np.ndarray | None = None, overlay: bool = False) -> None:
         """Write ``/prediction`` per step: mean, std (sqrt of the diagonal clipped at 0), cov row-major.
 
-        With times ``t`` (T+1,) the messages are logged like rollout steps.
+        With times ``t`` (T+1,) the messages are logged like rollout steps; ``overlay``:
+        on the time axis of the next rollout (the prediction of that rollout).
         """
         mean = np.asarray(mean, dtype=np.float64)
         cov = np.asarray(cov, dtype=np.float64)
@@ -247,7 +275,7 @@ class IterationWriter:
                    "cov": cov[s].reshape(-1), **_flat("mean", mean[s]), **_flat("std", std[s])}
             self.write("/prediction", S.PREDICTION, msg, None if times is None else int(times[s]))
         if times is not None:
-            self._next_time = int(times[-1]) + ROLLOUT_GAP_NS
+            self._next_time = int(times[0]) if overlay else int(times[-1]) + ROLLOUT_GAP_NS
 
     def write_ilqr_trace(self, trace: list[dict]) -> None:
         """Write one ``/ilqr/iteration`` message per entry of an iLQR trace."""
@@ -276,10 +304,12 @@ class IterationWriter:
         self.write("/gp", S.GP_SNAPSHOT, snapshot)
 
     def write_summary(self, summary: dict) -> None:
-        """Write the ``/iteration/summary`` message."""
+        """Write the ``/iteration/summary`` message, with ``nonfinite_stored_as_null``: the
+        NaN/inf values of this file stored as null so far, per topic."""
         _require(summary, ("iteration", "success", "real_rollouts", "policy_search_s", "final_state",
                            "final_cost"), "iteration summary")
-        self.write("/iteration/summary", S.ITERATION_SUMMARY, summary)
+        self.write("/iteration/summary", S.ITERATION_SUMMARY,
+                   {**summary, "nonfinite_stored_as_null": dict(self.nonfinite)})
 
 
 class RunWriter:
@@ -328,15 +358,38 @@ class RunWriter:
         return cls(run_dir, meta["spec"], meta["run"]["seed"])
 
     def finished_iterations(self) -> list[int]:
-        """Sorted indices of the complete iteration files."""
+        """Sorted indices of the intact iteration files."""
         return RunReader(self.run_dir).iterations()
 
+    def set_aside_damaged(self) -> list[tuple[Path, Path, str]]:
+        """Before ``--resume``: rename each damaged iteration file to ``<name>.damaged``
+        and every later iteration file (which was learned from it) to ``<name>.superseded``,
+        so those iterations are redone; nothing is deleted.  Returns ``(old, new, reason)``."""
+        reader = RunReader(self.run_dir)
+        damaged = {p for p in reader.damaged_files() if ITER_RE.match(p.name)}
+        if not damaged:
+            return []
+        first = min(int(ITER_RE.match(p.name).group(1)) for p in damaged)
+        moved = []
+        for k, path in indexed_files(self.run_dir, ITER_RE).items():
+            if k < first:
+                continue
+            reason = "damaged" if path in damaged else "superseded"
+            new = path.with_name(f"{path.name}.{reason}")
+            os.replace(path, new)
+            moved.append((path, new, reason))
+        return moved
+
     @contextmanager
-    def _data_file(self, path: Path, iteration: int | None, index: int) -> Iterator[IterationWriter]:
-        with _atomic_file(path) as stream:
+    def _data_file(self, path: Path, iteration: int | None, index: int,
+                   keep_on_interrupt: bool = False) -> Iterator[IterationWriter]:
+        with _atomic_file(path, keep_on_interrupt) as stream:
             writer = IterationWriter(stream, iteration, index * FILE_SPAN_NS)
             try:
                 yield writer
+            except KeyboardInterrupt:
+                writer.close(finish=keep_on_interrupt)
+                raise
             except BaseException:
                 writer.close(finish=False)
                 raise
@@ -353,12 +406,20 @@ class RunWriter:
         with self._data_file(path, k, k) as writer:
             yield writer
 
-    @contextmanager
-    def extra_rollouts(self) -> Iterator[IterationWriter]:
-        """Writer of the next free ``rollouts_XXX.mcap`` (re-executions of a stored policy)."""
+    def next_rollouts_index(self) -> int:
+        """Index of the next free ``rollouts_XXX.mcap`` (also counting unfinished ``.tmp`` files)."""
         taken = set(indexed_files(self.run_dir, ROLLOUTS_RE))
         taken |= {int(m.group(1)) for p in self.run_dir.glob("rollouts_*.mcap" + TMP_SUFFIX)
                   if (m := ROLLOUTS_RE.match(p.name[: -len(TMP_SUFFIX)]))}
-        index = max(taken, default=-1) + 1
-        with self._data_file(self.run_dir / rollouts_file_name(index), None, index) as writer:
+        return max(taken, default=-1) + 1
+
+    @contextmanager
+    def extra_rollouts(self, index: int | None = None) -> Iterator[IterationWriter]:
+        """Writer of ``rollouts_<index>.mcap`` (default: the next free one), the re-executions
+        of a stored policy.  Ctrl-C inside the block keeps the rollouts written so far."""
+        index = self.next_rollouts_index() if index is None else index
+        path = self.run_dir / rollouts_file_name(index)
+        if path.exists():
+            raise StoreError(f"{path} already exists")
+        with self._data_file(path, None, index, keep_on_interrupt=True) as writer:
             yield writer
