@@ -1,13 +1,15 @@
 """``pirem`` command line: thin commands that parse, call :mod:`pirem`, and print.
 
 Exit codes (DESIGN section 7): 0 done; 1 the run failed; 2 bad input (spec, path,
-arguments) with one line per problem and no traceback.
+arguments) with one line per problem and no traceback.  Messages are never wrapped;
+tables fit the terminal, or their content when the output is piped.
 """
 from __future__ import annotations
 
 import json
 import sys
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, List, Optional
 
@@ -17,10 +19,23 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
                   help="Data-efficient model-based RL: PILCO, PIREM and belief-space iLQR.")
-out = Console()
-err = Console(stderr=True)
+
+#: Console width when the output is not a terminal: tables take the width of their content.
+PIPE_WIDTH = 100_000
+
+
+def _console(stderr: bool = False) -> Console:
+    """A console that never wraps messages and reads no markup in what it prints."""
+    console = Console(stderr=stderr, soft_wrap=True, markup=False, highlight=False)
+    if not console.is_terminal:
+        console = Console(stderr=stderr, soft_wrap=True, markup=False, highlight=False, width=PIPE_WIDTH)
+    return console
+
+
+out = _console()
+err = _console(stderr=True)
 
 
 class InputError(Exception):
@@ -31,32 +46,71 @@ class InputError(Exception):
         super().__init__("\n".join(lines))
 
 
+@dataclass
+class RunContext:
+    """The run folder a command is working on (named in the messages of a failure)."""
+
+    run_dir: Optional[Path] = None
+
+
+def _resume_hint(context: RunContext) -> str:
+    if context.run_dir is None:
+        return ""
+    return f"; continue with: pirem train --resume {context.run_dir}"
+
+
 @contextmanager
-def exit_codes() -> Iterator[None]:
+def exit_codes(context: Optional[RunContext] = None) -> Iterator[None]:
     """Turn known errors into messages and exit codes, never tracebacks."""
+    from pirem.algorithms import RunFailure
     from pirem.spec import SpecError
     from pirem.store import StoreError
 
+    context = context or RunContext()
     try:
         yield
     except SpecError as e:
-        err.print(f"[bold red]error:[/] invalid spec {e.source or ''}".rstrip(), highlight=False)
+        err.print(f"error: invalid spec {e.source or ''}".rstrip(), style="bold red")
         for line in e.lines:
-            err.print(f"  {line}", markup=False, highlight=False)
+            err.print(f"  {line}")
         raise typer.Exit(2)
     except (StoreError, InputError, FileNotFoundError) as e:
         for line in str(e).splitlines():
-            err.print(f"error: {line}", markup=False, highlight=False)
+            err.print(f"error: {line}")
         raise typer.Exit(2)
     except KeyboardInterrupt:
-        err.print("interrupted: finished iterations are kept; continue with --resume")
+        if context.run_dir is None:
+            err.print("interrupted")
+        else:
+            err.print(f"interrupted: finished iterations are kept in {context.run_dir}{_resume_hint(context)}")
         raise typer.Exit(1)
     except (typer.Exit, typer.Abort):
         raise
-    except Exception as e:  # the run itself failed: say what, keep what is stored
-        err.print(f"run failed: {type(e).__name__}: {e}", markup=False, highlight=False)
-        err.print("finished iterations are kept in the run folder; continue with --resume", highlight=False)
+    except RunFailure as e:
+        err.print(f"run failed in iteration {e.iteration} ({e.stage}): {type(e.error).__name__}: {e.error}")
+        err.print(f"finished iterations are kept in {context.run_dir}{_resume_hint(context)}")
         raise typer.Exit(1)
+    except Exception as e:  # the run itself failed: say what, keep what is stored
+        err.print(f"run failed: {type(e).__name__}: {e}")
+        if context.run_dir is not None:
+            err.print(f"finished iterations are kept in {context.run_dir}{_resume_hint(context)}")
+        raise typer.Exit(1)
+
+
+def _version(value: bool) -> None:
+    if value:
+        from pirem.store.writer import pirem_version
+
+        out.print(f"pirem {pirem_version()}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main_options(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                 help="Print the version and exit."),
+) -> None:
+    """Data-efficient model-based RL: PILCO, PIREM and belief-space iLQR."""
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -83,14 +137,38 @@ def _progress_bar() -> Progress:
                     TimeElapsedColumn(), console=err, transient=False, auto_refresh=False)
 
 
-def _fmt_state(x: list[float]) -> str:
-    return "[" + ", ".join(f"{v:.3f}" for v in x) + "]"
+def _state_names(spec_data: Optional[dict], n: int) -> list[str]:
+    """The system's state names from a stored spec (``x0, x1, ...`` without one)."""
+    from pirem.spec import SpecError, parse_spec
+    from pirem.systems import state_names
+
+    if spec_data:
+        try:
+            names = state_names(parse_spec(spec_data))
+            if len(names) == n:
+                return names
+        except SpecError:
+            pass
+    return [f"x{i}" for i in range(n)]
 
 
-def _train_one(spec, writer) -> bool:
+def _state_cells(x) -> list[str]:
+    return [f"{v:.3f}" for v in np.asarray(x, float)]
+
+
+def _table(title: str, columns: list[str]) -> Table:
+    table = Table(title=title)
+    for col in columns:
+        table.add_column(col)
+    return table
+
+
+def _train_one(spec, writer, context: RunContext) -> bool:
     from pirem.algorithms import build_experiment, train
     from pirem.algorithms.build import scene_function
+    from pirem.systems import state_names
 
+    context.run_dir = writer.run_dir
     exp = build_experiment(spec)
     try:
         with _progress_bar() as bar:
@@ -109,42 +187,47 @@ def _train_one(spec, writer) -> bool:
             summaries = train(exp, writer, progress, scene_function(spec))
     finally:
         exp.plant.close()
-    table = Table(title=f"{spec.name} ({spec.algorithm}, seed {spec.seed})")
-    for col in ("iteration", "rollouts", "policy search [s]", "final state", "final cost", "status", "success"):
-        table.add_column(col)
+    names = state_names(spec)
+    table = _table(f"{spec.name} ({spec.algorithm}, seed {spec.seed})",
+                   ["iteration", "rollouts", "policy search [s]", *(f"final {n}" for n in names), "final cost",
+                    "status", "success"])
     for s in summaries:
-        table.add_row(str(s.iteration), str(s.real_rollouts), f"{s.policy_search_s:.3f}", _fmt_state(s.final_state),
+        table.add_row(str(s.iteration), str(s.real_rollouts), f"{s.policy_search_s:.3f}", *_state_cells(s.final_state),
                       f"{s.final_cost:.4g}", s.status, "yes" if s.success else "no")
     out.print(table)
     for s in summaries:
         if s.status != "ok":
-            err.print(f"iteration {s.iteration}: rollout ended early ({s.status}): {s.message}", markup=False,
-                      highlight=False)
-    out.print(f"run folder: {writer.run_dir}", highlight=False)
+            err.print(f"iteration {s.iteration}: rollout ended early ({s.status}): {s.message}")
+        for w in s.warnings:
+            err.print(f"warning: iteration {s.iteration}: {w}")
+    out.print(f"run folder: {writer.run_dir}")
     return bool(summaries and summaries[-1].success)
 
 
 @app.command()
 def train(
-    specs: List[Path] = typer.Argument(None, help="experiment YAML files", show_default=False),
-    out_dir: Path = typer.Option(Path("runs"), "--out", help="folder for run folders"),
-    seed: Optional[int] = typer.Option(None, "--seed", help="override the spec's seed"),
-    seeds: Optional[str] = typer.Option(None, "--seeds", help="several seeds, e.g. 0-4 or 0,2,5"),
-    resume: Optional[Path] = typer.Option(None, "--resume", help="continue a stopped run folder"),
-    strict: bool = typer.Option(False, "--strict", help="exit 1 when a run misses its success criterion"),
+    specs: List[Path] = typer.Argument(None, metavar="SPEC...", help="Experiment YAML files.", show_default=False),
+    out_dir: Path = typer.Option(Path("runs"), "--out", metavar="DIR", help="Folder for the run folders."),
+    seed: Optional[int] = typer.Option(None, "--seed", metavar="N", help="Override the spec's seed."),
+    seeds: Optional[str] = typer.Option(None, "--seeds", metavar="RANGE", help="Several seeds, e.g. 0-4 or 0,2,5."),
+    resume: Optional[Path] = typer.Option(None, "--resume", metavar="RUN", help="Continue a stopped run folder."),
+    strict: bool = typer.Option(False, "--strict", help="Exit 1 when a run misses its success criterion."),
 ) -> None:
     """Run experiments: learn (or plan) and execute on the real plant, storing everything."""
     from pirem.spec import load_spec, parse_spec
     from pirem.store import RunWriter
 
-    with exit_codes():
+    context = RunContext()
+    with exit_codes(context):
         results = []
         if resume is not None:
             if specs:
                 raise InputError(["--resume takes a run folder and no spec files"])
             writer = RunWriter.open(resume)
             spec = parse_spec(writer.spec, f"stored in {resume}")
-            results.append(_train_one(spec, writer))
+            for old, new, reason in writer.set_aside_damaged():
+                err.print(f"{old.name} is {reason}: kept as {new.name}; its iteration is redone")
+            results.append(_train_one(spec, writer, context))
         else:
             if not specs:
                 raise InputError(["give at least one spec file (or --resume RUN)"])
@@ -156,110 +239,123 @@ def train(
                 for s in seed_list:
                     run_spec = spec if s is None else spec.model_copy(update={"seed": s})
                     writer = RunWriter.create(out_dir, run_spec.model_dump(mode="json"), run_spec.seed)
-                    results.append(_train_one(run_spec, writer))
+                    results.append(_train_one(run_spec, writer, context))
         if strict and not all(results):
             raise typer.Exit(1)
 
 
 @app.command()
 def rollout(
-    run: Path = typer.Argument(..., help="run folder"),
-    iteration: Optional[int] = typer.Option(None, "--iteration", help="policy of this iteration (default: last)"),
-    episodes: int = typer.Option(1, "--episodes", min=1, help="how many executions"),
+    run: Path = typer.Argument(..., metavar="RUN", help="Run folder."),
+    iteration: Optional[int] = typer.Option(None, "--iteration", metavar="K",
+                                            help="Execute the policy of this iteration (default: the last)."),
+    episodes: int = typer.Option(1, "--episodes", min=1, metavar="N", help="How many executions."),
 ) -> None:
-    """Execute a stored policy again from fresh start states and store those rollouts."""
-    from pirem.algorithms import build_experiment
-    from pirem.algorithms.build import scene_function
-    from pirem.algorithms.loop import execute, policy_from_message, rollout_cost
-    from pirem.spec import parse_spec
-    from pirem.store import RunReader, RunWriter
+    """Execute a stored policy again from fresh start states and store those rollouts in the run."""
+    from pirem.algorithms import rerun
+    from pirem.store import RunReader
 
     with exit_codes():
-        writer = RunWriter.open(run)
-        spec = parse_spec(writer.spec, f"stored in {run}")
-        reader = RunReader(run)
-        done = reader.iterations()
-        if not done:
-            raise InputError([f"{run} holds no finished iteration"])
-        k = done[-1] if iteration is None else iteration
-        if k not in done:
-            raise InputError([f"--iteration {k}: the run holds iterations {done}"])
-        policies = [m.data for m in reader.messages("/policy", iteration=k)]
-        policy = policy_from_message(policies[-1])
-        exp = build_experiment(spec)
-        scene_of = scene_function(spec)
-        table = Table(title=f"policy of iteration {k}")
-        for col in ("episode", "final state", "total cost", "status"):
-            table.add_column(col)
-        try:
-            with writer.extra_rollouts() as it:
-                base = np.random.SeedSequence([spec.seed, 1_000_000 + len(list(Path(run).glob("rollouts_*.mcap")))])
-                for j, child in enumerate(base.spawn(episodes)):
-                    r = execute(exp, policy, np.random.default_rng(child))
-                    costs = rollout_cost(exp, r)
-                    it.write_rollout(r, kind="eval", episode=j, cost=costs, scene=scene_of(r) if scene_of else None,
-                                     policy_iteration=k)
-                    table.add_row(str(j), _fmt_state(r.x[-1].tolist()), f"{costs.sum():.4g}", r.status)
-        finally:
-            exp.plant.close()
+        result = rerun(run, iteration, episodes)
+        n = len(result.episodes[0].final_state) if result.episodes else 0
+        names = _state_names(RunReader(run).metadata().get("spec"), n)
+        table = _table(f"policy of iteration {result.policy_iteration}",
+                       ["episode", *(f"final {name}" for name in names), "total cost", "status", "success"])
+        for e in result.episodes:
+            table.add_row(str(e.episode), *_state_cells(e.final_state), f"{e.total_cost:.4g}", e.status,
+                          "yes" if e.success else "no")
         out.print(table)
+        for e in result.episodes:
+            if e.status != "ok":
+                err.print(f"episode {e.episode}: rollout ended early ({e.status}): {e.message}")
+        done = len(result.episodes)
+        if result.interrupted:
+            where = f"kept in {result.file}" if done else "nothing was stored"
+            err.print(f"interrupted after {done} of {episodes} episodes: {where}")
+            raise typer.Exit(1)
+        out.print(f"wrote {result.file}: {done} episode{'s' * (done != 1)}, "
+                  f"{sum(e.success for e in result.episodes)} met the success criterion")
+
+
+def _writable_folder(option: str, path: Path) -> None:
+    """``path`` must be a folder or not exist yet (it is created)."""
+    if path.exists() and not path.is_dir():
+        raise InputError([f"{option} {path}: exists and is not a folder; give a folder to write into"])
 
 
 @app.command()
 def replay(
-    target: Path = typer.Argument(..., help="run folder or a single .mcap file"),
-    as_json: bool = typer.Option(False, "--json", help="print JSON instead of tables"),
-    gui: bool = typer.Option(False, "--gui", help="ball and plate: play a rollout in PyBullet's window"),
-    video: Optional[Path] = typer.Option(None, "--video", help="ball and plate: render a rollout to an MP4 file"),
-    frames: Optional[Path] = typer.Option(None, "--frames", help="ball and plate: render a rollout to PNG frames here"),
-    iteration: Optional[int] = typer.Option(None, "--iteration", help="rollout of this iteration (default: last)"),
+    target: Path = typer.Argument(..., metavar="RUN", help="Run folder or a single .mcap file."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON instead of tables."),
+    trace: bool = typer.Option(False, "--trace", help="Also print the iLQR trace, one row per iLQR iteration."),
+    gui: bool = typer.Option(False, "--gui", help="Ball and plate: play a rollout in PyBullet's window."),
+    video: Optional[Path] = typer.Option(None, "--video", metavar="FILE",
+                                         help="Ball and plate: render a rollout to an MP4 file."),
+    frames: Optional[Path] = typer.Option(None, "--frames", metavar="DIR",
+                                          help="Ball and plate: render a rollout to PNG frames in this folder."),
+    iteration: Optional[int] = typer.Option(None, "--iteration", metavar="K",
+                                            help="Only this iteration (default: all; rendering: the last)."),
 ) -> None:
-    """Show what a run holds: channels, rollouts, the iLQR trace, step by step.
+    """Show what a run holds: channels, rollouts and summaries, and on request the iLQR trace.
 
-    For ball-and-plate runs, --gui, --video and --frames replay a stored rollout in
-    PyBullet (offscreen with TinyRenderer for --video/--frames, no display needed).
+    For ball-and-plate runs, --gui, --video and --frames replay a stored rollout in PyBullet (offscreen with
+    TinyRenderer for --video and --frames, no display needed).
     """
     from pirem.store import RunReader
 
     with exit_codes():
         reader = RunReader(target)
+        done = reader.iterations()
+        if iteration is not None and iteration not in done:
+            raise InputError([f"--iteration {iteration}: {target} holds the finished iterations {done}"])
+        if frames is not None:
+            _writable_folder("--frames", frames)
         if gui or video is not None or frames is not None:
             _render_replay(reader, iteration, gui, video, frames)
             return
-        channels = reader.channel_summary()
-        rollouts = reader.rollouts()
-        traces = [m.data | {"iteration_of_run": m.iteration} for m in reader.messages("/ilqr/iteration")]
-        summaries = reader.summaries()
+        damaged = reader.damaged_files()
+        channels = [c for c in reader.channel_summary()
+                    if iteration is None or c["file"].name.startswith(f"iter_{iteration:03d}")]
+        rollouts = reader.rollouts(iteration=iteration)
+        traces = [m.data | {"iteration_of_run": m.iteration} for m in reader.messages("/ilqr/iteration", iteration)]
+        summaries = [s for s in reader.summaries() if iteration is None or s["iteration"] == iteration]
         if as_json:
             rolls = [{"iteration": r["iteration"], "episode": r["episode"], "kind": r["kind"], "status": r["status"],
                       "steps": int(np.asarray(r["u"]).shape[0]), "final_state": np.asarray(r["x"])[-1].tolist(),
-                      "total_cost": None if r["cost"] is None else float(np.nansum(r["cost"]))} for r in rollouts]
+                      "total_cost": None if r["cost"] is None else float(np.nansum(r["cost"])),
+                      "file": r["file"].name} for r in rollouts]
             doc = {"metadata": reader.metadata(), "channels": [{**c, "file": str(c["file"])} for c in channels],
-                   "rollouts": rolls, "ilqr_trace": traces, "summaries": summaries}
+                   "rollouts": rolls, "ilqr_trace": traces, "summaries": summaries,
+                   "damaged_files": {str(p): reason for p, reason in damaged.items()}}
             sys.stdout.write(json.dumps(doc, indent=2, default=_json_default) + "\n")
             return
-        table = Table(title=f"channels of {target}")
-        for col in ("file", "topic", "schema", "messages"):
-            table.add_column(col)
+        table = _table(f"channels of {target}", ["file", "topic", "schema", "messages"])
         for c in channels:
-            table.add_row(Path(c["file"]).name, c["topic"], c["schema"], str(c["count"]))
+            name = Path(c["file"]).name + (" (damaged)" if c["damaged"] else "")
+            table.add_row(name, c["topic"], c["schema"], str(c["count"]))
         out.print(table)
-        table = Table(title="rollouts")
-        for col in ("iteration", "episode", "kind", "steps", "final state", "total cost", "status"):
-            table.add_column(col)
+        n = np.asarray(rollouts[0]["x"]).shape[1] if rollouts else 0
+        names = _state_names(reader.metadata().get("spec"), n)
+        table = _table("rollouts", ["iteration", "episode", "kind", "steps", *(f"final {name}" for name in names),
+                                    "total cost", "status"])
         for r in rollouts:
             cost = "" if r["cost"] is None else f"{np.nansum(r['cost']):.4g}"
-            table.add_row(str(r["iteration"]), str(r["episode"]), r["kind"], str(np.asarray(r["u"]).shape[0]),
-                          _fmt_state(np.asarray(r["x"])[-1].tolist()), cost, r["status"])
+            table.add_row("" if r["iteration"] is None else str(r["iteration"]), str(r["episode"]), r["kind"],
+                          str(np.asarray(r["u"]).shape[0]), *_state_cells(np.asarray(r["x"])[-1]), cost, r["status"])
         out.print(table)
-        if traces:
-            table = Table(title="iLQR trace")
-            for col in ("iteration", "cost", "alpha", "reg", "grad norm"):
-                table.add_column(col)
+        if traces and trace:
+            table = _table("iLQR trace", ["iteration", "iLQR iteration", "cost", "alpha", "reg", "grad norm"])
             for t in traces:
-                table.add_row(str(t.get("iteration")), _num(t.get("cost")), _num(t.get("alpha")),
-                              _num(t.get("reg")), _num(t.get("grad_norm")))
+                table.add_row(str(t["iteration_of_run"]), str(t.get("iteration")), _num(t.get("cost")),
+                              _num(t.get("alpha")), _num(t.get("reg")), _num(t.get("grad_norm")))
             out.print(table)
+        elif traces:
+            out.print(f"iLQR trace: {len(traces)} iLQR iterations stored (--trace prints them)")
+        for s in summaries:
+            for w in s.get("warnings", []):
+                err.print(f"warning: iteration {s['iteration']}: {w}")
+        for path, reason in damaged.items():
+            err.print(f"damaged: {path}: {reason}; pirem train --resume redoes a damaged iteration")
 
 
 def _render_replay(reader, iteration: Optional[int], gui: bool, video: Optional[Path], frames: Optional[Path]) -> None:
@@ -275,9 +371,9 @@ def _render_replay(reader, iteration: Optional[int], gui: bool, video: Optional[
     system = spec.system
     if not isinstance(system, BallPlateSystem):
         raise InputError([f"--gui/--video/--frames replay ball-and-plate runs; this run is a {system.kind} run"])
-    rollouts = [r for r in reader.rollouts() if iteration is None or r["iteration"] == iteration]
+    rollouts = reader.rollouts(iteration=iteration)
     if not rollouts:
-        raise InputError([f"no rollout stored for iteration {iteration}"])
+        raise InputError(["the run stores no rollout to replay"])
     rec = rollouts[-1]
     pos, tilt = rec["extras"].get("ball_position"), rec["extras"].get("tilt")
     if pos is None or tilt is None or len(pos) == 0:
@@ -298,10 +394,10 @@ def _render_replay(reader, iteration: Optional[int], gui: bool, video: Optional[
             frames.mkdir(parents=True, exist_ok=True)
             for i, img in enumerate(images):
                 mpimg.imsave(frames / f"frame_{i:04d}.png", img)
-            out.print(f"wrote {len(images)} frames to {frames}", highlight=False)
+            out.print(f"wrote {len(images)} frames to {frames}")
         if video is not None:
             _write_video(images, video, fps=round(1.0 / spec.dt))
-            out.print(f"wrote {video}", highlight=False)
+            out.print(f"wrote {video}")
 
 
 def _write_video(images: list, path: Path, fps: int) -> None:
@@ -338,14 +434,14 @@ def _json_default(o):
 
 @app.command()
 def report(
-    runs_dir: Path = typer.Argument(..., help="folder holding run folders"),
-    out_dir: Optional[Path] = typer.Option(None, "--out", help="write the report (and figures) here"),
-    fmt: str = typer.Option("md", "--format", help="md, csv or json"),
+    runs_dir: Path = typer.Argument(..., metavar="RUNS", help="Folder holding run folders."),
+    out_dir: Optional[Path] = typer.Option(None, "--out", metavar="DIR", help="Write the report (and figures) here."),
+    fmt: str = typer.Option("md", "--format", metavar="FORMAT", help="md, csv or json."),
 ) -> None:
     """Thesis tables over stored runs (mean ± std over seeds, beside the thesis' values).
 
-    With --out, also the fig. 3.2-style trajectory figures (predicted mean ± 2σ against
-    the real rollout) as PNG files.
+    Unfinished runs (interrupted or failed) are listed but not counted. With --out, also the fig. 3.2-style
+    trajectory figures (predicted mean ± 2σ against the real rollout) as PNG files.
     """
     from pirem.report.figures import write_figures
     from pirem.report.tables import collect, render
@@ -353,9 +449,16 @@ def report(
     with exit_codes():
         if fmt not in ("md", "csv", "json"):
             raise InputError([f"--format: expected md, csv or json (got {fmt!r})"])
+        if runs_dir.is_file():
+            raise InputError([f"{runs_dir} is a file; expected a folder holding run folders (such as runs/)"])
         if not runs_dir.is_dir():
-            raise InputError([f"runs folder not found: {runs_dir}"])
+            raise InputError([f"runs folder not found: {runs_dir} (expected a folder holding run folders)"])
+        if out_dir is not None:
+            _writable_folder("--out", out_dir)
         records = collect(runs_dir)
+        for r in records:
+            for name, reason in r.damaged_files.items():
+                err.print(f"damaged: {Path(r.path) / name}: {reason}")
         text = render(records, fmt)
         if out_dir is None:
             sys.stdout.write(text)
@@ -363,9 +466,9 @@ def report(
         out_dir.mkdir(parents=True, exist_ok=True)
         path = out_dir / f"report.{fmt}"
         path.write_text(text)
-        out.print(f"wrote {path}", highlight=False)
+        out.print(f"wrote {path}")
         for fig in write_figures(records, out_dir) if records else []:
-            out.print(f"wrote {fig}", highlight=False)
+            out.print(f"wrote {fig}")
 
 
 def main() -> None:  # pragma: no cover - console entry point

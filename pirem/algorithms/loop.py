@@ -5,12 +5,17 @@ Each iteration: the algorithm improves its policy from the rollouts seen so far
 written to that iteration's MCAP file, and the success test decides whether to stop.
 Iteration ``k`` draws its randomness from ``default_rng([seed, k])``, so a resumed
 run continues exactly as an uninterrupted one would.
+
+An exception inside an iteration ends the run as a :class:`RunFailure` that names the
+iteration and the stage (GP fit, policy search, rollout, storing); finished iterations
+stay stored.
 """
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol
+from typing import Any, Callable, Iterator, Protocol
 
 import numpy as np
 
@@ -19,6 +24,36 @@ from ..systems import Model, Plant, Rollout, angle_dims, control_limit, run_epis
 
 #: Progress callback: receives small dicts such as ``{"stage": "plan", "iteration": 2}``.
 Progress = Callable[[dict[str, Any]], None]
+
+
+class StageFailure(Exception):
+    """An exception raised inside :func:`stage`, carrying the stage's name."""
+
+    def __init__(self, stage: str, error: Exception):
+        super().__init__(f"{stage}: {type(error).__name__}: {error}")
+        self.stage = stage
+        self.error = error
+
+
+class RunFailure(RuntimeError):
+    """A learning run ended by an exception in iteration ``iteration``, stage ``stage``."""
+
+    def __init__(self, iteration: int, stage: str, error: Exception):
+        super().__init__(f"iteration {iteration}, {stage}: {type(error).__name__}: {error}")
+        self.iteration = iteration
+        self.stage = stage
+        self.error = error
+
+
+@contextmanager
+def stage(name: str) -> Iterator[None]:
+    """Label exceptions raised inside the block with the stage ``name`` (the innermost wins)."""
+    try:
+        yield
+    except StageFailure:
+        raise
+    except Exception as exc:
+        raise StageFailure(name, exc) from exc
 
 
 @dataclass
@@ -68,6 +103,10 @@ class IterationSummary:
     total_cost: float
     status: str
     message: str = ""
+    #: The loop stops after this iteration (success, or the last one allowed).
+    run_complete: bool = False
+    #: What went wrong without ending the run (a failed GP warm start, NaN/inf stored as null).
+    warnings: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -123,21 +162,47 @@ def execute(exp: Experiment, policy: Any, rng: np.random.Generator) -> Rollout:
     return run_episode(exp.plant, policy, exp.spec.horizon, rng, -u_max, u_max)
 
 
+def max_iterations(exp: Experiment) -> int:
+    """Iterations a run may take: ``stop.max_rollouts``, or one for a plan without learning."""
+    return exp.spec.stop.max_rollouts if exp.algorithm.learns else 1
+
+
+def plan_warnings(plan: Plan) -> list[str]:
+    """Problems a plan survived: a GP warm start that failed (refitted from the data)."""
+    fit = (plan.gp_snapshot or {}).get("fit") or {}
+    if fit.get("warm_start_failed"):
+        return [f"GP warm start from the previous hyperparameters failed ({fit['warm_start_failed']}); "
+                "fitted from the data initialisation instead"]
+    return []
+
+
+def nonfinite_warning(counts: dict[str, int]) -> list[str]:
+    """The warning for NaN/inf values a file stored as null (``{topic: count}``)."""
+    if not counts:
+        return []
+    where = ", ".join(f"{topic}: {n}" for topic, n in sorted(counts.items()))
+    return [f"{sum(counts.values())} NaN/inf values stored as null ({where})"]
+
+
 def train(exp: Experiment, writer: Any, progress: Progress | None = None,
           scene_of: Callable[[Rollout], Any] | None = None) -> list[IterationSummary]:
     """Run (or continue) the learning loop, writing each finished iteration to ``writer``.
 
     ``writer`` is a :class:`pirem.store.RunWriter`; iterations it already holds are
     read back as history instead of being repeated.  Returns all iteration summaries.
+    Raises :class:`RunFailure` when an iteration fails.
     """
-    from ..store import RunReader
+    from ..store import RunReader, StoreError
 
     notify = progress or (lambda event: None)
     spec = exp.spec
-    max_iter = spec.stop.max_rollouts if exp.algorithm.learns else 1
+    max_iter = max_iterations(exp)
     reader = RunReader(writer.run_dir)
     done = writer.finished_iterations()
-    history = [_rollout_from_record(r) for r in reader.rollouts(kind="train")]
+    if done != list(range(len(done))):
+        raise StoreError(f"{writer.run_dir} holds iterations {done}, not 0 to {len(done) - 1}: "
+                         "a damaged or missing iteration file must be set aside first")
+    history = [_rollout_from_record(r) for r in reader.rollouts(kind="train", damaged=False)]
     summaries = [_summary_from_dict(s) for s in reader.summaries()]
     if summaries and summaries[-1].success:
         return summaries
@@ -147,39 +212,54 @@ def train(exp: Experiment, writer: Any, progress: Progress | None = None,
         exp.algorithm.restore(policy_from_message(policies[-1]) if policies else None, gps[-1] if gps else None)
     start = done[-1] + 1 if done else 0
     for k in range(start, max_iter):
-        rng = np.random.default_rng([spec.seed, k])
-        notify({"stage": "plan", "iteration": k, "max_iterations": max_iter})
-        plan = exp.algorithm.plan(k, history, rng)
-        notify({"stage": "rollout", "iteration": k, "max_iterations": max_iter})
-        rollout = execute(exp, plan.policy, rng)
-        costs = rollout_cost(exp, rollout)
-        history.append(rollout)
-        summary = IterationSummary(
-            iteration=k, success=is_success(rollout, spec), real_rollouts=len(history),
-            policy_search_s=plan.policy_search_s, final_state=rollout.x[-1].tolist(),
-            final_cost=float(costs[-1]), total_cost=float(costs.sum()), status=rollout.status,
-            message=rollout.message)
-        with writer.iteration(k) as it:
-            if plan.trajectory is not None:
-                it.write_ilqr_trajectory(**plan.trajectory)
-            if plan.ilqr_trace:
-                it.write_ilqr_trace(plan.ilqr_trace)
-            for entry in plan.optimizer_trace or ():
-                it.write("/policy_search/iteration", "pirem.OptimizerIteration", entry)
-            if plan.prediction is not None:
-                mean, cov = plan.prediction
-                it.write_prediction(mean, cov, t=np.arange(len(mean)) * spec.dt)
-            if plan.gp_snapshot is not None:
-                it.write_gp_snapshot(plan.gp_snapshot)
-            it.write_policy(policy_message(plan.policy))
-            it.write_rollout(rollout, kind="train", episode=0, cost=costs,
-                             scene=scene_of(rollout) if scene_of else None)
-            it.write_summary({**summary.to_dict(), "plan": plan.extras})
+        try:
+            summary = _iteration(exp, writer, k, max_iter, history, notify, scene_of)
+        except StageFailure as failure:
+            raise RunFailure(k, failure.stage, failure.error) from failure.error
         summaries.append(summary)
         notify({"stage": "done", "iteration": k, "max_iterations": max_iter, "summary": summary.to_dict()})
         if summary.success:
             break
     return summaries
+
+
+def _iteration(exp: Experiment, writer: Any, k: int, max_iter: int, history: list[Rollout], notify: Progress,
+               scene_of: Callable[[Rollout], Any] | None) -> IterationSummary:
+    """Plan, execute and store iteration ``k``; ``history`` gets its rollout."""
+    spec = exp.spec
+    rng = np.random.default_rng([spec.seed, k])
+    notify({"stage": "plan", "iteration": k, "max_iterations": max_iter})
+    with stage("policy search"):
+        plan = exp.algorithm.plan(k, history, rng)
+    notify({"stage": "rollout", "iteration": k, "max_iterations": max_iter})
+    with stage("rollout"):
+        rollout = execute(exp, plan.policy, rng)
+        costs = rollout_cost(exp, rollout)
+    history.append(rollout)
+    success = is_success(rollout, spec)
+    summary = IterationSummary(
+        iteration=k, success=success, real_rollouts=len(history),
+        policy_search_s=plan.policy_search_s, final_state=rollout.x[-1].tolist(),
+        final_cost=float(costs[-1]), total_cost=float(costs.sum()), status=rollout.status,
+        message=rollout.message, run_complete=success or k == max_iter - 1, warnings=plan_warnings(plan))
+    with stage("storing"), writer.iteration(k) as it:
+        if plan.trajectory is not None:
+            it.write_ilqr_trajectory(**plan.trajectory)
+        if plan.ilqr_trace:
+            it.write_ilqr_trace(plan.ilqr_trace)
+        for entry in plan.optimizer_trace or ():
+            it.write("/policy_search/iteration", "pirem.OptimizerIteration", entry)
+        if plan.gp_snapshot is not None:
+            it.write_gp_snapshot(plan.gp_snapshot)
+        it.write_policy(policy_message(plan.policy))
+        if plan.prediction is not None:
+            mean, cov = plan.prediction
+            it.write_prediction(mean, cov, t=np.arange(len(mean)) * spec.dt, overlay=True)
+        it.write_rollout(rollout, kind="train", episode=0, cost=costs,
+                         scene=scene_of(rollout) if scene_of else None)
+        summary.warnings += nonfinite_warning(it.nonfinite)
+        it.write_summary({**summary.to_dict(), "plan": plan.extras})
+    return summary
 
 
 def policy_message(policy: Any) -> dict:

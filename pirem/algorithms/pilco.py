@@ -23,7 +23,7 @@ from ..gp import GPError, fit_gp
 from ..spec import ExperimentSpec
 from ..systems import Model, Rollout, angle_dims
 from .dataset import transition_dataset
-from .loop import Plan
+from .loop import Plan, stage
 from .policy_search import expected_cost, minimize_policy, predict_trajectory, prepare_gp
 from .trig_cost import TrigSaturatingCost
 
@@ -49,15 +49,19 @@ def random_policy(spec: ExperimentSpec, n: int, u_max: np.ndarray, rng: np.rando
 
 def fit_dynamics_gp(spec: ExperimentSpec, X, Y, rng, previous=None):
     """``fit_gp`` with the spec's settings, warm-started from ``previous`` log-hyperparameters
-    (start 0; the restarts perturb it).  Falls back to the data initialisation on failure."""
+    (start 0; the restarts perturb it).  Falls back to the data initialisation on failure,
+    recorded as ``fit_info["warm_start_failed"]`` (stored in the GP snapshot)."""
     g = spec.gp
     kw = dict(sparse_above=g.sparse_above, n_inducing=g.n_inducing, restarts=g.restarts, max_iter=g.max_iter)
-    if previous is not None and np.shape(previous) == (Y.shape[1], X.shape[1] + 2):
-        try:
-            return fit_gp(X, Y, rng, init_log_hyp=previous, **kw)
-        except GPError:
-            pass
-    return fit_gp(X, Y, rng, **kw)
+    with stage("GP fit"):
+        if previous is not None and np.shape(previous) == (Y.shape[1], X.shape[1] + 2):
+            try:
+                return fit_gp(X, Y, rng, init_log_hyp=previous, **kw)
+            except GPError as exc:
+                gp = fit_gp(X, Y, rng, **kw)
+                gp.fit_info = {**(gp.fit_info or {}), "warm_start_failed": str(exc)}
+                return gp
+        return fit_gp(X, Y, rng, **kw)
 
 
 def init_rbf_policy(n_basis: int, states: np.ndarray, u_max: np.ndarray, rng: np.random.Generator,

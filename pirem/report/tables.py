@@ -9,7 +9,7 @@ from __future__ import annotations
 import csv
 import io
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +35,12 @@ THESIS_BALL_PLATE = {
 
 @dataclass
 class RunRecord:
-    """One stored run, reduced to what the tables show."""
+    """One stored run, reduced to what the tables show.
+
+    ``complete``: the run ended as its spec says (success or its last allowed
+    iteration); an interrupted or failed run is not complete and not counted in the
+    tables.  ``damaged_files`` maps damaged file names to what is wrong with them.
+    """
 
     name: str
     path: str
@@ -43,6 +48,7 @@ class RunRecord:
     algorithm: str
     seed: int
     success: bool
+    complete: bool
     iterations: int
     real_rollouts: int
     policy_search_s: float
@@ -50,6 +56,8 @@ class RunRecord:
     final_cost: float
     total_cost: float
     status: str
+    warnings: list[str] = field(default_factory=list)
+    damaged_files: dict[str, str] = field(default_factory=dict)
 
 
 def find_runs(runs_dir: Path) -> list[Path]:
@@ -64,27 +72,45 @@ def system_label(spec: dict) -> str:
     return str(system.get("kind", "?"))
 
 
+def _float(value) -> float:
+    """A stored number; ``null`` (a NaN or inf the store could not keep) reads as NaN."""
+    return float("nan") if value is None else float(value)
+
+
+def _complete(spec: dict, summaries: list[dict]) -> bool:
+    """Whether the loop ended by itself after the last stored iteration (runs stored before
+    summaries carried ``run_complete``: success, or as many iterations as allowed)."""
+    last = summaries[-1]
+    if "run_complete" in last:
+        return bool(last["run_complete"])
+    allowed = 1 if spec.get("algorithm") == "ilqr" else int(spec.get("stop", {}).get("max_rollouts", 10))
+    return bool(last.get("success")) or len(summaries) >= allowed
+
+
 def read_run(run_dir: Path) -> RunRecord | None:
     """The record of one run, or ``None`` if it holds no finished iteration."""
     reader = RunReader(run_dir)
     meta = reader.metadata()
     spec = meta.get("spec", {})
     summaries = reader.summaries()
+    damaged = {p.name: reason for p, reason in reader.damaged_files().items()}
     if not summaries:
         return None
     last = summaries[-1]
     return RunRecord(
         name=Path(run_dir).name, path=str(run_dir), system=system_label(spec),
         algorithm=str(spec.get("algorithm", "?")), seed=int(meta.get("run", {}).get("seed", spec.get("seed", 0))),
-        success=bool(last.get("success", False)), iterations=len(summaries),
-        real_rollouts=int(last.get("real_rollouts", len(summaries))),
-        policy_search_s=float(sum(s.get("policy_search_s", 0.0) for s in summaries)),
-        final_state=[float(v) if v is not None else float("nan") for v in last.get("final_state", [])],
-        final_cost=float(last.get("final_cost", float("nan"))),
-        total_cost=float(last.get("total_cost", float("nan"))), status=str(last.get("status", "")))
+        success=bool(last.get("success", False)), complete=_complete(spec, summaries) and not damaged,
+        iterations=len(summaries), real_rollouts=int(last.get("real_rollouts", len(summaries))),
+        policy_search_s=float(sum(_float(s.get("policy_search_s", 0.0)) for s in summaries)),
+        final_state=[_float(v) for v in last.get("final_state", [])],
+        final_cost=_float(last.get("final_cost")), total_cost=_float(last.get("total_cost")),
+        status=str(last.get("status", "")), warnings=[w for s in summaries for w in s.get("warnings", [])],
+        damaged_files=damaged)
 
 
 def collect(runs_dir: Path) -> list[RunRecord]:
+    """The records of every run below ``runs_dir`` that holds a finished iteration."""
     return [r for r in (read_run(p) for p in find_runs(runs_dir)) if r is not None]
 
 
@@ -95,19 +121,32 @@ def _mean_std(values: list[float]) -> str:
     return f"{a.mean():.3g} ± {a.std(ddof=1):.2g}"
 
 
+def _std(values) -> float:
+    a = np.asarray(values, float)
+    return float(a.std(ddof=1)) if a.size > 1 else float("nan")
+
+
 def group_rows(records: list[RunRecord]) -> list[dict]:
-    """One row per (system, algorithm): counts over seeds, mean ± std, thesis values."""
+    """One row per (system, algorithm) over its complete runs: counts, mean and std as
+    numbers, medians, thesis values; ``unfinished`` counts the runs left out."""
     rows = []
-    for (system, algorithm), rs in _groups(records).items():
+    for (system, algorithm), every in _groups(records).items():
+        rs = [r for r in every if r.complete]
+        if not rs:
+            continue
+        rollouts = [r.real_rollouts for r in rs]
+        search = [r.policy_search_s for r in rs]
         row = {
-            "system": system, "algorithm": algorithm, "runs": len(rs),
+            "system": system, "algorithm": algorithm, "runs": len(rs), "unfinished": len(every) - len(rs),
             "successes": sum(r.success for r in rs),
-            "real_rollouts": _mean_std([r.real_rollouts for r in rs]),
-            "median_real_rollouts": float(np.median([r.real_rollouts for r in rs])),
-            "policy_search_s": _mean_std([r.policy_search_s for r in rs]),
-            "median_policy_search_s": float(np.median([r.policy_search_s for r in rs])),
-            "final_state": "[" + ", ".join(_mean_std(list(col)) for col in zip(*[r.final_state for r in rs])) + "]",
+            "real_rollouts_mean": float(np.mean(rollouts)), "real_rollouts_std": _std(rollouts),
+            "median_real_rollouts": float(np.median(rollouts)),
+            "policy_search_s_mean": float(np.mean(search)), "policy_search_s_std": _std(search),
+            "median_policy_search_s": float(np.median(search)),
         }
+        for i, col in enumerate(zip(*[r.final_state for r in rs])):
+            row[f"final_state_{i}_mean"] = float(np.mean(col))
+            row[f"final_state_{i}_std"] = _std(col)
         row.update(_thesis_columns(system, algorithm))
         rows.append(row)
     return rows
@@ -182,11 +221,14 @@ def system_tables(system: str, records: list[RunRecord]) -> list[str]:
     title = f" (thesis table {t_cost})" if t_cost else ""
     out = [f"### {system}: real rollouts and policy-search time{title}", ""]
     body = []
+    complete = [r for r in records if r.complete]
     for row in rows:
+        rs = [r for r in complete if (r.system, r.algorithm) == (system, row["algorithm"])]
         thesis_s = row["thesis_policy_search_s"]
         ratio = "" if thesis_s == "" or row["median_policy_search_s"] == 0 else f"{thesis_s / row['median_policy_search_s']:.1f}x"
-        body.append([row["algorithm"], row["runs"], row["successes"], f"{row['median_real_rollouts']:g}", row["real_rollouts"],
-                     _thesis_num(row["thesis_real_rollouts"]), f"{row['median_policy_search_s']:.2f}", row["policy_search_s"],
+        body.append([row["algorithm"], row["runs"], row["successes"], f"{row['median_real_rollouts']:g}",
+                     _mean_std([r.real_rollouts for r in rs]), _thesis_num(row["thesis_real_rollouts"]),
+                     f"{row['median_policy_search_s']:.2f}", _mean_std([r.policy_search_s for r in rs]),
                      _thesis_num(thesis_s), ratio])
     out += _markdown(["algorithm", "runs", "successes", "median rollouts", "rollouts (mean ± std)", "thesis rollouts",
                       "median policy search [s]", "policy search [s] (mean ± std)", "thesis [s]", "speed-up"], body)
@@ -195,14 +237,26 @@ def system_tables(system: str, records: list[RunRecord]) -> list[str]:
         title = f" (thesis table {t_final})" if t_final else ""
         out += ["", f"### {system}: final state of the last real rollout{title}", ""]
         body = []
-        for (sys_name, algorithm), rs in _groups(records).items():
+        for (sys_name, algorithm), rs in _groups(complete).items():
             if sys_name != system:
                 continue
             ours = [_mean_std([display_value(system, i, r.final_state[i]) * f for r in rs]) for _, i, f in cols]
             thesis = THESIS_FINAL.get(system, {}).get(algorithm)
             body.append([algorithm, *ours, *([f"{v:g}" for v in thesis] if thesis else [""] * len(cols))])
         out += _markdown(["algorithm", *(c[0] for c in cols), *(f"thesis {c[0]}" for c in cols)], body)
-    return out + [""]
+    return out + [""] + _notes([r for r in records if r.system == system])
+
+
+def _notes(records: list[RunRecord]) -> list[str]:
+    """Markdown lines on the runs the tables leave out, damaged files and warnings."""
+    lines = []
+    for r in records:
+        if not r.complete:
+            lines.append(f"- unfinished (not counted): {r.name}, {r.algorithm} seed {r.seed}, "
+                         f"{r.iterations} finished iteration{'s' * (r.iterations != 1)}")
+        lines += [f"- damaged file: {r.name}/{name}: {reason}" for name, reason in r.damaged_files.items()]
+        lines += [f"- warning: {r.name}: {w}" for w in r.warnings]
+    return lines + [""] if lines else []
 
 
 def _groups(records: list[RunRecord]) -> dict[tuple[str, str], list[RunRecord]]:

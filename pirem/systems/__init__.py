@@ -7,7 +7,7 @@ from ..spec import BallPlateSystem, ExperimentSpec, PendulumSystem
 from .base import Model, Plant, Rollout, run_episode
 from .pendulum import Pendulum, PendulumPlant
 
-__all__ = ["Model", "Plant", "Rollout", "run_episode", "make_system", "control_limit", "angle_dims"]
+__all__ = ["Model", "Plant", "Rollout", "run_episode", "make_system", "control_limit", "angle_dims", "state_names"]
 
 
 def control_limit(spec: ExperimentSpec) -> np.ndarray:
@@ -27,6 +27,16 @@ def control_limit(spec: ExperimentSpec) -> np.ndarray:
 def angle_dims(spec: ExperimentSpec) -> tuple[int, ...]:
     """State indices that are angles (wrapped when compared with a target)."""
     return (1,) if isinstance(spec.system, PendulumSystem) else ()
+
+
+def state_names(spec: ExperimentSpec) -> list[str]:
+    """Names of the state components, in state order (for tables and plots)."""
+    system = spec.system
+    if isinstance(system, PendulumSystem):
+        return ["dθ", "θ"]
+    if system.dims == 1:
+        return ["x", "vx", "θx"]
+    return ["x", "y", "vx", "vy", "θx", "θy"]
 
 
 def make_system(spec: ExperimentSpec) -> tuple[Plant, Model]:
