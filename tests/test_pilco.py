@@ -130,21 +130,63 @@ def _write_spec(tmp_path, algorithm, **over):
     return path
 
 
+def assert_policy_search_ran(run, iterations):
+    """Every iteration file is there; each learned iteration ran L-BFGS, stored its trace,
+    and lowered the predicted cost below that of its initial policy.  Returns the plans."""
+    from pirem.store import RunReader
+
+    assert sorted(p.name for p in run.glob("iter_*.mcap")) == [f"iter_{k:03d}.mcap" for k in range(iterations)]
+    reader = RunReader(run)
+    plans = [s["plan"] for s in reader.summaries()]
+    assert len(plans) == iterations
+    for k, plan in enumerate(plans):
+        if plan["kind"] == "random":
+            continue
+        trace = list(reader.messages("/policy_search/iteration", iteration=k))
+        assert plan["lbfgs_iterations"] >= 1 and len(trace) >= 1, plan
+        assert plan["predicted_cost"] < plan["initial_cost"], plan
+    assert any(plan["kind"] != "random" for plan in plans)
+    return plans
+
+
 def test_pilco_train_smoke(tmp_path):
     spec = _write_spec(tmp_path, "pilco", horizon=10, policy={"n_basis": 4, "max_iter": 3},
-                       gp={"restarts": 0, "max_iter": 20}, stop={"max_rollouts": 2})
+                       gp={"restarts": 0, "max_iter": 20},
+                       stop={"max_rollouts": 2, "success": {"last_steps": 5, "dims": [1], "tolerance": 1e-9}})
     proc = train(spec, tmp_path / "runs")
     assert proc.returncode == 0, proc.stderr[-2000:]
-    runs = list((tmp_path / "runs").iterdir())
-    assert len(runs) == 1 and any(runs[0].glob("*.mcap"))
+    (run,) = list((tmp_path / "runs").iterdir())
+    plans = assert_policy_search_ran(run, 2)
+    assert [p["kind"] for p in plans] == ["random", "pilco"]
 
 
-@pytest.mark.slow
 def test_pilco_pendulum_learns(tmp_path):
+    """The default suite's check that learning works: PILCO on the pendulum (about 10 s)
+    starts from a random rollout and must swing up the real pendulum by learning."""
     from pirem.store import RunReader
 
     proc = train(ROOT / "experiments" / "pendulum" / "pilco.yaml", tmp_path / "runs")
     assert proc.returncode == 0, proc.stderr[-2000:]
     run = next((tmp_path / "runs").iterdir())
     summaries = RunReader(run).summaries()
-    assert summaries[-1]["success"]
+    assert summaries[-1]["success"] and len(summaries) >= 2          # the random rollout did not do it
+    assert not summaries[0]["success"] and summaries[-1]["plan"]["kind"] == "pilco"
+    assert_policy_search_ran(run, len(summaries))
+
+
+def test_failed_gp_warm_start_is_recorded():
+    from pirem.algorithms.loop import Plan, plan_warnings
+    from pirem.algorithms.pilco import fit_dynamics_gp
+    from pirem.spec import load_spec
+
+    spec = load_spec(ROOT / "experiments" / "pendulum" / "pilco.yaml")
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(30, 5))
+    Y = np.column_stack([np.sin(X[:, 0]), 0.5 * X[:, 1]]) + 0.01 * rng.normal(size=(30, 2))
+    gp = fit_dynamics_gp(spec, X, Y, rng, previous=np.full((2, 7), np.nan))    # a warm start that cannot work
+    assert "NaN" in gp.fit_info["warm_start_failed"]
+    assert np.all(np.isfinite(gp.log_hyp))
+    (warning,) = plan_warnings(Plan(policy=None, gp_snapshot=gp.to_snapshot()))
+    assert warning.startswith("GP warm start from the previous hyperparameters failed")
+    ok = fit_dynamics_gp(spec, X, Y, rng, previous=np.asarray(gp.log_hyp))
+    assert "warm_start_failed" not in ok.fit_info and plan_warnings(Plan(policy=None, gp_snapshot=ok.to_snapshot())) == []

@@ -115,30 +115,50 @@ def test_deterministic_gradient_matches_central_differences():
     assert np.linalg.norm(out["grad"] - fd) / np.linalg.norm(fd) <= 1e-5
 
 
+def _sin_squash(p, u_max):
+    """Eq. 2.40 written out: u_max (9 sin p + sin 3p) / 8."""
+    return u_max * (9.0 * np.sin(p) + np.sin(3.0 * p)) / 8.0
+
+
+def _rbf_mean(centres, targets, ell, x, noise=0.01):
+    """Eqs. 2.41-2.42 from scratch: the GP mean through the pseudo-targets at the centres."""
+    def k(a, b):
+        return np.exp(-0.5 * np.sum(((a[:, None, :] - b[None, :, :]) / ell) ** 2, axis=-1))
+
+    alpha = np.linalg.solve(k(centres, centres) + noise * np.eye(len(centres)), targets)
+    return k(np.atleast_2d(x), centres) @ alpha
+
+
 def test_residual_policy_superposition_and_roundtrip():
     rng = np.random.default_rng(0)
-    inner = RBFPolicy.random(3, [0.0, 0.0], [0.2, 0.2], [5.0], rng)
+    centres, targets, ell = rng.normal(0, 0.2, (3, 2)), rng.normal(0, 1, (3, 1)), np.array([0.3, 0.5])
+    inner = RBFPolicy(centres, targets, np.log(ell)[None, :], [5.0])
     x_ref = rng.normal(size=(4, 2))
     p_ref = rng.normal(size=(3, 1))
     pol = ResidualPolicy(inner, x_ref, p_ref, [5.0])
     x = x_ref[1] + np.array([0.05, -0.02])
-    expected = squash(p_ref[1] + inner._prelim_eval(np.atleast_2d(x - x_ref[1]))[0], 5.0)
-    np.testing.assert_allclose(pol(x, 1), expected)
-    zero = RBFPolicy(inner.centres, np.zeros_like(inner.targets), inner.log_ell, [5.0])
-    np.testing.assert_allclose(ResidualPolicy(zero, x_ref, p_ref, [5.0])(x, 2), squash(p_ref[2], 5.0))
+    expected = _sin_squash(p_ref[1] + _rbf_mean(centres, targets, ell, x - x_ref[1])[0], 5.0)
+    np.testing.assert_allclose(pol(x, 1), expected, rtol=1e-12)
+    zero = RBFPolicy(centres, np.zeros_like(targets), np.log(ell)[None, :], [5.0])
+    np.testing.assert_allclose(ResidualPolicy(zero, x_ref, p_ref, [5.0])(x, 2), _sin_squash(p_ref[2], 5.0),
+                               rtol=1e-12)
     again = policy_from_dict(pol.to_dict())
     np.testing.assert_allclose(again(x, 1), pol(x, 1))
     assert np.all(np.abs(pol(x_ref[0] + 10.0, 0)) <= 5.0)
 
 
 def test_pirem_train_smoke(tmp_path):
+    from .test_pilco import assert_policy_search_ran
+
     spec = _write_spec(tmp_path, "pirem", horizon=10,
                        policy={"n_basis": 4, "max_iter": 3, "approx_max_iter": 3},
-                       gp={"restarts": 0, "max_iter": 20}, stop={"max_rollouts": 2})
+                       gp={"restarts": 0, "max_iter": 20},
+                       stop={"max_rollouts": 2, "success": {"last_steps": 5, "dims": [1], "tolerance": 1e-9}})
     proc = train(spec, tmp_path / "runs")
     assert proc.returncode == 0, proc.stderr[-2000:]
-    runs = list((tmp_path / "runs").iterdir())
-    assert len(runs) == 1 and any(runs[0].glob("*.mcap"))
+    (run,) = list((tmp_path / "runs").iterdir())
+    plans = assert_policy_search_ran(run, 2)
+    assert plans[0]["kind"] == "approximate_policy" and plans[1]["kind"] == "pirem"
 
 
 @pytest.mark.slow
