@@ -111,7 +111,7 @@ def test_gp_belief_step_matches_monte_carlo():
 
 
 # ------------------------------------------------------------ superposition (closed loop)
-def test_superposed_input_formula_and_monte_carlo():
+def test_superposed_input_formula_and_closed_form():
     rng = np.random.default_rng(5)
     n, k = 2, 1
     x_a, u_a = rng.normal(size=n), rng.normal(size=k)
@@ -126,13 +126,16 @@ def test_superposed_input_formula_and_monte_carlo():
     expect[5:, 3:5] = Ka @ Sig
     expect[5:, 5:] = Ka @ Sig @ Ka.T
     np.testing.assert_allclose(cov, expect, atol=1e-14)
-    # Monte Carlo of Delta u = K_a Delta x + v + K_c (Delta x - mu)
-    dx = rng.multivariate_normal(mu, Sig, size=300_000)
-    du = dx @ Ka.T + v + (dx - mu) @ Kc.T
+    # Delta u = K_a Delta x + v + K_c (Delta x - mu) is linear in Delta x ~ N(mu, Sig):
+    # [Delta x; Delta u] = L Delta x + c with L = [I; K_a + K_c], c = [0; v - K_c mu], so
+    # its mean is L mu + c and its covariance L Sig L^T exactly
     mean2, cov2 = superposed_input(x_a[None], u_a[None], Ka[None], mu[None], Sig[None], v[None], Kc[None])
-    xi = np.column_stack([dx, du])
-    np.testing.assert_allclose(mean2[0, 3:], xi.mean(0), atol=1e-2)
-    np.testing.assert_allclose(cov2[0, 3:, 3:], np.cov(xi.T), atol=2e-2)
+    L = np.vstack([np.eye(n), Ka + Kc])
+    c = np.r_[np.zeros(n), v - Kc @ mu]
+    np.testing.assert_allclose(mean2[0, :3], np.r_[x_a, u_a], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(mean2[0, 3:], L @ mu + c, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(cov2[0, 3:, 3:], L @ Sig @ L.T, rtol=1e-12, atol=1e-14)
+    assert np.all(cov2[0, :3] == 0) and np.all(cov2[0, :, :3] == 0)     # x^a, u^a are deterministic
     # open loop: Delta u deterministic
     mean3, cov3 = superposed_input(x_a[None], u_a[None], None, mu[None], Sig[None], v[None])
     np.testing.assert_allclose(mean3[0, 5:], v)

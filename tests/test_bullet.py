@@ -46,6 +46,11 @@ def test_tilt_convention_roundtrip():
     assert n[0] > 0  # normal leans to +x: the +x edge is lower
 
 
+#: The rigid ball's fitted acceleration is within 0.03 % of 5/7 g sin(theta) (measured:
+#: -0.029 % at 2 deg, -0.006 % at 10 deg); 0.1 % leaves room for the fit, not for physics.
+ROLLING_REL_TOL = 1e-3
+
+
 @pytest.mark.parametrize("deg", [2.0, 4.0, 6.0, 8.0, 10.0])
 def test_rigid_ball_rolls_at_five_sevenths_g_sin(deg):
     th = np.deg2rad(deg)
@@ -57,7 +62,7 @@ def test_rigid_ball_rolls_at_five_sevenths_g_sin(deg):
         pl.close()
     assert len(xs) == 40 and all(i["status"] == "ok" for i in infos)
     a = fitted_acceleration(xs)
-    assert a == pytest.approx(5.0 / 7.0 * GRAVITY * np.sin(th), rel=0.05)
+    assert a == pytest.approx(5.0 / 7.0 * GRAVITY * np.sin(th), rel=ROLLING_REL_TOL)
     assert np.max(np.abs(xs[:, 1])) < 1e-3
 
 
@@ -69,7 +74,7 @@ def test_rigid_ball_y_axis_sign():
         xs, _ = hold(pl, 30)
     finally:
         pl.close()
-    assert fitted_acceleration(xs, 1) == pytest.approx(-5.0 / 7.0 * GRAVITY * np.sin(th), rel=0.05)
+    assert fitted_acceleration(xs, 1) == pytest.approx(-5.0 / 7.0 * GRAVITY * np.sin(th), rel=ROLLING_REL_TOL)
 
 
 def test_rigid_plant_matches_model_under_ramp():
@@ -148,7 +153,7 @@ def test_sponge_rolls_slower_than_rigid():
         finally:
             pl.close()
         acc[kind] = fitted_acceleration(xs)
-    assert acc["rigid"] == pytest.approx(5.0 / 7.0 * GRAVITY * np.sin(th), rel=0.05)
+    assert acc["rigid"] == pytest.approx(5.0 / 7.0 * GRAVITY * np.sin(th), rel=ROLLING_REL_TOL)
     assert 0.2 * acc["rigid"] < acc["sponge"] < 0.85 * acc["rigid"]
 
 

@@ -56,17 +56,28 @@ def test_first_rollout_is_the_model_plan(mode):
 
 @pytest.mark.parametrize("mode", ["open", "closed"])
 def test_train_smoke(tmp_path, mode):
+    """Two rollouts always (an unreachable success tolerance): the residual path runs."""
+    import yaml
+
     spec = reduced_spec(SPECS[mode], tmp_path, max_iter=15)
+    data = yaml.safe_load(spec.read_text())
+    data["stop"]["success"]["tolerance"] = 1e-9
+    spec.write_text(yaml.safe_dump(data))
     res = train(spec, tmp_path / "runs")
     assert res.returncode == 0, res.stderr
     from pirem.store import RunReader
 
     (run,) = [p for p in (tmp_path / "runs").iterdir() if p.is_dir()]
     reader = RunReader(run)
-    n = len(reader.rollouts(kind="train"))
-    assert 1 <= n <= 2
-    if n == 2:      # the learned residual plan and its GP were stored
-        assert reader.summaries()[-1]["policy_search_s"] > 0
+    assert len(reader.rollouts(kind="train")) == 2
+    first, second = reader.summaries()
+    assert "restarts" not in first["plan"] and second["plan"]["iterations"] >= 1
+    assert second["policy_search_s"] > 0 and second["plan"]["gp_s"] > 0
+    (gp,) = [m.data for m in reader.messages("/gp", iteration=1)]
+    assert gp["n_data"] == 12                       # the residual GP learned from the first rollout's 12 steps
+    (plan,) = [m.data for m in reader.messages("/ilqr/trajectory", iteration=1)]
+    assert plan["name"] == "residual-belief-plan"
+    assert [m.data["kind"] for m in reader.messages("/policy")][-1] == "superposed"
 
 
 @pytest.mark.slow
