@@ -15,9 +15,20 @@ from typing import Iterator, List, Optional
 
 import numpy as np
 import typer
+import typer.core
+import typer.main
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
+
+class _Argument(typer.core.TyperArgument):
+    """A positional argument whose help shows its metavar (``RUN``) without Typer's type label."""
+
+    def display_type_rich(self, ctx):
+        return None
+
+
+typer.main.TyperArgument = _Argument  # typer.main builds arguments by this name; no other hook exists
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
                   help="Data-efficient model-based RL: PILCO, PIREM and belief-space iLQR.")
@@ -206,7 +217,7 @@ def _train_one(spec, writer, context: RunContext) -> bool:
 
 @app.command()
 def train(
-    specs: List[Path] = typer.Argument(None, metavar="SPEC...", help="Experiment YAML files.", show_default=False),
+    specs: List[Path] = typer.Argument(None, metavar="SPEC", help="Experiment YAML files.", show_default=False),
     out_dir: Path = typer.Option(Path("runs"), "--out", metavar="DIR", help="Folder for the run folders."),
     seed: Optional[int] = typer.Option(None, "--seed", metavar="N", help="Override the spec's seed."),
     seeds: Optional[str] = typer.Option(None, "--seeds", metavar="RANGE", help="Several seeds, e.g. 0-4 or 0,2,5."),
@@ -333,6 +344,8 @@ def replay(
         for c in channels:
             name = Path(c["file"]).name + (" (damaged)" if c["damaged"] else "")
             table.add_row(name, c["topic"], c["schema"], str(c["count"]))
+        for path in damaged.keys() - {c["file"] for c in channels}:
+            table.add_row(f"{path.name} (damaged)", "", "", "0")
         out.print(table)
         n = np.asarray(rollouts[0]["x"]).shape[1] if rollouts else 0
         names = _state_names(reader.metadata().get("spec"), n)

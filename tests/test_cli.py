@@ -1,5 +1,6 @@
 """The command line end to end: train, replay, rollout, report and the exit codes."""
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -20,9 +21,21 @@ def test_help_lists_the_commands():
         assert cmd in res.stdout
 
 
+def test_help_reads_as_sentences_and_version():
+    for cmd in ("train", "rollout", "replay", "report"):
+        res = pirem(cmd, "--help")
+        assert res.returncode == 0, res.stderr
+        assert "<" not in res.stdout and "│" not in res.stdout, res.stdout      # no type noise, no boxes
+    text = " ".join(pirem("replay", "--help").stdout.split())
+    assert "replay a stored rollout in PyBullet (offscreen with TinyRenderer" in text
+    assert "train [OPTIONS] [SPEC]..." in pirem("train", "--help").stdout
+    res = pirem("--version")
+    assert res.returncode == 0 and res.stdout.startswith("pirem ") and len(res.stdout.split()) == 2
+
+
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    out = tmp_path_factory.mktemp("runs")
+    out = tmp_path_factory.mktemp("runs-with-a-long-folder-name-so-that-lines-exceed-eighty-columns")
     res = pirem("train", SPEC, "--out", out)
     assert res.returncode == 0, res.stderr
     runs = [p for p in out.iterdir() if p.is_dir()]
@@ -34,7 +47,11 @@ def test_train_plans_the_swing_up(trained):
     from pirem.store import RunReader
 
     out, run, res = trained
-    assert str(run) in res.stdout.replace("\n", "")
+    assert f"run folder: {run}" in res.stdout.splitlines()        # one line, however long, when piped
+    header = next(line for line in res.stdout.splitlines() if "iteration" in line)
+    for col in ("policy search [s]", "final dθ", "final θ", "final cost", "success"):
+        assert col in header
+    assert "pybullet build time" not in res.stdout + res.stderr
     reader = RunReader(run)
     plan = next(reader.messages("/ilqr/trajectory")).data
     x = np.asarray(plan["x"], float)
@@ -57,7 +74,12 @@ def test_replay_json_and_table(trained):
     assert doc["rollouts"][0]["steps"] == 40
     assert doc["metadata"]["spec"]["algorithm"] == "ilqr"
     res = pirem("replay", run)
-    assert res.returncode == 0 and "iLQR trace" in res.stdout
+    assert res.returncode == 0 and "iLQR trace:" in res.stdout and "┃ iLQR iteration" not in res.stdout
+    assert "final dθ" in res.stdout
+    res = pirem("replay", run, "--trace")
+    assert res.returncode == 0 and "┃ iLQR iteration" in res.stdout
+    n = len(doc["ilqr_trace"])
+    assert sum(line.startswith("│ 0 ") for line in res.stdout.splitlines()) >= n      # every trace row shown
 
 
 def test_rollout_adds_episodes(trained):
@@ -68,6 +90,9 @@ def test_rollout_adds_episodes(trained):
     assert res.returncode == 0, res.stderr
     evals = RunReader(run).rollouts(kind="eval")
     assert len(evals) == 2
+    written = evals[0]["file"]
+    assert f"wrote {written}: 2 episodes, 2 met the success criterion" in res.stdout.splitlines()
+    assert "success" in next(line for line in res.stdout.splitlines() if "episode" in line)
     assert not np.allclose(evals[0]["x"][0], evals[1]["x"][0])  # fresh start-state samples
     assert all(e["policy_iteration"] == 0 for e in evals)      # whose policy ran is recorded
 
@@ -104,6 +129,9 @@ def test_bad_specs_exit_2(tmp_path, edit, expected):
 def test_missing_paths_exit_2(tmp_path):
     res = pirem("train", tmp_path / "missing.yaml")
     assert res.returncode == 2 and "spec file not found" in res.stderr and "Traceback" not in res.stderr
+    long = tmp_path / ("a-very-long-folder-name-" * 5) / "missing.yaml"
+    res = pirem("train", long)
+    assert f"  spec file not found: {long} (expected an experiment YAML file)" in res.stderr.splitlines()
     for cmd in (("replay", tmp_path / "nothing"), ("rollout", tmp_path / "nothing"), ("report", tmp_path / "nothing")):
         res = pirem(*cmd)
         assert res.returncode == 2, cmd
@@ -187,3 +215,158 @@ def test_every_stored_message_validates_against_its_schema(tmp_path, algorithm):
     if algorithm != "ilqr":
         assert {"/gp", "/prediction"} <= topics
         assert ("/policy_search/iteration" if algorithm == "pilco" else "/ilqr/iteration") in topics
+
+
+def _no_run_advice(res):
+    assert res.returncode == 2, (res.returncode, res.stderr)
+    assert "--resume" not in res.stderr and "run failed" not in res.stderr and "Traceback" not in res.stderr
+
+
+def test_user_mistakes_are_exit_2_with_what_was_expected(trained, tmp_path):
+    out, run, _ = trained
+    readme = ROOT / "README.md"
+    res = pirem("replay", run, "--frames", readme)
+    _no_run_advice(res)
+    assert f"error: --frames {readme}: exists and is not a folder; give a folder to write into" in res.stderr
+    res = pirem("report", out, "--out", readme)
+    _no_run_advice(res)
+    assert f"--out {readme}: exists and is not a folder" in res.stderr
+    res = pirem("train", ROOT / "experiments")
+    _no_run_advice(res)
+    assert f"{ROOT / 'experiments'} is a folder; expected an experiment YAML file" in res.stderr
+    res = pirem("report", readme)
+    _no_run_advice(res)
+    assert f"{readme} is a file; expected a folder holding run folders" in res.stderr
+    res = pirem("replay", run, "--iteration", 7)
+    _no_run_advice(res)
+    assert "--iteration 7:" in res.stderr and "finished iterations [0]" in res.stderr
+    res = pirem("rollout", run, "--iteration", 7)
+    _no_run_advice(res)
+    assert "iteration 7 is not a finished iteration" in res.stderr
+
+
+def test_rollout_of_an_iteration_without_policy_is_exit_2(tmp_path):
+    import yaml
+
+    from pirem.spec import load_spec
+    from pirem.store import RunWriter
+    from pirem.systems import Rollout
+
+    spec = load_spec(SPEC)
+    w = RunWriter.create(tmp_path, spec.model_dump(mode="json"), 0, name="nopolicy")
+    ro = Rollout(x=np.zeros((41, 2)), u=np.zeros((40, 1)), t=np.arange(41) * 0.1)
+    with w.iteration(0) as it:
+        it.write_rollout(ro)
+    res = pirem("rollout", w.run_dir)
+    _no_run_advice(res)
+    assert f"error: iteration 0 of {w.run_dir} stored no policy" in res.stderr
+    assert yaml  # the spec above is the shipped one
+
+
+def _spec_with(tmp_path, name, algorithm="pilco", **over):
+    import yaml
+
+    data = yaml.safe_load((ROOT / "experiments" / "pendulum" / f"{algorithm}.yaml").read_text())
+    for key, value in over.items():
+        data[key] = {**data[key], **value} if isinstance(value, dict) else value
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _only_run(folder):
+    (run,) = [p for p in folder.iterdir() if p.is_dir()]
+    return run
+
+
+def test_report_survives_nan_unfinished_and_damaged_runs(trained, tmp_path):
+    """One good run, one whose rollout went NaN (dt 100 s), one interrupted, one truncated."""
+    import shutil
+
+    from pirem.store import RunReader
+
+    _, good, _ = trained
+    runs = tmp_path / "runs"
+    shutil.copytree(good, runs / good.name, ignore=shutil.ignore_patterns("rollouts_*"))
+    res = pirem("train", _spec_with(tmp_path, "nan", "ilqr", dt=100.0), "--out", runs / "nan")
+    assert res.returncode == 0, res.stderr
+    nan_run = _only_run(runs / "nan")
+    (summary,) = RunReader(nan_run).summaries()
+    assert summary["status"] == "nan" and summary["final_cost"] is None      # stored as null
+    fast = dict(horizon=10, policy={"n_basis": 4, "max_iter": 3}, gp={"restarts": 0, "max_iter": 20},
+                stop={"max_rollouts": 3, "success": {"last_steps": 5, "dims": [1], "tolerance": 1e-9}})
+    res = pirem("train", _spec_with(tmp_path, "pilco-short", **fast), "--out", runs / "cut")
+    assert res.returncode == 0, res.stderr
+    cut = _only_run(runs / "cut")
+    shutil.copytree(cut, runs / "unfinished" / cut.name)
+    (runs / "unfinished" / cut.name / "iter_002.mcap").unlink()                 # as if stopped after iteration 1
+    kept = (cut / "iter_001.mcap").read_bytes()
+    os.truncate(cut / "iter_001.mcap", 100)
+
+    res = pirem("report", runs, "--format", "json")
+    assert res.returncode == 0, res.stderr
+    rows = {r["path"]: r for r in json.loads(res.stdout)}
+    assert rows[str(runs / good.name)]["complete"] and rows[str(runs / good.name)]["success"]
+    assert rows[str(nan_run)]["complete"] and rows[str(nan_run)]["final_cost"] is None
+    assert not rows[str(runs / "unfinished" / cut.name)]["complete"]
+    damaged = rows[str(cut)]
+    assert not damaged["complete"] and damaged["iterations"] == 2      # iterations 0 and 2 are intact
+    assert list(damaged["damaged_files"]) == ["iter_001.mcap"]
+    assert f"damaged: {cut / 'iter_001.mcap'}: truncated or corrupt MCAP file" in res.stderr
+    md = pirem("report", runs)
+    assert md.returncode == 0, md.stderr
+    assert f"- unfinished (not counted): {cut.name}, pilco seed 0, 2 finished iterations" in md.stdout
+    assert f"- damaged file: {cut.name}/iter_001.mcap: truncated or corrupt MCAP file" in md.stdout
+    assert "| pilco |" not in md.stdout                         # no 'successes 0' row for unfinished runs
+    csv = pirem("report", runs, "--format", "csv")
+    header, *lines = csv.stdout.splitlines()
+    assert "real_rollouts_mean,real_rollouts_std" in header and "±" not in csv.stdout
+
+    res = pirem("replay", cut)
+    assert res.returncode == 0, res.stderr
+    assert "iter_001.mcap (damaged)" in res.stdout and f"damaged: {cut / 'iter_001.mcap'}" in res.stderr
+    res = pirem("train", "--resume", cut)
+    assert res.returncode == 0, res.stderr
+    assert "iter_001.mcap is damaged: kept as iter_001.mcap.damaged; its iteration is redone" in res.stderr
+    assert "iter_002.mcap is superseded: kept as iter_002.mcap.superseded" in res.stderr
+    reader = RunReader(cut)
+    assert reader.iterations() == [0, 1, 2] and reader.damaged_files() == {}
+    (cut / "redone.mcap").write_bytes(kept)
+    np.testing.assert_array_equal(RunReader(cut / "redone.mcap").rollouts()[0]["x"],
+                                  reader.rollouts(iteration=1)[0]["x"])     # redone exactly as before
+
+
+def test_ctrl_c_names_the_run_and_keeps_finished_rollout_episodes(trained, tmp_path):
+    import signal
+    import time
+
+    from pirem.store import RunReader
+
+    spec = ROOT / "experiments" / "pendulum" / "pilco.yaml"
+    proc = subprocess.Popen([sys.executable, "-m", "cli.main", "train", str(spec), "--out", str(tmp_path)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not list(tmp_path.glob("*/iter_000.mcap")):
+        assert proc.poll() is None and time.time() < deadline
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    run = _only_run(tmp_path)
+    assert proc.returncode == 1
+    assert f"interrupted: finished iterations are kept in {run}; continue with: pirem train --resume {run}" in stderr
+
+    _, good, _ = trained
+    before = len(RunReader(good).rollouts(kind="eval"))
+    proc = subprocess.Popen([sys.executable, "-m", "cli.main", "rollout", str(good), "--episodes", "100000"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not list(good.glob("rollouts_*.mcap.tmp")):
+        assert proc.poll() is None and time.time() < deadline
+        time.sleep(0.02)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 1 and "--resume" not in stderr
+    kept = len(RunReader(good).rollouts(kind="eval")) - before
+    assert kept >= 1
+    assert f"interrupted after {kept} of 100000 episodes: kept in " in stderr

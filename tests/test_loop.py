@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from pirem.algorithms.loop import is_success, state_error
 from pirem.spec import load_spec
@@ -133,3 +134,116 @@ def test_a_blown_up_rollout_is_stored_with_its_status(tmp_path):
     (rec,) = RunReader(writer.run_dir).rollouts()
     assert rec["status"] == "nan" and "NaN" in rec["message"]
     assert np.asarray(rec["x"]).shape == (7, 2) and np.all(np.isfinite(rec["x"]))  # the finite prefix is kept
+
+
+class FailingAt:
+    """An algorithm wrapper that makes iteration ``k`` fail inside a GP fit (NaN data)."""
+
+    name, learns = "failing", True
+
+    def __init__(self, inner, spec, k):
+        self.inner, self.spec, self.k = inner, spec, k
+
+    def plan(self, k, history, rng):
+        if k == self.k:
+            from pirem.algorithms.pilco import fit_dynamics_gp
+
+            X = np.full((5, 3), np.nan)
+            fit_dynamics_gp(self.spec, X, np.zeros((5, 2)), rng)
+        return self.inner.plan(k, history, rng)
+
+
+class RaisingPlant(ExplodingPlant):
+    """The real pendulum, whose driver raises at a given step of the second rollout."""
+
+    def __init__(self, plant, at_step):
+        super().__init__(plant, at_step)
+        self.resets = 0
+
+    def reset(self, rng):
+        self.resets += 1
+        return super().reset(rng)
+
+    def step(self, u):
+        self.k += 1
+        if self.resets == 2 and self.k == self.at_step:
+            raise OSError("plant connection lost")
+        return self.plant.step(u)
+
+
+def _repeating_spec():
+    spec = load_spec(SPEC)
+    return spec.model_copy(update={"stop": spec.stop.model_copy(update={
+        "max_rollouts": 3, "success": spec.stop.success.model_copy(update={"tolerance": 1e-12})})})
+
+
+def test_a_failure_names_iteration_and_stage_and_keeps_finished_iterations(tmp_path):
+    from pirem.algorithms import RunFailure, build_experiment, train
+    from pirem.store import RunReader, RunWriter
+
+    spec = _repeating_spec()
+    exp = build_experiment(spec)
+    exp.algorithm = FailingAt(exp.algorithm, spec, 1)
+    exp.algorithm.learns = True
+    writer = RunWriter.create(tmp_path, spec.model_dump(mode="json"), 0, name="gp")
+    with pytest.raises(RunFailure) as e:
+        train(exp, writer)
+    assert (e.value.iteration, e.value.stage, type(e.value.error).__name__) == (1, "GP fit", "GPError")
+    assert "X contains NaN" in str(e.value) and str(e.value).startswith("iteration 1, GP fit: GPError")
+    assert RunReader(writer.run_dir).iterations() == [0]
+
+    exp = build_experiment(spec)
+    exp.algorithm.learns = True
+    exp.plant = RaisingPlant(exp.plant, at_step=3)
+    writer = RunWriter.create(tmp_path, spec.model_dump(mode="json"), 0, name="plant")
+    with pytest.raises(RunFailure) as e:
+        train(exp, writer)
+    assert (e.value.iteration, e.value.stage) == (1, "rollout") and "plant connection lost" in str(e.value)
+    assert RunReader(writer.run_dir).iterations() == [0]
+
+
+class NanTrace:
+    """The ilqr algorithm, its trace carrying a NaN the store must write as null."""
+
+    name, learns = "nan-trace", False
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    def plan(self, k, history, rng):
+        plan = self.inner.plan(k, history, rng)
+        plan.ilqr_trace = plan.ilqr_trace + [dict(plan.ilqr_trace[-1], alpha=float("nan"), reg=float("inf"))]
+        return plan
+
+
+def test_nonfinite_values_stored_as_null_are_counted_and_flagged(tmp_path):
+    from pirem.algorithms import build_experiment, train
+    from pirem.store import RunReader, RunWriter
+
+    spec = load_spec(SPEC)
+    exp = build_experiment(spec)
+    exp.algorithm = NanTrace(exp.algorithm)
+    writer = RunWriter.create(tmp_path, spec.model_dump(mode="json"), 0, name="nan")
+    (summary,) = train(exp, writer)
+    assert summary.warnings == ["2 NaN/inf values stored as null (/ilqr/iteration: 2)"]
+    (stored,) = RunReader(writer.run_dir).summaries()
+    assert stored["nonfinite_stored_as_null"] == {"/ilqr/iteration": 2}
+    assert stored["warnings"] == summary.warnings and stored["run_complete"]
+    assert RunReader(writer.run_dir).messages("/ilqr/iteration").__next__().data["alpha"] is not None
+
+
+def test_cli_failure_message_names_iteration_stage_and_run(tmp_path, capsys):
+    import typer
+
+    from cli.main import RunContext, exit_codes
+    from pirem.algorithms import RunFailure
+
+    context = RunContext(run_dir=tmp_path / "run-s0")
+    with pytest.raises(typer.Exit) as e:
+        with exit_codes(context):
+            raise RunFailure(2, "policy search", FloatingPointError("overflow in the cost"))
+    assert e.value.exit_code == 1
+    lines = capsys.readouterr().err.splitlines()
+    assert lines == ["run failed in iteration 2 (policy search): FloatingPointError: overflow in the cost",
+                     f"finished iterations are kept in {context.run_dir}; continue with: pirem train --resume "
+                     f"{context.run_dir}"]
