@@ -199,7 +199,7 @@ def test_every_stored_message_validates_against_its_schema(tmp_path, algorithm):
     res = pirem("train", path, "--out", tmp_path / "runs")
     assert res.returncode == 0, res.stderr
     (run,) = [p for p in (tmp_path / "runs").iterdir() if p.is_dir()]
-    topics, files = set(), sorted(run.glob("*.mcap"))
+    topics, files, times = set(), sorted(run.glob("*.mcap")), {}
     assert [f.name for f in files][:2] == ["iter_000.mcap", "iter_001.mcap"] or algorithm == "ilqr"
     for f in files:
         with open(f, "rb") as fh:
@@ -211,9 +211,14 @@ def test_every_stored_message_validates_against_its_schema(tmp_path, algorithm):
                 assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
                 jsonschema.validate(json.loads(message.data), json.loads(schema.data))
                 topics.add(channel.topic)
+                times.setdefault((f.name, channel.topic), []).append(message.log_time)
     assert {"/rollout/step", "/rollout/summary", "/policy", "/iteration/summary"} <= topics
     if algorithm != "ilqr":
         assert {"/gp", "/prediction"} <= topics
+        predicted = [f for f, topic in times if topic == "/prediction"]
+        assert predicted
+        for f in predicted:                              # Foxglove overlays prediction and rollout
+            assert times[(f, "/prediction")] == times[(f, "/rollout/step")]
         assert ("/policy_search/iteration" if algorithm == "pilco" else "/ilqr/iteration") in topics
 
 
