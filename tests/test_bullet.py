@@ -328,3 +328,13 @@ def test_kuka_sponge_runs():
         pl.close()
     assert all(i["status"] == "ok" for i in infos)
     assert xs[-1, 0] < 0.2 and xs[-1, 1] < 0.2
+
+
+def test_pybullet_build_banner_does_not_reach_the_user():
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-c", "import pirem.systems.bullet.replay; print('imported')"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout == "imported\n" and res.stderr == ""
