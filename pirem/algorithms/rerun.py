@@ -80,7 +80,8 @@ def rerun(run_dir: Path, iteration: int | None = None, episodes: int = 1,
     try:
         with writer.extra_rollouts(index) as it:
             base = np.random.SeedSequence([spec.seed, RERUN_SEED_OFFSET + index])
-            for j, child in enumerate(base.spawn(episodes)):
+            for j in range(episodes):
+                (child,) = base.spawn(1)     # the j-th child of spawn(episodes), made when needed
                 r = execute(exp, policy, np.random.default_rng(child))
                 costs = rollout_cost(exp, r)
                 it.write_rollout(r, kind="eval", episode=j, cost=costs, scene=scene_of(r) if scene_of else None,
