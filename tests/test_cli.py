@@ -251,8 +251,6 @@ def test_user_mistakes_are_exit_2_with_what_was_expected(trained, tmp_path):
 
 
 def test_rollout_of_an_iteration_without_policy_is_exit_2(tmp_path):
-    import yaml
-
     from pirem.spec import load_spec
     from pirem.store import RunWriter
     from pirem.systems import Rollout
@@ -265,7 +263,6 @@ def test_rollout_of_an_iteration_without_policy_is_exit_2(tmp_path):
     res = pirem("rollout", w.run_dir)
     _no_run_advice(res)
     assert f"error: iteration 0 of {w.run_dir} stored no policy" in res.stderr
-    assert yaml  # the spec above is the shipped one
 
 
 def _spec_with(tmp_path, name, algorithm="pilco", **over):

@@ -195,7 +195,6 @@ def train(exp: Experiment, writer: Any, progress: Progress | None = None,
     from ..store import RunReader, StoreError
 
     notify = progress or (lambda event: None)
-    spec = exp.spec
     max_iter = max_iterations(exp)
     reader = RunReader(writer.run_dir)
     done = writer.finished_iterations()
