@@ -1,8 +1,8 @@
 """``pirem`` command line: thin commands that parse, call :mod:`pirem`, and print.
 
-Exit codes (DESIGN section 7): 0 done; 1 the run failed; 2 bad input (spec, path,
-arguments) with one line per problem and no traceback.  Messages are never wrapped;
-tables fit the terminal, or their content when the output is piped.
+Exit codes: 0 done; 1 the run failed; 2 bad input (spec, path, arguments) with one
+line per problem and no traceback.  Messages are never wrapped; tables fit the
+terminal, or their content when the output is piped.
 """
 from __future__ import annotations
 

@@ -71,8 +71,8 @@ def test_train_smoke(tmp_path, mode):
     reader = RunReader(run)
     assert len(reader.rollouts(kind="train")) == 2
     first, second = reader.summaries()
-    assert "restarts" not in first["plan"] and second["plan"]["iterations"] >= 1
-    assert second["policy_search_s"] > 0 and second["plan"]["gp_s"] > 0
+    assert first["plan"]["kind"] == "model-ilqr" and second["plan"]["kind"] == "belief-ilqr"
+    assert second["plan"]["iterations"] >= 1 and second["policy_search_s"] > 0 and second["plan"]["gp_fit_s"] > 0
     (gp,) = [m.data for m in reader.messages("/gp", iteration=1)]
     assert gp["n_data"] == 12                       # the residual GP learned from the first rollout's 12 steps
     (plan,) = [m.data for m in reader.messages("/ilqr/trajectory", iteration=1)]

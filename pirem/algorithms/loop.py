@@ -1,4 +1,4 @@
-"""The learning loop shared by every algorithm (DESIGN section 2).
+"""The learning loop shared by every algorithm (docs/architecture.md, section 2).
 
 Each iteration: the algorithm improves its policy from the rollouts seen so far
 (``Algorithm.plan``), the policy is executed once on the real plant, everything is
@@ -12,7 +12,6 @@ stay stored.
 """
 from __future__ import annotations
 
-import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterator, Protocol
@@ -74,7 +73,32 @@ class Plan:
     trajectory: dict[str, np.ndarray] | None = None
     prediction: tuple[np.ndarray, np.ndarray] | None = None
     gp_snapshot: dict | None = None
-    extras: dict[str, Any] = field(default_factory=dict)
+    record: "PlanRecord" = field(default_factory=lambda: PlanRecord("random"))
+
+
+@dataclass
+class PlanRecord:
+    """How a plan came about; one key set for every algorithm (stored as the summary's
+    ``plan``).  ``kind``: ``random``, ``model-ilqr``, ``approximate-policy``, ``pilco``,
+    ``pirem`` or ``belief-ilqr``.  Times in seconds (wall); ``iterations`` of L-BFGS or
+    iLQR; ``failed_evaluations``: numerical failures the policy search tolerated;
+    ``converged``: whether iLQR met its tolerance (``None`` where nothing iterates to one)."""
+
+    kind: str
+    gp_fit_s: float | None = None
+    improve_s: float | None = None
+    n_data: int | None = None
+    initial_cost: float | None = None
+    predicted_cost: float | None = None
+    iterations: int | None = None
+    evaluations: int | None = None
+    failed_evaluations: int | None = None
+    converged: bool | None = None
+    restarts: int | None = None
+    message: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
 
 
 class Algorithm(Protocol):
@@ -103,6 +127,7 @@ class IterationSummary:
     total_cost: float
     status: str
     message: str = ""
+    plan_converged: bool | None = None
     #: The loop stops after this iteration (success, or the last one allowed).
     run_complete: bool = False
     #: What went wrong without ending the run (a failed GP warm start, NaN/inf stored as null).
@@ -201,7 +226,7 @@ def train(exp: Experiment, writer: Any, progress: Progress | None = None,
     if done != list(range(len(done))):
         raise StoreError(f"{writer.run_dir} holds iterations {done}, not 0 to {len(done) - 1}: "
                          "a damaged or missing iteration file must be set aside first")
-    history = [_rollout_from_record(r) for r in reader.rollouts(kind="train", damaged=False)]
+    history = [rollout_from_record(r) for r in reader.rollouts(kind="train", damaged=False)]
     summaries = [_summary_from_dict(s) for s in reader.summaries()]
     if summaries and summaries[-1].success:
         return summaries
@@ -240,7 +265,8 @@ def _iteration(exp: Experiment, writer: Any, k: int, max_iter: int, history: lis
         iteration=k, success=success, real_rollouts=len(history),
         policy_search_s=plan.policy_search_s, final_state=rollout.x[-1].tolist(),
         final_cost=float(costs[-1]), total_cost=float(costs.sum()), status=rollout.status,
-        message=rollout.message, run_complete=success or k == max_iter - 1, warnings=plan_warnings(plan))
+        message=rollout.message, plan_converged=plan.record.converged, run_complete=success or k == max_iter - 1,
+        warnings=plan_warnings(plan))
     with stage("storing"), writer.iteration(k) as it:
         if plan.trajectory is not None:
             it.write_ilqr_trajectory(**plan.trajectory)
@@ -257,7 +283,7 @@ def _iteration(exp: Experiment, writer: Any, k: int, max_iter: int, history: lis
         it.write_rollout(rollout, kind="train", episode=0, cost=costs,
                          scene=scene_of(rollout) if scene_of else None)
         summary.warnings += nonfinite_warning(it.nonfinite)
-        it.write_summary({**summary.to_dict(), "plan": plan.extras})
+        it.write_summary({**summary.to_dict(), "plan": plan.record.to_dict()})
     return summary
 
 
@@ -274,7 +300,8 @@ def policy_from_message(data: dict) -> Any:
     return policy_from_dict({"kind": data["kind"], **data["params"]})
 
 
-def _rollout_from_record(rec: dict) -> Rollout:
+def rollout_from_record(rec: dict) -> Rollout:
+    """The :class:`~pirem.systems.Rollout` of a stored rollout record (``RunReader.rollouts``)."""
     return Rollout(x=np.asarray(rec["x"], float), u=np.asarray(rec["u"], float).reshape(len(rec["x"]) - 1, -1),
                    t=np.asarray(rec["t"], float), status=rec.get("status", "ok"), message=rec.get("message", ""),
                    extras={k: np.asarray(v) for k, v in (rec.get("extras") or {}).items()})
@@ -284,9 +311,3 @@ def _summary_from_dict(d: dict) -> IterationSummary:
     fields = IterationSummary.__dataclass_fields__
     return IterationSummary(**{k: d[k] for k in fields if k in d})
 
-
-def timed(fn: Callable[[], Any]) -> tuple[Any, float]:
-    """``(fn(), wall seconds)``."""
-    t0 = time.perf_counter()
-    out = fn()
-    return out, time.perf_counter() - t0
