@@ -24,7 +24,7 @@ from ..spec import ExperimentSpec
 from ..systems import Model, Rollout, angle_dims
 from .costs import saturating_cost
 from .dataset import gp_snapshot, training_record, transition_dataset
-from .loop import Plan, PlanRecord
+from .loop import Plan, PlanRecord, stage
 from .policy_search import expected_cost, minimize_policy, predict_trajectory, prepare_gp
 
 __all__ = ["Pilco", "random_policy", "fit_dynamics_gp", "init_rbf_policy", "start_distribution"]
@@ -51,15 +51,19 @@ def random_policy(spec: ExperimentSpec, u_max: np.ndarray, rng: np.random.Genera
 
 def fit_dynamics_gp(spec: ExperimentSpec, X, Y, rng, previous=None):
     """``fit_gp`` with the spec's settings, warm-started from ``previous`` log-hyperparameters
-    (start 0; the restarts perturb it).  Falls back to the data initialisation on failure."""
+    (start 0; the restarts perturb it).  Falls back to the data initialisation on failure,
+    recorded as ``fit_info["warm_start_failed"]`` (stored in the GP snapshot)."""
     g = spec.gp
     kw = dict(sparse_above=g.sparse_above, n_inducing=g.n_inducing, restarts=g.restarts, max_iter=g.max_iter)
-    if previous is not None and np.shape(previous) == (Y.shape[1], X.shape[1] + 2):
-        try:
-            return fit_gp(X, Y, rng, init_log_hyp=previous, **kw)
-        except GPError:
-            pass
-    return fit_gp(X, Y, rng, **kw)
+    with stage("GP fit"):
+        if previous is not None and np.shape(previous) == (Y.shape[1], X.shape[1] + 2):
+            try:
+                return fit_gp(X, Y, rng, init_log_hyp=previous, **kw)
+            except GPError as exc:
+                gp = fit_gp(X, Y, rng, **kw)
+                gp.fit_info = {**(gp.fit_info or {}), "warm_start_failed": str(exc)}
+                return gp
+        return fit_gp(X, Y, rng, **kw)
 
 
 def init_rbf_policy(n_basis: int, states: np.ndarray, u_max: np.ndarray, rng: np.random.Generator,
