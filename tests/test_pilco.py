@@ -11,7 +11,6 @@ from .reference import next_state, random_rbf_policy
 from pirem.algorithms.dataset import transition_columns, transition_dataset
 from pirem.algorithms.policy_search import expected_cost, predict_trajectory
 from pirem.control.trig_cost import TrigSaturatingCost
-from pirem.control.policies import RBFPolicy
 from pirem.features import augment_moments
 from pirem.gp import ExactGP
 from pirem.systems import Rollout

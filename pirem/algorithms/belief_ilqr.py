@@ -55,7 +55,6 @@ __all__ = [
     "superposed_input",
     "belief_ilqr",
     "belief_ilqr_restarts",
-    "belief_trajectory",
     "belief_cost_from_spec",
     "start_belief",
 ]

@@ -126,7 +126,6 @@ class Pilco:
 
     def plan(self, iteration: int, history: list[Rollout], rng: np.random.Generator) -> Plan:
         spec = self.spec
-        n = len(spec.start.mean)
         if len(history) < max(1, spec.stop.initial_random_rollouts):
             return Plan(policy=random_policy(spec, self.u_max, rng), policy_search_s=0.0)
         t0 = time.perf_counter()

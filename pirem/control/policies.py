@@ -11,7 +11,6 @@ returning ``(M, S, C)`` of the control with ``C = cov[x, u]``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
