@@ -20,7 +20,11 @@ cost:                        # 1 - exp(-d^2 / (2 width^2)) on [dtheta, sin theta
   width: 0.5                 # PILCO's pendulum cost width
   weights: [0.0, 1.0]        # dtheta free; the angle weight acts on (sin, cos): tip distance
 gp: {restarts: 1, max_iter: 100, sparse_above: 400, n_inducing: 100}
-policy: {kind: rbf, n_basis: 12, max_iter: 25}   # fewer basis functions than PILCO's 50: enough, and fast
+# 20 basis functions (PILCO's pendulum uses 50) and 50 L-BFGS iterations: the learning
+# outcome is chaotic in the numerics (a 1e-12 change of the start mean moved a seed from
+# 3 to 6 rollouts with 12 basis functions and 25 iterations); with these settings seeds
+# 0-9 all succeed in 2-4 rollouts.
+policy: {kind: rbf, n_basis: 20, max_iter: 50}
 stop:
   max_rollouts: 10
   initial_random_rollouts: 1
