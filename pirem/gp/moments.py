@@ -173,11 +173,12 @@ def _pair_chunk(sl, *, ia, ib, lam, sqAR, FR, ldR, nu, zeta, logk, beta, W, G, r
         GQ *= G[sl]
     else:                                               # G = beta_a beta_b^T - delta_ab W_a
         WQ = [GQ[:, k] * W[a[k]] for k in same]
-        GQ *= beta[a][None, :, :, None] * beta[b][None, :, None, :]
+        GQ *= beta[a][None, :, :, None]                 # in place: no P x P temporaries
+        GQ *= beta[b][None, :, None, :]
         for k, wq in zip(same, WQ):
             GQ[:, k] -= wq
     r = GQ.sum(-1)                                      # (B,k,P)
-    c = GQ.sum(-2)
+    c = (np.ones(GQ.shape[:-2] + (1, GQ.shape[-2])) @ GQ)[..., 0, :]  # column sums, contiguous
     Esum = r.sum(-1)
     out["E"] = Esum
     A = lam[a] + lam[b]
