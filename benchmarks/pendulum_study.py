@@ -30,15 +30,16 @@ ALGORITHMS = ["pilco", "pirem", "pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-clo
 
 
 def train_seed(spec, out: Path):
-    """Run ``spec`` as ``pirem train`` does, stored under ``out``: ``(summaries, wall seconds, run dir)``."""
+    """Run ``spec`` as ``pirem train`` does, stored under ``out``: ``(summaries, wall seconds,
+    CPU seconds of this process)``."""
     writer = RunWriter.create(out, spec.model_dump(mode="json"), spec.seed)
     exp = build_experiment(spec)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         summaries = train(exp, writer)
     finally:
         exp.plant.close()
-    return summaries, time.perf_counter() - t0, writer.run_dir
+    return summaries, time.perf_counter() - t0, time.process_time() - c0
 
 
 def main() -> None:

@@ -12,7 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from pirem.gp.moments import MomentDerivatives, ParamDerivatives, mean_moments, propagate
+from pirem.gaussian import Derivatives
+from pirem.gp.moments import propagate
+
+from .reference import ParamDerivatives, mean_moments
 
 # ----------------------------------------------------------------------------- fixtures
 
@@ -283,7 +286,7 @@ def test_propagate_derivatives_fd(kind, D, E, n_det):
     gp = make_gp(kind, rng, D, E, 10)
     m, s, _ = random_input(rng, D, n_det)
     M, S, C, d = propagate(gp, m, s, derivatives=True)
-    assert isinstance(d, MomentDerivatives)
+    assert isinstance(d, Derivatives)
     assert d.dMdm.shape == (E, D) and d.dMds.shape == (E, D, D)
     assert d.dSdm.shape == (E, E, D) and d.dSds.shape == (E, E, D, D)
     assert d.dCdm.shape == (D, E, D) and d.dCds.shape == (D, E, D, D)
@@ -381,17 +384,10 @@ def test_shared_support_2d_and_zero_s_derivatives():
 
 # ----------------------------------------------------------------------------- real GP classes
 
-try:
-    from pirem.gp.exact import ExactGP
-except Exception:  # pragma: no cover - other agents' module
-    ExactGP = None
-try:
-    from pirem.gp.sparse import SparseGP
-except Exception:  # pragma: no cover
-    SparseGP = None
+from pirem.gp.exact import ExactGP  # noqa: E402
+from pirem.gp.sparse import SparseGP  # noqa: E402
 
 
-@pytest.mark.skipif(ExactGP is None, reason="ExactGP not available")
 def test_exact_gp_class_monte_carlo_and_fd():
     rng = np.random.default_rng(21)
     D, E, N = 5, 2, 40
@@ -424,7 +420,6 @@ def test_exact_gp_class_monte_carlo_and_fd():
     assert np.all(np.abs(yS.mean(0) - a[1]) < 5 * yS.std(0) / np.sqrt(n) + 1e-12)
 
 
-@pytest.mark.skipif(SparseGP is None, reason="SparseGP not available")
 def test_sparse_gp_class_monte_carlo_and_fd():
     rng = np.random.default_rng(22)
     D, E, N, Mi = 4, 3, 80, 15
@@ -453,5 +448,4 @@ def test_sparse_gp_class_monte_carlo_and_fd():
 def test_public_import():
     import pirem.gp
 
-    if hasattr(pirem.gp, "propagate"):
-        assert pirem.gp.propagate is propagate
+    assert pirem.gp.propagate is propagate

@@ -122,7 +122,7 @@ def test_random_exploration_levels_and_hold(levels):
     data["stop"].update(random_levels=levels, random_hold_s=0.45)
     spec = parse_spec(data)
     u_max = np.array([2.0])
-    pol = random_policy(spec, 2, u_max, np.random.default_rng(0))
+    pol = random_policy(spec, u_max, np.random.default_rng(0))
     u = np.array([pol(np.zeros(2), t) for t in range(spec.horizon)])[:, 0]
     blocks = u.reshape(-1, 3) if spec.horizon % 3 == 0 else u[: spec.horizon - spec.horizon % 3].reshape(-1, 3)
     assert np.all(blocks == blocks[:, :1])          # held for 0.45 s = 3 steps of 0.15 s
@@ -136,24 +136,24 @@ def test_default_exploration_is_unchanged():
     """The thesis' random rollout: U(-u_max, u_max) held for 0.5 s, the draws as before."""
     spec = load_spec(TASKS / "pilco.yaml")
     u_max = np.array([5.0])
-    pol = random_policy(spec, 2, u_max, np.random.default_rng([0, 0]))
+    pol = random_policy(spec, u_max, np.random.default_rng([0, 0]))
     u = np.array([pol(np.zeros(2), t) for t in range(spec.horizon)])[:, 0]
     expected = np.repeat(np.random.default_rng([0, 0]).uniform(-1.0, 1.0, size=(8, 1)) * 5.0, 5, axis=0)[:, 0]
     np.testing.assert_array_equal(u, expected)
 
 
 def test_policy_restarts_keep_the_lowest_expected_cost():
-    """The returned policy's expected cost, evaluated afresh, is the lowest of the searches,
-    and never worse than the warm-started search alone (same GP, same first search)."""
+    """The returned policy's expected cost, evaluated afresh on the GP rebuilt from the stored
+    snapshot, is the recorded one, and with restarts it is never worse than the warm-started
+    search alone (same GP, same first search; the restarts draw their policies afterwards)."""
     data = spec_data("reference")
     data.update(horizon=12)
     data["policy"].update(n_basis=4, max_iter=4)
-    data["stop"]["random_levels"] = "extremes"
     base = parse_spec(data)
     plant, model = make_system(base)
     rng = np.random.default_rng(5)
     x = [plant.reset(rng)]
-    us = random_policy(base, 2, np.array([2.5]), rng)
+    us = random_policy(base, np.array([2.5]), rng)
     u = []
     for t in range(base.horizon):
         u.append(us(x[-1], t))
@@ -164,16 +164,14 @@ def test_policy_restarts_keep_the_lowest_expected_cost():
         spec = base.model_copy(update={"policy": base.policy.model_copy(update={"restarts": restarts})})
         algo = Pilco(spec, model, np.array([2.5]))
         plan = algo.plan(1, history, np.random.default_rng([0, 1]))
-        searches = plan.extras["search_costs"]
-        assert len(searches) == restarts + 1
         X, Y = transition_dataset(history, algo.angle_idx)
         gp = ExactGP.from_log_hyp(X, Y, np.asarray(plan.gp_snapshot["log_hyp"]))
         m0, s0 = start_distribution(spec)
         J = predict_trajectory(plan.policy, gp, m0, s0, spec.horizon, algo.cost, algo.angle_idx)[2]
-        assert J == pytest.approx(min(searches), rel=1e-9)
-        costs[restarts] = searches
-    assert costs[3][0] == pytest.approx(costs[0][0], rel=1e-9)
-    assert min(costs[3]) <= costs[0][0]
+        assert J == pytest.approx(plan.record.predicted_cost, rel=1e-9)
+        assert plan.record.restarts == (restarts or None)
+        costs[restarts] = J
+    assert costs[3] <= costs[0] + 1e-12
 
 
 @pytest.mark.slow

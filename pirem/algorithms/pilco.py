@@ -23,10 +23,10 @@ from ..control.policies import RBFPolicy, TimeVaryingAffinePolicy
 from ..gp import GPError, fit_gp
 from ..spec import ExperimentSpec
 from ..systems import Model, Rollout, angle_dims
-from .dataset import transition_dataset
-from .loop import Plan
+from .costs import saturating_cost
+from .dataset import gp_snapshot, training_record, transition_dataset
+from .loop import Plan, PlanRecord, stage
 from .policy_search import expected_cost, minimize_policy, predict_trajectory, prepare_gp
-from .trig_cost import TrigSaturatingCost
 
 __all__ = ["Pilco", "random_policy", "fit_dynamics_gp", "init_rbf_policy", "start_distribution"]
 
@@ -37,14 +37,16 @@ def start_distribution(spec: ExperimentSpec) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(spec.start.mean, dtype=np.float64), np.diag(std**2)
 
 
-def random_policy(spec: ExperimentSpec, n: int, u_max: np.ndarray, rng: np.random.Generator):
-    """Smooth random controls as an open-loop affine policy (``K = 0``): levels held for
-    ``stop.random_hold_s`` seconds (piecewise constant), which excites the system far more
-    than independent per-step draws that average out.  Levels are ``U(-u_max, u_max)``
-    (``stop.random_levels: uniform``) or ``+-u_max`` with random signs (``extremes``: a
-    random telegraph signal, which pumps more energy into an under-actuated swing)."""
-    T, m = spec.horizon, u_max.size
-    hold = max(1, int(round(spec.stop.random_hold_s / spec.dt)))
+def random_policy(spec: ExperimentSpec, u_max: np.ndarray, rng: np.random.Generator,
+                  hold_s: float | None = None) -> TimeVaryingAffinePolicy:
+    """Random controls as an open-loop affine policy (``K = 0``): levels held for ``hold_s``
+    seconds (default ``stop.random_hold_s``; piecewise constant; one step: i.i.d. per step).
+    Held values excite the system far more than per-step draws that average out.  Levels are
+    ``U(-u_max, u_max)`` (``stop.random_levels: uniform``) or ``+-u_max`` with random signs
+    (``extremes``: a random telegraph signal, which pumps more energy into an under-actuated
+    swing; not in the thesis)."""
+    T, n, m = spec.horizon, len(spec.target), u_max.size
+    hold = max(1, int(round((spec.stop.random_hold_s if hold_s is None else hold_s) / spec.dt)))
     shape = (-(-T // hold), m)
     if spec.stop.random_levels == "extremes":
         levels = rng.choice([-1.0, 1.0], size=shape) * u_max
@@ -56,15 +58,19 @@ def random_policy(spec: ExperimentSpec, n: int, u_max: np.ndarray, rng: np.rando
 
 def fit_dynamics_gp(spec: ExperimentSpec, X, Y, rng, previous=None):
     """``fit_gp`` with the spec's settings, warm-started from ``previous`` log-hyperparameters
-    (start 0; the restarts perturb it).  Falls back to the data initialisation on failure."""
+    (start 0; the restarts perturb it).  Falls back to the data initialisation on failure,
+    recorded as ``fit_info["warm_start_failed"]`` (stored in the GP snapshot)."""
     g = spec.gp
     kw = dict(sparse_above=g.sparse_above, n_inducing=g.n_inducing, restarts=g.restarts, max_iter=g.max_iter)
-    if previous is not None and np.shape(previous) == (Y.shape[1], X.shape[1] + 2):
-        try:
-            return fit_gp(X, Y, rng, init_log_hyp=previous, **kw)
-        except GPError:
-            pass
-    return fit_gp(X, Y, rng, **kw)
+    with stage("GP fit"):
+        if previous is not None and np.shape(previous) == (Y.shape[1], X.shape[1] + 2):
+            try:
+                return fit_gp(X, Y, rng, init_log_hyp=previous, **kw)
+            except GPError as exc:
+                gp = fit_gp(X, Y, rng, **kw)
+                gp.fit_info = {**(gp.fit_info or {}), "warm_start_failed": str(exc)}
+                return gp
+        return fit_gp(X, Y, rng, **kw)
 
 
 def init_rbf_policy(n_basis: int, states: np.ndarray, u_max: np.ndarray, rng: np.random.Generator,
@@ -80,6 +86,16 @@ def init_rbf_policy(n_basis: int, states: np.ndarray, u_max: np.ndarray, rng: np
     targets = target_scale * rng.standard_normal((n_basis, u_max.size))
     log_ell = np.tile(np.log(ell_factor * std), (u_max.size, 1))
     return RBFPolicy(centres, targets, log_ell, u_max)
+
+
+def search_record(kind: str, res, predicted_cost: float, gp_fit_s: float | None, improve_s: float,
+                  n_data: int | None, restarts: int | None = None) -> PlanRecord:
+    """The :class:`PlanRecord` of an L-BFGS policy search (:class:`OptimResult` ``res``, the
+    winner of ``restarts`` further searches where there were any)."""
+    return PlanRecord(kind, gp_fit_s=gp_fit_s, improve_s=improve_s, n_data=n_data,
+                      initial_cost=res.initial_cost, predicted_cost=float(predicted_cost),
+                      iterations=res.iterations, evaluations=res.evaluations,
+                      failed_evaluations=res.failed_evaluations, restarts=restarts, message=res.message)
 
 
 def optimise_policy(policy: RBFPolicy, objective, max_iter: int):
@@ -106,7 +122,7 @@ class Pilco:
         self.model = model
         self.u_max = np.asarray(u_max, dtype=np.float64)
         self.angle_idx = angle_dims(spec)
-        self.cost = TrigSaturatingCost.from_spec(spec)
+        self.cost = saturating_cost(spec)
         self.theta: np.ndarray | None = None
         self.log_hyp: np.ndarray | None = None
 
@@ -119,11 +135,9 @@ class Pilco:
 
     def plan(self, iteration: int, history: list[Rollout], rng: np.random.Generator) -> Plan:
         spec = self.spec
-        n = len(spec.start.mean)
         if len(history) < max(1, spec.stop.initial_random_rollouts):
-            return Plan(policy=random_policy(spec, n, self.u_max, rng), policy_search_s=0.0,
-                        extras={"kind": "random"})
-        t0, c0 = time.perf_counter(), time.process_time()
+            return Plan(policy=random_policy(spec, self.u_max, rng), policy_search_s=0.0)
+        t0 = time.perf_counter()
         X, Y = transition_dataset(history, self.angle_idx)
         gp = fit_dynamics_gp(spec, X, Y, rng, self.log_hyp)
         t_gp = time.perf_counter() - t0
@@ -141,20 +155,17 @@ class Pilco:
             return expected_cost(pol, g, m0, s0, T, self.cost, self.angle_idx)
 
         res = optimise_policy(policy, objective, spec.policy.max_iter)
-        searches = [res.cost]
         for _ in range(spec.policy.restarts):
             fresh = init_rbf_policy(spec.policy.n_basis, states, self.u_max, rng,
                                     ell_factor=spec.policy.init_ell_factor)
             other = optimise_policy(fresh, objective, spec.policy.max_iter)
-            searches.append(other.cost)
             if other.cost < res.cost:
                 policy, res = fresh, other
         self.theta = policy.get_params()
-        elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
+        elapsed = time.perf_counter() - t0
         mean, cov, J = predict_trajectory(policy, g, m0, s0, T, self.cost, self.angle_idx)
         return Plan(policy=policy, policy_search_s=elapsed, optimizer_trace=res.trace,
-                    prediction=(mean, cov), gp_snapshot=gp.to_snapshot(),
-                    extras={"kind": "pilco", "predicted_cost": float(J), "initial_cost": res.initial_cost,
-                            "lbfgs_iterations": res.iterations, "evaluations": res.evaluations,
-                            "message": res.message, "gp_fit_s": t_gp, "n_data": int(X.shape[0]),
-                            "policy_search_cpu_s": cpu, "search_costs": searches})
+                    prediction=(mean, cov),
+                    gp_snapshot=gp_snapshot(gp, training_record(history, "transition", angle_idx=self.angle_idx), X),
+                    record=search_record("pilco", res, J, t_gp, elapsed - t_gp, X.shape[0],
+                                         restarts=spec.policy.restarts or None))

@@ -7,13 +7,13 @@ from ..spec import BallPlateSystem, ExperimentSpec, PendulumSystem
 from .base import Model, Plant, Rollout, run_episode
 from .pendulum import Pendulum, PendulumPlant
 
-__all__ = ["Model", "Plant", "Rollout", "run_episode", "make_system", "control_limit", "angle_dims"]
+__all__ = ["Model", "Plant", "Rollout", "run_episode", "make_system", "control_limit", "angle_dims", "state_names"]
 
 
 def control_limit(spec: ExperimentSpec) -> np.ndarray:
     """Symmetric control limit ``u_max`` of an experiment (spec value or system default).
 
-    Pendulum: 5 N m (DESIGN section 5).  Ball and plate: the tilt-rate limit times ``dt``
+    Pendulum: 5 N m (docs/architecture.md, section 4).  Ball and plate: the tilt-rate limit times ``dt``
     (the control is the change of tilt per step, thesis 3.2), per tilt axis.
     """
     if spec.u_max is not None:
@@ -27,6 +27,16 @@ def control_limit(spec: ExperimentSpec) -> np.ndarray:
 def angle_dims(spec: ExperimentSpec) -> tuple[int, ...]:
     """State indices that are angles (wrapped when compared with a target)."""
     return (1,) if isinstance(spec.system, PendulumSystem) else ()
+
+
+def state_names(spec: ExperimentSpec) -> list[str]:
+    """Names of the state components, in state order (for tables and plots)."""
+    system = spec.system
+    if isinstance(system, PendulumSystem):
+        return ["dθ", "θ"]
+    if system.dims == 1:
+        return ["x", "vx", "θx"]
+    return ["x", "y", "vx", "vy", "θx", "θy"]
 
 
 def make_system(spec: ExperimentSpec) -> tuple[Plant, Model]:
