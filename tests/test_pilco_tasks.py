@@ -187,3 +187,23 @@ def test_pilco_swings_up_the_public_tasks(tmp_path, task):
     run = next((tmp_path / "runs").iterdir())
     summaries = RunReader(run).summaries()
     assert summaries[-1]["success"] and len(summaries) <= 10
+
+
+def test_degenerate_policy_kernel_is_detected():
+    """Oracle: scipy's Cholesky rejects the kernel matrix of length-scales that underflow to
+    zero or of NaN parameters; length-scales that overflow are flagged too (their squares are
+    infinite); ordinary parameters pass."""
+    from pirem.algorithms.pilco import degenerate_kernel, init_rbf_policy
+
+    pol = init_rbf_policy(4, np.random.default_rng(0).normal(size=(30, 2)), np.array([2.0]), np.random.default_rng(1))
+    theta = pol.get_params()
+    assert not degenerate_kernel(pol, theta)
+    for bad in (-400.0, np.nan):
+        t = theta.copy()
+        t[-1] = bad
+        assert degenerate_kernel(pol, t)
+        with pytest.raises(ValueError, match="infs or NaNs"):
+            pol.set_params(t)
+    t = theta.copy()
+    t[-1] = 400.0
+    assert degenerate_kernel(pol, t) and not np.isfinite(np.exp(2 * t[-1]))

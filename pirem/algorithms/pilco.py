@@ -98,11 +98,22 @@ def search_record(kind: str, res, predicted_cost: float, gp_fit_s: float | None,
                       failed_evaluations=res.failed_evaluations, restarts=restarts, message=res.message)
 
 
+def degenerate_kernel(policy: RBFPolicy, theta: np.ndarray) -> bool:
+    """Whether RBF parameters ``theta`` make the policy's kernel matrix non-finite: a
+    non-finite parameter, or length-scales whose squares overflow or underflow to zero."""
+    ell2 = np.exp(2.0 * np.asarray(theta[-policy.log_ell.size:], dtype=np.float64))
+    return not (np.all(np.isfinite(theta)) and np.all(np.isfinite(ell2)) and np.all(ell2 > 0.0))
+
+
 def optimise_policy(policy: RBFPolicy, objective, max_iter: int):
     """Minimise ``objective(policy) -> (J, dJ)`` over ``policy.get_params()`` (L-BFGS-B);
-    leaves the best parameters in ``policy`` and returns the :class:`OptimResult`."""
+    leaves the best parameters in ``policy`` and returns the :class:`OptimResult`.  A step to
+    parameters with a non-finite kernel matrix counts as a failed Cholesky (the optimiser
+    backs off) instead of reaching the factorisation."""
 
     def fun(theta):
+        if degenerate_kernel(policy, theta):
+            raise np.linalg.LinAlgError("RBF policy kernel matrix is not finite (length-scales overflow)")
         policy.set_params(theta)
         return objective(policy)
 
