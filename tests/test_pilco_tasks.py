@@ -202,8 +202,8 @@ def test_degenerate_policy_kernel_is_detected():
         t = theta.copy()
         t[-1] = bad
         assert degenerate_kernel(pol, t)
-        with pytest.raises(ValueError, match="infs or NaNs"):
+        with pytest.raises(ValueError, match="infs or NaNs"), np.errstate(all="ignore"):
             pol.set_params(t)
     t = theta.copy()
     t[-1] = 400.0
-    assert degenerate_kernel(pol, t) and not np.isfinite(np.exp(2 * t[-1]))
+    assert degenerate_kernel(pol, t) and 2 * t[-1] > np.log(np.finfo(float).max)

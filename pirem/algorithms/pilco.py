@@ -101,7 +101,8 @@ def search_record(kind: str, res, predicted_cost: float, gp_fit_s: float | None,
 def degenerate_kernel(policy: RBFPolicy, theta: np.ndarray) -> bool:
     """Whether RBF parameters ``theta`` make the policy's kernel matrix non-finite: a
     non-finite parameter, or length-scales whose squares overflow or underflow to zero."""
-    ell2 = np.exp(2.0 * np.asarray(theta[-policy.log_ell.size:], dtype=np.float64))
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        ell2 = np.exp(2.0 * np.asarray(theta[-policy.log_ell.size:], dtype=np.float64))
     return not (np.all(np.isfinite(theta)) and np.all(np.isfinite(ell2)) and np.all(ell2 > 0.0))
 
 
