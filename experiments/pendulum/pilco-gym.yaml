@@ -24,7 +24,8 @@ cost:                        # ExponentialReward: exp(-(x - t)^T W (x - t) / 2);
 gp: {restarts: 1, max_iter: 100, sparse_above: 400, n_inducing: 100}
 # The example: RbfController with num_basis_functions = 30, optimised with restarts.  Ours: 20 centres, 50 L-BFGS iterations from length-scales half
 # the visited states' std, warm-started, plus one search from a fresh random policy per
-# iteration (the lower expected cost wins): without it one seed in five stays stuck.
+# iteration (the lower expected cost wins): it freed the one stuck seed in five before main's
+# Gaussian-block refactor; after it seeds 0 and 3 still spin (README, benchmark section).
 policy: {kind: rbf, n_basis: 20, max_iter: 50, init_ell_factor: 0.5, restarts: 1}
 stop:
   max_rollouts: 10
