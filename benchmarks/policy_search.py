@@ -40,12 +40,15 @@ def _rollouts(exp, alg, n_random: int, rng):
     return history
 
 
-def pilco_problem():
-    spec = load_spec(os.path.join(ROOT, "experiments/pendulum/pilco.yaml"))
+def _setup(algorithm: str):
+    """Spec, algorithm and three real rollouts of ``experiments/pendulum/<algorithm>.yaml``."""
+    spec = load_spec(os.path.join(ROOT, f"experiments/pendulum/{algorithm}.yaml"))
     exp = build_experiment(spec)
-    alg = exp.algorithm
-    rng = np.random.default_rng(3)
-    history = _rollouts(exp, alg, 2, rng)
+    return spec, exp.algorithm, _rollouts(exp, exp.algorithm, 2, np.random.default_rng(3))
+
+
+def pilco_problem():
+    spec, alg, history = _setup("pilco")
     X, Y = transition_dataset(history, alg.angle_idx)
     gp = prepare_gp(fit_dynamics_gp(spec, X, Y, np.random.default_rng(1), None))
     pol = init_rbf_policy(spec.policy.n_basis, history[0].x, alg.u_max, np.random.default_rng(2))
@@ -54,11 +57,7 @@ def pilco_problem():
 
 
 def pirem_problem():
-    spec = load_spec(os.path.join(ROOT, "experiments/pendulum/pirem.yaml"))
-    exp = build_experiment(spec)
-    alg = exp.algorithm
-    rng = np.random.default_rng(3)
-    history = _rollouts(exp, alg, 2, rng)
+    spec, alg, history = _setup("pirem")
     nom: ResidualTask = alg.nominal
     X, Y = residual_dataset(history, nom.x_a, nom.u_a)
     gp = prepare_gp(fit_dynamics_gp(spec, X, Y, np.random.default_rng(1), None))
