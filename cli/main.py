@@ -132,6 +132,7 @@ def train(
     seeds: Optional[str] = typer.Option(None, "--seeds", help="several seeds, e.g. 0-4 or 0,2,5"),
     resume: Optional[Path] = typer.Option(None, "--resume", help="continue a stopped run folder"),
     strict: bool = typer.Option(False, "--strict", help="exit 1 when a run misses its success criterion"),
+    workers: Optional[int] = typer.Option(None, "--workers", min=1, help="train the runs in a pool of N processes"),
 ) -> None:
     """Run experiments: learn (or plan) and execute on the real plant, storing everything."""
     from pirem.spec import load_spec, parse_spec
@@ -142,6 +143,8 @@ def train(
         if resume is not None:
             if specs:
                 raise InputError(["--resume takes a run folder and no spec files"])
+            if workers is not None:
+                raise InputError(["--workers trains new runs in parallel; --resume continues one run"])
             writer = RunWriter.open(resume)
             spec = parse_spec(writer.spec, f"stored in {resume}")
             results.append(_train_one(spec, writer))
@@ -152,9 +155,13 @@ def train(
                 raise InputError(["use either --seed or --seeds, not both"])
             seed_list = parse_seeds(seeds) if seeds is not None else [seed] if seed is not None else [None]
             loaded = [load_spec(p) for p in specs]  # validate every spec before running any
-            for spec in loaded:
-                for s in seed_list:
-                    run_spec = spec if s is None else spec.model_copy(update={"seed": s})
+            run_specs = [spec if s is None else spec.model_copy(update={"seed": s}) for spec in loaded for s in seed_list]
+            if workers is not None:
+                from cli.sweep import train_in_pool
+
+                results = train_in_pool(run_specs, out_dir, workers)
+            else:
+                for run_spec in run_specs:
                     writer = RunWriter.create(out_dir, run_spec.model_dump(mode="json"), run_spec.seed)
                     results.append(_train_one(run_spec, writer))
         if strict and not all(results):
@@ -366,6 +373,11 @@ def report(
         out.print(f"wrote {path}", highlight=False)
         for fig in write_figures(records, out_dir) if records else []:
             out.print(f"wrote {fig}", highlight=False)
+
+
+from cli.sweep import sweep  # noqa: E402  (cli.sweep imports cli.main lazily)
+
+app.command()(sweep)
 
 
 def main() -> None:  # pragma: no cover - console entry point

@@ -1,0 +1,177 @@
+"""Running sweep tasks in parallel: a local process pool or a Ray cluster.
+
+Both executors run :func:`pirem.sweep.task.run_task` on every task and yield the same
+events to the caller (who draws the live view):
+
+- ``{"event": "started", "run", "pid", "resumed"}`` when a worker begins training a run,
+- ``{"event": "iteration", "run", "iteration", "max_iterations", "stage"}`` from the loop,
+- ``{"event": "finished", "run", "result": TaskResult}``,
+- ``{"event": "failed", "run", "message", "detail"}`` when the run raised or its worker died.
+
+One failing run does not stop the others.  Workers run with single-threaded BLAS.
+Local workers are spawned processes that exit as soon as their parent is gone (even
+after a SIGKILL of the parent), so no orphan keeps writing a run folder that a re-run
+of the sweep will claim; the run-folder lock guards the rest.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+import queue as queue_module
+import signal
+import threading
+import time
+import traceback
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
+from typing import Any, Iterator
+
+from .task import SINGLE_THREAD_BLAS, Task, run_task
+
+#: How often the parent looks at its workers and their events [s].
+POLL_S = 0.2
+
+_events: Any = None  # the worker's event queue, set by _init_worker
+
+
+def _failure(exc: BaseException) -> tuple[str, str]:
+    """One line and the full traceback of a run's exception (the worker's, where it came through)."""
+    detail = "".join(traceback.format_exception(exc))
+    return f"{type(exc).__name__}: {exc}".splitlines()[0], detail
+
+
+@contextmanager
+def _environment(values: dict[str, str]) -> Iterator[None]:
+    """``os.environ`` updated with ``values`` (inherited by processes spawned meanwhile), then restored."""
+    saved = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _exit_with_parent(parent_pid: int, stop) -> None:
+    """Exit at once when the parent process is gone or tells us to stop.
+
+    The run in progress loses only its unfinished iteration (files appear by rename
+    when complete) and resumes from its folder when the sweep is run again.
+    """
+    while not stop.is_set() and os.getppid() == parent_pid:
+        time.sleep(POLL_S)
+    os._exit(1)
+
+
+def _init_worker(parent_pid: int, events, stop) -> None:
+    global _events
+    _events = events
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it stops the workers
+    threading.Thread(target=_exit_with_parent, args=(parent_pid, stop), daemon=True).start()
+
+
+def _pool_task(task: Task):
+    return run_task(task, _events.put)
+
+
+def _drain(events) -> Iterator[dict]:
+    while True:
+        try:
+            yield events.get_nowait()
+        except queue_module.Empty:
+            return
+
+
+def run_local(tasks: list[Task], workers: int) -> Iterator[dict]:
+    """Run ``tasks`` in a pool of ``workers`` spawned processes; yield events as they come.
+
+    If a worker process dies (killed, crashed), the pool breaks: the runs in flight
+    are reported failed and the ones not yet started go to a fresh pool.  When the
+    caller stops iterating (Ctrl-C), the workers exit at once.
+    """
+    ctx = multiprocessing.get_context("spawn")
+    pending = list(tasks)
+    with _environment(SINGLE_THREAD_BLAS):
+        while pending:
+            events, stop = ctx.Queue(), ctx.Event()
+            started: set[str] = set()
+            pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                       initargs=(os.getpid(), events, stop))
+            try:
+                futures: dict[Future, Task] = {pool.submit(_pool_task, t): t for t in pending}
+                pending = []
+                while futures:
+                    done, _ = wait(futures, timeout=POLL_S, return_when=FIRST_COMPLETED)
+                    for event in _drain(events):
+                        started.add(event["run"])
+                        yield event
+                    for future in done:
+                        task = futures.pop(future)
+                        exc = future.exception()
+                        if exc is None:
+                            yield {"event": "finished", "run": task.name, "result": future.result()}
+                        elif isinstance(exc, BrokenProcessPool) and task.name not in started:
+                            pending.append(task)
+                        elif isinstance(exc, BrokenProcessPool):
+                            yield {"event": "failed", "run": task.name, "detail": _failure(exc)[1],
+                                   "message": "a worker process died while this run was in flight (killed or "
+                                              "crashed); finished iterations are kept, re-run to resume"}
+                        else:
+                            message, detail = _failure(exc)
+                            yield {"event": "failed", "run": task.name, "message": message, "detail": detail}
+            except BaseException:  # Ctrl-C or the caller stopped listening: end the workers now
+                stop.set()
+                raise
+            finally:
+                pool.shutdown(wait=True, cancel_futures=True)
+                events.close()
+
+
+def run_ray(tasks: list[Task], address: str | None, num_cpus: int | None) -> Iterator[dict]:
+    """Run ``tasks`` as Ray tasks (one CPU each); yield events as they come.
+
+    ``address`` joins a running cluster (its nodes need pirem installed and a shared
+    ``--out`` folder); without it a local Ray instance with ``num_cpus`` CPUs is started,
+    without the dashboard.  Ray retries a task whose worker or node died; the retry
+    resumes the run from its folder.
+    """
+    import ray
+    from ray.util.queue import Queue
+
+    options: dict[str, Any] = {"runtime_env": {"env_vars": dict(SINGLE_THREAD_BLAS)}, "log_to_driver": False,
+                               "configure_logging": False}
+    if address is None:
+        options.update(num_cpus=num_cpus, include_dashboard=False)
+    ray.init(address=address, **options)
+    refs: dict = {}
+    try:
+        events = Queue(actor_options={"num_cpus": 0})
+        remote = ray.remote(num_cpus=1, max_retries=3)(_ray_task)
+        refs = {remote.remote(t, events): t for t in tasks}
+        while refs:
+            done, _ = ray.wait(list(refs), num_returns=1, timeout=POLL_S)
+            waiting = events.qsize()
+            if waiting:
+                yield from events.get_nowait_batch(waiting)
+            for ref in done:
+                task = refs.pop(ref)
+                try:
+                    yield {"event": "finished", "run": task.name, "result": ray.get(ref)}
+                except ray.exceptions.RayTaskError as exc:
+                    message, _ = _failure(exc.cause if exc.cause is not None else exc)
+                    yield {"event": "failed", "run": task.name, "message": message, "detail": str(exc)}
+                except ray.exceptions.RayError as exc:
+                    message, detail = _failure(exc)
+                    yield {"event": "failed", "run": task.name, "message": message, "detail": detail}
+    finally:
+        for ref in refs:
+            ray.cancel(ref, force=True)
+        ray.shutdown()
+
+
+def _ray_task(task: Task, events):
+    return run_task(task, events.put)
