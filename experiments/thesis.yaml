@@ -11,7 +11,7 @@
 # iLQR baseline), and the robot study with the KUKA arm and the four balls (figures
 # 3.10-3.13).
 profiles:
-  quick: pendulum (six algorithms, three seeds) and the 1D plate (iLQR and closed-loop PIREM-iLQR, one seed); a few minutes on two cores
+  quick: pendulum (six algorithms, three seeds), the 1D plate (iLQR and closed-loop PIREM-iLQR) and the 2D plate (iLQR) with one seed; about a minute on two cores
   full: every study below with five seeds
 studies:
   pendulum:
@@ -33,6 +33,6 @@ studies:
       - {spec: ball_plate_1d/pilco.yaml, seeds: {full: [0, 1, 2, 3, 4]}}   # ~3 min a seed: full only
   ball_plate_2d:
     regenerates: [table 3.3, table 3.4]
-    seeds: {full: [0, 1, 2, 3, 4]}
+    seeds: {quick: [0], full: [0, 1, 2, 3, 4]}
     specs:
       - ball_plate_2d/ilqr.yaml

@@ -77,6 +77,8 @@ class PlannedRun:
 def _format(err: ValidationError) -> list[str]:
     lines = []
     for e in err.errors():
+        if "str" in e["loc"] and isinstance(e["input"], dict):
+            continue  # a spec line given as a mapping: its SpecLine errors say what is wrong
         loc = ".".join(str(p) for p in e["loc"] if p not in ("str", "SpecLine")) or "<root>"
         msg = "unknown key (misspelt?)" if e["type"] == "extra_forbidden" else e["msg"].removeprefix("Value error, ")
         lines.append(f"{loc}: {msg}")
