@@ -77,7 +77,7 @@ def kill_and_rerun(manifest: Path, profile: str, base: Path) -> None:
     folders = sorted(p.name for p in out.iterdir() if p.is_dir() and p.name not in (".locks", "report"))
     complete = all(is_complete(out / r.name, r.spec) and not list((out / r.name).glob("*.tmp")) for r in runs)
     print(f"kill test: SIGKILL after {killed_at:.1f} s with {len(before)}/{len(runs)} runs finished; "
-          f"workers alive 1 s later: {len(orphans)}")
+          f"workers still running 1 s later: {len(orphans)} of {len(holders)}")
     print(f"  re-run: {rerun:.1f} s, reused {len(reused)} (= the {len(before)} finished before the kill: "
           f"{reused == set(before)}), their files untouched: {untouched}")
     print(f"  run folders: {len(folders)} for {len(runs)} runs (expected names only: "
@@ -85,11 +85,11 @@ def kill_and_rerun(manifest: Path, profile: str, base: Path) -> None:
 
 
 def _alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (Linux; an exited process not yet reaped, a zombie, does not)."""
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
         return False
-    return True
 
 
 def main() -> None:

@@ -63,6 +63,14 @@ def _files(run: Path) -> dict[str, tuple[int, int]]:
     return {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in run.iterdir()}
 
 
+def _running(pid: int) -> bool:
+    """Whether process ``pid`` runs (an exited process not yet reaped, a zombie, does not)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
 @pytest.fixture(scope="module")
 def specs(tmp_path_factory):
     folder = tmp_path_factory.mktemp("specs")
@@ -79,10 +87,9 @@ def test_manifest_problems_exit_2_one_line_each(specs, tmp_path):
         "profile": {}})
     res = pirem("sweep", bad, "--out", tmp_path / "out")
     assert res.returncode == 2
-    lines = res.stderr.strip().splitlines()
-    assert any("studies.a.seed: unknown key" in line for line in lines), res.stderr
-    assert any("profile: unknown key" in line for line in lines), res.stderr
-    assert "Traceback" not in res.stderr
+    said = _said(res)
+    assert "studies.a.seed: unknown key" in said and f"{bad}: profile: unknown key" in said, said
+    assert said.count("error: ") == 2 and "Traceback" not in said  # one message per problem
 
     undeclared = _write(specs, "undeclared.yaml", {"profiles": {"quick": "test"}, "studies": {
         "b": {"regenerates": ["table 3.1"], "seeds": {"quik": [0]}, "specs": ["ilqr.yaml"]}}})
@@ -193,14 +200,8 @@ def test_sigkill_of_the_parent_then_rerun(specs, tmp_path):
         holders = [json.loads(p.read_text())["pid"] for p in (out / ".locks").glob("*.lock") if p.read_text()]
         parent.send_signal(signal.SIGKILL)
         parent.wait()
-        time.sleep(2.0)  # the workers notice their parent is gone within 0.2 s
-        alive = []
-        for pid in set(holders):
-            try:
-                os.kill(pid, 0)
-                alive.append(pid)
-            except ProcessLookupError:
-                pass
+        time.sleep(1.0)  # the workers notice their parent is gone within 0.2 s
+        alive = [pid for pid in set(holders) if _running(pid)]
         assert not alive, f"workers {alive} outlived the killed parent"
     finally:
         if parent.poll() is None:

@@ -9,9 +9,9 @@ events to the caller (who draws the live view):
 - ``{"event": "failed", "run", "message", "detail"}`` when the run raised or its worker died.
 
 One failing run does not stop the others.  Workers run with single-threaded BLAS.
-Local workers are spawned processes that exit as soon as their parent is gone (even
-after a SIGKILL of the parent), so no orphan keeps writing a run folder that a re-run
-of the sweep will claim; the run-folder lock guards the rest.
+Workers exit as soon as the sweep's process is gone (even after a SIGKILL of it), so
+no orphan keeps writing a run folder that a re-run of the sweep will claim; the
+run-folder lock guards the rest.
 """
 from __future__ import annotations
 
@@ -19,13 +19,14 @@ import multiprocessing
 import os
 import queue as queue_module
 import signal
+import socket
 import threading
 import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 from .task import SINGLE_THREAD_BLAS, Task, run_task
 
@@ -56,22 +57,26 @@ def _environment(values: dict[str, str]) -> Iterator[None]:
                 os.environ[k] = v
 
 
-def _exit_with_parent(parent_pid: int, stop) -> None:
-    """Exit at once when the parent process is gone or tells us to stop.
+def _exit_when(gone: Callable[[], bool]) -> None:
+    """Exit the process at once when ``gone()`` (checked every POLL_S seconds) says the sweep is over.
 
     The run in progress loses only its unfinished iteration (files appear by rename
     when complete) and resumes from its folder when the sweep is run again.
     """
-    while not stop.is_set() and os.getppid() == parent_pid:
+    while not gone():
         time.sleep(POLL_S)
     os._exit(1)
+
+
+def _watch(gone: Callable[[], bool]) -> None:
+    threading.Thread(target=_exit_when, args=(gone,), daemon=True).start()
 
 
 def _init_worker(parent_pid: int, events, stop) -> None:
     global _events
     _events = events
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it stops the workers
-    threading.Thread(target=_exit_with_parent, args=(parent_pid, stop), daemon=True).start()
+    _watch(lambda: stop.is_set() or os.getppid() != parent_pid)
 
 
 def _pool_task(task: Task):
@@ -140,7 +145,6 @@ def run_ray(tasks: list[Task], address: str | None, num_cpus: int | None) -> Ite
     resumes the run from its folder.
     """
     import ray
-    from ray.util.queue import Queue
 
     options: dict[str, Any] = {"runtime_env": {"env_vars": dict(SINGLE_THREAD_BLAS)}, "log_to_driver": False,
                                "configure_logging": False}
@@ -149,14 +153,13 @@ def run_ray(tasks: list[Task], address: str | None, num_cpus: int | None) -> Ite
     ray.init(address=address, **options)
     refs: dict = {}
     try:
-        events = Queue(actor_options={"num_cpus": 0})
+        events = ray.remote(num_cpus=0)(_EventLog).remote()
         remote = ray.remote(num_cpus=1, max_retries=3)(_ray_task)
-        refs = {remote.remote(t, events): t for t in tasks}
+        driver = (socket.gethostname(), os.getpid())
+        refs = {remote.remote(t, events, driver): t for t in tasks}
         while refs:
             done, _ = ray.wait(list(refs), num_returns=1, timeout=POLL_S)
-            waiting = events.qsize()
-            if waiting:
-                yield from events.get_nowait_batch(waiting)
+            yield from ray.get(events.take.remote())
             for ref in done:
                 task = refs.pop(ref)
                 try:
@@ -173,5 +176,50 @@ def run_ray(tasks: list[Task], address: str | None, num_cpus: int | None) -> Ite
         ray.shutdown()
 
 
-def _ray_task(task: Task, events):
-    return run_task(task, events.put)
+class _EventLog:
+    """Ray actor collecting task events; tasks send without waiting (a task blocked on a
+    remote call would lend its CPU to another task and overcommit the node)."""
+
+    def __init__(self):
+        self.events: list[dict] = []
+
+    def put(self, event: dict) -> None:
+        self.events.append(event)
+
+    def take(self) -> list[dict]:
+        taken, self.events = self.events, []
+        return taken
+
+
+_watched_driver: int | None = None  # the driver a Ray worker watches (set once per worker process)
+
+
+def _ray_task(task: Task, events, driver: tuple[str, int]):
+    """``run_task`` in a Ray worker; on the driver's host the worker exits when the driver is gone.
+
+    A local Ray instance dies with a SIGKILLed driver, but its workers notice only
+    after tens of seconds; on other hosts Ray ends the tasks of a dead driver itself.
+    """
+    global _watched_driver
+    host, pid = driver
+    if _watched_driver is None and host == socket.gethostname():
+        _watched_driver = pid
+        _watch(lambda: not _process_exists(pid))
+    return run_task(task, events.put.remote)
+
+
+def _process_exists(pid: int) -> bool:
+    """Whether process ``pid`` still runs; on Linux a zombie (killed, not yet reaped) counts as gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        if os.path.isdir("/proc/self"):
+            return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
