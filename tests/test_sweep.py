@@ -29,6 +29,9 @@ PILCO = {**PENDULUM, "name": "tiny-pilco", "algorithm": "pilco", "horizon": 10,
          "cost": {"kind": "saturating", "width": 0.5, "weights": [0.0, 1.0]},
          "gp": {"restarts": 0, "max_iter": 20}, "policy": {"kind": "rbf", "n_basis": 4, "max_iter": 3},
          "stop": {"max_rollouts": 3, "success": {"last_steps": 1, "dims": [1], "tolerance": 1e-9}}}
+# about 3 s a run: long enough to be killed halfway
+LONG = {**PILCO, "name": "tiny-long", "horizon": 20, "policy": {"kind": "rbf", "n_basis": 4, "max_iter": 10},
+        "stop": {**PILCO["stop"], "max_rollouts": 5}}
 # passes validation but fails when run: two torque limits for the pendulum's one torque
 BROKEN = {**ILQR, "name": "tiny-broken", "u_max": [5.0, 1.0]}
 
@@ -63,6 +66,13 @@ def _files(run: Path) -> dict[str, tuple[int, int]]:
     return {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in run.iterdir()}
 
 
+def _wait_for(condition, what: str, timeout: float = 120) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, what
+        time.sleep(0.05)
+
+
 def _running(pid: int) -> bool:
     """Whether process ``pid`` runs (an exited process not yet reaped, a zombie, does not)."""
     try:
@@ -74,7 +84,7 @@ def _running(pid: int) -> bool:
 @pytest.fixture(scope="module")
 def specs(tmp_path_factory):
     folder = tmp_path_factory.mktemp("specs")
-    for name, doc in (("ilqr.yaml", ILQR), ("pilco.yaml", PILCO), ("broken.yaml", BROKEN)):
+    for name, doc in (("ilqr.yaml", ILQR), ("pilco.yaml", PILCO), ("broken.yaml", BROKEN), ("long.yaml", LONG)):
         _write(folder, name, doc)
     return folder
 
@@ -184,19 +194,15 @@ def test_sigkill_of_the_parent_then_rerun(specs, tmp_path):
     """Kill the sweep's parent once a run has finished and another is under way; re-run it."""
     from pirem.store import RunReader
 
-    long = _write(specs, "long.yaml", {**PILCO, "name": "tiny-long", "horizon": 20,
-                                       "policy": {"kind": "rbf", "n_basis": 4, "max_iter": 10},
-                                       "stop": {**PILCO["stop"], "max_rollouts": 6}})
-    manifest = _manifest(specs, {long.name: [0, 1, 2, 3]}, "long-manifest.yaml")
+    manifest = _manifest(specs, {"long.yaml": [0, 1, 2]}, "long-manifest.yaml")
     out = tmp_path / "out"
-    names = [f"tiny-long-s{s}" for s in range(4)]
+    names = [f"tiny-long-s{s}" for s in range(3)]
     parent = subprocess.Popen([sys.executable, "-m", "cli.main", "sweep", manifest, "--out", out, "--workers", "2"],
                               cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        deadline = time.monotonic() + 120
-        while not any(len(list((out / n).glob("iter_*.mcap"))) == 6 for n in names if (out / n).is_dir()):
-            assert time.monotonic() < deadline and parent.poll() is None, "the sweep did not get going"
-            time.sleep(0.05)
+        _wait_for(lambda: any(len(list((out / n).glob("iter_*.mcap"))) == 5 for n in names if (out / n).is_dir())
+                  or parent.poll() is not None, "no run finished")
+        assert parent.poll() is None, "the sweep ended before it was killed"
         holders = [json.loads(p.read_text())["pid"] for p in (out / ".locks").glob("*.lock") if p.read_text()]
         parent.send_signal(signal.SIGKILL)
         parent.wait()
@@ -207,8 +213,8 @@ def test_sigkill_of_the_parent_then_rerun(specs, tmp_path):
         if parent.poll() is None:
             os.killpg(parent.pid, signal.SIGKILL)
     complete = {n: _files(out / n) for n in names
-                if (out / n).is_dir() and len(RunReader(out / n).iterations()) == 6}
-    assert 1 <= len(complete) < 4
+                if (out / n).is_dir() and len(RunReader(out / n).iterations()) == 5}
+    assert 1 <= len(complete) < 3
 
     res = pirem("sweep", manifest, "--out", out, "--workers", 2)
     assert res.returncode == 0, res.stderr
@@ -216,10 +222,25 @@ def test_sigkill_of_the_parent_then_rerun(specs, tmp_path):
     assert {n for n, s in records.items() if s == "reused"} == set(complete)
     assert {p.name for p in out.iterdir()} == {*names, ".locks", "report"}  # no duplicated folder
     for n in names:
-        assert RunReader(out / n).iterations() == list(range(6)), n
+        assert RunReader(out / n).iterations() == list(range(5)), n
         assert not list((out / n).glob("*.tmp")), n
-        assert len(_rollout_bytes(out / n)) == 6
+        assert len(_rollout_bytes(out / n)) == 5
     assert {n: _files(out / n) for n in complete} == complete  # finished runs untouched
+
+
+def test_a_killed_worker_is_replaced_and_its_run_resumed(specs, tmp_path):
+    from pirem.store import RunReader
+
+    manifest = _manifest(specs, {"long.yaml": [0, 1]}, "two-long.yaml")
+    sweep = subprocess.Popen([sys.executable, "-m", "cli.main", "sweep", manifest, "--out", tmp_path, "--workers", "2"],
+                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lock = tmp_path / ".locks" / "tiny-long-s0.lock"
+    _wait_for(lambda: (tmp_path / "tiny-long-s0" / "iter_001.mcap").is_file(), "run s0 did not get going")
+    os.kill(json.loads(lock.read_text())["pid"], signal.SIGKILL)
+    _, stderr = sweep.communicate(timeout=300)
+    assert sweep.returncode == 0, stderr
+    for name in ("tiny-long-s0", "tiny-long-s1"):
+        assert RunReader(tmp_path / name).iterations() == list(range(5)), name
 
 
 def test_claim_remakes_a_half_created_folder_and_refuses_foreign_ones(tmp_path):

@@ -33,6 +33,9 @@ from .task import SINGLE_THREAD_BLAS, Task, run_task
 #: How often the parent looks at its workers and their events [s].
 POLL_S = 0.2
 
+#: How often a run whose worker process died is started again (it resumes from its folder).
+MAX_RETRIES = 3
+
 _events: Any = None  # the worker's event queue, set by _init_worker
 
 
@@ -94,16 +97,17 @@ def _drain(events) -> Iterator[dict]:
 def run_local(tasks: list[Task], workers: int) -> Iterator[dict]:
     """Run ``tasks`` in a pool of ``workers`` spawned processes; yield events as they come.
 
-    If a worker process dies (killed, crashed), the pool breaks: the runs in flight
-    are reported failed and the ones not yet started go to a fresh pool.  When the
+    If a worker process dies (killed, crashed), the pool breaks; its runs go to a fresh
+    pool and resume from their folders, at most MAX_RETRIES times each (as Ray retries
+    a task whose worker died), then they are reported failed.  When the
     caller stops iterating (Ctrl-C), the workers exit at once.
     """
     ctx = multiprocessing.get_context("spawn")
     pending = list(tasks)
+    retries: dict[str, int] = {}
     with _environment(SINGLE_THREAD_BLAS):
         while pending:
             events, stop = ctx.Queue(), ctx.Event()
-            started: set[str] = set()
             pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
                                        initargs=(os.getpid(), events, stop))
             try:
@@ -111,20 +115,19 @@ def run_local(tasks: list[Task], workers: int) -> Iterator[dict]:
                 pending = []
                 while futures:
                     done, _ = wait(futures, timeout=POLL_S, return_when=FIRST_COMPLETED)
-                    for event in _drain(events):
-                        started.add(event["run"])
-                        yield event
+                    yield from _drain(events)
                     for future in done:
                         task = futures.pop(future)
                         exc = future.exception()
                         if exc is None:
                             yield {"event": "finished", "run": task.name, "result": future.result()}
-                        elif isinstance(exc, BrokenProcessPool) and task.name not in started:
+                        elif isinstance(exc, BrokenProcessPool) and retries.get(task.name, 0) < MAX_RETRIES:
+                            retries[task.name] = retries.get(task.name, 0) + 1
                             pending.append(task)
                         elif isinstance(exc, BrokenProcessPool):
                             yield {"event": "failed", "run": task.name, "detail": _failure(exc)[1],
-                                   "message": "a worker process died while this run was in flight (killed or "
-                                              "crashed); finished iterations are kept, re-run to resume"}
+                                   "message": f"worker processes died {MAX_RETRIES + 1} times while this run was in "
+                                              "flight (killed or crashed); finished iterations are kept"}
                         else:
                             message, detail = _failure(exc)
                             yield {"event": "failed", "run": task.name, "message": message, "detail": detail}
@@ -154,7 +157,7 @@ def run_ray(tasks: list[Task], address: str | None, num_cpus: int | None) -> Ite
     refs: dict = {}
     try:
         events = ray.remote(num_cpus=0)(_EventLog).remote()
-        remote = ray.remote(num_cpus=1, max_retries=3)(_ray_task)
+        remote = ray.remote(num_cpus=1, max_retries=MAX_RETRIES)(_ray_task)
         driver = (socket.gethostname(), os.getpid())
         refs = {remote.remote(t, events, driver): t for t in tasks}
         while refs:
