@@ -16,7 +16,8 @@ def write(tmp_path, text, name="spec.yaml"):
 
 
 def test_every_shipped_experiment_validates():
-    specs = sorted((ROOT / "experiments").rglob("*.yaml"))
+    manifest = ROOT / "experiments" / "thesis.yaml"  # the sweep manifest, validated in test_sweep
+    specs = sorted(p for p in (ROOT / "experiments").rglob("*.yaml") if p != manifest)
     assert specs, "no experiments shipped"
     for path in specs:
         spec = load_spec(path)
