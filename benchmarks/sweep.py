@@ -10,12 +10,19 @@ median wall time over ``--repeat`` runs per configuration and the ratios against
 the parent once half of the runs are finished, checks that no worker outlives it,
 runs the command again and prints how many runs were reused and whether every run
 folder is complete, with no duplicate and no leftover temporary file.
+
+Wall times mean something only on an otherwise idle machine: with other sessions
+busy, Linux's autogroup scheduler gives each session one share of the cores, so the
+local pool (workers in the sweep's session) gains nothing from a second worker, while
+Ray's workers run in sessions of their own and get a share each.  The load average
+is printed beside every run.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import resource
 import signal
 import statistics
 import subprocess
@@ -36,13 +43,19 @@ def sweep_cmd(manifest: Path, profile: str, out: Path, *extra: str) -> list[str]
     return [sys.executable, "-m", "cli.main", "sweep", str(manifest), "--profile", profile, "--out", str(out), *extra]
 
 
-def timed_sweep(cmd: list[str]) -> float:
-    t0 = time.perf_counter()
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def timed_sweep(cmd: list[str]) -> tuple[float, float]:
+    """Wall seconds of ``cmd`` and the CPU seconds of its reaped process tree."""
+    t0, cpu0 = time.perf_counter(), _children_cpu()
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     if res.returncode != 0:
         sys.exit(f"{' '.join(cmd)} exited {res.returncode}:\n{res.stderr}")
-    return wall
+    return wall, _children_cpu() - cpu0
 
 
 def is_complete(run_dir: Path, spec: dict) -> bool:
@@ -70,7 +83,7 @@ def kill_and_rerun(manifest: Path, profile: str, base: Path) -> None:
               for r in runs if is_complete(out / r.name, r.spec)}
     time.sleep(1.0)
     orphans = [pid for pid in holders if _alive(pid)]
-    rerun = timed_sweep(cmd)
+    rerun, _ = timed_sweep(cmd)
     records = {r["run"]: r["status"] for r in json.loads((out / "report" / "sweep.json").read_text())}
     reused = {n for n, s in records.items() if s == "reused"}
     untouched = all({p.name: p.stat().st_mtime_ns for p in (out / n).iterdir()} == files for n, files in before.items())
@@ -98,11 +111,12 @@ def main() -> None:
     ap.add_argument("--profile", default="quick")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--no-ray", action="store_true", help="skip the Ray executor")
+    ap.add_argument("--no-pool", action="store_true", help="skip the local pools (time Ray alone)")
     ap.add_argument("--no-kill", action="store_true", help="skip the kill test")
     args = ap.parse_args()
     manifest = args.manifest.resolve()
     n_runs = len(plan_runs(load_manifest(manifest), manifest.parent, args.profile))
-    configs = {"local, 1 worker": ("--workers", "1"), "local, 2 workers": ("--workers", "2")}
+    configs = {} if args.no_pool else {"local, 1 worker": ("--workers", "1"), "local, 2 workers": ("--workers", "2")}
     if not args.no_ray:
         configs["ray, 2 CPUs"] = ("--workers", "2", "--executor", "ray")
     base = Path(tempfile.mkdtemp(prefix="sweep-bench-"))
@@ -112,13 +126,16 @@ def main() -> None:
     for i in range(args.repeat):
         for name, extra in configs.items():
             out = base / f"{name.replace(', ', '-').replace(' ', '')}-{i}"
-            walls[name].append(timed_sweep(sweep_cmd(manifest, args.profile, out, *extra)))
-            print(f"  {name:<18} run {i}: {walls[name][-1]:6.1f} s (load {os.getloadavg()[0]:.2f})", flush=True)
+            wall, cpu = timed_sweep(sweep_cmd(manifest, args.profile, out, *extra))
+            walls[name].append(wall)
+            print(f"  {name:<18} run {i}: {wall:6.1f} s wall, {cpu:6.1f} s CPU of its process tree "
+                  f"(load {os.getloadavg()[0]:.2f})", flush=True)
     median = {name: statistics.median(w) for name, w in walls.items()}
     print(f"\n{'configuration':<18} {'median wall [s]':>15} {'speed-up vs 1 worker':>21}")
     for name, m in median.items():
-        print(f"{name:<18} {m:>15.1f} {median['local, 1 worker'] / m:>20.2f}x")
-    if "ray, 2 CPUs" in median:
+        ratio = f"{median['local, 1 worker'] / m:>20.2f}x" if "local, 1 worker" in median else ""
+        print(f"{name:<18} {m:>15.1f} {ratio}")
+    if "ray, 2 CPUs" in median and "local, 2 workers" in median:
         print(f"ray / local pool (2 workers): {median['ray, 2 CPUs'] / median['local, 2 workers']:.2f}")
     if not args.no_kill:
         print()
