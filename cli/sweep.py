@@ -168,8 +168,9 @@ def sweep(
     """
     from cli.main import InputError, exit_codes, out, report
     from pirem.store import StoreError
-    from pirem.sweep import ManifestError, Task, finished, load_manifest, plan_runs, stored_run
     from pirem.spec import parse_spec
+    from pirem.sweep import ManifestError, Task, finished, load_manifest, plan_runs, stored_run
+    from pirem.sweep.task import expected_length
 
     with exit_codes():
         try:
@@ -195,6 +196,7 @@ def sweep(
                 tasks.append(Task(run.name, str(out_dir), run.spec, run.seed))
         if conflicts:
             raise InputError(conflicts)
+        tasks.sort(key=lambda t: expected_length(parse_spec(t.spec)), reverse=True)
         out_dir.mkdir(parents=True, exist_ok=True)
         try:
             if tasks:

@@ -51,6 +51,12 @@ def max_iterations(spec) -> int:
     return spec.stop.max_rollouts if spec.algorithm != "ilqr" else 1
 
 
+def expected_length(spec) -> int:
+    """A proxy of a run's length (simulated steps of a complete run): sweeps start the longest first,
+    so that no long run is left alone at the end while the other workers idle."""
+    return spec.horizon * max_iterations(spec)
+
+
 def finished(spec, summaries: list[dict]) -> bool:
     """A run is complete when its last iteration succeeded or it used all its iterations."""
     return bool(summaries) and (bool(summaries[-1]["success"]) or summaries[-1]["iteration"] + 1 >= max_iterations(spec))
