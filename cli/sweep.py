@@ -38,6 +38,7 @@ class SweepView:
         self.results: dict[str, dict] = {}
         self.t0 = time.monotonic()
         self.completed_now = 0  # runs trained or failed in this invocation (for the estimate)
+        self.notes: list[str] = []  # damaged iteration files set aside on resuming
 
     def reuse(self, name: str, run_dir: Path, summaries: list[dict]) -> None:
         last = summaries[-1]
@@ -51,6 +52,7 @@ class SweepView:
             return  # a late progress event of a run already finished
         kind = event["event"]
         if kind == "started":
+            self.notes.extend(f"{name}: {line}" for line in event["set_aside"])
             self.status[name] = "running"
             self.stage[name] = "resuming" if event["resumed"] else "starting"
         elif kind == "iteration":
@@ -140,7 +142,7 @@ def _print_outcome(view: SweepView) -> None:
     from cli.main import err, out
 
     out.print(view.summary())
-    for line in view.failures():
+    for line in view.notes + view.failures():
         err.print(line, markup=False, highlight=False)
 
 

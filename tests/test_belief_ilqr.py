@@ -2,13 +2,15 @@
 import numpy as np
 import pytest
 
-from pirem.algorithms.belief_ilqr import (BeliefCost, GPBeliefDynamics, ResidualBeliefDynamics, batch_propagate,
-                                          pack_batch, superposed_input, unpack_batch)
-from pirem.algorithms.trig_cost import TrigSaturatingCost
-from pirem.belief import belief_step, pack, unpack
+from pirem.algorithms.belief_ilqr import BeliefCost, GPBeliefDynamics, ResidualBeliefDynamics, superposed_input
 from pirem.control.ilqr import ilqr
-from pirem.features import augment_moments, batch_augment_moments
+from pirem.control.trig_cost import TrigSaturatingCost
+from pirem.features import augment_moments
+from pirem.gaussian import pack, unpack
 from pirem.gp import ExactGP, propagate
+from pirem.gp.moments import propagate_batch
+
+from .reference import belief_step
 
 
 def _gp(rng, N, D, E, scale=0.5):
@@ -45,7 +47,7 @@ def test_batch_propagate_matches_propagate_including_singular_inputs():
     s = np.stack([_spd(rng, 5) for _ in range(4)])
     s[1, 4, :] = s[1, :, 4] = 0.0          # a deterministic input dimension
     s[2] = 0.0                             # a fully deterministic input
-    M, S, C = batch_propagate(gp, m, s)
+    M, S, C = propagate_batch(gp, m, s)
     for i in range(4):
         M1, S1, C1 = propagate(gp, m[i], s[i])
         np.testing.assert_allclose(M[i], M1, atol=1e-12)
@@ -57,7 +59,7 @@ def test_batch_augment_moments_matches_features():
     rng = np.random.default_rng(1)
     m = rng.normal(size=(3, 3))
     s = np.stack([_spd(rng, 3, 0.5) for _ in range(3)])
-    M, S = batch_augment_moments(m, s, (0, 2))
+    M, S, _ = augment_moments(m, s, (0, 2))
     for i in range(3):
         M1, S1, _ = augment_moments(m[i], s[i], (0, 2))
         np.testing.assert_allclose(M[i], M1, atol=1e-13)
@@ -68,9 +70,9 @@ def test_pack_unpack_batch_roundtrip():
     rng = np.random.default_rng(2)
     m = rng.normal(size=(2, 3))
     s = np.stack([_spd(rng, 3) for _ in range(2)])
-    b = pack_batch(m, s)
+    b = pack(m, s)
     np.testing.assert_allclose(b[1], pack(m[1], s[1]))
-    m2, s2 = unpack_batch(b)
+    m2, s2 = unpack(b)
     np.testing.assert_allclose(m2, m)
     np.testing.assert_allclose(s2, s)
 
@@ -111,7 +113,7 @@ def test_gp_belief_step_matches_monte_carlo():
 
 
 # ------------------------------------------------------------ superposition (closed loop)
-def test_superposed_input_formula_and_monte_carlo():
+def test_superposed_input_formula_and_closed_form():
     rng = np.random.default_rng(5)
     n, k = 2, 1
     x_a, u_a = rng.normal(size=n), rng.normal(size=k)
@@ -126,13 +128,16 @@ def test_superposed_input_formula_and_monte_carlo():
     expect[5:, 3:5] = Ka @ Sig
     expect[5:, 5:] = Ka @ Sig @ Ka.T
     np.testing.assert_allclose(cov, expect, atol=1e-14)
-    # Monte Carlo of Delta u = K_a Delta x + v + K_c (Delta x - mu)
-    dx = rng.multivariate_normal(mu, Sig, size=300_000)
-    du = dx @ Ka.T + v + (dx - mu) @ Kc.T
+    # Delta u = K_a Delta x + v + K_c (Delta x - mu) is linear in Delta x ~ N(mu, Sig):
+    # [Delta x; Delta u] = L Delta x + c with L = [I; K_a + K_c], c = [0; v - K_c mu], so
+    # its mean is L mu + c and its covariance L Sig L^T exactly
     mean2, cov2 = superposed_input(x_a[None], u_a[None], Ka[None], mu[None], Sig[None], v[None], Kc[None])
-    xi = np.column_stack([dx, du])
-    np.testing.assert_allclose(mean2[0, 3:], xi.mean(0), atol=1e-2)
-    np.testing.assert_allclose(cov2[0, 3:, 3:], np.cov(xi.T), atol=2e-2)
+    L = np.vstack([np.eye(n), Ka + Kc])
+    c = np.r_[np.zeros(n), v - Kc @ mu]
+    np.testing.assert_allclose(mean2[0, :3], np.r_[x_a, u_a], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(mean2[0, 3:], L @ mu + c, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(cov2[0, 3:, 3:], L @ Sig @ L.T, rtol=1e-12, atol=1e-14)
+    assert np.all(cov2[0, :3] == 0) and np.all(cov2[0, :, :3] == 0)     # x^a, u^a are deterministic
     # open loop: Delta u deterministic
     mean3, cov3 = superposed_input(x_a[None], u_a[None], None, mu[None], Sig[None], v[None])
     np.testing.assert_allclose(mean3[0, 5:], v)
@@ -163,7 +168,7 @@ def test_trig_saturating_cost_gradient_and_batch():
     c = TrigSaturatingCost([0.0, np.pi], [0.1, 1.0], 0.8, (1,))
     m, s = np.array([0.3, 2.6]), _spd(rng, 2, 0.05)
     v, dm, ds = c.expected(m, s, derivatives=True)
-    assert v == pytest.approx(c.expected_batch(m[None], s[None])[0], abs=1e-14)
+    assert v == pytest.approx(c.expected(m[None], s[None])[0], abs=1e-14)
     np.testing.assert_allclose(dm, _central_fd(lambda z: np.array(c.expected(z, s)), m), rtol=1e-6)
     # symmetric perturbation of one off-diagonal entry changes E by 2 ds_01 h
     h = 1e-6

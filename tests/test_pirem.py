@@ -5,7 +5,7 @@ import pytest
 from pirem.algorithms.dataset import residual_columns, residual_dataset
 from pirem.algorithms.policy_search import (ResidualTask, deterministic_cost_and_grad, expected_cost,
                                             predict_trajectory)
-from pirem.algorithms.trig_cost import TrigSaturatingCost
+from pirem.control.trig_cost import TrigSaturatingCost
 from pirem.control.policies import RBFPolicy, ResidualPolicy, policy_from_dict
 from pirem.control.squash import squash
 from pirem.gp import ExactGP
@@ -13,6 +13,7 @@ from pirem.systems import Rollout
 from pirem.systems.pendulum import Pendulum
 
 from .cli_runner import train
+from .reference import random_rbf_policy
 from .test_pilco import ROOT, _write_spec
 
 
@@ -47,7 +48,7 @@ def residual_problem(seed=0, N=20, nb=4, T=5):
     Y = np.column_stack([-0.1 * Xin[:, 3] + 0.2 * Xin[:, 5], 0.1 * Xin[:, 3]]) + 0.01 * rng.standard_normal((N, 2))
     lh = np.tile(np.r_[np.log([2.0, 2.0, 3.0, 0.5, 0.5, 1.0]), np.log(0.3), np.log(0.02)], (2, 1))
     gp = ExactGP.from_log_hyp(Xin, Y, lh)
-    pol = RBFPolicy.random(nb, [0.0, 0.0], [0.3, 0.3], [3.0], rng)
+    pol = random_rbf_policy(nb, [0.0, 0.0], [0.3, 0.3], [3.0], rng)
     cost = TrigSaturatingCost([0.0, np.pi], [0.1, 1.0], 1.0, (1,))
     return gp, pol, cost, ResidualTask(x_a=x_a, u_a=u_a, p_a=p_a)
 
@@ -96,7 +97,7 @@ def test_residual_prediction_against_monte_carlo():
 def test_deterministic_gradient_matches_central_differences():
     rng = np.random.default_rng(0)
     model = Pendulum(friction=0.1)
-    pol = RBFPolicy.random(4, [0.0, 1.0], [2.0, 1.5], [5.0], rng)
+    pol = random_rbf_policy(4, [0.0, 1.0], [2.0, 1.5], [5.0], rng)
     cost = TrigSaturatingCost([0.0, np.pi], [0.1, 1.0], 3.0, (1,))  # wide: a well-scaled gradient
     X0 = np.array([[0.0, 0.0], [0.1, -0.1]])
     out = deterministic_cost_and_grad(pol, model, X0, 6, cost)
@@ -115,30 +116,50 @@ def test_deterministic_gradient_matches_central_differences():
     assert np.linalg.norm(out["grad"] - fd) / np.linalg.norm(fd) <= 1e-5
 
 
+def _sin_squash(p, u_max):
+    """Eq. 2.40 written out: u_max (9 sin p + sin 3p) / 8."""
+    return u_max * (9.0 * np.sin(p) + np.sin(3.0 * p)) / 8.0
+
+
+def _rbf_mean(centres, targets, ell, x, noise=0.01):
+    """Eqs. 2.41-2.42 from scratch: the GP mean through the pseudo-targets at the centres."""
+    def k(a, b):
+        return np.exp(-0.5 * np.sum(((a[:, None, :] - b[None, :, :]) / ell) ** 2, axis=-1))
+
+    alpha = np.linalg.solve(k(centres, centres) + noise * np.eye(len(centres)), targets)
+    return k(np.atleast_2d(x), centres) @ alpha
+
+
 def test_residual_policy_superposition_and_roundtrip():
     rng = np.random.default_rng(0)
-    inner = RBFPolicy.random(3, [0.0, 0.0], [0.2, 0.2], [5.0], rng)
+    centres, targets, ell = rng.normal(0, 0.2, (3, 2)), rng.normal(0, 1, (3, 1)), np.array([0.3, 0.5])
+    inner = RBFPolicy(centres, targets, np.log(ell)[None, :], [5.0])
     x_ref = rng.normal(size=(4, 2))
     p_ref = rng.normal(size=(3, 1))
     pol = ResidualPolicy(inner, x_ref, p_ref, [5.0])
     x = x_ref[1] + np.array([0.05, -0.02])
-    expected = squash(p_ref[1] + inner._prelim_eval(np.atleast_2d(x - x_ref[1]))[0], 5.0)
-    np.testing.assert_allclose(pol(x, 1), expected)
-    zero = RBFPolicy(inner.centres, np.zeros_like(inner.targets), inner.log_ell, [5.0])
-    np.testing.assert_allclose(ResidualPolicy(zero, x_ref, p_ref, [5.0])(x, 2), squash(p_ref[2], 5.0))
+    expected = _sin_squash(p_ref[1] + _rbf_mean(centres, targets, ell, x - x_ref[1])[0], 5.0)
+    np.testing.assert_allclose(pol(x, 1), expected, rtol=1e-12)
+    zero = RBFPolicy(centres, np.zeros_like(targets), np.log(ell)[None, :], [5.0])
+    np.testing.assert_allclose(ResidualPolicy(zero, x_ref, p_ref, [5.0])(x, 2), _sin_squash(p_ref[2], 5.0),
+                               rtol=1e-12)
     again = policy_from_dict(pol.to_dict())
     np.testing.assert_allclose(again(x, 1), pol(x, 1))
     assert np.all(np.abs(pol(x_ref[0] + 10.0, 0)) <= 5.0)
 
 
 def test_pirem_train_smoke(tmp_path):
+    from .test_pilco import assert_policy_search_ran
+
     spec = _write_spec(tmp_path, "pirem", horizon=10,
                        policy={"n_basis": 4, "max_iter": 3, "approx_max_iter": 3},
-                       gp={"restarts": 0, "max_iter": 20}, stop={"max_rollouts": 2})
+                       gp={"restarts": 0, "max_iter": 20},
+                       stop={"max_rollouts": 2, "success": {"last_steps": 5, "dims": [1], "tolerance": 1e-9}})
     proc = train(spec, tmp_path / "runs")
     assert proc.returncode == 0, proc.stderr[-2000:]
-    runs = list((tmp_path / "runs").iterdir())
-    assert len(runs) == 1 and any(runs[0].glob("*.mcap"))
+    (run,) = list((tmp_path / "runs").iterdir())
+    plans = assert_policy_search_ran(run, 2)
+    assert plans[0]["kind"] == "approximate-policy" and plans[1]["kind"] == "pirem"
 
 
 @pytest.mark.slow

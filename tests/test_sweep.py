@@ -32,8 +32,8 @@ PILCO = {**PENDULUM, "name": "tiny-pilco", "algorithm": "pilco", "horizon": 10,
 # about 3 s a run: long enough to be killed halfway
 LONG = {**PILCO, "name": "tiny-long", "horizon": 20, "policy": {"kind": "rbf", "n_basis": 4, "max_iter": 10},
         "stop": {**PILCO["stop"], "max_rollouts": 5}}
-# passes validation but fails when run: two torque limits for the pendulum's one torque
-BROKEN = {**ILQR, "name": "tiny-broken", "u_max": [5.0, 1.0]}
+# passes validation but fails when run: two initial controls for the pendulum's one torque
+BROKEN = {**ILQR, "name": "tiny-broken", "ilqr": {"max_iter": 5, "init_control": [1.0, 2.0]}}
 
 
 def _write(folder: Path, name: str, doc: dict) -> Path:
@@ -141,7 +141,7 @@ def local_sweep(specs, tmp_path_factory):
 def test_local_sweep_isolates_a_failing_run(local_sweep):
     _, out, _, res = local_sweep
     assert res.returncode == 1, res.stderr
-    assert "tiny-broken-s0 failed: ValueError" in _said(res)
+    assert "tiny-broken-s0 failed:" in _said(res) and "ValueError" in _said(res)
     records = {r["run"]: r for r in json.loads((out / "report" / "sweep.json").read_text())}
     assert records["tiny-broken-s0"]["status"] == "failed" and "Traceback" in records["tiny-broken-s0"]["detail"]
     for name in ("tiny-ilqr-s0", "tiny-ilqr-s1", "tiny-pilco-s0", "tiny-pilco-s1"):
@@ -185,7 +185,7 @@ def test_ray_executor_stores_the_same_rollouts(local_sweep, tmp_path):
     manifest, local, _, _ = local_sweep
     res = pirem("sweep", manifest, "--out", tmp_path, "--executor", "ray", "--workers", 2)
     assert res.returncode == 1, res.stderr
-    assert "tiny-broken-s0 failed: ValueError" in _said(res)
+    assert "tiny-broken-s0 failed:" in _said(res) and "ValueError" in _said(res)
     for name in ("tiny-ilqr-s0", "tiny-ilqr-s1", "tiny-pilco-s0", "tiny-pilco-s1"):
         assert _rollout_bytes(tmp_path / name) == _rollout_bytes(local / name), name
 

@@ -3,7 +3,8 @@
 Both executors run :func:`pirem.sweep.task.run_task` on every task and yield the same
 events to the caller (who draws the live view):
 
-- ``{"event": "started", "run", "pid", "resumed"}`` when a worker begins training a run,
+- ``{"event": "started", "run", "pid", "resumed", "set_aside"}`` when a worker begins
+  training a run (``set_aside``: damaged iteration files renamed before resuming),
 - ``{"event": "iteration", "run", "iteration", "max_iterations", "stage"}`` from the loop,
 - ``{"event": "finished", "run", "result": TaskResult}``,
 - ``{"event": "failed", "run", "message", "detail"}`` when the run raised or its worker died.
@@ -28,7 +29,7 @@ from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator
 
-from .task import SINGLE_THREAD_BLAS, Task, run_task
+from .task import SINGLE_THREAD_BLAS, Task, TaskResult, run_task
 
 #: How often the parent looks at its workers and their events [s].
 POLL_S = 0.2
@@ -41,8 +42,22 @@ _events: Any = None  # the worker's event queue, set by _init_worker
 
 def _failure(exc: BaseException) -> tuple[str, str]:
     """One line and the full traceback of a run's exception (the worker's, where it came through)."""
+    if isinstance(exc, RunError):
+        return exc.args[0], exc.args[1]
     detail = "".join(traceback.format_exception(exc))
     return f"{type(exc).__name__}: {exc}".splitlines()[0], detail
+
+
+class RunError(Exception):
+    """A run's exception as ``(one line, traceback)``: it crosses to the parent process intact,
+    whatever the original exception's constructor (not every exception survives pickling)."""
+
+
+def _run_reporting_errors(task: Task, events) -> TaskResult:
+    try:
+        return run_task(task, events)
+    except Exception as exc:
+        raise RunError(*_failure(exc)) from None
 
 
 @contextmanager
@@ -83,7 +98,7 @@ def _init_worker(parent_pid: int, events, stop) -> None:
 
 
 def _pool_task(task: Task):
-    return run_task(task, _events.put)
+    return _run_reporting_errors(task, _events.put)
 
 
 def _drain(events) -> Iterator[dict]:
@@ -168,8 +183,8 @@ def run_ray(tasks: list[Task], address: str | None, num_cpus: int | None) -> Ite
                 try:
                     yield {"event": "finished", "run": task.name, "result": ray.get(ref)}
                 except ray.exceptions.RayTaskError as exc:
-                    message, _ = _failure(exc.cause if exc.cause is not None else exc)
-                    yield {"event": "failed", "run": task.name, "message": message, "detail": str(exc)}
+                    message, detail = _failure(exc.cause if exc.cause is not None else exc)
+                    yield {"event": "failed", "run": task.name, "message": message, "detail": detail}
                 except ray.exceptions.RayError as exc:
                     message, detail = _failure(exc)
                     yield {"event": "failed", "run": task.name, "message": message, "detail": detail}
@@ -208,7 +223,7 @@ def _ray_task(task: Task, events, driver: tuple[str, int]):
     if _watched_driver is None and host == socket.gethostname():
         _watched_driver = pid
         _watch(lambda: not _process_exists(pid))
-    return run_task(task, events.put.remote)
+    return _run_reporting_errors(task, events.put.remote)
 
 
 def _process_exists(pid: int) -> bool:

@@ -105,7 +105,10 @@ def run_task(task: Task, events: Events | None = None) -> TaskResult:
         status = "reused"
         if summaries is None or not finished(spec, summaries):
             writer = claim_run(Path(task.runs_dir), task.name, task.spec, task.seed)
-            notify({"event": "started", "run": task.name, "pid": os.getpid(), "resumed": summaries is not None})
+            set_aside = [f"{old.name} is {reason}: kept as {new.name}; its iteration is redone"
+                         for old, new, reason in writer.set_aside_damaged()]  # as pirem train --resume
+            notify({"event": "started", "run": task.name, "pid": os.getpid(), "resumed": summaries is not None,
+                    "set_aside": set_aside})
 
             def progress(event: dict) -> None:
                 notify({"event": "iteration", "run": task.name, "iteration": event["iteration"],
