@@ -6,7 +6,8 @@ Every later iteration fits the dynamics GP on all real transitions so far
 targets ``x_{t+1} - x_t``) and minimises the expected long-term saturating cost
 ``J(theta)`` (eq. 2.15) of the squashed RBF policy by L-BFGS-B with the analytic
 gradient (eqs. 2.36-2.39, :mod:`~pirem.algorithms.policy_search`), warm-started from
-the previous iteration's policy.
+the previous iteration's policy.  With ``policy.restarts`` (not in the thesis) further
+searches start from fresh random policies and the lowest expected cost wins.
 
 ``policy_search_s`` is the wall time of GP training plus policy optimisation (thesis
 table 3.1).  Warm starts (GP hyperparameters, policy parameters) live in the
@@ -37,14 +38,20 @@ def start_distribution(spec: ExperimentSpec) -> tuple[np.ndarray, np.ndarray]:
 
 
 def random_policy(spec: ExperimentSpec, u_max: np.ndarray, rng: np.random.Generator,
-                  hold_s: float = 0.5) -> TimeVaryingAffinePolicy:
-    """Random controls as an open-loop affine policy (``K = 0``): values drawn
-    ``U(-u_max, u_max)`` and held for ``hold_s`` seconds (piecewise constant; one step:
-    i.i.d. per step).  Held values excite the system far more than per-step draws that
-    average out."""
+                  hold_s: float | None = None) -> TimeVaryingAffinePolicy:
+    """Random controls as an open-loop affine policy (``K = 0``): levels held for ``hold_s``
+    seconds (default ``stop.random_hold_s``; piecewise constant; one step: i.i.d. per step).
+    Held values excite the system far more than per-step draws that average out.  Levels are
+    ``U(-u_max, u_max)`` (``stop.random_levels: uniform``) or ``+-u_max`` with random signs
+    (``extremes``: a random telegraph signal, which pumps more energy into an under-actuated
+    swing; not in the thesis)."""
     T, n, m = spec.horizon, len(spec.target), u_max.size
-    hold = max(1, int(round(hold_s / spec.dt)))
-    levels = rng.uniform(-1.0, 1.0, size=(-(-T // hold), m)) * u_max
+    hold = max(1, int(round((spec.stop.random_hold_s if hold_s is None else hold_s) / spec.dt)))
+    shape = (-(-T // hold), m)
+    if spec.stop.random_levels == "extremes":
+        levels = rng.choice([-1.0, 1.0], size=shape) * u_max
+    else:
+        levels = rng.uniform(-1.0, 1.0, size=shape) * u_max
     u = np.repeat(levels, hold, axis=0)[:T]
     return TimeVaryingAffinePolicy(np.zeros((T + 1, n)), u, np.zeros((T, m, n)), -u_max, u_max)
 
@@ -67,33 +74,47 @@ def fit_dynamics_gp(spec: ExperimentSpec, X, Y, rng, previous=None):
 
 
 def init_rbf_policy(n_basis: int, states: np.ndarray, u_max: np.ndarray, rng: np.random.Generator,
-                    target_scale: float = 0.1) -> RBFPolicy:
+                    target_scale: float = 0.1, ell_factor: float = 1.0) -> RBFPolicy:
     """PILCO-style random RBF policy: centres drawn from ``states`` (rows, with a little
-    noise), length-scales the std of ``states``, pseudo-targets ``target_scale * N(0, 1)``."""
+    noise), length-scales ``ell_factor`` times the std of ``states``, pseudo-targets
+    ``target_scale * N(0, 1)``."""
     states = np.atleast_2d(np.asarray(states, dtype=np.float64))
     std = np.std(states, axis=0)
     std = np.where(std > 1e-6, std, 1.0)
     rows = rng.choice(states.shape[0], size=n_basis, replace=states.shape[0] < n_basis)
     centres = states[rows] + 0.1 * std * rng.standard_normal((n_basis, states.shape[1]))
     targets = target_scale * rng.standard_normal((n_basis, u_max.size))
-    log_ell = np.tile(np.log(std), (u_max.size, 1))
+    log_ell = np.tile(np.log(ell_factor * std), (u_max.size, 1))
     return RBFPolicy(centres, targets, log_ell, u_max)
 
 
 def search_record(kind: str, res, predicted_cost: float, gp_fit_s: float | None, improve_s: float,
-                  n_data: int | None) -> PlanRecord:
-    """The :class:`PlanRecord` of an L-BFGS policy search (:class:`OptimResult` ``res``)."""
+                  n_data: int | None, restarts: int | None = None) -> PlanRecord:
+    """The :class:`PlanRecord` of an L-BFGS policy search (:class:`OptimResult` ``res``, the
+    winner of ``restarts`` further searches where there were any)."""
     return PlanRecord(kind, gp_fit_s=gp_fit_s, improve_s=improve_s, n_data=n_data,
                       initial_cost=res.initial_cost, predicted_cost=float(predicted_cost),
                       iterations=res.iterations, evaluations=res.evaluations,
-                      failed_evaluations=res.failed_evaluations, message=res.message)
+                      failed_evaluations=res.failed_evaluations, restarts=restarts, message=res.message)
+
+
+def degenerate_kernel(policy: RBFPolicy, theta: np.ndarray) -> bool:
+    """Whether RBF parameters ``theta`` make the policy's kernel matrix non-finite: a
+    non-finite parameter, or length-scales whose squares overflow or underflow to zero."""
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        ell2 = np.exp(2.0 * np.asarray(theta[-policy.log_ell.size:], dtype=np.float64))
+    return not (np.all(np.isfinite(theta)) and np.all(np.isfinite(ell2)) and np.all(ell2 > 0.0))
 
 
 def optimise_policy(policy: RBFPolicy, objective, max_iter: int):
     """Minimise ``objective(policy) -> (J, dJ)`` over ``policy.get_params()`` (L-BFGS-B);
-    leaves the best parameters in ``policy`` and returns the :class:`OptimResult`."""
+    leaves the best parameters in ``policy`` and returns the :class:`OptimResult`.  A step to
+    parameters with a non-finite kernel matrix counts as a failed Cholesky (the optimiser
+    backs off) instead of reaching the factorisation."""
 
     def fun(theta):
+        if degenerate_kernel(policy, theta):
+            raise np.linalg.LinAlgError("RBF policy kernel matrix is not finite (length-scales overflow)")
         policy.set_params(theta)
         return objective(policy)
 
@@ -134,7 +155,8 @@ class Pilco:
         t_gp = time.perf_counter() - t0
         self.log_hyp = np.array(gp.log_hyp)
         states = np.concatenate([r.x for r in history])
-        policy = init_rbf_policy(spec.policy.n_basis, states, self.u_max, rng)
+        policy = init_rbf_policy(spec.policy.n_basis, states, self.u_max, rng,
+                                    ell_factor=spec.policy.init_ell_factor)
         if self.theta is not None and self.theta.size == policy.get_params().size:
             policy.set_params(self.theta)
         m0, s0 = start_distribution(spec)
@@ -145,10 +167,17 @@ class Pilco:
             return expected_cost(pol, g, m0, s0, T, self.cost, self.angle_idx)
 
         res = optimise_policy(policy, objective, spec.policy.max_iter)
+        for _ in range(spec.policy.restarts):
+            fresh = init_rbf_policy(spec.policy.n_basis, states, self.u_max, rng,
+                                    ell_factor=spec.policy.init_ell_factor)
+            other = optimise_policy(fresh, objective, spec.policy.max_iter)
+            if other.cost < res.cost:
+                policy, res = fresh, other
         self.theta = policy.get_params()
         elapsed = time.perf_counter() - t0
         mean, cov, J = predict_trajectory(policy, g, m0, s0, T, self.cost, self.angle_idx)
         return Plan(policy=policy, policy_search_s=elapsed, optimizer_trace=res.trace,
                     prediction=(mean, cov),
                     gp_snapshot=gp_snapshot(gp, training_record(history, "transition", angle_idx=self.angle_idx), X),
-                    record=search_record("pilco", res, J, t_gp, elapsed - t_gp, X.shape[0]))
+                    record=search_record("pilco", res, J, t_gp, elapsed - t_gp, X.shape[0],
+                                         restarts=spec.policy.restarts or None))
