@@ -247,3 +247,14 @@ def test_cli_failure_message_names_iteration_stage_and_run(tmp_path, capsys):
     assert lines == ["run failed in iteration 2 (policy search): FloatingPointError: overflow in the cost",
                      f"finished iterations are kept in {context.run_dir}; continue with: pirem train --resume "
                      f"{context.run_dir}"]
+
+
+def test_run_failure_survives_pickling():
+    """A worker process hands a RunFailure back to the sweep's parent process."""
+    import pickle
+
+    from pirem.algorithms.loop import RunFailure
+
+    e = pickle.loads(pickle.dumps(RunFailure(2, "policy search", ValueError("shapes do not align"))))
+    assert (e.iteration, e.stage, str(e.error)) == (2, "policy search", "shapes do not align")
+    assert "iteration 2, policy search: ValueError: shapes do not align" in str(e)

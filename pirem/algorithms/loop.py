@@ -33,6 +33,9 @@ class StageFailure(Exception):
         self.stage = stage
         self.error = error
 
+    def __reduce__(self):
+        return type(self), (self.stage, self.error)
+
 
 class RunFailure(RuntimeError):
     """A learning run ended by an exception in iteration ``iteration``, stage ``stage``."""
@@ -42,6 +45,9 @@ class RunFailure(RuntimeError):
         self.iteration = iteration
         self.stage = stage
         self.error = error
+
+    def __reduce__(self):  # picklable, so that a worker process can hand it back
+        return type(self), (self.iteration, self.stage, self.error)
 
 
 @contextmanager
