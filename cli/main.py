@@ -177,13 +177,14 @@ def _table(title: str, columns: list[str]) -> Table:
 def _train_one(spec, writer, context: RunContext) -> bool:
     from pirem.algorithms import build_experiment, train
     from pirem.algorithms.build import scene_function
+    from pirem.algorithms.loop import max_iterations
     from pirem.systems import state_names
 
     context.run_dir = writer.run_dir
     exp = build_experiment(spec)
     try:
         with _progress_bar() as bar:
-            task = bar.add_task(f"{spec.name} seed {spec.seed}", total=spec.stop.max_rollouts if exp.algorithm.learns else 1)
+            task = bar.add_task(f"{spec.name} seed {spec.seed}", total=max_iterations(exp))
 
             def progress(event: dict) -> None:
                 k = event["iteration"]

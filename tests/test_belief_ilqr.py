@@ -55,15 +55,25 @@ def test_batch_propagate_matches_propagate_including_singular_inputs():
         np.testing.assert_allclose(C[i], C1, atol=1e-12)
 
 
-def test_batch_augment_moments_matches_features():
+def test_batch_augment_moments_matches_closed_forms():
+    """Every row of a batch against the scalar closed forms E[sin x] = e^{-v/2} sin m,
+    E[cos x] = e^{-v/2} cos m, var[sin x] = (1 - e^{-2v} cos 2m)/2 - E[sin x]^2,
+    cov[sin x, cos x] = e^{-2v} sin(2m)/2 - E[sin x] E[cos x], cov[x_j, sin x_i] = s_ji E[cos x_i]."""
     rng = np.random.default_rng(1)
     m = rng.normal(size=(3, 3))
     s = np.stack([_spd(rng, 3, 0.5) for _ in range(3)])
     M, S, _ = augment_moments(m, s, (0, 2))
-    for i in range(3):
-        M1, S1, _ = augment_moments(m[i], s[i], (0, 2))
-        np.testing.assert_allclose(M[i], M1, atol=1e-13)
-        np.testing.assert_allclose(S[i], S1, atol=1e-13)
+    for b in range(3):
+        for j, i in enumerate((0, 2)):
+            mi, v = m[b, i], s[b, i, i]
+            es, ec = np.exp(-v / 2) * np.sin(mi), np.exp(-v / 2) * np.cos(mi)
+            ks, kc = 3 + 2 * j, 4 + 2 * j
+            np.testing.assert_allclose(M[b, [ks, kc]], [es, ec], atol=1e-13)
+            np.testing.assert_allclose(S[b, ks, ks], 0.5 * (1 - np.exp(-2 * v) * np.cos(2 * mi)) - es**2, atol=1e-13)
+            np.testing.assert_allclose(S[b, kc, kc], 0.5 * (1 + np.exp(-2 * v) * np.cos(2 * mi)) - ec**2, atol=1e-13)
+            np.testing.assert_allclose(S[b, ks, kc], 0.5 * np.exp(-2 * v) * np.sin(2 * mi) - es * ec, atol=1e-13)
+            np.testing.assert_allclose(S[b, :3, ks], s[b, :, i] * ec, atol=1e-13)
+        np.testing.assert_allclose(S[b, :3, :3], s[b], atol=0)
 
 
 def test_pack_unpack_batch_roundtrip():

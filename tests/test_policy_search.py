@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pirem.algorithms.policy_search import (PolicySearchError, ResidualTask, expected_cost, minimize_policy)
-from pirem.control.squash import squash_moments, squash_with_gain
+from pirem.control.squash import squash_slope, squash_with_gain
 from pirem.control.trig_cost import TrigSaturatingCost
 from pirem.gp import ExactGP
 
@@ -77,7 +77,9 @@ def test_squash_with_gain_derivatives(D):
     s = random_cov(rng, D, 0.6)
     scale = rng.uniform(0.5, 3.0, size=D)
     M, S, g, d, dgdm, dgds = squash_with_gain(m, s, scale, derivatives=True)
-    np.testing.assert_allclose(M, squash_moments(m, s, scale)[0], rtol=1e-13)
+    x = rng.multivariate_normal(m, s, size=200_000)                     # g = E[du/dx] by Monte Carlo
+    slope = squash_slope(x, scale)
+    assert np.all(np.abs(slope.mean(0) - g) <= 5 * slope.std(0) / np.sqrt(x.shape[0]))
     for i, (name, dm, ds) in enumerate([("M", d.dMdm, d.dMds), ("S", d.dSdm, d.dSds), ("g", dgdm, dgds)]):
         idx = (0, 1, 2)[i]
         assert rel_err(dm, fd_m(lambda mm: squash_with_gain(mm, s, scale)[idx], m)) < 1e-6, name

@@ -44,7 +44,7 @@ from ..control.ilqr import ILQRResult, NonFiniteRolloutError, ilqr
 from ..control.trig_cost import TrigSaturatingCost
 from ..features import augment_moments
 from ..gaussian import belief_dim, pack, unpack, unpack_jacobian
-from ..gp.moments import gp_arrays, propagate, propagate_batch
+from ..gp.moments import se_function_of, propagate, propagate_batch
 from .costs import saturating_cost
 
 __all__ = [
@@ -78,10 +78,11 @@ def rowwise(fn, *batched, failures: list | None = None):
             rows.append(None)
             if failures is not None:
                 failures.append(str(e))
-    shape = next(r.shape[1:] for r in rows if r is not None) if any(r is not None for r in rows) else None
-    if shape is None:
+    good = [r for r in rows if r is not None]
+    if not good:
         raise np.linalg.LinAlgError("every candidate of the batch failed")
-    return np.concatenate([np.full((1,) + shape, np.nan) if r is None else r for r in rows])
+    failed = np.full(good[0].shape, np.nan)
+    return np.concatenate([failed if r is None else r for r in rows])
 
 
 # ------------------------------------------------------------------------------ cost
@@ -274,7 +275,7 @@ class GPBeliefDynamics:
     """
 
     def __init__(self, gp, n: int, angle_idx=(), K_c=None):
-        self.gp = gp_arrays(gp)
+        self.gp = se_function_of(gp)
         self.n = n
         self.angle_idx = tuple(angle_idx)
         self.K_c = None if K_c is None else np.asarray(K_c, dtype=np.float64)
@@ -425,7 +426,7 @@ class ResidualBeliefDynamics:
     """
 
     def __init__(self, gp, x_a, u_a, K_a=None, K_c=None, prior=None):
-        self.gp = gp_arrays(gp)
+        self.gp = se_function_of(gp)
         self.x_a = np.asarray(x_a, dtype=np.float64)
         self.u_a = np.asarray(u_a, dtype=np.float64)
         self.K_a = None if K_a is None else np.asarray(K_a, dtype=np.float64)

@@ -26,7 +26,7 @@ from ..control.policies import RBFPolicy
 from ..control.squash import squash, squash_slope
 from ..control.trig_cost import TrigSaturatingCost
 from ..features import augment_moments
-from ..gp.moments import SEFunction, gp_arrays, se_moments
+from ..gp.moments import SEFunction, se_function_of, se_moments
 
 __all__ = [
     "prepare_gp",
@@ -42,9 +42,9 @@ __all__ = [
 
 def prepare_gp(gp) -> SEFunction:
     """The arrays of ``gp`` that every belief step reads, with its pair matrices
-    (:func:`~pirem.gp.moments.gp_arrays`); pass them instead of ``gp`` to
+    (:func:`~pirem.gp.moments.se_function_of`); pass them instead of ``gp`` to
     :func:`expected_cost` to form them once for many evaluations."""
-    return gp_arrays(gp, pair_matrices=True)
+    return se_function_of(gp, pair_matrices=True)
 
 
 def _joint(m, s, dm, ds, Mu, Su, Cu, dMu, dSu, dCu):
@@ -146,8 +146,7 @@ def _rollout(policy: RBFPolicy, gp, m0, s0, horizon, cost: TrigSaturatingCost, a
         rows = np.arange(nd, nd + n)
     for t in range(horizon):
         if residual is None:
-            u_moments = policy.propagate(m, s, dm, ds)
-            my, sy, dmy, dsy = _trig(*_joint(m, s, dm, ds, *_pad(u_moments)), angle_idx)
+            my, sy, dmy, dsy = _trig(*_joint(m, s, dm, ds, *policy.propagate(m, s, dm, ds)), angle_idx)
             mt, st = my[perm], sy[pp]
             dmt = dmy[perm] if gradient else None
             dst = dsy[pp] if gradient else None
@@ -159,7 +158,7 @@ def _rollout(policy: RBFPolicy, gp, m0, s0, horizon, cost: TrigSaturatingCost, a
                     dJ += dc
         else:
             xa, ua, pa = residual.x_a[t], residual.u_a[t], residual.p_a[t]
-            Mu, Su, Cu, dMu, dSu, dCu = _pad(policy.propagate(m, s, dm, ds, offset=pa))
+            Mu, Su, Cu, dMu, dSu, dCu = policy.propagate(m, s, dm, ds, offset=pa)
             mj, sj, dmj, dsj = _joint(m, s, dm, ds, Mu - ua, Su, Cu, dMu, dSu, dCu)
             mt = np.concatenate([xa, ua, mj])
             st[nd:, nd:] = sj
@@ -189,11 +188,6 @@ def _rollout(policy: RBFPolicy, gp, m0, s0, horizon, cost: TrigSaturatingCost, a
         out["mean"] = np.array(means)
         out["cov"] = np.array(covs)
     return out
-
-
-def _pad(u_moments):
-    """``(Mu, Su, Cu)`` without tangents as ``(Mu, Su, Cu, None, None, None)``."""
-    return u_moments if len(u_moments) == 6 else tuple(u_moments) + (None, None, None)
 
 
 def expected_cost(policy, gp, m0, s0, horizon, cost, angle_idx=(), residual=None, gradient=True):

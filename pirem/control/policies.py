@@ -278,13 +278,11 @@ class RBFPolicy:
         u = squash(self._prelim_eval(np.atleast_2d(x)), self.u_max)
         return u[0] if x.ndim == 1 else u
 
-    def _prelim(self, m, s, derivatives: bool):
-        """Preliminary moments ``(Mp, Sp, Cp)``, their Jacobians w.r.t. ``(m, s)`` and the
-        core's compact derivatives w.r.t. the raw parameters."""
-        r = se_moments(self._se, m[None], s[None], derivatives=derivatives, params=derivatives)
-        if not derivatives:
-            return r.M[0], r.S[0], r.C[0], None, None
-        return r.M[0], r.S[0], r.C[0], r.d.at(0), r.p
+    def _prelim(self, m, s, derivatives: bool, params: bool = False):
+        """Preliminary moments ``(Mp, Sp, Cp)``, their Jacobians w.r.t. ``(m, s)`` and (with
+        ``params``) the core's compact derivatives w.r.t. the raw parameters."""
+        r = se_moments(self._se, m[None], s[None], derivatives=derivatives, params=params)
+        return r.M[0], r.S[0], r.C[0], None if r.d is None else r.d.at(0), r.p
 
     def _add_param_tangents(self, p, Mp, dM, dS, dC, c0: int) -> None:
         """Add the raw parameters' direct effect (compact derivatives ``p``) to the tangents
@@ -302,31 +300,34 @@ class RBFPolicy:
             dC[:, e, le] += p["C_l"][e]
         ia, ib = triu_pairs(mu)
         for k, (a, b) in enumerate(zip(ia, ib)):  # S = E[f f^T] - M M^T per output pair
-            for (i, j) in ((a, b), (b, a)) if a != b else ((a, b),):
-                row = dS[i, j]
-                row[c0:oa] += ((p["xa"][k] + p["xb"][k]).ravel()
-                               - (p["M_X"][a] * Mp[b] + Mp[a] * p["M_X"][b]).ravel())
-                row[oa + a * N: oa + (a + 1) * N] += p["ba"][k] - p["M_b"][a] * Mp[b]
-                row[oa + b * N: oa + (b + 1) * N] += p["bb"][k] - Mp[a] * p["M_b"][b]
-                row[ol + a * n: ol + (a + 1) * n] += p["la"][k] - p["M_l"][a] * Mp[b]
-                row[ol + b * n: ol + (b + 1) * n] += p["lb"][k] - Mp[a] * p["M_l"][b]
+            row = dS[a, a] if a == b else np.zeros(dS.shape[-1])
+            row[c0:oa] += ((p["xa"][k] + p["xb"][k]).ravel()
+                           - (p["M_X"][a] * Mp[b] + Mp[a] * p["M_X"][b]).ravel())
+            row[oa + a * N: oa + (a + 1) * N] += p["ba"][k] - p["M_b"][a] * Mp[b]
+            row[oa + b * N: oa + (b + 1) * N] += p["bb"][k] - Mp[a] * p["M_b"][b]
+            row[ol + a * n: ol + (a + 1) * n] += p["la"][k] - p["M_l"][a] * Mp[b]
+            row[ol + b * n: ol + (b + 1) * n] += p["lb"][k] - Mp[a] * p["M_l"][b]
+            if a != b:
+                dS[a, b] += row
+                dS[b, a] += row
 
     def propagate(self, m, s, dm=None, ds=None, offset=None, param_col: int | None = 0):
         """Squashed control moments ``(Mu, Su, Cu = cov[x, u])`` for ``x ~ N(m, s)`` (eqs.
         2.40-2.47) and, given input tangents ``dm (n,K)``, ``ds (n,n,K)``, the output tangents
-        ``(dMu, dSu, dCu)``; the raw parameters' direct effect enters the tangent columns
-        from ``param_col`` on (default 0, i.e. ``K = n_raw``; ``None``: not at all).
-        ``offset (m,)`` is added to the preliminary policy (PIREM's pre-squash superposition)."""
+        ``(dMu, dSu, dCu)`` (``None`` without input tangents); the raw parameters' direct
+        effect enters the tangent columns from ``param_col`` on (default 0, i.e.
+        ``K = n_raw``; ``None``: not at all).  ``offset (m,)`` is added to the preliminary
+        policy (PIREM's pre-squash superposition)."""
         tangents = dm is not None
-        Mp, Sp, Cp, d, p = self._prelim(m, s, tangents)
-        if offset is not None:
-            Mp = Mp + offset
+        with_params = tangents and param_col is not None
+        Mf, Sp, Cp, d, p = self._prelim(m, s, tangents, with_params)
+        Mp = Mf if offset is None else Mf + offset
         if not tangents:
             Mu, Su, g, *_ = squash_with_gain(Mp, Sp, self.u_max)
-            return Mu, Su, Cp * g[None, :]
+            return Mu, Su, Cp * g[None, :], None, None, None
         dMp, dSp, dCp = d.push(dm, ds)
-        if param_col is not None:
-            self._add_param_tangents(p, Mp if offset is None else Mp - offset, dMp, dSp, dCp, param_col)
+        if with_params:
+            self._add_param_tangents(p, Mf, dMp, dSp, dCp, param_col)
         Mu, Su, g, dq, dgdm, dgds = squash_with_gain(Mp, Sp, self.u_max, derivatives=True)
         dMu, dSu, _ = dq.push(dMp, dSp)
         mu = Mu.size
@@ -340,7 +341,7 @@ class RBFPolicy:
         m = np.asarray(m, dtype=np.float64).reshape(-1)
         s = sym(np.asarray(s, dtype=np.float64))
         if not (derivatives or param_derivatives):
-            return self.propagate(m, s)
+            return self.propagate(m, s)[:3]
         n = m.size
         K0 = n + n * n
         K = K0 + (self.n_raw if param_derivatives else 0)

@@ -42,7 +42,7 @@ import numpy as np
 
 from ..gaussian import Derivatives, eye, spd_inv_logdet, sym, triu_pairs
 
-__all__ = ["SEFunction", "SEMoments", "se_moments", "gp_arrays", "propagate", "propagate_batch"]
+__all__ = ["SEFunction", "SEMoments", "se_moments", "se_function_of", "propagate", "propagate_batch"]
 
 #: maximum number of elements of one (B, pairs, P, P) temporary
 _CHUNK_ELEMS = 1 << 21
@@ -156,8 +156,7 @@ def _pair_chunk(sl, *, ia, ib, lam, sqAR, FR, ldR, nu, zeta, logk, beta, W, G, r
     ga = logk[:, b] + 0.5 * np.sum(zbR * ub, axis=-1)
     # log(|R|^-1/2 Q_ij) = al_i + ga_j + ua_i . zb_j, as one matrix product
     one = np.ones(al.shape + (1,))
-    GQ = np.concatenate([ua, al[..., None], one], axis=-1) @ np.swapaxes(
-        np.concatenate([zbR, one, ga[..., None]], axis=-1), -1, -2)
+    GQ = np.concatenate([ua, al[..., None], one], axis=-1) @ np.concatenate([zbR, one, ga[..., None]], axis=-1).mT
     np.exp(GQ, out=GQ)                                  # |R|^-1/2 Q
     same = _same(a, b) if W is not None else ()
     out: dict[str, Any] = {}
@@ -189,8 +188,7 @@ def _pair_chunk(sl, *, ia, ib, lam, sqAR, FR, ldR, nu, zeta, logk, beta, W, G, r
     w = (za.mT @ r[..., None] + zb.mT @ c[..., None])  # (B,k,D,1)
     out["dEdm"] = (RinvT @ w)[..., 0]
     Tz = za.mT @ GQzb
-    Z = (np.swapaxes(za * r[..., None], -1, -2) @ za + np.swapaxes(zb * c[..., None], -1, -2) @ zb
-         + Tz + Tz.mT)
+    Z = (za * r[..., None]).mT @ za + (zb * c[..., None]).mT @ zb + Tz + Tz.mT
     out["dEds"] = sym(-0.5 * Esum[..., None, None] * RinvT * A[None, :, None, :]) + 0.5 * (
         RinvT @ Z @ RinvT.mT)
     if params:
@@ -255,7 +253,7 @@ def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, par
     M = bq.sum(-1)                                       # (B,E)
     v = (bq[..., None, :] @ t)[..., 0, :]                # dM/dm (B,E,D)
     sr = s[:, rows]                                      # (B,R,D)
-    C = sr @ v.mT                      # (B,R,E)
+    C = sr @ v.mT                                        # (B,R,E)
 
     zeta = nu * lam[None, :, None, :]
     logk = f.log_sf2[None, :, None] - 0.5 * np.sum(nu * zeta, axis=-1)
@@ -293,7 +291,7 @@ def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, par
         # + 1/2 sum_p beta q (s t_p)_r t_p t_p^T, only rows r of s that are not zero
         rr = np.flatnonzero(random[rows])
         if rr.size:
-            st = t @ np.swapaxes(sr[:, rr], -1, -2)          # (B,E,P,Rr)
+            st = t @ sr[:, rr].mT                            # (B,E,P,Rr)
             V = ((bq[..., None] * st)[..., :, None] * t[..., None, :]).reshape(B, E, P, rr.size * D)
             T3 = (V.mT @ t).reshape(B, E, rr.size, D, D)
             dCds[:, rr] += 0.5 * np.swapaxes(T3, 1, 2)
@@ -301,11 +299,11 @@ def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, par
     if params:
         if W is not None or B != 1:
             raise ValueError("parameter derivatives need one input Gaussian and no variance term")
-        res.p = _param_derivatives(beta, lam, nu[0], t[0], iB[0], q[0], bq[0], sriB[0], pr)
+        res.p = _param_derivatives(f, nu[0], t[0], iB[0], q[0], bq[0], sriB[0], pr)
     return res
 
 
-def _param_derivatives(beta, lam, nu, t, iB, q, bq, siB, pr) -> dict:
+def _param_derivatives(f: SEFunction, nu, t, iB, q, bq, siB, pr) -> dict:
     """Compact derivatives of ``(M, S, C)`` w.r.t. support ``X``, ``beta`` and ``log l``.
 
     Per output ``e``: ``M_X (E,P,D)``, ``M_b (E,P)``, ``M_l (E,D)``, ``C_X (E,P,R,D)``,
@@ -314,25 +312,24 @@ def _param_derivatives(beta, lam, nu, t, iB, q, bq, siB, pr) -> dict:
     w.r.t. output ``a``'s and ``b``'s parameters: ``xa, xb (K,P,D)``, ``ba, bb (K,P)``,
     ``la, lb (K,D)`` (``S = E[f f^T] - M M^T``).
     """
-    ell2 = 1.0 / lam
+    ell2, beta = f.ell2, f.beta
     out = {"M_X": -bq[:, :, None] * t, "M_b": q}
     dlogq = 1.0 - (ell2 * np.diagonal(iB, axis1=1, axis2=2))[:, None, :] + ell2[:, None, :] * t * t
     out["M_l"] = _wsum(bq, dlogq)
-    siBnu = nu @ np.swapaxes(siB, 1, 2)                  # (E,P,R)
+    siBnu = nu @ siB.mT                                  # (E,P,R)
     out["C_b"] = siBnu * q[:, :, None]
     out["C_X"] = bq[:, :, None, None] * (siB[:, None, :, :] - siBnu[:, :, :, None] * t[:, :, None, :])
     iBc = (iB @ _wsum(bq, nu)[..., None])[..., 0]
-    Nmat = np.swapaxes(bq[:, :, None] * nu, 1, 2) @ dlogq
+    Nmat = (bq[:, :, None] * nu).mT @ dlogq
     out["C_l"] = siB @ Nmat - 2.0 * ell2[:, None, :] * siB * iBc[:, None, :]
-    ia, ib = triu_pairs(beta.shape[0])
     Q = pr["Q"]
     out.update(xa=pr["xa"], xb=pr["xb"], la=pr["la"], lb=pr["lb"],
-               ba=(Q @ beta[ib][:, :, None])[..., 0], bb=(np.swapaxes(Q, 1, 2) @ beta[ia][:, :, None])[..., 0])
+               ba=(Q @ beta[f.ib][:, :, None])[..., 0], bb=(Q.mT @ beta[f.ia][:, :, None])[..., 0])
     return out
 
 
 # ----------------------------------------------------------------------------- GP front ends
-def gp_arrays(gp: Any, pair_matrices: bool = False) -> SEFunction:
+def se_function_of(gp: Any, pair_matrices: bool = False) -> SEFunction:
     """The :class:`SEFunction` of a GP (exact or FITC): ``support``, ``beta``, ``W``, from
     ``log_hyp`` the length-scales, signal and noise variances (an :class:`SEFunction` is
     returned as is).  ``pair_matrices``: also form ``G``, which saves work when one GP
@@ -360,7 +357,7 @@ def propagate(gp: Any, m: np.ndarray, s: np.ndarray, derivatives: bool = False, 
     m = np.asarray(m, dtype=np.float64).reshape(-1)
     D = m.size
     s = sym(np.asarray(s, dtype=np.float64).reshape(D, D))
-    r = se_moments(gp_arrays(gp), m[None], s[None], derivatives=derivatives, factorise=factorise)
+    r = se_moments(se_function_of(gp), m[None], s[None], derivatives=derivatives, factorise=factorise)
     out = (r.M[0], r.S[0], r.C[0])
     return out + (r.d.at(0),) if derivatives else out
 
@@ -369,5 +366,5 @@ def propagate_batch(gp: Any, m: np.ndarray, s: np.ndarray):
     """:func:`propagate` for a batch ``N(m (B,D), s (B,D,D))``: ``M (B,E), S (B,E,E), C (B,D,E)``."""
     m = np.atleast_2d(np.asarray(m, dtype=np.float64))
     s = sym(np.asarray(s, dtype=np.float64).reshape(m.shape + (m.shape[1],)))
-    r = se_moments(gp_arrays(gp), m, s)
+    r = se_moments(se_function_of(gp), m, s)
     return r.M, r.S, r.C
