@@ -193,8 +193,15 @@ class IlqrSpec(Strict):
         None, description="line-search parameters of belief-space iLQR (default 11 values 1 .. 1e-3)")
 
 
+class InputGroup(Strict):
+    """States and controls whose GP outputs see only each other (one plate axis, say)."""
+
+    states: list[int] = Field(min_length=1)
+    controls: list[int] = Field(default_factory=list)
+
+
 class GPSpec(Strict):
-    """Gaussian-process settings: evidence maximisation and the switch to FITC."""
+    """Gaussian-process settings: evidence maximisation, the switch to FITC, structure."""
 
     restarts: int = Field(2, ge=0)
     max_iter: int = Field(300, ge=1)
@@ -203,6 +210,13 @@ class GPSpec(Strict):
     residual_prior: Literal["zero", "model"] = Field(
         "zero", description="prior mean of the PIREM-iLQR residual GP: zero (thesis) or the approximate "
         "model's linearisation [A_t - I, B_t] [dx; du] along its plan")
+    input_groups: list[InputGroup] | None = Field(
+        None, description="per-output input subsets: the GP of the change of a state listed in a group "
+        "sees only the inputs derived from that group's states and controls (every state in exactly one "
+        "group); none: every output sees every input")
+    contact_margin_steps: int | None = Field(
+        2, ge=0, description="leave transitions in fence contact, and this many after one, out of the GP's "
+        "training data (plants that report contact); null: keep them")
 
 
 class PolicySpec(Strict):
@@ -219,11 +233,29 @@ class PolicySpec(Strict):
 
 
 class SuccessSpec(Strict):
-    """Success: the last ``last_steps`` states of the real rollout within ``tolerance`` of the target."""
+    """Success: over the last ``last_steps`` steps of the real rollout the states ``dims`` within
+    ``tolerance`` of the target, and at the last step the states ``final_dims`` within
+    ``final_tolerance`` (e.g. the ball at rest: its velocities).  Judged on the plant's true
+    state where the plant reports one (``true_state``; the simulators do), otherwise on the
+    measured state."""
 
     last_steps: int = Field(5, ge=1)
     dims: list[int] = Field(default_factory=list, description="state indices checked (empty: all)")
     tolerance: float | list[float] = Field(0.2, gt=0.0)
+    final_dims: list[int] = Field(
+        default_factory=list, description="state indices checked at the last step only (e.g. velocities: at rest)")
+    final_tolerance: float | list[float] = Field(0.05, gt=0.0)
+    judged_on: Literal["true", "measured"] = Field(
+        "true", description="true: the simulator's true state when the plant reports it (measured otherwise); "
+        "measured: the noisy measured state")
+
+    @model_validator(mode="after")
+    def _tolerance_lengths(self) -> "SuccessSpec":
+        for dims, tol, name in ((self.dims, self.tolerance, "tolerance"),
+                                (self.final_dims, self.final_tolerance, "final_tolerance")):
+            if isinstance(tol, list) and dims and len(tol) != len(dims):
+                raise ValueError(f"{name} has {len(tol)} entries for {len(dims)} state indices")
+        return self
 
 
 class StopSpec(Strict):
@@ -279,12 +311,19 @@ class ExperimentSpec(Strict):
                     raise ValueError(f"cost.{key} needs {n} entries (one per state)")
         if isinstance(self.cost, SaturatingCostSpec) and self.cost.weights is not None and len(self.cost.weights) != n:
             raise ValueError(f"cost.weights needs {n} entries (one per state)")
-        if any(d < 0 or d >= n for d in self.stop.success.dims):
-            raise ValueError(f"stop.success.dims must be state indices in [0, {n})")
+        for key in ("dims", "final_dims"):
+            if any(d < 0 or d >= n for d in getattr(self.stop.success, key)):
+                raise ValueError(f"stop.success.{key} must be state indices in [0, {n})")
         if self.stop.success.last_steps > self.horizon:
             raise ValueError(f"stop.success.last_steps ({self.stop.success.last_steps}) exceeds the horizon "
                              f"({self.horizon} steps)")
         m = self.system.dims if isinstance(self.system, BallPlateSystem) else 1
+        if self.gp.input_groups:
+            listed = sorted(i for g in self.gp.input_groups for i in g.states)
+            if listed != list(range(n)):
+                raise ValueError(f"gp.input_groups must list every state index 0..{n - 1} exactly once, got {listed}")
+            if any(j < 0 or j >= m for g in self.gp.input_groups for j in g.controls):
+                raise ValueError(f"gp.input_groups controls must be control indices in [0, {m})")
         if self.u_max is not None and len(self.u_max) != m:
             raise ValueError(f"u_max needs {m} entries (one per control)")
         if isinstance(self.cost, QuadraticCostSpec) and len(self.cost.R) != m:

@@ -7,7 +7,8 @@ import yaml
 
 from tests.cli_runner import train
 
-from pirem.algorithms.pilco_ilqr import PilcoIlqr, transition_dataset
+from pirem.algorithms.dataset import transition_dataset
+from pirem.algorithms.pilco_ilqr import PilcoIlqr
 from pirem.control.policies import TimeVaryingAffinePolicy, policy_from_dict
 from pirem.spec import load_spec, parse_spec
 from pirem.systems import Rollout

@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from pirem.algorithms.pirem_ilqr import PiremIlqr, residual_dataset, superposed_policy
+from pirem.algorithms.dataset import residual_dataset
+from pirem.algorithms.pirem_ilqr import PiremIlqr, superposed_policy
 from pirem.control.policies import SuperposedPolicy, policy_from_dict
 from pirem.spec import load_spec
 from pirem.systems import Rollout, make_system

@@ -151,15 +151,32 @@ def state_error(x: np.ndarray, target: np.ndarray, angles: tuple[int, ...]) -> n
     return err
 
 
+def judged_states(rollout: Rollout, spec: ExperimentSpec) -> np.ndarray:
+    """The states ``x_1 .. x_T`` the success test judges: the plant's true states when it
+    reports them and ``stop.success.judged_on`` is ``true``, else the measured ones."""
+    true = rollout.extras.get("true_state")
+    if spec.stop.success.judged_on == "true" and true is not None and len(true) == rollout.steps:
+        return np.asarray(true, float)
+    return np.asarray(rollout.x[1:], float)
+
+
 def is_success(rollout: Rollout, spec: ExperimentSpec) -> bool:
-    """The last ``last_steps`` states within ``tolerance`` of the target on ``dims``."""
+    """A complete rollout whose last ``last_steps`` states lie within ``tolerance`` of the
+    target on ``dims`` and whose last state lies within ``final_tolerance`` on
+    ``final_dims`` (thesis tables 3.4/3.6: the ball at rest at the centre)."""
     crit = spec.stop.success
     if not rollout.ok or rollout.steps < spec.horizon:
         return False
-    dims = crit.dims or list(range(rollout.x.shape[1]))
+    xs = judged_states(rollout, spec)
+    if not np.all(np.isfinite(xs[-crit.last_steps:])):
+        return False
+    err = state_error(xs[-crit.last_steps:], np.asarray(spec.target, float), angle_dims(spec))
+    dims = crit.dims or list(range(xs.shape[1]))
     tol = np.broadcast_to(np.asarray(crit.tolerance, float), (len(dims),))
-    err = state_error(rollout.x[-crit.last_steps:], np.asarray(spec.target, float), angle_dims(spec))
-    return bool(np.all(np.abs(err[:, dims]) <= tol))
+    if not np.all(np.abs(err[:, dims]) <= tol):
+        return False
+    final_tol = np.broadcast_to(np.asarray(crit.final_tolerance, float), (len(crit.final_dims),))
+    return bool(np.all(np.abs(err[-1, crit.final_dims]) <= final_tol))
 
 
 @dataclass

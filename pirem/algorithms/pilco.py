@@ -24,7 +24,7 @@ from ..gp import GPError, fit_gp
 from ..spec import ExperimentSpec
 from ..systems import Model, Rollout, angle_dims
 from .costs import saturating_cost
-from .dataset import gp_snapshot, training_record, transition_dataset
+from .dataset import active_inputs, gp_snapshot, training_set
 from .loop import Plan, PlanRecord, stage
 from .policy_search import expected_cost, minimize_policy, predict_trajectory, prepare_gp
 
@@ -56,12 +56,14 @@ def random_policy(spec: ExperimentSpec, u_max: np.ndarray, rng: np.random.Genera
     return TimeVaryingAffinePolicy(np.zeros((T + 1, n)), u, np.zeros((T, m, n)), -u_max, u_max)
 
 
-def fit_dynamics_gp(spec: ExperimentSpec, X, Y, rng, previous=None):
+def fit_dynamics_gp(spec: ExperimentSpec, X, Y, rng, previous=None, columns=None):
     """``fit_gp`` with the spec's settings, warm-started from ``previous`` log-hyperparameters
     (start 0; the restarts perturb it).  Falls back to the data initialisation on failure,
-    recorded as ``fit_info["warm_start_failed"]`` (stored in the GP snapshot)."""
+    recorded as ``fit_info["warm_start_failed"]`` (stored in the GP snapshot).  ``columns``
+    (the training record's column names) map ``gp.input_groups`` to per-output inputs."""
     g = spec.gp
-    kw = dict(sparse_above=g.sparse_above, n_inducing=g.n_inducing, restarts=g.restarts, max_iter=g.max_iter)
+    kw = dict(sparse_above=g.sparse_above, n_inducing=g.n_inducing, restarts=g.restarts, max_iter=g.max_iter,
+              active=None if columns is None else active_inputs(columns, g.input_groups, Y.shape[1]))
     with stage("GP fit"):
         if previous is not None and np.shape(previous) == (Y.shape[1], X.shape[1] + 2):
             try:
@@ -150,8 +152,8 @@ class Pilco:
         if len(history) < max(1, spec.stop.initial_random_rollouts):
             return Plan(policy=random_policy(spec, self.u_max, rng), policy_search_s=0.0)
         t0 = time.perf_counter()
-        X, Y = transition_dataset(history, self.angle_idx)
-        gp = fit_dynamics_gp(spec, X, Y, rng, self.log_hyp)
+        X, Y, data = training_set(history, "transition", spec.gp.contact_margin_steps, angle_idx=self.angle_idx)
+        gp = fit_dynamics_gp(spec, X, Y, rng, self.log_hyp, data["columns"])
         t_gp = time.perf_counter() - t0
         self.log_hyp = np.array(gp.log_hyp)
         states = np.concatenate([r.x for r in history])
@@ -178,6 +180,6 @@ class Pilco:
         mean, cov, J = predict_trajectory(policy, g, m0, s0, T, self.cost, self.angle_idx)
         return Plan(policy=policy, policy_search_s=elapsed, optimizer_trace=res.trace,
                     prediction=(mean, cov),
-                    gp_snapshot=gp_snapshot(gp, training_record(history, "transition", angle_idx=self.angle_idx), X),
+                    gp_snapshot=gp_snapshot(gp, data, X),
                     record=search_record("pilco", res, J, t_gp, elapsed - t_gp, X.shape[0],
                                          restarts=spec.policy.restarts or None))

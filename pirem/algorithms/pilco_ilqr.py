@@ -24,7 +24,7 @@ import numpy as np
 from ..control.policies import TimeVaryingAffinePolicy
 from ..spec import ExperimentSpec
 from ..systems import Model, Rollout, angle_dims
-from .dataset import gp_snapshot, training_record, transition_dataset
+from .dataset import gp_snapshot, training_set
 from .belief_ilqr import GPBeliefDynamics, belief_cost_from_spec, belief_ilqr_restarts, start_belief
 from .ilqr_plan import belief_record
 from .loop import Plan, is_success
@@ -74,8 +74,8 @@ class PilcoIlqr:
             # Algorithm 3, init: i.i.d. uniform controls in [-u_max, u_max]
             return Plan(policy=random_policy(spec, self.u_max, rng, hold_s=spec.dt))
         t0 = time.perf_counter()
-        X, Y = transition_dataset(history, self.angle_idx)
-        gp = fit_dynamics_gp(spec, X, Y, rng, self._log_hyp)
+        X, Y, data = training_set(history, "transition", spec.gp.contact_margin_steps, angle_idx=self.angle_idx)
+        gp = fit_dynamics_gp(spec, X, Y, rng, self._log_hyp, data["columns"])
         t_gp = time.perf_counter() - t0
         K_c = self._K_prev if spec.ilqr.belief_feedback else None
         dyn = GPBeliefDynamics(gp, self.n, self.angle_idx, K_c)
@@ -92,5 +92,5 @@ class PilcoIlqr:
         return Plan(policy=policy, policy_search_s=elapsed, ilqr_trace=res.trace,
                     trajectory=dict(x=res.x, u=res.u, k=res.k, K=res.K, name="belief-plan"),
                     prediction=(bp.mean, bp.cov),
-                    gp_snapshot=gp_snapshot(gp, training_record(history, "transition", angle_idx=self.angle_idx), X),
+                    gp_snapshot=gp_snapshot(gp, data, X),
                     record=belief_record(bp, t_gp, elapsed - t_gp, X.shape[0]))

@@ -33,7 +33,7 @@ from ..spec import ExperimentSpec
 from ..systems import Model, Rollout
 from .belief_ilqr import ResidualBeliefDynamics, belief_cost_from_spec, belief_ilqr_restarts, start_belief
 from .costs import DeterministicCost, deterministic_cost
-from .dataset import gp_snapshot, residual_dataset, training_record
+from .dataset import gp_snapshot, training_set
 from .ilqr_plan import belief_record, ilqr_record, plan_on_model
 from .loop import Plan, is_success
 from .pilco import fit_dynamics_gp
@@ -113,8 +113,9 @@ class PiremIlqr:
                         record=ilqr_record("model-ilqr", res_a, None, t_model))
         t0 = time.perf_counter()
         G = self.prior_gains() if spec.gp.residual_prior == "model" else None
-        X, Y = residual_dataset(history, x_a, u_a, prior=G)     # the GP models y - G_t [dx; du]
-        gp = fit_dynamics_gp(spec, X, Y, rng, self._log_hyp)
+        X, Y, data = training_set(history, "residual", spec.gp.contact_margin_steps,   # the GP models
+                                  x_a=x_a, u_a=u_a, prior=G)                          # y - G_t [dx; du]
+        gp = fit_dynamics_gp(spec, X, Y, rng, self._log_hyp, data["columns"])
         t_gp = time.perf_counter() - t0
         K_c = self._Kr_prev if spec.ilqr.belief_feedback else None
         if K_c is None and spec.ilqr.belief_feedback and spec.ilqr.belief_feedback_init == "model":
@@ -136,5 +137,5 @@ class PiremIlqr:
         return Plan(policy=policy, policy_search_s=elapsed, ilqr_trace=res.trace,
                     trajectory=dict(x=res.x, u=res.u, k=res.k, K=res.K, name="residual-belief-plan"),
                     prediction=(x_a + bp.mean, bp.cov),
-                    gp_snapshot=gp_snapshot(gp, training_record(history, "residual", x_a=x_a, u_a=u_a, prior=G), X),
+                    gp_snapshot=gp_snapshot(gp, data, X),
                     record=belief_record(bp, t_gp, elapsed - t_gp, X.shape[0]))

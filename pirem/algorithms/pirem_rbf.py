@@ -39,7 +39,7 @@ from ..control.squash import inverse_squash
 from ..spec import ExperimentSpec, SaturatingCostSpec
 from ..systems import Model, Rollout, angle_dims
 from .costs import DeterministicCost, deterministic_cost, saturating_cost
-from .dataset import gp_snapshot, residual_dataset, training_record
+from .dataset import gp_snapshot, training_set
 from .ilqr_plan import plan_on_model
 from .loop import Plan
 from .pilco import fit_dynamics_gp, init_rbf_policy, optimise_policy, search_record, start_distribution
@@ -154,8 +154,8 @@ class Pirem:
                             record=search_record("approximate-policy", res, J_nom, None, elapsed, None))
         nom = self.nominal
         t0 = time.perf_counter()
-        X, Y = residual_dataset(history, nom.x_a, nom.u_a)
-        gp = fit_dynamics_gp(spec, X, Y, rng, self.log_hyp)
+        X, Y, data = training_set(history, "residual", spec.gp.contact_margin_steps, x_a=nom.x_a, u_a=nom.u_a)
+        gp = fit_dynamics_gp(spec, X, Y, rng, self.log_hyp, data["columns"])
         t_gp = time.perf_counter() - t0
         self.log_hyp = np.array(gp.log_hyp)
         dxs = np.concatenate([r.x[: nom.u_a.shape[0] + 1] - nom.x_a[: r.x.shape[0]] for r in history])
@@ -177,5 +177,5 @@ class Pirem:
         policy = ResidualPolicy(inner, nom.x_a, nom.p_a, self.u_max)
         return Plan(policy=policy, policy_search_s=elapsed, optimizer_trace=res.trace,
                     prediction=(mean, cov),
-                    gp_snapshot=gp_snapshot(gp, training_record(history, "residual", x_a=nom.x_a, u_a=nom.u_a), X),
+                    gp_snapshot=gp_snapshot(gp, data, X),
                     record=search_record("pirem", res, J, t_gp, elapsed - t_gp, X.shape[0]))

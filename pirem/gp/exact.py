@@ -15,6 +15,10 @@ Degenerate-solution guards used by :meth:`ExactGP.fit` (and by the sparse fit):
   steeply.
 * L-BFGS-B box bounds on every log-hyperparameter (see :func:`hyp_bounds`),
   including the noise floor ``sigma_n >= 1e-6 * std(y_e)``.
+* Per-output input subsets (``active (E, D)``, the reference PILCO code's per-output
+  input lists): an input an output does not use gets the fixed length-scale
+  ``IGNORED_SCALE * std(x_d)``, is not optimised and not penalised, so its kernel factor
+  is 1 to ``~1e-9`` and the output's GP is the GP on its active inputs.
 * Jitter only when a Cholesky factorisation fails: ``jitter * I`` is added with
   ``jitter`` growing by 10x from ``1e-9 * mean(diag K)`` to ``1e-2 * mean(diag K)``;
   the value used is kept per output in ``gp.jitter`` and in the snapshot.
@@ -30,7 +34,7 @@ from scipy.optimize import minimize
 
 from .kernel import se_kernel, split_log_hyp
 
-__all__ = ["ExactGP", "GPError", "exact_nlml", "hyp_penalty", "hyp_bounds"]
+__all__ = ["ExactGP", "GPError", "exact_nlml", "hyp_penalty", "hyp_bounds", "validate_active", "fix_inactive"]
 
 LOG_2PI = float(np.log(2.0 * np.pi))
 NOISE_FLOOR_REL = 1e-6  # sigma_n >= NOISE_FLOOR_REL * std(y_e)
@@ -38,6 +42,7 @@ JITTER_START = 1e-9  # first jitter, relative to mean(diag K)
 JITTER_MAX = 1e-2  # largest jitter tried, relative to mean(diag K)
 PENALTY_POWER = 30
 _FAIL_VALUE = 1e25  # objective value returned to L-BFGS-B where K cannot be factorised
+IGNORED_SCALE = 1e4  # length-scale of an inactive input, relative to std(x_d)
 
 
 class GPError(ValueError):
@@ -203,13 +208,44 @@ def hyp_bounds(X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+def validate_active(active: Any, D: int, E: int) -> np.ndarray | None:
+    """Check a per-output input mask ``(E, D)`` (None: every output uses every input)."""
+    if active is None:
+        return None
+    mask = np.asarray(active, dtype=bool)
+    if mask.shape != (E, D):
+        raise GPError(f"active input mask must have shape (E, D) = ({E}, {D}), got {mask.shape}")
+    if not np.all(mask.any(axis=1)):
+        raise GPError(f"outputs {np.flatnonzero(~mask.any(axis=1)).tolist()} have no active input")
+    return mask
+
+
+def fix_inactive(log_hyp: np.ndarray, lo: np.ndarray, hi: np.ndarray, X: np.ndarray, Y: np.ndarray,
+                 active: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pin the log-length-scales of inactive inputs to ``log(IGNORED_SCALE std(x_d))`` in the
+    start and in both bounds (L-BFGS-B then leaves them alone)."""
+    if active is None:
+        return log_hyp, lo, hi
+    fixed = np.tile(np.log(IGNORED_SCALE * data_scales(X, Y)[0]), (Y.shape[1], 1))
+    out = []
+    for a in (log_hyp, lo, hi):
+        a = np.array(a, dtype=np.float64)
+        a[:, :-2] = np.where(active, a[:, :-2], fixed)
+        out.append(a)
+    return out[0], out[1], out[2]
+
+
 def hyp_penalty(
-    log_hyp: np.ndarray, log_std_x: np.ndarray, ls_max: float = 100.0, snr_max: float = 500.0
+    log_hyp: np.ndarray, log_std_x: np.ndarray, ls_max: float = 100.0, snr_max: float = 500.0,
+    active: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """PILCO's ``hypCurb`` penalty per output ``(E,)`` and its gradient ``(E, D+2)``."""
+    """PILCO's ``hypCurb`` penalty per output ``(E,)`` and its gradient ``(E, D+2)``
+    (inactive inputs of ``active (E, D)`` are not penalised)."""
     p = PENALTY_POWER
     ll, lsf, lsn = split_log_hyp(log_hyp)
     a = (ll - log_std_x[None, :]) / np.log(ls_max)
+    if active is not None:
+        a = np.where(active, a, 0.0)
     s = (lsf - lsn) / np.log(snr_max)
     pen = np.sum(a**p, axis=1) + s**p
     grad = np.zeros_like(log_hyp)
@@ -384,6 +420,7 @@ class ExactGP(GPBase):
         ls_max: float = 100.0,
         snr_max: float = 500.0,
         perturb: float = 0.7,
+        active=None,
     ) -> "ExactGP":
         """Evidence maximisation (eq. 2.17) with L-BFGS-B and analytic gradients.
 
@@ -391,22 +428,25 @@ class ExactGP(GPBase):
         penalised NLMLs (vectorised).  Start 0 is ``init_log_hyp`` or the data
         initialisation (``l = std(x)``, ``sf = std(y)``, ``sn = sf/10``); each of
         the ``restarts`` further starts perturbs it by ``N(0, perturb^2)`` in log
-        space, drawn from ``rng``.  The best start is kept per output.
+        space, drawn from ``rng``.  The best start is kept per output.  ``active (E, D)``
+        restricts each output to a subset of the inputs (see the module docstring).
         """
         X, Y = validate_data(X, Y)
         N, D = X.shape
         E = Y.shape[1]
+        active = validate_active(active, D, E)
         if init_log_hyp is None:
             h0 = init_log_hyp_from_data(X, Y)
         else:
             h0 = validate_log_hyp(init_log_hyp, D, E)
         lo, hi = hyp_bounds(X, Y)
+        h0, lo, hi = fix_inactive(h0, lo, hi, X, Y, active)
         log_sx = np.log(data_scales(X, Y)[0])
         shape = (E, D + 2)
 
         def per_output(h):
             f, g, _ = exact_nlml(X, Y, h)
-            pf, pg = hyp_penalty(h, log_sx, ls_max, snr_max)
+            pf, pg = hyp_penalty(h, log_sx, ls_max, snr_max, active)
             return f + pf, g + pg
 
         def fun(x):
@@ -439,6 +479,8 @@ class ExactGP(GPBase):
             raise GPError(f"output dimension {e}: no restart gave a factorisable kernel matrix")
         info = {"restarts": int(restarts), "max_iter": int(max_iter), "runs": runs,
                 "penalised_objective": best_f.tolist()}
+        if active is not None:
+            info["active"] = active.astype(int).tolist()
         return cls(X, Y, best_h, _fit_info=info)
 
     # ---------------------------------------------------------------- contract

@@ -27,9 +27,11 @@ from .exact import (
     _run_lbfgs,
     cholesky_jitter,
     data_scales,
+    fix_inactive,
     hyp_bounds,
     hyp_penalty,
     init_log_hyp_from_data,
+    validate_active,
     validate_data,
     validate_log_hyp,
 )
@@ -191,6 +193,7 @@ class SparseGP(GPBase):
         ls_max: float = 100.0,
         snr_max: float = 500.0,
         perturb: float = 0.3,
+        active=None,
     ) -> "SparseGP":
         """Joint L-BFGS-B optimisation of log-hyperparameters and pseudo-inputs
         on the penalised FITC NLML (eq. 2.57) with analytic gradients.
@@ -201,11 +204,13 @@ class SparseGP(GPBase):
         at N).  Each of the ``restarts`` further starts draws a new subset and
         perturbs the hyperparameters by ``N(0, perturb^2)``; the best is kept.
         Pseudo-inputs are optimised in coordinates standardised by the input
-        mean and std.
+        mean and std.  ``active (E, D)`` restricts each output to a subset of the inputs
+        (:func:`pirem.gp.exact.fix_inactive`).
         """
         X, Y = validate_data(X, Y)
         N, D = X.shape
         E = Y.shape[1]
+        active = validate_active(active, D, E)
         M = int(n_inducing)
         if M < 1:
             raise GPError(f"n_inducing must be >= 1, got {n_inducing}")
@@ -220,12 +225,13 @@ class SparseGP(GPBase):
             sub = rng.choice(N, size=n_subset, replace=False)
             try:
                 h0 = np.array(ExactGP.fit(X[sub], Y[sub], rng, restarts=0, max_iter=150,
-                                          ls_max=ls_max, snr_max=snr_max).log_hyp)
+                                          ls_max=ls_max, snr_max=snr_max, active=active).log_hyp)
             except GPError:
                 h0 = init_log_hyp_from_data(X, Y)
         else:
             h0 = np.array(ExactGP.fit(X, Y, rng, restarts=0, max_iter=150,
-                                      ls_max=ls_max, snr_max=snr_max).log_hyp)
+                                      ls_max=ls_max, snr_max=snr_max, active=active).log_hyp)
+        h0, lo_h, hi_h = fix_inactive(h0, lo_h, hi_h, X, Y, active)
         h0 = np.clip(h0, lo_h, hi_h)
         ushape = (M, D) if shared_inducing else (E, M, D)
         if init_inducing is not None:
@@ -242,7 +248,7 @@ class SparseGP(GPBase):
         def objective(x):
             h, U = unpack(x)
             f, gh, gU, _ = fitc_nlml(X, Y, h, U)
-            pf, pg = hyp_penalty(h, log_sx, ls_max, snr_max)
+            pf, pg = hyp_penalty(h, log_sx, ls_max, snr_max, active)
             if shared_inducing:
                 gU = np.sum(gU, axis=0)
             return float(np.sum(f + pf)), np.concatenate([(gh + pg).ravel(), (gU * sx).ravel()])
@@ -275,6 +281,8 @@ class SparseGP(GPBase):
         h, U = unpack(best[1])
         info = {"restarts": int(restarts), "max_iter": int(max_iter), "runs": runs,
                 "penalised_objective": float(best[0]), "shared_inducing": bool(shared_inducing)}
+        if active is not None:
+            info["active"] = active.astype(int).tolist()
         return cls(X, Y, h, U, _fit_info=info)
 
     # ---------------------------------------------------------------- contract
