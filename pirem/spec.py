@@ -116,6 +116,19 @@ class BallPlateSystem(Strict):
     actuator: ActuatorSpec = ActuatorSpec()
     position_noise_std: float = Field(0.002, ge=0.0, description="std of the measured ball position [m]")
     physics_hz: int = Field(1000, ge=40, description="physics steps per second")
+    velocity_estimate: Literal["difference", "kalman"] = Field(
+        "difference", description="measured velocity: difference of consecutive measured positions over dt "
+        "(thesis 3.2.2) or a constant-velocity Kalman filter's estimate (not in the thesis)")
+    kalman_accel_std: float = Field(
+        0.5, gt=0.0, allow_inf_nan=False, description="std of the white-noise acceleration of the Kalman "
+        "filter's constant-velocity model [m/s^2] (default: the rolling ball's 5/7 g sin 4 deg)")
+
+    @model_validator(mode="after")
+    def _kalman_needs_noise(self) -> "BallPlateSystem":
+        if self.velocity_estimate == "kalman" and self.position_noise_std <= 0.0:
+            raise ValueError("velocity_estimate: kalman needs position_noise_std > 0 (the filter's measurement "
+                             "noise); with exact positions use difference")
+        return self
 
 
 SystemSpec = Annotated[Union[PendulumSystem, BallPlateSystem], Field(discriminator="kind")]
