@@ -23,9 +23,16 @@ so the lag comes from the arm (``lag_s`` sets the position gain).
 
 Sensing: the state's tilt is the MEASURED plate tilt (joint sensors), the position is
 the ball centre in plate coordinates (rigid: base position; soft: mesh centroid) plus
-Gaussian noise ``position_noise_std``, the velocity the difference of consecutive
-measured positions over ``dt`` (the reset measurement differences with one taken a
-control step earlier, during the settling phase).
+Gaussian noise ``position_noise_std``.  The velocity (``velocity_estimate``) is either
+the difference of consecutive measured positions over ``dt`` (``difference``, thesis
+3.2.2; ~sqrt(2) 2 mm / 25 ms = 0.11 m/s of noise) or the estimate of a constant-velocity
+Kalman filter per axis fed with the measured positions (``kalman``,
+:mod:`pirem.systems.velocity`; white-noise acceleration std ``kalman_accel_std``,
+measurement std ``position_noise_std``).  In both the reset velocity is the difference
+with a measurement taken a control step earlier, during the settling phase (the filter
+starts from these two measurements), and the state's position stays the raw measurement,
+so the position noise model is the thesis' whichever estimate gives the velocity.
+``info["true_state"]`` is the noise-free state either way.
 """
 from __future__ import annotations
 
@@ -40,6 +47,7 @@ import numpy as np
 import pybullet as p
 import pybullet_data
 
+from .. import velocity
 from ..base import STATUS_OK
 from .balls import SOFT_BALLS, create_rigid_ball, create_soft_ball, soft_vertices
 
@@ -103,6 +111,10 @@ class BulletConfig:
     lag_s: float = 0.05
     delay_steps: int = 0
     noise_std: float = 0.002
+    #: "difference" of measured positions or "kalman" (constant-velocity filter)
+    velocity_estimate: str = "difference"
+    #: white-noise acceleration std of the Kalman filter [m/s^2]
+    kalman_accel_std: float = 0.5
     physics_hz: int = 1000
     rate_limit: float = float(np.deg2rad(6.0))
     start_mean: tuple[float, ...] = (0.6, 0.7, 0.0, 0.0, 0.0, 0.0)
@@ -119,7 +131,8 @@ def plant_from_spec(spec: Any) -> "BulletBallPlate":
         dims=s.dims, dt=spec.dt, ball=s.ball, radius=s.ball_radius, mount=s.mount,
         half_extent=s.plate_half_extent, fence_height=s.fence_height,
         lag_s=s.actuator.lag_s, delay_steps=s.actuator.delay_steps,
-        noise_std=s.position_noise_std, physics_hz=s.physics_hz,
+        noise_std=s.position_noise_std, velocity_estimate=s.velocity_estimate,
+        kalman_accel_std=s.kalman_accel_std, physics_hz=s.physics_hz,
         rate_limit=float(np.deg2rad(s.rate_limit_deg_s)),
         start_mean=tuple(spec.start.mean), start_std=tuple(spec.start.std_vector()),
     )
@@ -141,6 +154,10 @@ class BulletBallPlate:
             raise ValueError(f"unknown ball kind {config.ball!r}")
         if config.mount not in ("plate", "kuka"):
             raise ValueError(f"unknown mount {config.mount!r}")
+        if config.velocity_estimate not in ("difference", "kalman"):
+            raise ValueError(f"unknown velocity estimate {config.velocity_estimate!r}")
+        if config.velocity_estimate == "kalman" and not (config.noise_std > 0 and config.kalman_accel_std > 0):
+            raise ValueError("the Kalman velocity estimate needs positive noise_std and kalman_accel_std")
         n = 3 * config.dims
         if len(config.start_mean) != n or len(config.start_std) not in (0, n):
             raise ValueError(f"start mean/std need {n} entries for dims={config.dims}")
@@ -379,6 +396,8 @@ class BulletBallPlate:
             prev_meas = self._measure(obs["local"])
         meas = self._measure(obs["local"])
         self._meas = meas
+        if cfg.velocity_estimate == "kalman":
+            self._filter = velocity.init(prev_meas, meas, cfg.dt, cfg.kalman_accel_std, cfg.noise_std)
         self._true_prev = obs["local"][:2].copy()
         self._ready = True
         status, message = self._check(obs)
@@ -475,7 +494,10 @@ class BulletBallPlate:
         if status != STATUS_OK:
             return self._end(status, message, obs)
         meas = self._measure(local)
-        vel = (meas - self._meas) / cfg.dt
+        if cfg.velocity_estimate == "kalman":
+            self._filter, vel = velocity.update(self._filter, meas)
+        else:
+            vel = (meas - self._meas) / cfg.dt
         true_vel = (local[:2] - self._true_prev) / cfg.dt
         self._meas, self._true_prev = meas, local[:2].copy()
         x = self._state(meas, vel, obs["tilt"])
