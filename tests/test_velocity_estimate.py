@@ -1,0 +1,195 @@
+"""Velocity estimate of the ball-and-plate measurement: the constant-velocity Kalman filter
+against the discrete algebraic Riccati equation and Kalata's closed form, Monte Carlo
+error variances, the plant against its noise-free state, and the spec options."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from pirem.spec import SpecError, parse_spec
+from pirem.systems import velocity
+from pirem.systems.ball_plate import GRAVITY
+
+DT = 1.0 / 40.0
+SIGMA = 0.002
+Q_ACC = 0.5
+H = np.array([[1.0, 0.0]])
+
+
+def riccati(dt: float, q: float, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """Steady-state gain (2,) and posterior covariance (2, 2) from scipy's DARE (the filter's dual)."""
+    F = np.array([[1.0, dt], [0.0, 1.0]])
+    gamma = np.array([[0.5 * dt * dt], [dt]])
+    prior = scipy.linalg.solve_discrete_are(F.T, H.T, q * q * gamma @ gamma.T, np.array([[sigma * sigma]]))
+    K = prior @ H.T / (prior[0, 0] + sigma * sigma)
+    return K.ravel(), prior - K @ H @ prior
+
+
+def converged(dt: float, q: float, sigma: float, d: int = 3, steps: int = 400) -> velocity.VelocityFilter:
+    rng = np.random.default_rng(0)
+    f = velocity.init(rng.normal(0.0, sigma, d), rng.normal(0.0, sigma, d), dt, q, sigma)
+    for _ in range(steps):
+        f, _ = velocity.update(f, rng.normal(0.0, sigma, d))
+    return f
+
+
+@pytest.mark.parametrize("dt,q,sigma", [(DT, Q_ACC, SIGMA), (0.01, 2.0, 0.01), (0.1, 5.0, 0.001), (0.05, 0.1, 0.05)])
+def test_converged_gain_is_kalata_and_riccati(dt, q, sigma):
+    """The gain, read off the filter as d(estimate)/d(measurement), equals Kalata's alpha-beta
+    gain and the DARE's; the covariance equals the DARE's posterior."""
+    f = converged(dt, q, sigma)
+    z = np.array([0.1, -0.2, 0.3])
+    delta = np.array([1e-3, 2e-3, -1e-3])
+    a, _ = velocity.update(f, z)
+    b, _ = velocity.update(f, z + delta)
+    gain = (b.mean - a.mean) / delta[:, None]  # the update is affine in the measurement
+    K_dare, P_dare = riccati(dt, q, sigma)
+    K_kalata = velocity.steady_state_gain(dt, q, sigma)
+    np.testing.assert_allclose(K_kalata, K_dare, rtol=1e-8)
+    for k in gain:
+        np.testing.assert_allclose(k, K_dare, rtol=1e-8)
+    for P in a.cov:
+        np.testing.assert_allclose(P, P_dare, rtol=1e-8)
+
+
+def simulate(truth_acc_std: float, axes: int, steps: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Velocity errors (steps, axes) of the filter and of the difference on a white-noise
+    acceleration (or, with 0, constant-velocity) trajectory measured with SIGMA at 40 Hz."""
+    rng = np.random.default_rng(seed)
+    p, v = rng.uniform(-0.5, 0.5, axes), rng.uniform(-0.3, 0.3, axes)
+    z_prev = p + rng.normal(0.0, SIGMA, axes)
+    a = truth_acc_std * rng.standard_normal(axes)
+    p, v = p + v * DT + 0.5 * a * DT * DT, v + a * DT
+    z = p + rng.normal(0.0, SIGMA, axes)
+    f = velocity.init(z_prev, z, DT, Q_ACC, SIGMA)
+    kalman, diff, pos = [], [], []
+    for _ in range(steps):
+        a = truth_acc_std * rng.standard_normal(axes)
+        p, v = p + v * DT + 0.5 * a * DT * DT, v + a * DT
+        z_prev, z = z, p + rng.normal(0.0, SIGMA, axes)
+        f, est = velocity.update(f, z)
+        kalman.append(est - v)
+        diff.append((z - z_prev) / DT - v)
+        pos.append(f.mean[:, 0] - p)
+    return np.asarray(kalman), np.asarray(diff), np.asarray(pos)
+
+
+def test_error_variance_matches_riccati_on_the_filters_model():
+    """Truth drawn from the filter's own model: the errors' variances are the DARE's posterior
+    (2000 trajectories x 300 steps after a 50-step transient: ~1 % sampling error)."""
+    kalman, diff, pos = simulate(Q_ACC, axes=2000, steps=350, seed=1)
+    _, P = riccati(DT, Q_ACC, SIGMA)
+    assert np.var(kalman[50:]) == pytest.approx(P[1, 1], rel=0.05)
+    assert np.var(pos[50:]) == pytest.approx(P[0, 0], rel=0.05)
+    assert np.mean(kalman[50:] * pos[50:]) == pytest.approx(P[0, 1], rel=0.1)
+    # the difference has the noise of two measurements plus the within-step change of velocity
+    diff_var = 2 * SIGMA ** 2 / DT ** 2 + Q_ACC ** 2 * DT ** 2 / 4
+    assert np.var(diff) == pytest.approx(diff_var, rel=0.05)
+    assert np.sqrt(P[1, 1]) < 0.25 * np.sqrt(diff_var)  # 0.022 against 0.113 m/s
+
+
+def test_constant_velocity_error_is_below_the_riccati_bound():
+    """A constant-velocity trajectory has no process noise: the error is the measurement
+    noise's share of P_vv only, far below the difference's sqrt(2) sigma / dt."""
+    kalman, diff, _ = simulate(0.0, axes=500, steps=300, seed=2)
+    _, P = riccati(DT, Q_ACC, SIGMA)
+    rms_kalman, rms_diff = np.sqrt(np.mean(kalman[50:] ** 2)), np.sqrt(np.mean(diff ** 2))
+    assert rms_diff == pytest.approx(np.sqrt(2) * SIGMA / DT, rel=0.05)
+    assert rms_kalman < np.sqrt(P[1, 1])
+    assert rms_kalman < 0.2 * rms_diff
+    assert abs(np.mean(kalman[50:])) < 1e-3  # unbiased
+
+
+def test_init_is_two_point_difference():
+    f = velocity.init(np.array([0.1, 0.2]), np.array([0.11, 0.19]), DT, Q_ACC, SIGMA)
+    np.testing.assert_allclose(f.mean, [[0.11, 0.4], [0.19, -0.4]], atol=1e-12)
+    s2 = SIGMA ** 2
+    np.testing.assert_allclose(f.cov[1], [[s2, s2 / DT], [s2 / DT, 2 * s2 / DT ** 2]])
+
+
+# ---------------------------------------------------------------- the plant
+pytest.importorskip("pybullet")
+from pirem.systems.bullet.plant import BulletBallPlate, BulletConfig, plant_from_spec  # noqa: E402
+
+TILT = np.deg2rad(2.0)
+SEEDS = 30
+STEPS = 40
+
+
+def rigid_run(estimate: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Measured and true states (STEPS + 1, 6) of the rigid ball rolling down a plate held at 2 deg."""
+    pl = BulletBallPlate(BulletConfig(dims=2, ball="rigid", lag_s=0.0, noise_std=SIGMA, velocity_estimate=estimate,
+                                      start_mean=(-0.5, 0.0, 0.0, 0.0, TILT, 0.0)))
+    try:
+        xs, ts = [pl.reset(np.random.default_rng(seed))], [np.full(6, np.nan)]
+        for _ in range(STEPS):
+            x, info = pl.step(np.zeros(2))
+            assert info["status"] == "ok", info["message"]
+            xs.append(x)
+            ts.append(info["true_state"])
+    finally:
+        pl.close()
+    return np.asarray(xs), np.asarray(ts)
+
+
+def test_plant_kalman_velocity_is_close_to_the_true_velocity():
+    """Same seeds, same physics, same position noise: the filter's velocity error is a fraction of
+    the difference's, and its mean along the slope is the alpha-beta filter's steady-state lag
+    behind the constant acceleration 5/7 g sin(theta)."""
+    runs = {est: [rigid_run(est, seed) for seed in range(SEEDS)] for est in ("difference", "kalman")}
+    err = {}
+    for est, rs in runs.items():
+        err[est] = np.stack([x[1:, 2:4] - t[1:, 2:4] for x, t in rs])  # (seeds, steps, 2)
+    for (xd, td), (xk, tk) in zip(runs["difference"], runs["kalman"]):
+        np.testing.assert_array_equal(xd[:, [0, 1, 4, 5]], xk[:, [0, 1, 4, 5]])  # raw positions, same tilt
+        np.testing.assert_array_equal(xd[0], xk[0])  # the reset velocity is the difference in both
+        np.testing.assert_array_equal(td, tk)
+    rms = {est: float(np.sqrt(np.mean(e ** 2))) for est, e in err.items()}
+    assert rms["difference"] == pytest.approx(np.sqrt(2) * SIGMA / DT, rel=0.1)
+    assert rms["kalman"] < 0.25 * rms["difference"]
+    # steady-state error under a constant acceleration a: e = (I - K H)(F e - [a dt^2/2, a dt])
+    a = 5.0 / 7.0 * GRAVITY * np.sin(TILT)
+    K = velocity.steady_state_gain(DT, Q_ACC, SIGMA)
+    A = np.eye(2) - np.outer(K, [1.0, 0.0])
+    lag = np.linalg.solve(np.eye(2) - A @ velocity.transition(DT), -A @ np.array([0.5 * a * DT * DT, a * DT]))
+    # true_state's velocity is the mean over the last step, a dt / 2 behind the instantaneous one
+    expected = lag[1] + 0.5 * a * DT
+    assert np.mean(err["kalman"][:, 15:, 0]) == pytest.approx(expected, abs=0.003)
+    assert abs(np.mean(err["kalman"][:, 15:, 1])) < 0.003  # no acceleration across the slope
+
+
+def _spec(**system):
+    return dict(system=dict(kind="ball_plate", dims=1, ball="rigid", **system), dt=DT, horizon=5,
+                start=dict(mean=[0.6, 0.0, 0.0]), target=[0.0] * 3,
+                cost=dict(kind="quadratic", Q=[1.0] * 3, R=[1.0], Qf=[1.0] * 3))
+
+
+def test_spec_default_is_the_difference_and_kalman_reaches_the_plant():
+    spec = parse_spec(_spec())
+    assert spec.system.velocity_estimate == "difference" and spec.system.kalman_accel_std == 0.5
+    pl = plant_from_spec(parse_spec(_spec(velocity_estimate="kalman", kalman_accel_std=0.8, position_noise_std=0.003)))
+    try:
+        assert (pl.cfg.velocity_estimate, pl.cfg.kalman_accel_std, pl.cfg.noise_std) == ("kalman", 0.8, 0.003)
+    finally:
+        pl.close()
+
+
+@pytest.mark.parametrize("system,message", [
+    (dict(velocity_estimat="kalman"), "system.velocity_estimat: unknown key"),
+    (dict(velocity_estimate="ukf"), "system.velocity_estimate: Input should be 'difference' or 'kalman'"),
+    (dict(velocity_estimate="kalman", kalman_accel_std=0.0), "system.kalman_accel_std: Input should be greater than 0"),
+    (dict(velocity_estimate="kalman", kalman_accel_std=-1.0), "system.kalman_accel_std: Input should be greater than 0"),
+    (dict(velocity_estimate="kalman", kalman_accel_std=float("inf")), "system.kalman_accel_std: Input should be a finite"),
+    (dict(velocity_estimate="kalman", kalman_accel_std=float("nan")), "system.kalman_accel_std: Input should be a finite"),
+    (dict(velocity_estimate="kalman", position_noise_std=0.0), "system: velocity_estimate: kalman needs position_noise_std > 0"),
+])
+def test_spec_rejects_bad_velocity_options(system, message):
+    with pytest.raises(SpecError) as e:
+        parse_spec(_spec(**system))
+    assert any(line.startswith(message) for line in e.value.lines), e.value.lines
+
+
+def test_plant_rejects_unknown_estimate():
+    with pytest.raises(ValueError, match="unknown velocity estimate 'median'"):
+        BulletBallPlate(BulletConfig(velocity_estimate="median"))
