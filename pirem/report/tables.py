@@ -1,8 +1,10 @@
 """Result tables over stored runs, beside the thesis' values (thesis tables 3.1-3.6).
 
 Everything here is computed from what the run store holds: the resolved spec in
-``meta.mcap`` and the per-iteration summaries.  Rendering to Markdown, CSV or JSON is
-pure string work; the CLI decides where the text goes.
+``meta.mcap``, the per-iteration summaries, and for the true final state and the
+calibration the train rollouts and predictions (:mod:`pirem.report.calibration`).
+Rendering to Markdown, CSV or JSON is pure string work; the CLI decides where the
+text goes.
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..store import RunReader
+from .calibration import calibration_2sigma, final_true_state, read_iteration
 
 #: Thesis table 3.1 (pendulum): real rollouts and policy-search time [s].
 THESIS_PENDULUM = {
@@ -40,6 +43,12 @@ class RunRecord:
     ``complete``: the run ended as its spec says (success or its last allowed
     iteration); an interrupted or failed run is not complete and not counted in the
     tables.  ``damaged_files`` maps damaged file names to what is wrong with them.
+    ``final_state`` is the measured last state; ``final_true_state`` the true one
+    (``None`` when the rollout stored no ``true_state``).  Per finished iteration, in
+    order: ``policy_search_s_per_iteration`` (seconds) and ``calibration_2sigma``, the
+    fraction of (step, dimension) pairs of the true trajectory inside the predicted
+    mean ± 2σ (:func:`pirem.report.calibration.within_band_fraction`; ``None`` without a
+    prediction or a true state).
     """
 
     name: str
@@ -56,6 +65,9 @@ class RunRecord:
     final_cost: float
     total_cost: float
     status: str
+    policy_search_s_per_iteration: list[float] = field(default_factory=list)
+    final_true_state: list[float] | None = None
+    calibration_2sigma: list[float | None] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     damaged_files: dict[str, str] = field(default_factory=dict)
 
@@ -97,15 +109,19 @@ def read_run(run_dir: Path) -> RunRecord | None:
     if not summaries:
         return None
     last = summaries[-1]
+    truths = [read_iteration(reader, int(s["iteration"])) for s in summaries]
+    per_iteration = [_float(s.get("policy_search_s", 0.0)) for s in summaries]
     return RunRecord(
         name=Path(run_dir).name, path=str(run_dir), system=system_label(spec),
         algorithm=str(spec.get("algorithm", "?")), seed=int(meta.get("run", {}).get("seed", spec.get("seed", 0))),
         success=bool(last.get("success", False)), complete=_complete(spec, summaries) and not damaged,
         iterations=len(summaries), real_rollouts=int(last.get("real_rollouts", len(summaries))),
-        policy_search_s=float(sum(_float(s.get("policy_search_s", 0.0)) for s in summaries)),
+        policy_search_s=float(sum(per_iteration)),
         final_state=[_float(v) for v in last.get("final_state", [])],
         final_cost=_float(last.get("final_cost")), total_cost=_float(last.get("total_cost")),
-        status=str(last.get("status", "")), warnings=[w for s in summaries for w in s.get("warnings", [])],
+        status=str(last.get("status", "")), policy_search_s_per_iteration=per_iteration,
+        final_true_state=final_true_state(truths[-1]), calibration_2sigma=[calibration_2sigma(t) for t in truths],
+        warnings=[w for s in summaries for w in s.get("warnings", [])],
         damaged_files=damaged)
 
 
@@ -148,8 +164,45 @@ def group_rows(records: list[RunRecord]) -> list[dict]:
             row[f"final_state_{i}_mean"] = float(np.mean(col))
             row[f"final_state_{i}_std"] = _std(col)
         row.update(_thesis_columns(system, algorithm))
+        if system in TRUE_FINAL_SYSTEMS:
+            row.update(_ball_plate_columns(system, algorithm, rs))
         rows.append(row)
     return rows
+
+
+def _column_key(label: str) -> str:
+    """``"vx [cm/s]"`` -> ``"vx_cm_s"``: a display label as a CSV column name."""
+    return "_".join(label.replace("[", " ").replace("]", " ").replace("/", " ").split())
+
+
+def _ball_plate_columns(system: str, algorithm: str, rs: list[RunRecord]) -> dict:
+    """CSV columns of the ball-and-plate tables: the true final state in display units
+    (mean, std over the runs that stored one, thesis value) and, per iteration index
+    ``k``, the median policy-search time and the median calibration (blank: no value)."""
+    truth = [r.final_true_state for r in rs if r.final_true_state is not None]
+    thesis = THESIS_FINAL.get(system, {}).get(algorithm)
+    row: dict = {"final_true_runs": len(truth)}
+    for j, (label, i, f) in enumerate(FINAL_STATE_COLUMNS[system]):
+        key = _column_key(label)
+        values = [t[i] * f for t in truth]
+        row[f"final_true_{key}_mean"] = float(np.mean(values)) if values else ""
+        row[f"final_true_{key}_std"] = _std(values) if values else ""
+        row[f"thesis_final_{key}"] = thesis[j] if thesis else ""
+    for name, per_run in (("policy_search_s", [r.policy_search_s_per_iteration for r in rs]),
+                          ("calibration_2sigma", [r.calibration_2sigma for r in rs])):
+        for k, (median, _) in enumerate(per_iteration_medians(per_run)):
+            row[f"{name}_iter{k}_median"] = "" if median is None else median
+    return row
+
+
+def per_iteration_medians(per_run: list[list[float | None]]) -> list[tuple[float | None, int]]:
+    """Per iteration index: the median over the runs that reached it and gave a value
+    (``None`` values are left out), and how many did; ``(None, 0)`` when none did."""
+    out = []
+    for k in range(max((len(v) for v in per_run), default=0)):
+        values = [v[k] for v in per_run if k < len(v) and v[k] is not None]
+        out.append((float(np.median(values)) if values else None, len(values)))
+    return out
 
 
 def _thesis_columns(system: str, algorithm: str) -> dict:
@@ -194,6 +247,11 @@ THESIS_FINAL = {
 #: Angles shown as the equivalent angle nearest to this value (upright from either side is 180 deg).
 WRAP_AROUND = {("pendulum", 1): np.pi}
 THESIS_TABLES = {"pendulum": ("3.1", "3.2"), "ball_plate_2d": ("3.3", "3.4"), "ball_plate_1d": ("3.5", "3.6")}
+#: Systems whose final-state table shows the true state (``true_state`` extra), not the
+#: noisy measured one, and which get the per-iteration tables.  The thesis text captions
+#: table 3.6 like table 3.5 (rollouts and time); its columns are the final velocity and
+#: position of the 1D case, the counterpart of table 3.4.
+TRUE_FINAL_SYSTEMS = ("ball_plate_1d", "ball_plate_2d")
 
 
 def display_value(system: str, index: int, value: float) -> float:
@@ -215,7 +273,9 @@ def _thesis_num(v) -> str:
 
 
 def system_tables(system: str, records: list[RunRecord]) -> list[str]:
-    """Markdown for one system: rollouts and policy-search time, then the final state."""
+    """Markdown for one system: rollouts and policy-search time, then the final state;
+    for the ball and plate also the policy-search time and the calibration per
+    iteration, and the final state is the true one."""
     rows = [r for r in group_rows(records) if r["system"] == system]
     t_cost, t_final = THESIS_TABLES.get(system, ("", ""))
     title = f" (thesis table {t_cost})" if t_cost else ""
@@ -232,28 +292,66 @@ def system_tables(system: str, records: list[RunRecord]) -> list[str]:
                      _thesis_num(thesis_s), ratio])
     out += _markdown(["algorithm", "runs", "successes", "median rollouts", "rollouts (mean ± std)", "thesis rollouts",
                       "median policy search [s]", "policy search [s] (mean ± std)", "thesis [s]", "speed-up"], body)
+    groups = {a: rs for (sys_name, a), rs in _groups(complete).items() if sys_name == system}
+    true_final = system in TRUE_FINAL_SYSTEMS
+    if true_final:
+        out += ["", f"### {system}: policy-search time per iteration [s]", "",
+                "Column k: the policy search before real rollout k + 1, median over the seeds that reached it "
+                "(n: only n seeds did).", ""]
+        out += _per_iteration_table(groups, lambda r: r.policy_search_s_per_iteration)
     cols = FINAL_STATE_COLUMNS.get(system)
     if cols:
         title = f" (thesis table {t_final})" if t_final else ""
-        out += ["", f"### {system}: final state of the last real rollout{title}", ""]
+        which = "true final state" if true_final else "final state"
+        out += ["", f"### {system}: {which} of the last real rollout{title}", ""]
         body = []
-        for (sys_name, algorithm), rs in _groups(complete).items():
-            if sys_name != system:
-                continue
-            ours = [_mean_std([display_value(system, i, r.final_state[i]) * f for r in rs]) for _, i, f in cols]
+        for algorithm, rs in groups.items():
+            if true_final:
+                rs = [r for r in rs if r.final_true_state is not None]
+                ours = [_mean_std([r.final_true_state[i] * f for r in rs]) if rs else "" for _, i, f in cols]
+                ours = [str(len(rs)), *ours]
+            else:
+                ours = [_mean_std([display_value(system, i, r.final_state[i]) * f for r in rs]) for _, i, f in cols]
             thesis = THESIS_FINAL.get(system, {}).get(algorithm)
             body.append([algorithm, *ours, *([f"{v:g}" for v in thesis] if thesis else [""] * len(cols))])
-        out += _markdown(["algorithm", *(c[0] for c in cols), *(f"thesis {c[0]}" for c in cols)], body)
-    return out + [""] + _notes([r for r in records if r.system == system])
+        header = ["algorithm", *(["runs with true state"] if true_final else []), *(c[0] for c in cols),
+                  *(f"thesis {c[0]}" for c in cols)]
+        out += _markdown(header, body)
+    if true_final:
+        out += ["", f"### {system}: calibration of the predicted mean ± 2σ per iteration", "",
+                "Fraction of the (time step, state dimension) pairs of the true trajectory inside the predicted "
+                "mean ± 2σ, median over seeds; –: no prediction stored (random rollout) or no true state; "
+                "a deterministic prediction (zero covariance) covers nothing.", ""]
+        out += _per_iteration_table(groups, lambda r: r.calibration_2sigma, "{:.2f}")
+    return out + [""] + _notes([r for r in records if r.system == system], true_final)
 
 
-def _notes(records: list[RunRecord]) -> list[str]:
-    """Markdown lines on the runs the tables leave out, damaged files and warnings."""
+def _per_iteration_table(groups: dict[str, list[RunRecord]], values, fmt: str = "{:.3g}") -> list[str]:
+    """Markdown: one row per algorithm, one column per iteration index, the median of
+    ``values(record)`` over the runs with a value; ``(n)`` when fewer runs than the
+    algorithm has gave one, ``–`` when none did."""
+    medians = {a: per_iteration_medians([values(r) for r in rs]) for a, rs in groups.items()}
+    width = max((len(m) for m in medians.values()), default=0)
+    body = []
+    for algorithm, per_k in medians.items():
+        runs = len(groups[algorithm])
+        cells = ["–" if median is None else fmt.format(median) + ("" if n == runs else f" ({n})")
+                 for median, n in per_k]
+        body.append([algorithm, *cells, *[""] * (width - len(cells))])
+    return _markdown(["algorithm", *map(str, range(width))], body)
+
+
+def _notes(records: list[RunRecord], true_final: bool = False) -> list[str]:
+    """Markdown lines on the runs the tables leave out, damaged files and warnings
+    (``true_final``: also the complete runs that stored no true state)."""
     lines = []
     for r in records:
         if not r.complete:
             lines.append(f"- unfinished (not counted): {r.name}, {r.algorithm} seed {r.seed}, "
                          f"{r.iterations} finished iteration{'s' * (r.iterations != 1)}")
+        elif true_final and r.final_true_state is None:
+            lines.append(f"- no true state stored (left out of the final-state table, not replaced by the "
+                         f"measured state): {r.name}, {r.algorithm} seed {r.seed}")
         lines += [f"- damaged file: {r.name}/{name}: {reason}" for name, reason in r.damaged_files.items()]
         lines += [f"- warning: {r.name}: {w}" for w in r.warnings]
     return lines + [""] if lines else []
@@ -268,14 +366,15 @@ def _groups(records: list[RunRecord]) -> dict[tuple[str, str], list[RunRecord]]:
 
 def render(records: list[RunRecord], fmt: str) -> str:
     """The report as ``md`` (thesis tables per system), ``csv`` (one row per system and
-    algorithm) or ``json`` (one object per run)."""
+    algorithm; the union of the systems' columns, blank where a system has none) or
+    ``json`` (one object per run: the fields of :class:`RunRecord`)."""
     if fmt == "json":
         return json.dumps([_finite(asdict(r)) for r in records], indent=2, allow_nan=False)
     if fmt == "csv":
         rows = group_rows(records)
         buf = io.StringIO()
         if rows:
-            writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+            writer = csv.DictWriter(buf, fieldnames=list(dict.fromkeys(k for row in rows for k in row)), restval="")
             writer.writeheader()
             writer.writerows(rows)
         return buf.getvalue()
