@@ -462,8 +462,9 @@ def report(
 ) -> None:
     """Thesis tables over stored runs (mean ± std over seeds, beside the thesis' values).
 
-    Unfinished runs (interrupted or failed) are listed but not counted. With --out, also the fig. 3.2-style
-    trajectory figures (predicted mean ± 2σ against the real rollout) as PNG files.
+    Unfinished runs (interrupted or failed) are listed but not counted. Ball-and-plate runs also get the
+    policy-search time and the ± 2σ calibration per iteration, and the true (not measured) final state. With
+    --out, also the fig. 3.2-style trajectory figures (predicted mean ± 2σ against the real rollout) as PNG files.
     """
     from pirem.report.figures import write_figures
     from pirem.report.tables import collect, render

@@ -1,4 +1,8 @@
-"""Figures from stored runs: predicted state trajectories against the real rollout (thesis fig. 3.2)."""
+"""Figures from stored runs: predicted state trajectories against the real rollout (thesis fig. 3.2).
+
+``trajectories_<system>.png`` plots the measured rollout of every system;
+``fig3_2_<system>.png`` (ball and plate) the true ball position against the prediction.
+"""
 from __future__ import annotations
 
 from pathlib import Path
@@ -10,7 +14,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..store import RunReader  # noqa: E402
-from .tables import FINAL_STATE_COLUMNS, RunRecord  # noqa: E402
+from .calibration import BAND_SIGMAS, calibration_2sigma, read_iteration  # noqa: E402
+from .tables import FINAL_STATE_COLUMNS, TRUE_FINAL_SYSTEMS, RunRecord  # noqa: E402
+
+#: Position axes of the ball-and-plate state: (label, state index).
+POSITION_AXES = {"ball_plate_1d": [("x", 0)], "ball_plate_2d": [("x", 0), ("y", 1)]}
 
 
 def trajectories(run_dir: Path, iteration: int | None = None) -> dict:
@@ -69,12 +77,60 @@ def trajectory_figure(records: list[RunRecord], path: Path) -> Path:
     return path
 
 
+def true_position_figure(records: list[RunRecord], path: Path) -> Path:
+    """Ball and plate (thesis fig. 3.2): one row per run (algorithm), one column per
+    position axis; the last iteration's predicted mean ± 2σ against the true position
+    (``true_state``) of its real rollout, in cm over time in s.  A band that reaches
+    past the plate is cut at the plate's edges."""
+    if not records:
+        raise ValueError("no runs to plot")
+    axes_of = POSITION_AXES[records[0].system]
+    fig, axes = plt.subplots(len(records), len(axes_of), figsize=(5.0 * len(axes_of), 2.8 * len(records)),
+                             squeeze=False, sharex=True)
+    for row, rec in zip(axes, records):
+        reader = RunReader(Path(rec.path))
+        tr = read_iteration(reader, reader.iterations()[-1])
+        half = 100.0 * float(reader.metadata().get("spec", {}).get("system", {}).get("plate_half_extent", np.inf))
+        dt = tr.t[1] - tr.t[0] if len(tr.t) > 1 else float(reader.metadata()["spec"]["dt"])
+        cal = calibration_2sigma(tr)
+        title = f"{rec.algorithm} seed {rec.seed}, rollout {tr.iteration + 1}"
+        title += "" if cal is None else f", {cal:.0%} of (step, state) pairs in ± 2σ"
+        for ax, (name, i) in zip(row, axes_of):
+            if tr.mean is not None:
+                t_pred = np.arange(len(tr.mean)) * dt
+                m, band = 100.0 * tr.mean[:, i], 100.0 * BAND_SIGMAS * tr.std[:, i]
+                ax.plot(t_pred, m, color="tab:blue", label="predicted mean")
+                ax.fill_between(t_pred, np.maximum(m - band, -half), np.minimum(m + band, half), color="tab:blue",
+                                alpha=0.2, label="predicted ± 2σ")
+            if tr.true is not None:
+                ax.plot(tr.t[1:len(tr.true) + 1], 100.0 * tr.true[:, i], color="tab:red", label="true (real rollout)")
+            ax.set_ylabel(f"{name} [cm]")
+            notes = [] if tr.mean is not None else ["no prediction stored"]
+            notes += [] if tr.true is not None else ["no true state stored"]
+            ax.set_title(title + "".join(f"; {n}" for n in notes), fontsize=9)
+            ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    for ax in axes.flat:
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8, loc="best")
+            break
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def write_figures(records: list[RunRecord], out_dir: Path) -> list[Path]:
-    """``trajectories_<system>.png`` per system: the lowest seed of every algorithm."""
+    """``trajectories_<system>.png`` per system and ``fig3_2_<system>.png`` per
+    ball-and-plate system: the lowest seed of every algorithm."""
     written = []
     for system in sorted({r.system for r in records}):
         chosen: dict[str, RunRecord] = {}
         for r in sorted((r for r in records if r.system == system), key=lambda r: r.seed):
             chosen.setdefault(r.algorithm, r)
         written.append(trajectory_figure(list(chosen.values()), Path(out_dir) / f"trajectories_{system}.png"))
+        if system in TRUE_FINAL_SYSTEMS:
+            written.append(true_position_figure(list(chosen.values()), Path(out_dir) / f"fig3_2_{system}.png"))
     return written
