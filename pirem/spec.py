@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Union, get_args
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, ValidationError, field_validator, model_validator
 
 ALGORITHMS = ("ilqr", "pilco", "pirem", "pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-closed")
 
@@ -254,10 +254,10 @@ class SuccessSpec(Strict):
 
     last_steps: int = Field(5, ge=1)
     dims: list[int] = Field(default_factory=list, description="state indices checked (empty: all)")
-    tolerance: float | list[float] = Field(0.2, gt=0.0)
+    tolerance: PositiveFloat | list[PositiveFloat] = 0.2
     final_dims: list[int] = Field(
         default_factory=list, description="state indices checked at the last step only (e.g. velocities: at rest)")
-    final_tolerance: float | list[float] = Field(0.05, gt=0.0)
+    final_tolerance: PositiveFloat | list[PositiveFloat] = 0.05
     judged_on: Literal["true", "measured"] = Field(
         "true", description="true: the simulator's true state when the plant reports it (measured otherwise); "
         "measured: the noisy measured state")

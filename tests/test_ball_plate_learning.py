@@ -35,7 +35,7 @@ def assert_centred(spec: Path, summaries: list[dict]) -> None:
 
 @pytest.mark.slow
 def test_pirem_ilqr_closed_centres_the_sponge_ball_1d(tmp_path):
-    spec = ROOT / "experiments" / "ball_plate_1d" / "pirem-ilqr-closed.yaml"
+    spec = ROOT / "experiments" / "ball_plate_1d_sponge" / "pirem-ilqr-closed.yaml"
     summaries = train_and_summarise(spec, tmp_path)
     assert_centred(spec, summaries)
     assert summaries[-1]["real_rollouts"] <= 2    # seed 0: the second rollout (thesis table 3.5: 2)

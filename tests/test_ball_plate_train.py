@@ -16,7 +16,7 @@ FOXGLOVE = Path(__file__).resolve().parent / "data" / "foxglove"  # Foxglove's p
 def test_ilqr_experiment_runs_and_publishes_valid_scenes(tmp_path, dims):
     from pirem.store import RunReader
 
-    res = pirem("train", ROOT / "experiments" / f"ball_plate_{dims}" / "ilqr.yaml", "--out", tmp_path)
+    res = pirem("train", ROOT / "experiments" / f"ball_plate_{dims}_sponge" / "ilqr.yaml", "--out", tmp_path)
     assert res.returncode == 0, res.stderr
     (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
     reader = RunReader(run)
@@ -39,7 +39,7 @@ def test_ilqr_experiment_runs_and_publishes_valid_scenes(tmp_path, dims):
 
 
 def test_replay_renders_frames_offscreen(tmp_path):
-    res = pirem("train", ROOT / "experiments" / "ball_plate_1d" / "ilqr.yaml", "--out", tmp_path)
+    res = pirem("train", ROOT / "experiments" / "ball_plate_1d_sponge" / "ilqr.yaml", "--out", tmp_path)
     assert res.returncode == 0, res.stderr
     (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
     res = pirem("replay", run, "--frames", tmp_path / "frames")

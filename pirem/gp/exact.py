@@ -18,7 +18,7 @@ Degenerate-solution guards used by :meth:`ExactGP.fit` (and by the sparse fit):
 * Per-output input subsets (``active (E, D)``, the reference PILCO code's per-output
   input lists): an input an output does not use gets the fixed length-scale
   ``IGNORED_SCALE * std(x_d)``, is not optimised and not penalised, so its kernel factor
-  is 1 to ``~1e-9`` and the output's GP is the GP on its active inputs.
+  is 1 to rounding and the output's GP is the GP on its active inputs.
 * Jitter only when a Cholesky factorisation fails: ``jitter * I`` is added with
   ``jitter`` growing by 10x from ``1e-9 * mean(diag K)`` to ``1e-2 * mean(diag K)``;
   the value used is kept per output in ``gp.jitter`` and in the snapshot.
@@ -42,7 +42,7 @@ JITTER_START = 1e-9  # first jitter, relative to mean(diag K)
 JITTER_MAX = 1e-2  # largest jitter tried, relative to mean(diag K)
 PENALTY_POWER = 30
 _FAIL_VALUE = 1e25  # objective value returned to L-BFGS-B where K cannot be factorised
-IGNORED_SCALE = 1e4  # length-scale of an inactive input, relative to std(x_d)
+IGNORED_SCALE = 1e8  # length-scale of an inactive input, relative to std(x_d): kernel factor 1 - O(1e-16)
 
 
 class GPError(ValueError):

@@ -427,6 +427,7 @@ class BulletBallPlate:
         cfg, d = self.cfg, self.cfg.dims
         if not self._ready:
             raise RuntimeError("call reset(rng) before step(u)")
+        self._touched = False
         if self._dead:
             x, info = self._dead_result
             if self._dead_message:  # the failure happened during reset: report it as it is
@@ -459,6 +460,7 @@ class BulletBallPlate:
                                                 positionGains=[self._kp] * self.n_arm,
                                                 velocityGains=[1.0] * self.n_arm, physicsClientId=self.client)
                 self._physics_step(ref_from + (ref_to - ref_from) * frac)
+                self._touched = self._touched or self._touching_fence()
             if cfg.mount == "kuka":
                 self._q_target = q_new
             obs = self._observe()
@@ -507,12 +509,20 @@ class BulletBallPlate:
                     plate_position=obs["origin"].copy())
         return x, info
 
+    def _touching_fence(self) -> bool:
+        """Rigid ball: whether the last physics step has contact points with the fence."""
+        if self.soft:
+            return False
+        return bool(p.getContactPoints(self.ball, self.plate, -1, self.fence_link, physicsClientId=self.client))
+
     def _fence_contact(self, local: np.ndarray) -> bool:
+        """Fence contact during the last control step: a rigid ball's contact points at any
+        physics step; a soft ball's centroid within ``radius + FENCE_MARGIN`` of a fence at
+        the end of the step."""
         if self.soft:
             gap = self.cfg.half_extent - max(abs(local[0]), abs(local[1]))
             return bool(gap < self.cfg.radius + FENCE_MARGIN)
-        pts = p.getContactPoints(self.ball, self.plate, -1, self.fence_link, physicsClientId=self.client)
-        return bool(len(pts) > 0)
+        return self._touched
 
     def _fail_state(self) -> np.ndarray:
         return np.full(self.state_dim, np.nan)
