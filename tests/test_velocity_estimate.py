@@ -142,9 +142,10 @@ def test_plant_kalman_velocity_is_close_to_the_true_velocity():
     for est, rs in runs.items():
         err[est] = np.stack([x[1:, 2:4] - t[1:, 2:4] for x, t in rs])  # (seeds, steps, 2)
     for (xd, td), (xk, tk) in zip(runs["difference"], runs["kalman"]):
-        np.testing.assert_array_equal(xd[:, [0, 1, 4, 5]], xk[:, [0, 1, 4, 5]])  # raw positions, same tilt
-        np.testing.assert_array_equal(xd[0], xk[0])  # the reset velocity is the difference in both
-        np.testing.assert_array_equal(td, tk)
+        np.testing.assert_array_equal(td, tk)  # the estimate does not touch the physics
+        np.testing.assert_array_equal(xd[:, 4:], xk[:, 4:])  # same measured tilt
+        for x in (xd, xk):  # the position is the raw measurement: the true one plus 2 mm noise
+            assert np.all(np.abs(x[1:, :2] - td[1:, :2]) < 5 * SIGMA)
     rms = {est: float(np.sqrt(np.mean(e ** 2))) for est, e in err.items()}
     assert rms["difference"] == pytest.approx(np.sqrt(2) * SIGMA / DT, rel=0.1)
     assert rms["kalman"] < 0.25 * rms["difference"]
@@ -193,3 +194,22 @@ def test_spec_rejects_bad_velocity_options(system, message):
 def test_plant_rejects_unknown_estimate():
     with pytest.raises(ValueError, match="unknown velocity estimate 'median'"):
         BulletBallPlate(BulletConfig(velocity_estimate="median"))
+
+
+def test_kalman_reset_velocity_has_tracked_the_settling_ball():
+    """On a level plate the ball is at rest when the episode starts: the difference of two
+    2 mm-noise positions gives ~sqrt(2) sigma / dt = 0.11 m/s of velocity noise, the filter
+    that tracked the settling phase a fraction of it."""
+    v0 = {}
+    for est in ("difference", "kalman"):
+        vs = []
+        for seed in range(20):
+            pl = BulletBallPlate(BulletConfig(dims=1, ball="rigid", noise_std=SIGMA, velocity_estimate=est,
+                                              start_mean=(0.3, 0.0, 0.0)))
+            try:
+                vs.append(pl.reset(np.random.default_rng(seed))[1])
+            finally:
+                pl.close()
+        v0[est] = float(np.sqrt(np.mean(np.square(vs))))
+    assert v0["difference"] == pytest.approx(np.sqrt(2) * SIGMA / DT, rel=0.35)
+    assert v0["kalman"] < 0.5 * v0["difference"]

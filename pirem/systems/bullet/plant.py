@@ -28,9 +28,11 @@ the difference of consecutive measured positions over ``dt`` (``difference``, th
 3.2.2; ~sqrt(2) 2 mm / 25 ms = 0.11 m/s of noise) or the estimate of a constant-velocity
 Kalman filter per axis fed with the measured positions (``kalman``,
 :mod:`pirem.systems.velocity`; white-noise acceleration std ``kalman_accel_std``,
-measurement std ``position_noise_std``).  In both the reset velocity is the difference
-with a measurement taken a control step earlier, during the settling phase (the filter
-starts from these two measurements), and the state's position stays the raw measurement,
+measurement std ``position_noise_std``).  The reset velocity is the difference with a
+measurement taken a control step earlier, during the settling phase (difference), or the
+filter's estimate after tracking the settling ball at every control step of the 0.2 s
+(kalman; started from the first two of those measurements), and the state's position stays
+the raw measurement,
 so the position noise model is the thesis' whichever estimate gives the velocity.
 ``info["true_state"]`` is the noise-free state either way.
 """
@@ -384,27 +386,41 @@ class BulletBallPlate:
             v_world = rot @ np.array([vel0[0], vel0[1], 0.0])
             w_world = np.cross(rot[:, 2], v_world) / r
             p.resetBaseVelocity(self.ball, list(v_world), list(w_world), physicsClientId=self.client)
-        # settle with the plate held at the start tilt; the camera runs during the last control step
+        # settle with the plate held at the start tilt.  The camera runs during the last control
+        # step (difference) or at every control step of the settling (kalman: the tracker has
+        # converged when the episode starts, as a real tracking pipeline that runs all along)
         n_settle = max(self.n_sub, int(round(SETTLE_S / self.h)))
+        kalman = cfg.velocity_estimate == "kalman"
+        tracked = []
         prev_meas = None
-        for i in range(n_settle):
+        for i in range(n_settle - 1):
             self._physics_step(self.tilt)
-            if i == n_settle - self.n_sub - 1:
+            if kalman and (n_settle - 1 - i) % self.n_sub == 0:
+                tracked.append(self._measure(self._observe()["local"]))
+            elif not kalman and i == n_settle - self.n_sub - 1:
                 prev_meas = self._measure(self._observe()["local"])
+        self._physics_step(self.tilt)
         obs = self._observe()
-        if prev_meas is None:
-            prev_meas = self._measure(obs["local"])
         meas = self._measure(obs["local"])
+        if kalman:
+            tracked.append(meas)
+            if len(tracked) == 1:
+                tracked.insert(0, meas)
+            self._filter = velocity.init(tracked[0], tracked[1], cfg.dt, cfg.kalman_accel_std, cfg.noise_std)
+            for z in tracked[2:]:
+                self._filter, _ = velocity.update(self._filter, z)
+            vel0_est = self._filter.mean[:, 1].copy()
+        else:
+            prev_meas = meas if prev_meas is None else prev_meas
+            vel0_est = (meas - prev_meas) / cfg.dt
         self._meas = meas
-        if cfg.velocity_estimate == "kalman":
-            self._filter = velocity.init(prev_meas, meas, cfg.dt, cfg.kalman_accel_std, cfg.noise_std)
         self._true_prev = obs["local"][:2].copy()
         self._ready = True
         status, message = self._check(obs)
         if status != STATUS_OK:  # reported by the first step
             self._end(status, f"during reset: {message}", obs)
             self._dead_message = self._dead
-        x = self._state(meas, (meas - prev_meas) / cfg.dt, obs["tilt"])
+        x = self._state(meas, vel0_est, obs["tilt"])
         return np.where(np.isfinite(x), x, 0.0) if status != STATUS_OK else x
 
     def _physics_step(self, reference: np.ndarray) -> None:
