@@ -30,7 +30,7 @@ MEASURED_OFFSET = 0.5
 
 def spec_of(dims: int, algorithm: str) -> dict:
     """A resolved ball-and-plate spec as the run store keeps it, for ``algorithm``."""
-    name = "pilco.yaml" if dims == 1 else "ilqr.yaml"
+    name = "pilco.yaml"
     data = load_spec(ROOT / "experiments" / f"ball_plate_{dims}d" / name).model_dump(mode="json")
     data["algorithm"] = algorithm
     return data
@@ -182,3 +182,15 @@ def test_report_out_writes_the_fig_3_2_pngs(runs, tmp_path):
         algorithms = 1 if dims == 1 else 2                           # one row of panels per algorithm
         assert image.ndim == 3 and image.shape[0] == pytest.approx(110 * 2.8 * algorithms, abs=2)
         assert image.shape[1] == pytest.approx(110 * 5.0 * dims, abs=2)   # one panel per position axis
+
+
+def test_system_labels_keep_other_balls_and_mounts_apart_from_the_thesis_study():
+    from pirem.report.tables import plate_layout, system_label
+
+    rigid = load_spec(ROOT / "experiments" / "ball_plate_1d" / "pilco.yaml").model_dump(mode="json")
+    sponge = load_spec(ROOT / "experiments" / "ball_plate_1d_sponge" / "pilco.yaml").model_dump(mode="json")
+    kuka = {"system": {**sponge["system"], "ball": "rice", "mount": "kuka"}}
+    assert [system_label(s) for s in (rigid, sponge, kuka)] == ["ball_plate_1d", "ball_plate_1d_sponge",
+                                                                 "ball_plate_1d_rice_kuka"]
+    assert {plate_layout(system_label(s)) for s in (rigid, sponge, kuka)} == {"ball_plate_1d"}
+    assert plate_layout("pendulum") is None

@@ -17,7 +17,7 @@
 # and a ~1.5 deg threshold), which cuts the reach at 3.5 s to ~0.6 m, the start
 # distance itself; 160 steps
 # (4.0 s, model reach 1.47 m, sponge ~0.85 m) leaves margin, so we use 160.
-name: ball-plate-1d-ilqr
+name: ball-plate-1d-sponge-ilqr
 seed: 0
 algorithm: ilqr
 system:
@@ -48,4 +48,4 @@ cost:                            # 0.5 (x-z)^T Q (x-z) + 0.5 u^T R u per step, 0
 ilqr: {max_iter: 200, tol: 1.0e-9, grad_tol: 1.0e-9, reg_init: 1.0e-6, reg_min: 1.0e-9}
 stop:
   max_rollouts: 1
-  success: {last_steps: 5, dims: [0], tolerance: 0.05}   # last 5 steps within 5 cm of the centre
+  success: {last_steps: 5, dims: [0], tolerance: 0.05, final_dims: [1], final_tolerance: 0.05}   # at rest: last 5 steps within 5 cm, last step within 5 cm/s (true state)

@@ -3,7 +3,7 @@
 # all real transitions (inputs [x, vx, theta_x, u], targets x_{t+1} - x_t), expected
 # saturating cost by moment matching, L-BFGS on the squashed RBF policy (PILCO never
 # sees the approximate model).
-# STATUS: MARGINAL, 1 of 3 seeds.  Seed 0 meets the criterion only on its 10th (last
+# STATUS (measured with the earlier position-only success rule): MARGINAL, 1 of 3 seeds.  Seed 0 meets the criterion only on its 10th (last
 # allowed) rollout (x = 2.4 cm, 185 s policy search); seeds 1 and 2 fail: from rollout 2 or 3
 # on the learned policy keeps the tilt below the sponge's ~1.5-2 deg threshold and the ball
 # never leaves 0.60 m (a local optimum of the saturating cost).  The time-invariant RBF
@@ -13,7 +13,7 @@
 # Horizon: 160 steps at 40 Hz (4.0 s) as in ilqr.yaml -- the thesis' 100 steps cannot
 # bring the ball from 0.60 m to rest at the centre at 6 deg/s (see the comments there and
 # benchmarks/feasibility.py).
-name: ball-plate-1d-pilco
+name: ball-plate-1d-sponge-pilco
 seed: 0
 algorithm: pilco
 system:
@@ -42,4 +42,4 @@ policy: {kind: rbf, n_basis: 12, max_iter: 25}
 stop:
   max_rollouts: 10
   initial_random_rollouts: 1
-  success: {last_steps: 5, dims: [0], tolerance: 0.05}
+  success: {last_steps: 5, dims: [0], tolerance: 0.05, final_dims: [1], final_tolerance: 0.05}   # at rest: last 5 steps within 5 cm, last step within 5 cm/s (true state)

@@ -12,15 +12,17 @@
 # response to Delta u away from the data): 8, 3 and 4 rollouts; with it 2, 2 and 4.  Weights
 # ask for the ball at rest on a level plate (with weights [1, 0.1, 0] seed 0 "succeeded"
 # with the ball rolling through the centre at 0.35 m/s and the plate at 4 deg).
-# The velocity is the difference of measured positions (2 mm noise: ~0.11 m/s std), so
-# the feedback K^a saturates the controls on ~half of the steps; the GP learns that too.
+# Velocity: a constant-velocity Kalman filter on the measured positions (velocity_estimate:
+# kalman).  With the thesis' difference of 2 mm-noise positions (~0.11 m/s std) the feedback
+# K^a saturated the controls on about half of the steps.  Success: the true state at rest
+# (last 5 steps within 5 cm, last step within 5 cm/s): seeds 0 and 1 in 2 and 3 rollouts.
 # State [x, vx, theta_x] (m, m/s, rad), control = change of tilt per step,
 # |u| <= 6 deg/s * dt (u_max left to the system default).
 #
 # Horizon: 160 steps at 40 Hz (4.0 s) as in ilqr.yaml -- the thesis' 100 steps cannot
 # bring the ball from 0.60 m to rest at the centre at 6 deg/s (see the comments there and
 # benchmarks/feasibility.py).
-name: ball-plate-1d-pirem-ilqr-closed
+name: ball-plate-1d-sponge-pirem-ilqr-closed
 seed: 0
 algorithm: pirem-ilqr-closed
 system:
@@ -35,6 +37,8 @@ system:
   fence_height: 0.05
   actuator: {lag_s: 0.05, delay_steps: 0}
   position_noise_std: 0.002
+  velocity_estimate: kalman
+  kalman_accel_std: 0.5
   physics_hz: 1000
 dt: 0.025
 horizon: 160
@@ -62,4 +66,4 @@ ilqr:
 gp: {restarts: 0, max_iter: 200, sparse_above: 400, n_inducing: 100, residual_prior: model}
 stop:
   max_rollouts: 10
-  success: {last_steps: 5, dims: [0], tolerance: 0.05}
+  success: {last_steps: 5, dims: [0], tolerance: 0.05, final_dims: [1], final_tolerance: 0.05}   # at rest: last 5 steps within 5 cm, last step within 5 cm/s (true state)

@@ -16,7 +16,7 @@
 # PyBullet rolls at only ~45-70 % of 5/7 g sin(theta) (a hollow, faceted shell: 3/5 g
 # and a ~1.5 deg threshold), which cuts the reach at 3.5 s to ~0.6 m; 160 steps
 # (4.0 s, model reach 1.47 m, sponge ~0.85 m) leaves margin, so we use 160.
-name: ball-plate-2d-ilqr
+name: ball-plate-2d-sponge-ilqr
 seed: 0
 algorithm: ilqr
 system:
@@ -47,4 +47,4 @@ cost:                            # 0.5 (x-z)^T Q (x-z) + 0.5 u^T R u per step, 0
 ilqr: {max_iter: 200, tol: 1.0e-9, grad_tol: 1.0e-9, reg_init: 1.0e-6, reg_min: 1.0e-9}
 stop:
   max_rollouts: 1
-  success: {last_steps: 5, dims: [0, 1], tolerance: 0.05}   # last 5 steps within 5 cm of the centre
+  success: {last_steps: 5, dims: [0, 1], tolerance: 0.05, final_dims: [2, 3], final_tolerance: 0.05}   # at rest (true state)

@@ -15,7 +15,7 @@ import numpy as np  # noqa: E402
 
 from ..store import RunReader  # noqa: E402
 from .calibration import BAND_SIGMAS, calibration_2sigma, read_iteration  # noqa: E402
-from .tables import FINAL_STATE_COLUMNS, TRUE_FINAL_SYSTEMS, RunRecord  # noqa: E402
+from .tables import FINAL_STATE_COLUMNS, RunRecord, plate_layout  # noqa: E402
 
 #: Position axes of the ball-and-plate state: (label, state index).
 POSITION_AXES = {"ball_plate_1d": [("x", 0)], "ball_plate_2d": [("x", 0), ("y", 1)]}
@@ -50,7 +50,7 @@ def trajectory_figure(records: list[RunRecord], path: Path) -> Path:
     """One row per run (algorithm), one column per displayed state: prediction ± 2σ vs real."""
     if not records:
         raise ValueError("no runs to plot")
-    cols = FINAL_STATE_COLUMNS.get(records[0].system) or [(f"x{i}", i, 1.0) for i in range(len(records[0].final_state))]
+    cols = FINAL_STATE_COLUMNS.get(plate_layout(records[0].system) or records[0].system) or [(f"x{i}", i, 1.0) for i in range(len(records[0].final_state))]
     fig, axes = plt.subplots(len(records), len(cols), figsize=(4.2 * len(cols), 2.6 * len(records)),
                              squeeze=False, sharex=True)
     for row, rec in zip(axes, records):
@@ -84,7 +84,7 @@ def true_position_figure(records: list[RunRecord], path: Path) -> Path:
     past the plate is cut at the plate's edges."""
     if not records:
         raise ValueError("no runs to plot")
-    axes_of = POSITION_AXES[records[0].system]
+    axes_of = POSITION_AXES[plate_layout(records[0].system)]
     fig, axes = plt.subplots(len(records), len(axes_of), figsize=(5.0 * len(axes_of), 2.8 * len(records)),
                              squeeze=False, sharex=True)
     for row, rec in zip(axes, records):
@@ -131,6 +131,6 @@ def write_figures(records: list[RunRecord], out_dir: Path) -> list[Path]:
         for r in sorted((r for r in records if r.system == system), key=lambda r: r.seed):
             chosen.setdefault(r.algorithm, r)
         written.append(trajectory_figure(list(chosen.values()), Path(out_dir) / f"trajectories_{system}.png"))
-        if system in TRUE_FINAL_SYSTEMS:
+        if plate_layout(system):
             written.append(true_position_figure(list(chosen.values()), Path(out_dir) / f"fig3_2_{system}.png"))
     return written

@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -78,10 +79,25 @@ def find_runs(runs_dir: Path) -> list[Path]:
 
 
 def system_label(spec: dict) -> str:
+    """``pendulum``; ``ball_plate_1d``/``ball_plate_2d`` for the rigid ball on the plate (the
+    thesis' Bullet study, tables 3.3-3.6), with the ball and the mount appended otherwise
+    (``ball_plate_1d_sponge``, ``ball_plate_1d_rice_kuka``)."""
     system = spec.get("system", {})
     if system.get("kind") == "ball_plate":
-        return f"ball_plate_{system.get('dims', 2)}d"
+        label = f"ball_plate_{system.get('dims', 2)}d"
+        if system.get("ball", "sponge") != "rigid":
+            label += f"_{system.get('ball', 'sponge')}"
+        if system.get("mount", "plate") != "plate":
+            label += f"_{system['mount']}"
+        return label
     return str(system.get("kind", "?"))
+
+
+def plate_layout(system: str) -> str | None:
+    """``ball_plate_1d`` or ``ball_plate_2d`` of any ball-and-plate label (every ball and
+    mount: the state layout), else None."""
+    match = re.match(r"ball_plate_([12])d", system)
+    return f"ball_plate_{match.group(1)}d" if match else None
 
 
 def _float(value) -> float:
@@ -164,7 +180,7 @@ def group_rows(records: list[RunRecord]) -> list[dict]:
             row[f"final_state_{i}_mean"] = float(np.mean(col))
             row[f"final_state_{i}_std"] = _std(col)
         row.update(_thesis_columns(system, algorithm))
-        if system in TRUE_FINAL_SYSTEMS:
+        if plate_layout(system):
             row.update(_ball_plate_columns(system, algorithm, rs))
         rows.append(row)
     return rows
@@ -182,7 +198,7 @@ def _ball_plate_columns(system: str, algorithm: str, rs: list[RunRecord]) -> dic
     truth = [r.final_true_state for r in rs if r.final_true_state is not None]
     thesis = THESIS_FINAL.get(system, {}).get(algorithm)
     row: dict = {"final_true_runs": len(truth)}
-    for j, (label, i, f) in enumerate(FINAL_STATE_COLUMNS[system]):
+    for j, (label, i, f) in enumerate(FINAL_STATE_COLUMNS[plate_layout(system)]):
         key = _column_key(label)
         values = [t[i] * f for t in truth]
         row[f"final_true_{key}_mean"] = float(np.mean(values)) if values else ""
@@ -247,11 +263,10 @@ THESIS_FINAL = {
 #: Angles shown as the equivalent angle nearest to this value (upright from either side is 180 deg).
 WRAP_AROUND = {("pendulum", 1): np.pi}
 THESIS_TABLES = {"pendulum": ("3.1", "3.2"), "ball_plate_2d": ("3.3", "3.4"), "ball_plate_1d": ("3.5", "3.6")}
-#: Systems whose final-state table shows the true state (``true_state`` extra), not the
-#: noisy measured one, and which get the per-iteration tables.  The thesis text captions
-#: table 3.6 like table 3.5 (rollouts and time); its columns are the final velocity and
-#: position of the 1D case, the counterpart of table 3.4.
-TRUE_FINAL_SYSTEMS = ("ball_plate_1d", "ball_plate_2d")
+#: Ball-and-plate systems (:func:`plate_layout`) show the true final state (``true_state``
+#: extra), not the noisy measured one, and get the per-iteration tables.  The thesis text
+#: captions table 3.6 like table 3.5 (rollouts and time); its columns are the final
+#: velocity and position of the 1D case, the counterpart of table 3.4.
 
 
 def display_value(system: str, index: int, value: float) -> float:
@@ -293,13 +308,13 @@ def system_tables(system: str, records: list[RunRecord]) -> list[str]:
     out += _markdown(["algorithm", "runs", "successes", "median rollouts", "rollouts (mean ± std)", "thesis rollouts",
                       "median policy search [s]", "policy search [s] (mean ± std)", "thesis [s]", "speed-up"], body)
     groups = {a: rs for (sys_name, a), rs in _groups(complete).items() if sys_name == system}
-    true_final = system in TRUE_FINAL_SYSTEMS
+    true_final = plate_layout(system) is not None
     if true_final:
         out += ["", f"### {system}: policy-search time per iteration [s]", "",
                 "Column k: the policy search before real rollout k + 1, median over the seeds that reached it "
                 "(n: only n seeds did).", ""]
         out += _per_iteration_table(groups, lambda r: r.policy_search_s_per_iteration)
-    cols = FINAL_STATE_COLUMNS.get(system)
+    cols = FINAL_STATE_COLUMNS.get(plate_layout(system) or system)
     if cols:
         title = f" (thesis table {t_final})" if t_final else ""
         which = "true final state" if true_final else "final state"
