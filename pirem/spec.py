@@ -227,6 +227,10 @@ class GPSpec(Strict):
         None, description="per-output input subsets: the GP of the change of a state listed in a group "
         "sees only the inputs derived from that group's states and controls (every state in exactly one "
         "group); none: every output sees every input")
+    noise: Literal["process", "measurement"] = Field(
+        "process", description="what the GP's learned noise is when a belief is propagated: process noise, "
+        "added to the state covariance every step (PILCO, thesis 2.3), or measurement noise of the "
+        "recorded states, which does not accumulate along a trajectory (a noisy camera)")
     contact_margin_steps: int | None = Field(
         2, ge=0, description="leave transitions in fence contact, and this many after one, out of the GP's "
         "training data (plants that report contact); null: keep them")

@@ -256,3 +256,20 @@ def test_input_groups_must_cover_every_state_once():
     data["gp"]["input_groups"] = [{"states": [0, 1, 2, 3, 4, 5], "control": [0]}]
     with pytest.raises(SpecError, match="unknown key"):
         parse_spec(data)
+
+
+def test_measurement_noise_does_not_accumulate_in_the_belief():
+    """``gp.noise: measurement``: one belief step adds the latent predictive covariance only;
+    with ``process`` it adds the learned noise variances sn^2 on top (PILCO, thesis 2.3)."""
+    from pirem.algorithms.belief_ilqr import GPBeliefDynamics
+    from pirem.gaussian import pack, unpack
+
+    X, Y = toy_data()
+    Y3 = np.column_stack([Y, 0.5 * Y[:, 0]])[:, :3]
+    gp = ExactGP.fit(X, Y3, np.random.default_rng(1), restarts=0)    # 3 states + 1 control
+    m, s = np.array([0.1, -0.2, 0.3]), np.diag([0.02, 0.03, 0.01])
+    u = np.array([0.2])
+    m_p, s_p = unpack(GPBeliefDynamics(gp, 3)(pack(m, s)[None], u[None])[0])
+    m_m, s_m = unpack(GPBeliefDynamics(gp, 3, process_noise=False)(pack(m, s)[None], u[None])[0])
+    np.testing.assert_allclose(m_p, m_m, rtol=1e-12)
+    np.testing.assert_allclose(s_p - s_m, np.diag(np.exp(2 * np.asarray(gp.log_hyp)[:, -1])), rtol=1e-9, atol=1e-14)

@@ -274,8 +274,8 @@ class GPBeliefDynamics:
     will be executed), and the dynamics are time-varying: ``F(b, u, t)``.
     """
 
-    def __init__(self, gp, n: int, angle_idx=(), K_c=None):
-        self.gp = se_function_of(gp)
+    def __init__(self, gp, n: int, angle_idx=(), K_c=None, process_noise: bool = True):
+        self.gp = se_function_of(gp, process_noise=process_noise)
         self.n = n
         self.angle_idx = tuple(angle_idx)
         self.K_c = None if K_c is None else np.asarray(K_c, dtype=np.float64)
@@ -425,8 +425,8 @@ class ResidualBeliefDynamics:
     inputs ``x^a, u^a`` are constants: only derivatives w.r.t. ``(mu, Sigma, w)`` are formed.
     """
 
-    def __init__(self, gp, x_a, u_a, K_a=None, K_c=None, prior=None):
-        self.gp = se_function_of(gp)
+    def __init__(self, gp, x_a, u_a, K_a=None, K_c=None, prior=None, process_noise: bool = True):
+        self.gp = se_function_of(gp, process_noise=process_noise)
         self.x_a = np.asarray(x_a, dtype=np.float64)
         self.u_a = np.asarray(u_a, dtype=np.float64)
         self.K_a = None if K_a is None else np.asarray(K_a, dtype=np.float64)

@@ -163,7 +163,7 @@ class Pilco:
             policy.set_params(self.theta)
         m0, s0 = start_distribution(spec)
         T = spec.horizon
-        g = prepare_gp(gp)
+        g = prepare_gp(gp, process_noise=spec.gp.noise == "process")
 
         def objective(pol):
             return expected_cost(pol, g, m0, s0, T, self.cost, self.angle_idx)

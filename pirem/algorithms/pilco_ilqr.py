@@ -78,7 +78,7 @@ class PilcoIlqr:
         gp = fit_dynamics_gp(spec, X, Y, rng, self._log_hyp, data["columns"])
         t_gp = time.perf_counter() - t0
         K_c = self._K_prev if spec.ilqr.belief_feedback else None
-        dyn = GPBeliefDynamics(gp, self.n, self.angle_idx, K_c)
+        dyn = GPBeliefDynamics(gp, self.n, self.angle_idx, K_c, process_noise=spec.gp.noise == "process")
         failed = not is_success(history[-1], spec)
         bp = belief_ilqr_restarts(dyn, self.cost, start_belief(spec), self._warm_start(history),
                                   self.u_max, spec.ilqr, rng, failed, dyn.time_varying,

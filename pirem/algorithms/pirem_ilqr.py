@@ -120,7 +120,7 @@ class PiremIlqr:
         K_c = self._Kr_prev if spec.ilqr.belief_feedback else None
         if K_c is None and spec.ilqr.belief_feedback and spec.ilqr.belief_feedback_init == "model":
             K_c = res_a.K                       # first residual search: the model plan's gains
-        dyn = ResidualBeliefDynamics(gp, x_a, u_a, K_a, K_c, prior=G)
+        dyn = ResidualBeliefDynamics(gp, x_a, u_a, K_a, K_c, prior=G, process_noise=spec.gp.noise == "process")
         cost = belief_cost_from_spec(spec, offset=x_a)
         b0 = start_belief(spec)
         b0[:n] -= x_a[0]

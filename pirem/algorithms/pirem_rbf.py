@@ -165,7 +165,7 @@ class Pirem:
         m0, s0 = start_distribution(spec)
         dm0 = m0 - nom.x_a[0]
         T = min(spec.horizon, nom.u_a.shape[0])
-        g = prepare_gp(gp)
+        g = prepare_gp(gp, process_noise=spec.gp.noise == "process")
 
         def objective(pol):
             return expected_cost(pol, g, dm0, s0, T, self.cost, residual=nom)

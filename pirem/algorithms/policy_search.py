@@ -40,11 +40,12 @@ __all__ = [
 ]
 
 
-def prepare_gp(gp) -> SEFunction:
+def prepare_gp(gp, process_noise: bool = True) -> SEFunction:
     """The arrays of ``gp`` that every belief step reads, with its pair matrices
-    (:func:`~pirem.gp.moments.se_function_of`); pass them instead of ``gp`` to
+    (:func:`~pirem.gp.moments.se_function_of`; ``process_noise=False``: the GP's noise is
+    measurement noise and is not added per step); pass them instead of ``gp`` to
     :func:`expected_cost` to form them once for many evaluations."""
-    return se_function_of(gp, pair_matrices=True)
+    return se_function_of(gp, pair_matrices=True, process_noise=process_noise)
 
 
 def _joint(m, s, dm, ds, Mu, Su, Cu, dMu, dSu, dCu):

@@ -329,18 +329,21 @@ def _param_derivatives(f: SEFunction, nu, t, iB, q, bq, siB, pr) -> dict:
 
 
 # ----------------------------------------------------------------------------- GP front ends
-def se_function_of(gp: Any, pair_matrices: bool = False) -> SEFunction:
+def se_function_of(gp: Any, pair_matrices: bool = False, process_noise: bool = True) -> SEFunction:
     """The :class:`SEFunction` of a GP (exact or FITC): ``support``, ``beta``, ``W``, from
     ``log_hyp`` the length-scales, signal and noise variances (an :class:`SEFunction` is
     returned as is).  ``pair_matrices``: also form ``G``, which saves work when one GP
-    serves many moment-matching calls (policy search)."""
+    serves many moment-matching calls (policy search).  ``process_noise=False`` sets the
+    noise variance ``sn2`` the belief propagation adds per step to zero: the learned noise
+    is measurement noise, which does not accumulate along a trajectory (``gp.noise``)."""
     if isinstance(gp, SEFunction) and (gp.G is not None or not pair_matrices):
         return gp
     lh = np.asarray(gp.log_hyp, dtype=np.float64)
     D = lh.shape[1] - 2
     return SEFunction(np.asarray(gp.support, dtype=np.float64), np.asarray(gp.beta, dtype=np.float64),
                       np.exp(-2.0 * lh[:, :D]), np.exp(2.0 * lh[:, D]), np.asarray(gp.W, dtype=np.float64),
-                      pair_matrices=pair_matrices, sn2=np.exp(2.0 * lh[:, D + 1]), log_hyp=lh)
+                      pair_matrices=pair_matrices, sn2=np.exp(2.0 * lh[:, D + 1]) * float(process_noise),
+                      log_hyp=lh)
 
 
 def propagate(gp: Any, m: np.ndarray, s: np.ndarray, derivatives: bool = False, *, factorise: bool = True):
