@@ -237,7 +237,7 @@ class GPSpec(Strict):
 
 
 class PolicySpec(Strict):
-    kind: Literal["rbf", "linear"] = "rbf"
+    kind: Literal["rbf"] = Field("rbf", description="the squashed RBF network of thesis eq. 2.64 (the only policy the RBF algorithms search)")
     n_basis: int = Field(50, ge=1)
     max_iter: int = Field(100, ge=1, description="L-BFGS iterations per policy improvement")
     approx_max_iter: int = Field(100, ge=1, description="L-BFGS iterations of PIREM's approximate-model policy (init)")
