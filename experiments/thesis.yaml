@@ -5,13 +5,10 @@
 #
 # Spec paths are relative to this file.  A study's `seeds` give the seeds per profile
 # (a profile it does not name skips it); a spec line {spec: ..., seeds: {...}}
-# overrides them.  Adding a spec is one line in its study.  Not covered yet (the specs
-# do not exist): PIREM, PILCO-iLQR and open-loop PIREM-iLQR on the 1D plate (tables
-# 3.5/3.6), the five learning algorithms on the 2D plate (tables 3.3/3.4, only the
-# iLQR baseline), and the robot study with the KUKA arm and the four balls (figures
-# 3.10-3.13).
+# overrides them.  Adding a spec is one line in its study.  Not covered yet: the robot
+# study with the KUKA arm and the four balls (figures 3.7-3.12).
 profiles:
-  quick: pendulum (six algorithms, three seeds), the 1D plate (iLQR and closed-loop PIREM-iLQR) and the 2D plate (iLQR) with one seed; about a minute on two cores
+  quick: pendulum (six algorithms, three seeds), the rigid-ball plate with open- and closed-loop PIREM-iLQR in 1D and 2D (one seed) and the 1D sponge iLQR baseline; about two minutes on two cores
   full: every study below with five seeds
 studies:
   pendulum:
@@ -25,14 +22,24 @@ studies:
       - pendulum/pirem-ilqr-open.yaml
       - pendulum/pirem-ilqr-closed.yaml
   ball_plate_1d:
-    regenerates: [table 3.5, table 3.6]
+    regenerates: [table 3.5, table 3.6, figure 3.2]
     seeds: {quick: [0], full: [0, 1, 2, 3, 4]}
     specs:
-      - ball_plate_1d/ilqr.yaml
+      - ball_plate_1d/pirem-ilqr-open.yaml
       - ball_plate_1d/pirem-ilqr-closed.yaml
-      - {spec: ball_plate_1d/pilco.yaml, seeds: {full: [0, 1, 2, 3, 4]}}   # ~3 min a seed: full only
+      - {spec: ball_plate_1d/pilco.yaml, seeds: {full: [0, 1, 2, 3, 4]}}        # 5-10 min a seed: full only
+      - {spec: ball_plate_1d/pirem.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
+      - {spec: ball_plate_1d/pilco-ilqr.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
+      # sponge-ball baselines (their own report rows, ball_plate_1d_sponge; not in the thesis' Bullet study)
+      - ball_plate_1d_sponge/ilqr.yaml
+      - {spec: ball_plate_1d_sponge/pirem-ilqr-closed.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
   ball_plate_2d:
-    regenerates: [table 3.3, table 3.4]
+    regenerates: [table 3.3, table 3.4, figure 3.2]
     seeds: {quick: [0], full: [0, 1, 2, 3, 4]}
     specs:
-      - ball_plate_2d/ilqr.yaml
+      - ball_plate_2d/pirem-ilqr-open.yaml
+      - ball_plate_2d/pirem-ilqr-closed.yaml
+      - {spec: ball_plate_2d/pilco.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
+      - {spec: ball_plate_2d/pirem.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
+      - {spec: ball_plate_2d/pilco-ilqr.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
+      - {spec: ball_plate_2d_sponge/ilqr.yaml, seeds: {full: [0]}}             # sponge baseline
