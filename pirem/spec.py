@@ -168,6 +168,9 @@ class SaturatingCostSpec(Strict):
     kind: Literal["saturating"] = "saturating"
     width: float = Field(0.25, gt=0.0, description="sigma_c of eq. 2.48")
     weights: list[float] | None = Field(None, description="diagonal of W before division by width^2")
+    final_weight: float = Field(
+        1.0, gt=0.0, description="weight of the final state's cost in the sum over the horizon (1: the "
+        "thesis' plain sum, eq. 2.15; larger asks for the target at the end, e.g. a ball at rest)")
     variance_weight: float = Field(0.0, ge=0.0, description="weight of the trace of the state covariance (belief iLQR)")
     control_weight: float = Field(0.0, ge=0.0, description="quadratic control penalty (iLQR)")
     variance_weights: list[float] | None = Field(

@@ -123,3 +123,21 @@ def test_minimize_policy_fails_when_the_first_evaluation_or_most_fail():
 
     with pytest.raises(PolicySearchError, match="evaluations of the expected cost failed"):
         minimize_policy(mostly_failing, np.zeros(2), max_iter=10)
+
+
+def test_final_weight_scales_the_final_expected_cost_and_its_gradient():
+    """``cost.final_weight = F``: J grows by (F - 1) E[c(x_T)] of the predicted final state,
+    and the gradient still matches central differences."""
+    from pirem.algorithms.policy_search import predict_trajectory
+
+    gp, pol, cost = _two_control_problem()
+    heavy = TrigSaturatingCost([0.0, 0.0, np.pi], [0.5, 0.1, 1.0], 1.0, (2,), final_weight=5.0)
+    m0, s0 = np.array([0.1, 0.0, 0.2]), np.diag([0.05, 0.05, 0.05])
+    T = 4
+    J1, _ = expected_cost(pol, gp, m0, s0, T, cost, (2,))
+    J5, g5 = expected_cost(pol, gp, m0, s0, T, heavy, (2,))
+    mean, cov, _ = predict_trajectory(pol, gp, m0, s0, T, cost, (2,))
+    final = float(cost.expected(mean[-1], cov[-1]))
+    assert J5 - J1 == pytest.approx(4.0 * final, rel=1e-9)
+    fd = _fd_gradient(pol, lambda: expected_cost(pol, gp, m0, s0, T, heavy, (2,), gradient=False))
+    assert np.linalg.norm(g5 - fd) / np.linalg.norm(fd) <= 1e-5

@@ -551,7 +551,8 @@ def belief_cost_from_spec(spec, offset=None) -> BeliefCost:
     features on ``angle_dims(spec)``, width/weights/variance and control weights."""
     c = spec.cost
     sat = saturating_cost(spec)
-    return BeliefCost(sat, len(spec.target), c.variance_weight, c.variance_weights, c.control_weight, offset)
+    return BeliefCost(sat, len(spec.target), c.variance_weight, c.variance_weights, c.control_weight, offset,
+                      final_weight=c.final_weight)
 
 
 def start_belief(spec) -> np.ndarray:

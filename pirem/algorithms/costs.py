@@ -35,7 +35,7 @@ def saturating_cost(spec: ExperimentSpec, cost: SaturatingCostSpec | None = None
     c = spec.cost if cost is None else cost
     if not isinstance(c, SaturatingCostSpec):
         raise ValueError("this algorithm needs cost.kind: saturating (eq. 2.50)")
-    return TrigSaturatingCost(spec.target, c.weights, c.width, angle_dims(spec))
+    return TrigSaturatingCost(spec.target, c.weights, c.width, angle_dims(spec), c.final_weight)
 
 
 def deterministic_cost(spec: ExperimentSpec, cost: CostSpec | None = None) -> DeterministicCost:
@@ -56,4 +56,4 @@ def deterministic_cost(spec: ExperimentSpec, cost: CostSpec | None = None) -> De
     def running(x, u, t):
         return sat(x) + 0.5 * rw * np.sum(np.asarray(u) ** 2, axis=-1)
 
-    return DeterministicCost(running, sat)
+    return DeterministicCost(running, lambda x: sat.final_weight * sat(x))

@@ -178,9 +178,10 @@ def _rollout(policy: RBFPolicy, gp, m0, s0, horizon, cost: TrigSaturatingCost, a
             # the Gaussian of the real state (eq. 2.50)
             my, sy, dmy, dsy = _trig(mr, s, dm, ds, cost.angle_idx)
             c, dc = _cost_tangent(cost.sat, my, sy, dmy, dsy)
-            J += c
+            w = cost.final_weight if t == horizon - 1 else 1.0
+            J += w * c
             if gradient:
-                dJ += dc
+                dJ += w * dc
         if keep:
             means.append(mr)
             covs.append(s.copy())
@@ -192,7 +193,7 @@ def _rollout(policy: RBFPolicy, gp, m0, s0, horizon, cost: TrigSaturatingCost, a
 
 
 def expected_cost(policy, gp, m0, s0, horizon, cost, angle_idx=(), residual=None, gradient=True):
-    """``J = sum_{t=1..T} E[c(x_t)]`` (eq. 2.15) and, with ``gradient``, ``dJ/dtheta`` w.r.t.
+    """``J = sum_{t=1..T} w_t E[c(x_t)]`` (eq. 2.15; ``w_T = cost.final_weight``, else 1) and, with ``gradient``, ``dJ/dtheta`` w.r.t.
     ``policy.get_params()`` (eqs. 2.36-2.39).  ``residual``: PIREM's residual task."""
     out = _rollout(policy, gp, np.asarray(m0, float), np.asarray(s0, float), horizon, cost,
                    angle_idx, residual, gradient)
@@ -306,7 +307,7 @@ def _fd_jacobians(model, X, U, eps=1e-5):
 
 def deterministic_cost_and_grad(policy: RBFPolicy, model, X0, horizon, cost: TrigSaturatingCost, gradient=True,
                                 keep=False):
-    """Mean over start states ``X0 (B,n)`` of ``sum_{t=1..T} c(x_t)`` for the deterministic
+    """Mean over start states ``X0 (B,n)`` of ``sum_{t=1..T} w_t c(x_t)`` (``w_T = cost.final_weight``) for the deterministic
     closed loop ``x_{t+1} = f(x_t, pi(x_t))`` of the approximate model, and its gradient
     w.r.t. ``policy.get_params()`` by forward tangents through the model's
     finite-difference Jacobians (PIREM's init, Algorithm 2)."""
@@ -340,12 +341,13 @@ def deterministic_cost_and_grad(policy: RBFPolicy, model, X0, horizon, cost: Tri
         else:
             X1 = model.step(X, u)
         X = X1
+        w = cost.final_weight if t == horizon - 1 else 1.0
         if gradient:
             c, gx = cost.gradient(X)
-            dJ += np.einsum("bd,bdk->k", gx, dX) / B
+            dJ += w * np.einsum("bd,bdk->k", gx, dX) / B
         else:
             c = cost(X)
-        J += float(np.mean(c))
+        J += w * float(np.mean(c))
         if keep:
             xs.append(X.copy())
     out = {"J": J}

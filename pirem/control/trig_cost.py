@@ -24,11 +24,13 @@ class TrigSaturatingCost:
     ``(y - z_y)^T W_y (y - z_y) = sum_j w_j d_j^2 / width^2`` with the chord distance
     ``d_i^2 = 2 - 2 cos(x_i - z_i)`` for angles: upright from either side is the target.
     The expectation (eq. 2.50) uses the exact Gaussian moments of ``y`` (moment matching,
-    as PILCO does).
+    as PILCO does).  ``final_weight`` weighs the final state's cost in a trajectory's sum
+    (the algorithms that sum it read it; the per-state values here are unweighted).
     """
 
-    def __init__(self, target, weights, width: float, angle_idx=()):
+    def __init__(self, target, weights, width: float, angle_idx=(), final_weight: float = 1.0):
         self.target = np.asarray(target, dtype=np.float64).reshape(-1)
+        self.final_weight = float(final_weight)
         n = self.target.size
         self.angle_idx = tuple(int(i) for i in angle_idx)
         w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64).reshape(n)
@@ -42,7 +44,7 @@ class TrigSaturatingCost:
         from ..systems import angle_dims
 
         c = spec.cost
-        return cls(spec.target, c.weights, c.width, angle_dims(spec))
+        return cls(spec.target, c.weights, c.width, angle_dims(spec), c.final_weight)
 
     def __call__(self, x) -> np.ndarray:
         """Deterministic cost of states ``x (B,n)`` (or ``(n,)``)."""
