@@ -210,9 +210,12 @@ class IlqrSpec(Strict):
 
 
 class InputGroup(Strict):
-    """States and controls whose GP outputs see only each other (one plate axis, say)."""
+    """GP outputs (the changes of ``states``) that see only the inputs of the states
+    ``inputs`` (default: ``states`` themselves) and of ``controls``: one plate axis, say,
+    or one output with its physical inputs (the position change sees the velocity only)."""
 
     states: list[int] = Field(min_length=1)
+    inputs: list[int] | None = Field(None, description="state indices whose inputs the outputs see (default: states)")
     controls: list[int] = Field(default_factory=list)
 
 
@@ -344,6 +347,10 @@ class ExperimentSpec(Strict):
                 raise ValueError(f"gp.input_groups must list every state index 0..{n - 1} exactly once, got {listed}")
             if any(j < 0 or j >= m for g in self.gp.input_groups for j in g.controls):
                 raise ValueError(f"gp.input_groups controls must be control indices in [0, {m})")
+            if any(i < 0 or i >= n for g in self.gp.input_groups for i in (g.inputs or ())):
+                raise ValueError(f"gp.input_groups inputs must be state indices in [0, {n})")
+            if any(not g.controls and not g.inputs and g.inputs is not None for g in self.gp.input_groups):
+                raise ValueError("a gp.input_groups entry with empty inputs needs controls")
         if self.u_max is not None and len(self.u_max) != m:
             raise ValueError(f"u_max needs {m} entries (one per control)")
         if isinstance(self.cost, QuadraticCostSpec) and len(self.cost.R) != m:

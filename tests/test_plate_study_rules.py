@@ -273,3 +273,15 @@ def test_measurement_noise_does_not_accumulate_in_the_belief():
     m_m, s_m = unpack(GPBeliefDynamics(gp, 3, process_noise=False)(pack(m, s)[None], u[None])[0])
     np.testing.assert_allclose(m_p, m_m, rtol=1e-12)
     np.testing.assert_allclose(s_p - s_m, np.diag(np.exp(2 * np.asarray(gp.log_hyp)[:, -1])), rtol=1e-9, atol=1e-14)
+
+
+def test_input_groups_with_explicit_inputs():
+    groups = [InputGroup(states=[0], inputs=[1]), InputGroup(states=[1], inputs=[1, 2], controls=[0]),
+              InputGroup(states=[2], inputs=[2], controls=[0])]
+    cols = transition_columns(3, 1)
+    mask = active_inputs(cols, groups, 3)
+    assert [[c for c, a in zip(cols, row) if a] for row in mask] == [["x1"], ["x1", "x2", "u0"], ["x2", "u0"]]
+    data = load_spec(SPEC_1D).model_dump(mode="json")
+    data["gp"]["input_groups"] = [{"states": [0, 1, 2], "inputs": [3]}]
+    with pytest.raises(SpecError, match="inputs must be state indices"):
+        parse_spec(data)

@@ -203,15 +203,17 @@ def active_inputs(columns: Sequence[str], groups: Sequence[Any] | None, n: int) 
     """Per-output input mask ``(n, D)`` from ``gp.input_groups`` (None: all inputs).
 
     Output ``e`` (the change of state ``e``) belongs to the group that lists state ``e``;
-    its GP sees the columns derived from that group's states and controls (``x_i``,
-    ``sin/cos x_i``, ``xa_i``, ``dx_i``; ``u_j``, ``ua_j``, ``du_j``), e.g. one group per
-    plate axis: the axes' dynamics are nearly decoupled."""
+    its GP sees the columns derived from that group's input states (``inputs``, default its
+    states) and controls (``x_i``, ``sin/cos x_i``, ``xa_i``, ``dx_i``; ``u_j``, ``ua_j``,
+    ``du_j``), e.g. one group per plate axis (the axes' dynamics are nearly decoupled), or
+    per output its physical inputs (the reference PILCO code's per-output input lists)."""
     if not groups:
         return None
     owners = [_column_owner(c) for c in columns]
     mask = np.zeros((n, len(columns)), dtype=bool)
     for g in groups:
-        use = np.array([(kind == "state" and i in g.states) or (kind == "control" and i in g.controls)
+        states = g.states if g.inputs is None else g.inputs
+        use = np.array([(kind == "state" and i in states) or (kind == "control" and i in g.controls)
                         for kind, i in owners])
         for e in g.states:
             mask[e] = use
