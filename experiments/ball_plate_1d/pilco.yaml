@@ -40,12 +40,20 @@ target: [0.0, 0.0, 0.0]   # centre, at rest, plate level
 cost:
   kind: saturating
   width: 0.5
+  final_weight: 30.0             # the ball at rest at the end (not in the thesis)
   weights: [1.0, 1.0, 10.0]   # position, velocity, tilt: centre, at rest, plate level
 gp:
   restarts: 0
   max_iter: 200
   sparse_above: 400      # FITC with 100 pseudo-inputs above 400 points: flat cost per rollout
   n_inducing: 100
+  # per output its physical inputs (the reference PILCO code's per-output input lists):
+  # dx <- v; dv <- v, theta, u; dtheta <- theta, u.  With every input the position GP
+  # picked up a spurious dependence on x that the policy search exploited (ball to the fence)
+  input_groups:
+    - {states: [0], inputs: [1]}
+    - {states: [1], inputs: [1, 2], controls: [0]}
+    - {states: [2], inputs: [2], controls: [0]}
 policy: {kind: rbf, n_basis: 20, max_iter: 50}
 stop:
   max_rollouts: 10

@@ -60,6 +60,13 @@ gp:
   sparse_above: 400      # FITC with 100 pseudo-inputs above 400 points: flat cost per rollout
   n_inducing: 100
   residual_prior: model  # the model's linearisation as the residual's prior mean (not in the thesis)
+  # per output its physical inputs (the reference PILCO code's per-output input lists):
+  # dx <- v; dv <- v, theta, u; dtheta <- theta, u.  With every input the position GP
+  # picked up a spurious dependence on x that the policy search exploited (ball to the fence)
+  input_groups:
+    - {states: [0], inputs: [1]}
+    - {states: [1], inputs: [1, 2], controls: [0]}
+    - {states: [2], inputs: [2], controls: [0]}
 stop:
   max_rollouts: 10
   success: {last_steps: 5, dims: [0], tolerance: 0.05, final_dims: [1], final_tolerance: 0.05}

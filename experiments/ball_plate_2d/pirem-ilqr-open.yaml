@@ -61,10 +61,16 @@ gp:
   sparse_above: 400      # FITC with 100 pseudo-inputs above 400 points: flat cost per rollout
   n_inducing: 100
   residual_prior: model  # the model's linearisation as the residual's prior mean (not in the thesis)
-  # the axes are nearly decoupled: the GP of each output sees only its axis' states and control
+  # per output its physical inputs, per plate axis (the axes are nearly decoupled; the
+  # reference PILCO code's per-output input lists): dx <- vx; dvx <- vx, theta_x, u_x;
+  # dtheta_x <- theta_x, u_x; the same for y
   input_groups:
-    - {states: [0, 2, 4], controls: [0]}
-    - {states: [1, 3, 5], controls: [1]}
+    - {states: [0], inputs: [2]}
+    - {states: [1], inputs: [3]}
+    - {states: [2], inputs: [2, 4], controls: [0]}
+    - {states: [3], inputs: [3, 5], controls: [1]}
+    - {states: [4], inputs: [4], controls: [0]}
+    - {states: [5], inputs: [5], controls: [1]}
 stop:
   max_rollouts: 10
   success: {last_steps: 5, dims: [0, 1], tolerance: 0.05, final_dims: [2, 3], final_tolerance: 0.05}

@@ -40,6 +40,7 @@ target: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # centre, at rest, plate level
 cost:
   kind: saturating
   width: 0.5
+  final_weight: 30.0             # the ball at rest at the end (not in the thesis)
   weights: [1.0, 1.0, 1.0, 1.0, 10.0, 10.0]
 ilqr:                            # iLQR seed of the approximate-model RBF policy
   max_iter: 200
@@ -53,10 +54,16 @@ gp:
   max_iter: 200
   sparse_above: 400      # FITC with 100 pseudo-inputs above 400 points: flat cost per rollout
   n_inducing: 100
-  # the axes are nearly decoupled: the GP of each output sees only its axis' states and control
+  # per output its physical inputs, per plate axis (the axes are nearly decoupled; the
+  # reference PILCO code's per-output input lists): dx <- vx; dvx <- vx, theta_x, u_x;
+  # dtheta_x <- theta_x, u_x; the same for y
   input_groups:
-    - {states: [0, 2, 4], controls: [0]}
-    - {states: [1, 3, 5], controls: [1]}
+    - {states: [0], inputs: [2]}
+    - {states: [1], inputs: [3]}
+    - {states: [2], inputs: [2, 4], controls: [0]}
+    - {states: [3], inputs: [3, 5], controls: [1]}
+    - {states: [4], inputs: [4], controls: [0]}
+    - {states: [5], inputs: [5], controls: [1]}
 policy: {kind: rbf, n_basis: 20, max_iter: 50, approx_max_iter: 100}
 stop:
   max_rollouts: 10
