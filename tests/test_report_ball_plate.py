@@ -194,3 +194,11 @@ def test_system_labels_keep_other_balls_and_mounts_apart_from_the_thesis_study()
                                                                  "ball_plate_1d_rice_kuka"]
     assert {plate_layout(system_label(s)) for s in (rigid, sponge, kuka)} == {"ball_plate_1d"}
     assert plate_layout("pendulum") is None
+
+
+def test_plate_tables_state_the_horizon(tmp_path):
+    from pirem.report.tables import collect, render
+
+    write_run(tmp_path, 1, "pilco", 0, [Iteration(settling([0.01, 0.0, 0.0]))])
+    text = render(collect(tmp_path), "md")
+    assert "Horizon: 160 steps (4 s at 40 Hz)" in text

@@ -71,6 +71,9 @@ class RunRecord:
     calibration_2sigma: list[float | None] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     damaged_files: dict[str, str] = field(default_factory=dict)
+    #: the spec's horizon in steps and its control step [s]
+    horizon: int | None = None
+    dt: float | None = None
 
 
 def find_runs(runs_dir: Path) -> list[Path]:
@@ -138,7 +141,7 @@ def read_run(run_dir: Path) -> RunRecord | None:
         status=str(last.get("status", "")), policy_search_s_per_iteration=per_iteration,
         final_true_state=final_true_state(truths[-1]), calibration_2sigma=[calibration_2sigma(t) for t in truths],
         warnings=[w for s in summaries for w in s.get("warnings", [])],
-        damaged_files=damaged)
+        damaged_files=damaged, horizon=spec.get("horizon"), dt=spec.get("dt"))
 
 
 def collect(runs_dir: Path) -> list[RunRecord]:
@@ -287,6 +290,14 @@ def _thesis_num(v) -> str:
     return "" if v == "" else f"{v:g}"
 
 
+def _horizon_note(records: list[RunRecord], system: str) -> str:
+    """The horizons of a ball-and-plate system's runs beside the thesis' 100 steps."""
+    spans = sorted({(r.horizon, r.dt) for r in records if r.system == system and r.horizon and r.dt})
+    used = ", ".join(f"{T} steps ({T * dt:g} s at {1 / dt:g} Hz)" for T, dt in spans) or "not stored"
+    return (f"Horizon: {used}. The thesis' 100 steps (2.5 s) cannot bring the ball from its start to rest "
+            "at the centre with the plate level at 6 deg/s (jerk-limited reach 0.36 m; benchmarks/feasibility.py).")
+
+
 def system_tables(system: str, records: list[RunRecord]) -> list[str]:
     """Markdown for one system: rollouts and policy-search time, then the final state;
     for the ball and plate also the policy-search time and the calibration per
@@ -295,6 +306,8 @@ def system_tables(system: str, records: list[RunRecord]) -> list[str]:
     t_cost, t_final = THESIS_TABLES.get(system, ("", ""))
     title = f" (thesis table {t_cost})" if t_cost else ""
     out = [f"### {system}: real rollouts and policy-search time{title}", ""]
+    if plate_layout(system):
+        out += [_horizon_note(records, system), ""]
     body = []
     complete = [r for r in records if r.complete]
     for row in rows:
