@@ -26,7 +26,7 @@ __all__ = ["transition_dataset", "residual_dataset", "transition_columns", "resi
 CONTACT_REASON = "fence contact"
 
 
-def _kept(rollout, excluded: dict | None, T: int) -> np.ndarray:
+def _kept(excluded: dict | None, T: int) -> np.ndarray:
     """Mask ``(T,)`` of the transitions of one rollout that enter the training set."""
     keep = np.ones(T, dtype=bool)
     if excluded:
@@ -77,7 +77,7 @@ def transition_dataset(rollouts: Sequence, angle_idx=(), excluded: Sequence[dict
         x = np.asarray(r.x, dtype=np.float64)
         u = np.asarray(r.u, dtype=np.float64).reshape(x.shape[0] - 1, -1)
         T = u.shape[0]
-        keep = _kept(r, skip.get(i), T)
+        keep = _kept(skip.get(i), T)
         if not keep.any():
             continue
         xs.append(np.concatenate([augment(x[:T], angle_idx), u], axis=1)[keep])
@@ -116,7 +116,7 @@ def residual_dataset(rollouts: Sequence, x_a, u_a, prior=None, excluded: Sequenc
         x = np.asarray(r.x, dtype=np.float64)
         u = np.asarray(r.u, dtype=np.float64).reshape(x.shape[0] - 1, -1)
         T = min(u.shape[0], u_a.shape[0])
-        keep = _kept(r, skip.get(i), T)
+        keep = _kept(skip.get(i), T)
         if not keep.any():
             continue
         dx = x[:T + 1] - x_a[:T + 1]
