@@ -205,6 +205,10 @@ class IlqrSpec(Strict):
     belief_restarts: int = Field(
         0, ge=0, description="extra belief-iLQR runs from perturbed controls when the warm-started run "
         "stalls (<= 2 iterations) after a failed rollout; the lowest predicted cost wins")
+    belief_proximal_weight: float = Field(
+        0.0, ge=0.0, description="trust region of belief-space iLQR: + w |u_t - u_prev,t|^2 / 2 per step "
+        "around the previous plan's controls (PIREM-iLQR: the model plan at first), so that a plan stays "
+        "near the data its GP was trained on (not in the thesis)")
     belief_alphas: list[float] | None = Field(
         None, description="line-search parameters of belief-space iLQR (default 11 values 1 .. 1e-3)")
 

@@ -281,3 +281,27 @@ def test_residual_linear_prior_mean_jacobians_and_monte_carlo():
     m1, s1 = unpack(b1)
     np.testing.assert_allclose(x1.mean(0), m1, atol=4e-3)
     np.testing.assert_allclose(np.cov(x1.T), s1, atol=4e-3)
+
+
+def test_trust_region_term_and_its_derivatives():
+    """``proximal_weight``: + w |u - u_ref_t|^2 / 2 per step; its control derivatives
+    against central differences of the running cost."""
+    rng = np.random.default_rng(3)
+    n, m, T = 2, 2, 4
+    sat = TrigSaturatingCost([0.0, 0.0], [1.0, 1.0], 0.5, ())
+    u_ref = rng.normal(size=(T, m))
+    plain = BeliefCost(sat, n, control_weight=0.3)
+    trust = BeliefCost(sat, n, control_weight=0.3, u_ref=u_ref, proximal_weight=7.0)
+    b = np.stack([pack(rng.normal(size=n) * 0.2, np.diag([0.01, 0.02])) for _ in range(T)])
+    u = rng.normal(size=(T, m))
+    t = np.arange(T)
+    np.testing.assert_allclose(trust.running(b, u, t) - plain.running(b, u, t),
+                               3.5 * np.sum((u - u_ref) ** 2, axis=1), rtol=1e-12)
+    _, lu, _, luu, _ = trust.running_derivatives(b, u, t)
+    h = 1e-6
+    for j in range(m):
+        e = np.zeros(m)
+        e[j] = h
+        fd = (trust.running(b, u + e, t) - trust.running(b, u - e, t)) / (2 * h)
+        np.testing.assert_allclose(lu[:, j], fd, rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(luu, np.broadcast_to(7.3 * np.eye(m), (T, m, m)))

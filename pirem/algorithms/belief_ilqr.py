@@ -113,7 +113,9 @@ def _fd_hessian(fun, z: np.ndarray, eps: float = 1e-4) -> np.ndarray:
 class BeliefCost:
     """iLQR cost on packed beliefs ``b`` and controls ``u`` (thesis 2.6).
 
-    ``l(b, u, t) = E[c(x_t)] + variance_weight * sum_i v_i Sigma_ii + control_weight |u|^2 / 2``
+    ``l(b, u, t) = E[c(x_t)] + variance_weight * sum_i v_i Sigma_ii + control_weight |u|^2 / 2
+    + proximal_weight |u - u_ref_t|^2 / 2`` (the last term a trust region around a reference
+    plan ``u_ref (T, m)``, e.g. the previous one: not in the thesis)
     and ``l_f(b) = E[c(x_T)] + variance_weight * sum_i v_i Sigma_ii``, where the real state is
     ``x_t ~ N(offset_t + mu, Sigma)`` (``offset = x^a`` for PIREM-iLQR: the moving target
     ``Delta x_{g,t} = x_g - x^a_t`` of eq. 2.67; ``None`` for PILCO-iLQR).
@@ -121,8 +123,11 @@ class BeliefCost:
 
     def __init__(self, sat: TrigSaturatingCost, n: int, variance_weight: float = 0.0,
                  variance_weights=None, control_weight: float = 0.0, offset=None,
-                 final_weight: float = 1.0, hess_eps: float = 1e-4, psd_hessian: bool = True):
+                 final_weight: float = 1.0, hess_eps: float = 1e-4, psd_hessian: bool = True,
+                 u_ref=None, proximal_weight: float = 0.0):
         self.sat = sat
+        self.u_ref = None if u_ref is None or proximal_weight <= 0 else np.asarray(u_ref, dtype=np.float64)
+        self.pw = float(proximal_weight) if self.u_ref is not None else 0.0
         self.n = n
         self.L = belief_dim(n)
         vw = np.ones(n) if variance_weights is None else np.asarray(variance_weights, float).reshape(n)
@@ -153,10 +158,18 @@ class BeliefCost:
         off = np.broadcast_to(self._offset(t), (b.shape[0], self.n))
         return rowwise(value, b, off, failures=self.failures) + b @ self._var_grad
 
+    def _control_change(self, u, t) -> np.ndarray:
+        """``u - u_ref_t`` of the trust-region term (zeros without one)."""
+        if self.u_ref is None:
+            return np.zeros_like(u)
+        return u - self.u_ref[np.broadcast_to(np.asarray(t, dtype=int), (u.shape[0],))]
+
     def running(self, b, u, t) -> np.ndarray:
         b = np.atleast_2d(b)
         u = np.atleast_2d(u)
-        return self._state_value(b, t) + 0.5 * self.rw * np.sum(u * u, axis=1)
+        du = self._control_change(u, t)
+        return (self._state_value(b, t) + 0.5 * self.rw * np.sum(u * u, axis=1)
+                + 0.5 * self.pw * np.sum(du * du, axis=1))
 
     def final(self, b) -> np.ndarray:
         b = np.atleast_2d(b)
@@ -186,8 +199,8 @@ class BeliefCost:
         t = np.asarray(t, dtype=int)
         lx = np.stack([self._grad(b[i], t[i]) for i in range(T)])
         lxx = self._psd(self._hess(b, t if self.offset is not None else None))
-        lu = self.rw * u
-        luu = np.broadcast_to(self.rw * np.eye(m), (T, m, m)).copy()
+        lu = self.rw * u + self.pw * self._control_change(u, t)
+        luu = np.broadcast_to((self.rw + self.pw) * np.eye(m), (T, m, m)).copy()
         return lx, lu, lxx, luu, np.zeros((T, m, self.L))
 
     def _psd(self, H: np.ndarray) -> np.ndarray:
@@ -546,13 +559,14 @@ def belief_ilqr(dynamics, cost: BeliefCost, b0, u_init, u_max, ilqr_spec, time_v
     return BeliefPlan(res, mean, cov)
 
 
-def belief_cost_from_spec(spec, offset=None) -> BeliefCost:
+def belief_cost_from_spec(spec, offset=None, u_ref=None) -> BeliefCost:
     """The :class:`BeliefCost` of a spec with a saturating cost (``spec.cost``): trig
-    features on ``angle_dims(spec)``, width/weights/variance and control weights."""
+    features on ``angle_dims(spec)``, width/weights/variance and control weights, and the
+    trust region ``ilqr.belief_proximal_weight`` around ``u_ref`` (none without one)."""
     c = spec.cost
     sat = saturating_cost(spec)
     return BeliefCost(sat, len(spec.target), c.variance_weight, c.variance_weights, c.control_weight, offset,
-                      final_weight=c.final_weight)
+                      final_weight=c.final_weight, u_ref=u_ref, proximal_weight=spec.ilqr.belief_proximal_weight)
 
 
 def start_belief(spec) -> np.ndarray:

@@ -44,7 +44,6 @@ class PilcoIlqr:
         self.u_max = np.asarray(u_max, dtype=np.float64)
         self.n = len(spec.target)
         self.angle_idx = angle_dims(spec)
-        self.cost = belief_cost_from_spec(spec)
         self._u_prev: np.ndarray | None = None
         self._K_prev: np.ndarray | None = None
         self._log_hyp: np.ndarray | None = None
@@ -80,7 +79,8 @@ class PilcoIlqr:
         K_c = self._K_prev if spec.ilqr.belief_feedback else None
         dyn = GPBeliefDynamics(gp, self.n, self.angle_idx, K_c, process_noise=spec.gp.noise == "process")
         failed = not is_success(history[-1], spec)
-        bp = belief_ilqr_restarts(dyn, self.cost, start_belief(spec), self._warm_start(history),
+        cost = belief_cost_from_spec(spec, u_ref=self._u_prev)      # trust region around the last plan
+        bp = belief_ilqr_restarts(dyn, cost, start_belief(spec), self._warm_start(history),
                                   self.u_max, spec.ilqr, rng, failed, dyn.time_varying,
                                   fresh_u=self._fresh_start(history))
         elapsed = time.perf_counter() - t0

@@ -121,10 +121,10 @@ class PiremIlqr:
         if K_c is None and spec.ilqr.belief_feedback and spec.ilqr.belief_feedback_init == "model":
             K_c = res_a.K                       # first residual search: the model plan's gains
         dyn = ResidualBeliefDynamics(gp, x_a, u_a, K_a, K_c, prior=G, process_noise=spec.gp.noise == "process")
-        cost = belief_cost_from_spec(spec, offset=x_a)
         b0 = start_belief(spec)
         b0[:n] -= x_a[0]
         w_init = u_a if self._w_prev is None else self._w_prev
+        cost = belief_cost_from_spec(spec, offset=x_a, u_ref=w_init)   # trust region around the last plan
         failed = not is_success(history[-1], spec)
         bp = belief_ilqr_restarts(dyn, cost, b0, w_init, self.u_max, spec.ilqr, rng, failed,
                                   time_varying=True, fresh_u=u_a)
