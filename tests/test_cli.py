@@ -338,6 +338,14 @@ def test_report_survives_nan_unfinished_and_damaged_runs(trained, tmp_path):
                                   reader.rollouts(iteration=1)[0]["x"])     # redone exactly as before
 
 
+def _interruptible() -> None:
+    """In the child: Ctrl-C at its default, whatever the test runner inherited (a shell
+    starts background jobs with SIGINT ignored, and Python keeps an ignored SIGINT)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_names_the_run_and_keeps_finished_rollout_episodes(trained, tmp_path):
     import signal
     import time
@@ -346,7 +354,8 @@ def test_ctrl_c_names_the_run_and_keeps_finished_rollout_episodes(trained, tmp_p
 
     spec = ROOT / "experiments" / "pendulum" / "pilco.yaml"
     proc = subprocess.Popen([sys.executable, "-m", "cli.main", "train", str(spec), "--out", str(tmp_path)],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_interruptible)
     deadline = time.time() + 120
     while not list(tmp_path.glob("*/iter_000.mcap")):
         assert proc.poll() is None and time.time() < deadline
@@ -360,7 +369,8 @@ def test_ctrl_c_names_the_run_and_keeps_finished_rollout_episodes(trained, tmp_p
     _, good, _ = trained
     before = len(RunReader(good).rollouts(kind="eval"))
     proc = subprocess.Popen([sys.executable, "-m", "cli.main", "rollout", str(good), "--episodes", "100000"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_interruptible)
     deadline = time.time() + 120
     while not list(good.glob("rollouts_*.mcap.tmp")):
         assert proc.poll() is None and time.time() < deadline

@@ -492,3 +492,19 @@ def test_foxglove_scene_geometry():
         pytest.skip(f"Foxglove reference schemas not found at {FOXGLOVE_REF}")
     jsonschema.validate(update, json.loads((FOXGLOVE_REF / "SceneUpdate.json").read_text()))
     jsonschema.validate(tf, json.loads((FOXGLOVE_REF / "FrameTransform.json").read_text()))
+
+
+def test_ctrl_c_inside_interrupts_held_waits_for_the_block():
+    from pirem.store.writer import interrupts_held
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)   # whatever the runner inherited
+    try:
+        done = []
+        with pytest.raises(KeyboardInterrupt):
+            with interrupts_held():
+                os.kill(os.getpid(), signal.SIGINT)     # delivered now, held until the block ends
+                done.append("rest of the record")
+        assert done == ["rest of the record"]
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)

@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import os
 import platform
+import signal
 import subprocess
+import threading
 from collections import Counter
 from contextlib import contextmanager
 from datetime import datetime
@@ -98,6 +100,28 @@ def _commit(stream: IO[bytes], tmp: Path, path: Path) -> None:
     os.fsync(stream.fileno())
     stream.close()
     os.replace(tmp, path)
+
+
+@contextmanager
+def interrupts_held() -> Iterator[None]:
+    """Hold a Ctrl-C (SIGINT) that arrives inside the block and raise it as
+    ``KeyboardInterrupt`` when the block has finished, so that a record is written whole
+    (main thread only; elsewhere, or with SIGINT ignored, the block runs unchanged)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGINT)
+    if previous in (signal.SIG_IGN, None):
+        yield
+        return
+    held: list[int] = []
+    signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if held:
+        raise KeyboardInterrupt
 
 
 @contextmanager
@@ -222,6 +246,11 @@ class IterationWriter:
                 raise ValueError(f"extras[{key!r}] has {value.shape[:1]} entries, expected {steps}")
         if scene is not None and (scene.steps != steps + 1 or np.shape(scene.plate_tilt)[0] != steps + 1):
             raise ValueError(f"scene poses do not match the rollout's {steps + 1} states")
+        with interrupts_held():   # a Ctrl-C lands between rollouts: each one is stored whole or not at all
+            self._write_rollout_messages(x, u, t, rollout, kind, episode, cost, extras, scene, policy_iteration)
+
+    def _write_rollout_messages(self, x, u, t, rollout, kind, episode, cost, extras, scene, policy_iteration):
+        steps = u.shape[0]
         index = self._rollouts
         self._rollouts += 1
         times = self._times(t)
