@@ -49,6 +49,7 @@ ilqr:
   reg_init: 0.01
   belief_alphas: [1.0, 0.5, 0.25, 0.1]
   belief_feedback: true          # propagate the belief with the previous search's feedback
+  belief_proximal_weight: 1.0e+5 # trust region around the previous plan (not in the thesis)
 gp:
   restarts: 0
   max_iter: 200

@@ -54,6 +54,9 @@ ilqr:
   belief_tol: 1.0e-4
   belief_alphas: [1.0, 0.5, 0.25, 0.1]
   belief_feedback: true
+  # trust region around the previous plan (the model plan at first; not in the thesis): without
+  # it the first residual search on the 2D plate (seed 3) rushed the ball past its data and never recovered
+  belief_proximal_weight: 1.0e+5
   belief_feedback_init: model      # first residual search: the model plan's gains (not in the thesis)
 gp:
   restarts: 0
