@@ -5,9 +5,11 @@ one held-out rollout of another seed on the rigid-ball plant, in 1D and in 2D, f
 PILCO transition GP (fence-contact transitions left out) and prints, per output, the
 one-step RMSE of the predicted change of state on the held-out rollout against the change
 of the TRUE state, and the fraction of true changes within the predicted mean +- 2 sigma
-(sigma including the learned noise).  2D is fitted with every input (16... here 8 inputs)
-and with one input group per plate axis (``gp.input_groups``); the 2D per-axis model
-should predict the x-axis as well as the 1D model does.  The velocity of the state is the
+(sigma including the learned noise).  1D is fitted with every input and with the
+physical inputs per output (the specs' ``gp.input_groups``: dx <- v, dv <- v, theta, u,
+dtheta <- theta, u); 2D with every input (8), with one group per plate axis and with
+the physical inputs per axis.  The 2D structured models should predict each axis as
+well as the 1D ones do.  The velocity of the state is the
 plant's measurement: ``--velocity difference`` or ``kalman`` (accel std ``--accel``).
 
 Run: ``python benchmarks/plate_model.py [--train 3] [--seeds 0,1,2] [--velocity kalman]``.
@@ -74,13 +76,19 @@ def main() -> None:
     ap.add_argument("--accel", type=float, default=0.5)
     args = ap.parse_args()
     groups = [InputGroup(states=[0, 2, 4], controls=[0]), InputGroup(states=[1, 3, 5], controls=[1])]
+    physical_1d = [InputGroup(states=[0], inputs=[1]), InputGroup(states=[1], inputs=[1, 2], controls=[0]),
+                   InputGroup(states=[2], inputs=[2], controls=[0])]
+    physical_2d = [InputGroup(states=[0], inputs=[2]), InputGroup(states=[1], inputs=[3]),
+                   InputGroup(states=[2], inputs=[2, 4], controls=[0]), InputGroup(states=[3], inputs=[3, 5], controls=[1]),
+                   InputGroup(states=[4], inputs=[4], controls=[0]), InputGroup(states=[5], inputs=[5], controls=[1])]
     rows = {}
     for seed in [int(s) for s in args.seeds.split(",")]:
         for dims in (1, 2):
             rolls = [random_rollout(dims, 10 * seed + i, args.velocity, args.accel) for i in range(args.train + 1)]
             train, test = rolls[:-1], rolls[-1]
             X, Y, rec = training_set(train, "transition", 2)
-            variants = {"1d": None} if dims == 1 else {"2d full": None, "2d per-axis": groups}
+            variants = ({"1d": None, "1d physical": physical_1d} if dims == 1 else
+                        {"2d full": None, "2d per-axis": groups, "2d physical": physical_2d})
             for name, grp in variants.items():
                 active = active_inputs(rec["columns"], grp, Y.shape[1])
                 gp = fit_gp(X, Y, np.random.default_rng(seed), sparse_above=400, n_inducing=100, restarts=0,
@@ -88,7 +96,8 @@ def main() -> None:
                 rmse, inside = held_out_scores(gp, test)
                 rows.setdefault(name, []).append((rmse, inside, X.shape[0]))
     names = {"1d": ["x", "vx", "theta_x"], "2d full": ["x", "y", "vx", "vy", "theta_x", "theta_y"]}
-    names["2d per-axis"] = names["2d full"]
+    names["2d per-axis"] = names["2d physical"] = names["2d full"]
+    names["1d physical"] = names["1d"]
     print(f"held-out one-step prediction, {args.train} random training rollouts, velocity {args.velocity}"
           f" (accel std {args.accel}), seeds {args.seeds}; medians over seeds")
     print(f"{'model':<13} {'N':>5}  " + "  ".join(f"{'RMSE ' + n:>14} {'in 2sd':>7}" for n in names["2d full"]))
