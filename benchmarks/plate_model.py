@@ -100,13 +100,12 @@ def main() -> None:
     names["1d physical"] = names["1d"]
     print(f"held-out one-step prediction, {args.train} random training rollouts, velocity {args.velocity}"
           f" (accel std {args.accel}), seeds {args.seeds}; medians over seeds")
-    print(f"{'model':<13} {'N':>5}  " + "  ".join(f"{'RMSE ' + n:>14} {'in 2sd':>7}" for n in names["2d full"]))
+    print(f"{'model':<13} {'N':>5}  one-step RMSE of the change of each state / fraction within 2 sigma")
     for name, rs in rows.items():
         rmse = np.median([r[0] for r in rs], axis=0)
         inside = np.median([r[1] for r in rs], axis=0)
-        cells = "  ".join(f"{rm:14.2e} {ins:7.2f}" for rm, ins in zip(rmse, inside))
+        cells = "  ".join(f"{label} {rm:.2e}/{ins:.2f}" for label, rm, ins in zip(names[name], rmse, inside))
         print(f"{name:<13} {int(np.median([r[2] for r in rs])):>5}  {cells}")
-
 
 if __name__ == "__main__":
     main()
