@@ -506,5 +506,13 @@ def test_ctrl_c_inside_interrupts_held_waits_for_the_block():
                 done.append("rest of the record")
         assert done == ["rest of the record"]
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        # nested: the outer block holds it until its own end
+        done = []
+        with pytest.raises(KeyboardInterrupt):
+            with interrupts_held():
+                with interrupts_held():
+                    os.kill(os.getpid(), signal.SIGINT)
+                done.append("after the inner block")
+        assert done == ["after the inner block"]
     finally:
         signal.signal(signal.SIGINT, previous)

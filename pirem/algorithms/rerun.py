@@ -17,6 +17,7 @@ import numpy as np
 from ..spec import parse_spec
 from ..store import RunReader, RunWriter, StoreError
 from ..store.reader import rollouts_file_name
+from ..store.writer import interrupts_held
 from .build import build_experiment, scene_function
 from .loop import execute, is_success, policy_from_message, rollout_cost
 
@@ -84,10 +85,11 @@ def rerun(run_dir: Path, iteration: int | None = None, episodes: int = 1,
                 (child,) = base.spawn(1)     # the j-th child of spawn(episodes), made when needed
                 r = execute(exp, policy, np.random.default_rng(child))
                 costs = rollout_cost(exp, r)
-                it.write_rollout(r, kind="eval", episode=j, cost=costs, scene=scene_of(r) if scene_of else None,
-                                 policy_iteration=k)
-                result.episodes.append(Episode(j, r.x[-1].tolist(), float(costs.sum()), r.status, r.message,
-                                               is_success(r, spec)))
+                with interrupts_held():   # stored and counted together: the count is what the file holds
+                    it.write_rollout(r, kind="eval", episode=j, cost=costs, scene=scene_of(r) if scene_of else None,
+                                     policy_iteration=k)
+                    result.episodes.append(Episode(j, r.x[-1].tolist(), float(costs.sum()), r.status, r.message,
+                                                   is_success(r, spec)))
                 if on_episode is not None:
                     on_episode(result.episodes[-1])
     except KeyboardInterrupt:

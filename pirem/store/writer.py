@@ -106,16 +106,22 @@ def _commit(stream: IO[bytes], tmp: Path, path: Path) -> None:
 def interrupts_held() -> Iterator[None]:
     """Hold a Ctrl-C (SIGINT) that arrives inside the block and raise it as
     ``KeyboardInterrupt`` when the block has finished, so that a record is written whole
-    (main thread only; elsewhere, or with SIGINT ignored, the block runs unchanged)."""
+    (main thread only; elsewhere, with SIGINT ignored, or inside an outer such block, which
+    then holds it, the block runs unchanged)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     previous = signal.getsignal(signal.SIGINT)
-    if previous in (signal.SIG_IGN, None):
+    if previous in (signal.SIG_IGN, None) or getattr(previous, "holds_interrupts", False):
         yield
         return
     held: list[int] = []
-    signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+
+    def hold(signum, frame):
+        held.append(signum)
+
+    hold.holds_interrupts = True
+    signal.signal(signal.SIGINT, hold)
     try:
         yield
     finally:
