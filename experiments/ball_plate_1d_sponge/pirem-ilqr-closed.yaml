@@ -1,12 +1,12 @@
 # PIREM-iLQR (closed-loop; thesis Algorithm 4, section 2.6) on the 1D ball and plate
 # (thesis 3.2, table 3.5) with the PyBullet sponge ball.
 # Init: iLQR on the approximate model (rolling without slipping, quadratic cost
-# ilqr.model_cost = the cost of experiments/ball_plate_1d/ilqr.yaml) gives x^a, u^a, K^a;
+# ilqr.model_cost = the cost of experiments/ball_plate_1d_sponge/ilqr.yaml) gives x^a, u^a, K^a;
 # the first real rollout executes u^a + K^a (x - x^a) (= the ilqr experiment, which ends
 # ~0.16 m off).  Then per iteration: residual GP on [x^a, u^a, Delta x, Delta u] ->
 # Delta x' - Delta x, belief-space iLQR on the residual system with the expected
 # saturating cost of x^a + Delta x (moving target, eq. 2.67).
-# Tuned on seeds 0-2: the residual GP needs the approximate model's linearisation as prior
+# Tuned on seeds 0-2 (earlier position-only success rule): the residual GP needs the approximate model's linearisation as prior
 # mean (gp.residual_prior: model, not in the thesis) -- with the thesis' zero prior the
 # plans after one rollout mostly overshot (presumably the residual system then predicts no
 # response to Delta u away from the data): 8, 3 and 4 rollouts; with it 2, 2 and 4.  Weights
@@ -15,7 +15,7 @@
 # Velocity: a constant-velocity Kalman filter on the measured positions (velocity_estimate:
 # kalman).  With the thesis' difference of 2 mm-noise positions (~0.11 m/s std) the feedback
 # K^a saturated the controls on about half of the steps.  Success: the true state at rest
-# (last 5 steps within 5 cm, last step within 5 cm/s): seeds 0 and 1 in 2 and 3 rollouts.
+# (last 5 steps within 5 cm, last step within 5 cm/s): seed 0 in 3 rollouts (the default-suite test).
 # State [x, vx, theta_x] (m, m/s, rad), control = change of tilt per step,
 # |u| <= 6 deg/s * dt (u_max left to the system default).
 #
