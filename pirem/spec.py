@@ -353,7 +353,7 @@ class ExperimentSpec(Strict):
                 raise ValueError(f"gp.input_groups controls must be control indices in [0, {m})")
             if any(i < 0 or i >= n for g in self.gp.input_groups for i in (g.inputs or ())):
                 raise ValueError(f"gp.input_groups inputs must be state indices in [0, {n})")
-            if any(not g.controls and not g.inputs and g.inputs is not None for g in self.gp.input_groups):
+            if any(g.inputs == [] and not g.controls for g in self.gp.input_groups):
                 raise ValueError("a gp.input_groups entry with empty inputs needs controls")
         if self.u_max is not None and len(self.u_max) != m:
             raise ValueError(f"u_max needs {m} entries (one per control)")

@@ -338,47 +338,42 @@ def test_report_survives_nan_unfinished_and_damaged_runs(trained, tmp_path):
                                   reader.rollouts(iteration=1)[0]["x"])     # redone exactly as before
 
 
-def _interruptible() -> None:
-    """In the child: Ctrl-C at its default, whatever the test runner inherited (a shell
-    starts background jobs with SIGINT ignored, and Python keeps an ignored SIGINT)."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
-def test_ctrl_c_names_the_run_and_keeps_finished_rollout_episodes(trained, tmp_path):
+def _interrupt_once(args: list[str], ready, settle_s: float = 0.0) -> tuple[int, str]:
+    """Run ``pirem ARGS``, send it Ctrl-C once ``ready()`` holds (plus ``settle_s``), and
+    return its exit code and stderr.  The child gets SIGINT at its default whatever the
+    test runner inherited (a shell starts background jobs with it ignored, and Python
+    keeps an ignored SIGINT)."""
     import signal
     import time
 
+    proc = subprocess.Popen([sys.executable, "-m", "cli.main", *args], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.time() + 120
+    while not ready():
+        assert proc.poll() is None and time.time() < deadline
+        time.sleep(0.02)
+    time.sleep(settle_s)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    return proc.returncode, stderr
+
+
+def test_ctrl_c_names_the_run_and_keeps_finished_rollout_episodes(trained, tmp_path):
     from pirem.store import RunReader
 
     spec = ROOT / "experiments" / "pendulum" / "pilco.yaml"
-    proc = subprocess.Popen([sys.executable, "-m", "cli.main", "train", str(spec), "--out", str(tmp_path)],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=_interruptible)
-    deadline = time.time() + 120
-    while not list(tmp_path.glob("*/iter_000.mcap")):
-        assert proc.poll() is None and time.time() < deadline
-        time.sleep(0.02)
-    proc.send_signal(signal.SIGINT)
-    _, stderr = proc.communicate(timeout=60)
+    code, stderr = _interrupt_once(["train", str(spec), "--out", str(tmp_path)],
+                                   lambda: bool(list(tmp_path.glob("*/iter_000.mcap"))))
     run = _only_run(tmp_path)
-    assert proc.returncode == 1
+    assert code == 1
     assert f"interrupted: finished iterations are kept in {run}; continue with: pirem train --resume {run}" in stderr
 
     _, good, _ = trained
     before = len(RunReader(good).rollouts(kind="eval"))
-    proc = subprocess.Popen([sys.executable, "-m", "cli.main", "rollout", str(good), "--episodes", "100000"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=_interruptible)
-    deadline = time.time() + 120
-    while not list(good.glob("rollouts_*.mcap.tmp")):
-        assert proc.poll() is None and time.time() < deadline
-        time.sleep(0.02)
-    time.sleep(1.0)
-    proc.send_signal(signal.SIGINT)
-    _, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 1 and "--resume" not in stderr
+    code, stderr = _interrupt_once(["rollout", str(good), "--episodes", "100000"],
+                                   lambda: bool(list(good.glob("rollouts_*.mcap.tmp"))), settle_s=1.0)
+    assert code == 1 and "--resume" not in stderr
     kept = len(RunReader(good).rollouts(kind="eval")) - before
     assert kept >= 1
     assert f"interrupted after {kept} of 100000 episodes: kept in " in stderr

@@ -24,13 +24,14 @@ BAND_SIGMAS = 2.0
 class IterationTruth:
     """One iteration's train rollout beside its prediction.
 
-    ``t`` (T+1,) rollout times (empty without a train rollout); ``true`` (T, n) true
-    states after each step or ``None``; ``mean``, ``std`` (T'+1, n) the prediction or
-    ``None`` (no ``/prediction`` stored).
+    ``t`` (T+1,) rollout times (empty without a train rollout); ``x`` (T+1, n) the
+    measured states or ``None``; ``true`` (T, n) true states after each step or ``None``;
+    ``mean``, ``std`` (T'+1, n) the prediction or ``None`` (no ``/prediction`` stored).
     """
 
     iteration: int
     t: np.ndarray
+    x: np.ndarray | None
     true: np.ndarray | None
     mean: np.ndarray | None
     std: np.ndarray | None
@@ -39,9 +40,10 @@ class IterationTruth:
 def read_iteration(reader: RunReader, k: int) -> IterationTruth:
     """The (first) train rollout and the prediction of intact iteration ``k``."""
     rollouts = reader.rollouts(iteration=k, kind="train", damaged=False)
-    t, true = np.zeros(0), None
+    t, x, true = np.zeros(0), None, None
     if rollouts:
         t = np.asarray(rollouts[0]["t"], float)
+        x = np.asarray(rollouts[0]["x"], float)
         true = rollouts[0]["extras"].get("true_state")
     if true is not None:
         true = np.asarray(true, float).reshape(len(t) - 1, -1)
@@ -51,7 +53,7 @@ def read_iteration(reader: RunReader, k: int) -> IterationTruth:
         pred.sort(key=lambda p: p["step"])
         mean = np.asarray([p["mean"] for p in pred], float)
         std = np.asarray([p["std"] for p in pred], float)
-    return IterationTruth(k, t, true, mean, std)
+    return IterationTruth(k, t, x, true, mean, std)
 
 
 def within_band_fraction(mean: np.ndarray, std: np.ndarray, true: np.ndarray) -> float | None:

@@ -30,20 +30,15 @@ def trajectories(run_dir: Path, iteration: int | None = None) -> dict:
     """
     reader = RunReader(run_dir)
     k = reader.iterations()[-1] if iteration is None else iteration
-    (real,) = [r for r in reader.rollouts(iteration=k, kind="train")][:1] or [None]
-    if real is None:
+    it = read_iteration(reader, k)
+    if it.x is None:
         raise ValueError(f"{run_dir}: iteration {k} holds no training rollout")
-    pred = [m.data for m in reader.messages("/prediction", iteration=k)]
-    mean = std = None
-    if pred:
-        mean = np.asarray([p["mean"] for p in pred], float)
-        std = np.asarray([p["std"] for p in pred], float)
-    else:
+    mean = it.mean
+    if mean is None:
         plans = [m.data for m in reader.messages("/ilqr/trajectory", iteration=k)]
         if plans:
             mean = np.asarray(plans[-1]["x"], float)
-    return {"t": np.asarray(real["t"], float), "real": np.asarray(real["x"], float), "mean": mean, "std": std,
-            "iteration": k}
+    return {"t": it.t, "real": it.x, "mean": mean, "std": it.std, "iteration": k}
 
 
 def trajectory_figure(records: list[RunRecord], path: Path) -> Path:

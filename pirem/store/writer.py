@@ -253,38 +253,34 @@ class IterationWriter:
         if scene is not None and (scene.steps != steps + 1 or np.shape(scene.plate_tilt)[0] != steps + 1):
             raise ValueError(f"scene poses do not match the rollout's {steps + 1} states")
         with interrupts_held():   # a Ctrl-C lands between rollouts: each one is stored whole or not at all
-            self._write_rollout_messages(x, u, t, rollout, kind, episode, cost, extras, scene, policy_iteration)
-
-    def _write_rollout_messages(self, x, u, t, rollout, kind, episode, cost, extras, scene, policy_iteration):
-        steps = u.shape[0]
-        index = self._rollouts
-        self._rollouts += 1
-        times = self._times(t)
-        for s in range(steps + 1):
-            last = s == steps
-            msg = {"iteration": self.iteration, "rollout": index, "episode": episode, "kind": kind,
-                   "step": s, "t": t[s], "x": x[s], "u": None if last else u[s],
-                   "status": rollout.status if last else _STATUS_OK}
-            if cost is not None:
-                msg["cost"] = cost[s]
-            if not last and extras:
-                msg["extras"] = {k: v[s] for k, v in extras.items()}
-            msg.update(_flat("x", x[s]))
-            if not last:
-                msg.update(_flat("u", u[s]))
-            time = int(times[s])
-            self.write("/rollout/step", S.ROLLOUT_STEP, msg, time)
-            if scene is not None:
-                if np.all(np.isfinite(scene.plate_tilt[s])):
-                    self.write("/tf", S.FRAME_TRANSFORM, frame_transform(scene, s, time), time)
-                self.write("/scene", S.SCENE_UPDATE, scene_update(scene, s, time), time)
-        summary = {"iteration": self.iteration, "rollout": index, "episode": episode, "kind": kind,
-                   "status": rollout.status, "message": rollout.message, "steps": steps,
-                   "state_dim": x.shape[1], "control_dim": u.shape[1], "final_state": x[-1],
-                   "total_cost": None if cost is None else float(np.sum(cost)),
-                   "policy_iteration": policy_iteration}
-        self.write("/rollout/summary", S.ROLLOUT_SUMMARY, summary, int(times[-1]))
-        self._next_time = int(times[-1]) + ROLLOUT_GAP_NS
+            index = self._rollouts
+            self._rollouts += 1
+            times = self._times(t)
+            for s in range(steps + 1):
+                last = s == steps
+                msg = {"iteration": self.iteration, "rollout": index, "episode": episode, "kind": kind,
+                       "step": s, "t": t[s], "x": x[s], "u": None if last else u[s],
+                       "status": rollout.status if last else _STATUS_OK}
+                if cost is not None:
+                    msg["cost"] = cost[s]
+                if not last and extras:
+                    msg["extras"] = {k: v[s] for k, v in extras.items()}
+                msg.update(_flat("x", x[s]))
+                if not last:
+                    msg.update(_flat("u", u[s]))
+                time = int(times[s])
+                self.write("/rollout/step", S.ROLLOUT_STEP, msg, time)
+                if scene is not None:
+                    if np.all(np.isfinite(scene.plate_tilt[s])):
+                        self.write("/tf", S.FRAME_TRANSFORM, frame_transform(scene, s, time), time)
+                    self.write("/scene", S.SCENE_UPDATE, scene_update(scene, s, time), time)
+            summary = {"iteration": self.iteration, "rollout": index, "episode": episode, "kind": kind,
+                       "status": rollout.status, "message": rollout.message, "steps": steps,
+                       "state_dim": x.shape[1], "control_dim": u.shape[1], "final_state": x[-1],
+                       "total_cost": None if cost is None else float(np.sum(cost)),
+                       "policy_iteration": policy_iteration}
+            self.write("/rollout/summary", S.ROLLOUT_SUMMARY, summary, int(times[-1]))
+            self._next_time = int(times[-1]) + ROLLOUT_GAP_NS
 
     def write_prediction(self, mean: np.ndarray, cov: np.ndarray, episode: int = 0,
                          t: np.ndarray | None = None, overlay: bool = False) -> None:

@@ -391,28 +391,23 @@ class BulletBallPlate:
         # converged when the episode starts, as a real tracking pipeline that runs all along)
         n_settle = max(self.n_sub, int(round(SETTLE_S / self.h)))
         kalman = cfg.velocity_estimate == "kalman"
-        tracked = []
-        prev_meas = None
+        tracked = []                     # measurements at control-step boundaries before the last one
         for i in range(n_settle - 1):
             self._physics_step(self.tilt)
-            if kalman and (n_settle - 1 - i) % self.n_sub == 0:
+            before_end = n_settle - 1 - i  # physics steps still to come
+            if before_end % self.n_sub == 0 and (kalman or before_end == self.n_sub):
                 tracked.append(self._measure(self._observe()["local"]))
-            elif not kalman and i == n_settle - self.n_sub - 1:
-                prev_meas = self._measure(self._observe()["local"])
         self._physics_step(self.tilt)
         obs = self._observe()
         meas = self._measure(obs["local"])
+        tracked = (tracked or [meas]) + [meas]
         if kalman:
-            tracked.append(meas)
-            if len(tracked) == 1:
-                tracked.insert(0, meas)
             self._filter = velocity.init(tracked[0], tracked[1], cfg.dt, cfg.kalman_accel_std, cfg.noise_std)
             for z in tracked[2:]:
                 self._filter, _ = velocity.update(self._filter, z)
             vel0_est = self._filter.mean[:, 1].copy()
         else:
-            prev_meas = meas if prev_meas is None else prev_meas
-            vel0_est = (meas - prev_meas) / cfg.dt
+            vel0_est = (tracked[-1] - tracked[-2]) / cfg.dt
         self._meas = meas
         self._true_prev = obs["local"][:2].copy()
         self._ready = True
