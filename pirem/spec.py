@@ -275,6 +275,10 @@ class SuccessSpec(Strict):
     judged_on: Literal["true", "measured"] = Field(
         "true", description="true: the simulator's true state when the plant reports it (measured otherwise); "
         "measured: the noisy measured state")
+    judged_by: Literal["rollout", "evaluation_mean"] = Field(
+        "rollout", description="rollout: the iteration's training rollout; evaluation_mean: the mean over the "
+        "stop.evaluation_episodes evaluation episodes of the states' errors (a ball whose single rollouts "
+        "scatter, thesis fig. 3.8)")
 
     @model_validator(mode="after")
     def _tolerance_lengths(self) -> "SuccessSpec":
@@ -292,7 +296,16 @@ class StopSpec(Strict):
         "uniform", description="PILCO's random rollouts: torque levels drawn U(-u_max, u_max) (uniform) "
         "or +-u_max with random signs (extremes, a random telegraph signal; not in the thesis)")
     random_hold_s: float = Field(0.5, gt=0.0, description="PILCO's random rollouts: seconds each level is held")
+    evaluation_episodes: int = Field(
+        0, ge=0, description="after each iteration's rollout the same policy runs this many more times on the "
+        "plant from fresh start draws (thesis fig. 3.8: 7); stored as kind eval, never training data")
     success: SuccessSpec = SuccessSpec()
+
+    @model_validator(mode="after")
+    def _evaluation_for_mean(self) -> "StopSpec":
+        if self.success.judged_by == "evaluation_mean" and self.evaluation_episodes < 1:
+            raise ValueError("success.judged_by: evaluation_mean needs evaluation_episodes >= 1")
+        return self
 
 
 class ExperimentSpec(Strict):

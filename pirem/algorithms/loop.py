@@ -4,7 +4,9 @@ Each iteration: the algorithm improves its policy from the rollouts seen so far
 (``Algorithm.plan``), the policy is executed once on the real plant, everything is
 written to that iteration's MCAP file, and the success test decides whether to stop.
 Iteration ``k`` draws its randomness from ``default_rng([seed, k])``, so a resumed
-run continues exactly as an uninterrupted one would.
+run continues exactly as an uninterrupted one would.  With ``stop.evaluation_episodes``
+the policy then runs that many more times (thesis fig. 3.8, own random streams); those
+episodes are stored as kind ``eval`` and never become training data.
 
 An exception inside an iteration ends the run as a :class:`RunFailure` that names the
 iteration and the stage (GP fit, policy search, rollout, storing); finished iterations
@@ -138,6 +140,8 @@ class IterationSummary:
     run_complete: bool = False
     #: What went wrong without ending the run (a failed GP warm start, NaN/inf stored as null).
     warnings: list[str] = field(default_factory=list)
+    #: The evaluation episodes' outcome (:func:`evaluation_summary`), when the spec asks for them.
+    evaluation: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -160,23 +164,67 @@ def judged_states(rollout: Rollout, spec: ExperimentSpec) -> np.ndarray:
     return np.asarray(rollout.x[1:], float)
 
 
-def is_success(rollout: Rollout, spec: ExperimentSpec) -> bool:
-    """A complete rollout whose last ``last_steps`` states lie within ``tolerance`` of the
-    target on ``dims`` and whose last state lies within ``final_tolerance`` on
-    ``final_dims`` (thesis tables 3.4/3.6: the ball at rest at the centre)."""
+def final_errors(rollout: Rollout, spec: ExperimentSpec) -> np.ndarray | None:
+    """The judged states' errors from the target over the last ``last_steps`` steps
+    ``(last_steps, n)``, or ``None`` for an incomplete, failed or non-finite rollout."""
     crit = spec.stop.success
     if not rollout.ok or rollout.steps < spec.horizon:
-        return False
-    xs = judged_states(rollout, spec)
-    if not np.all(np.isfinite(xs[-crit.last_steps:])):
-        return False
-    err = state_error(xs[-crit.last_steps:], np.asarray(spec.target, float), angle_dims(spec))
-    dims = crit.dims or list(range(xs.shape[1]))
+        return None
+    xs = judged_states(rollout, spec)[-crit.last_steps:]
+    if not np.all(np.isfinite(xs)):
+        return None
+    return state_error(xs, np.asarray(spec.target, float), angle_dims(spec))
+
+
+def errors_succeed(err: np.ndarray, spec: ExperimentSpec) -> bool:
+    """Whether final errors ``(last_steps, n)`` meet ``stop.success``: ``dims`` within
+    ``tolerance`` over all of them, ``final_dims`` within ``final_tolerance`` at the last."""
+    crit = spec.stop.success
+    dims = crit.dims or list(range(err.shape[1]))
     tol = np.broadcast_to(np.asarray(crit.tolerance, float), (len(dims),))
     if not np.all(np.abs(err[:, dims]) <= tol):
         return False
     final_tol = np.broadcast_to(np.asarray(crit.final_tolerance, float), (len(crit.final_dims),))
     return bool(np.all(np.abs(err[-1, crit.final_dims]) <= final_tol))
+
+
+def is_success(rollout: Rollout, spec: ExperimentSpec) -> bool:
+    """A complete rollout whose last ``last_steps`` states lie within ``tolerance`` of the
+    target on ``dims`` and whose last state lies within ``final_tolerance`` on
+    ``final_dims`` (thesis tables 3.4/3.6: the ball at rest at the centre)."""
+    err = final_errors(rollout, spec)
+    return err is not None and errors_succeed(err, spec)
+
+
+def mean_is_success(rollouts: list[Rollout], spec: ExperimentSpec) -> bool:
+    """The success test on the mean of the rollouts' final errors (thesis fig. 3.8: the mean
+    over 7 executions); any failed or incomplete rollout fails it."""
+    errs = [final_errors(r, spec) for r in rollouts]
+    if not errs or any(e is None for e in errs):
+        return False
+    return errors_succeed(np.mean(errs, axis=0), spec)
+
+
+def final_distance(rollout: Rollout, spec: ExperimentSpec) -> float:
+    """Euclidean distance of the last judged state from the target over ``stop.success.dims``
+    (all states if empty): the final distance to the centre of thesis fig. 3.8."""
+    xs = judged_states(rollout, spec)
+    if not len(xs):
+        return float("nan")
+    err = state_error(xs[-1], np.asarray(spec.target, float), angle_dims(spec))
+    dims = spec.stop.success.dims or list(range(len(err)))
+    return float(np.linalg.norm(err[dims]))
+
+
+def evaluation_summary(rollouts: list[Rollout], spec: ExperimentSpec) -> dict[str, Any]:
+    """What the evaluation episodes of one iteration show: how many, how many succeeded
+    one by one, how many the plant ended early, the final distance's mean and std, and the
+    success test on their mean."""
+    dist = np.array([final_distance(r, spec) for r in rollouts])
+    return {"episodes": len(rollouts), "successes": int(sum(is_success(r, spec) for r in rollouts)),
+            "failed": int(sum(not r.ok for r in rollouts)),
+            "final_distance_mean": float(np.mean(dist)), "final_distance_std": float(np.std(dist)),
+            "mean_success": mean_is_success(rollouts, spec)}
 
 
 @dataclass
@@ -208,6 +256,17 @@ def execute(exp: Experiment, policy: Any, rng: np.random.Generator) -> Rollout:
     """Run ``policy`` once on the real plant with the experiment's limits."""
     u_max = exp.u_max
     return run_episode(exp.plant, policy, exp.spec.horizon, rng, -u_max, u_max)
+
+
+#: Stream of the evaluation episodes: episode ``e`` of iteration ``k`` draws from
+#: ``default_rng([seed, k, EVALUATION_STREAM, e])``, apart from the iteration's own ``[seed, k]``.
+EVALUATION_STREAM = 1
+
+
+def evaluate(exp: Experiment, policy: Any, k: int) -> list[Rollout]:
+    """Execute iteration ``k``'s policy ``stop.evaluation_episodes`` times (thesis fig. 3.8)."""
+    return [execute(exp, policy, np.random.default_rng([exp.spec.seed, k, EVALUATION_STREAM, e]))
+            for e in range(exp.spec.stop.evaluation_episodes)]
 
 
 def max_iterations(exp: Experiment) -> int:
@@ -283,13 +342,24 @@ def _iteration(exp: Experiment, writer: Any, k: int, max_iter: int, history: lis
         rollout = execute(exp, plan.policy, rng)
         costs = rollout_cost(exp, rollout)
     history.append(rollout)
-    success = is_success(rollout, spec)
+    evaluations: list[Rollout] = []
+    eval_costs: list[np.ndarray] = []
+    if spec.stop.evaluation_episodes:
+        notify({"stage": "evaluation", "iteration": k, "max_iterations": max_iter})
+        with stage("evaluation"):
+            evaluations = evaluate(exp, plan.policy, k)
+            eval_costs = [rollout_cost(exp, r) for r in evaluations]
+    if spec.stop.success.judged_by == "evaluation_mean":
+        success = mean_is_success(evaluations, spec)
+    else:
+        success = is_success(rollout, spec)
     summary = IterationSummary(
         iteration=k, success=success, real_rollouts=len(history),
         policy_search_s=plan.policy_search_s, final_state=rollout.x[-1].tolist(),
         final_cost=float(costs[-1]), total_cost=float(costs.sum()), status=rollout.status,
         message=rollout.message, plan_converged=plan.record.converged, run_complete=success or k == max_iter - 1,
-        warnings=plan_warnings(plan))
+        warnings=plan_warnings(plan),
+        evaluation=evaluation_summary(evaluations, spec) if evaluations else None)
     with stage("storing"), writer.iteration(k) as it:
         if plan.trajectory is not None:
             it.write_ilqr_trajectory(**plan.trajectory)
@@ -305,6 +375,9 @@ def _iteration(exp: Experiment, writer: Any, k: int, max_iter: int, history: lis
             it.write_prediction(mean, cov, t=np.arange(len(mean)) * spec.dt, overlay=True)
         it.write_rollout(rollout, kind="train", episode=0, cost=costs,
                          scene=scene_of(rollout) if scene_of else None)
+        for e, (r, c) in enumerate(zip(evaluations, eval_costs)):
+            it.write_rollout(r, kind="eval", episode=e + 1, cost=c, scene=scene_of(r) if scene_of else None,
+                             policy_iteration=k)
         summary.warnings += nonfinite_warning(it.nonfinite)
         it.write_summary({**summary.to_dict(), "plan": plan.record.to_dict()})
     return summary

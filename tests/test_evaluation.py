@@ -1,0 +1,100 @@
+"""Evaluation episodes (thesis fig. 3.8): after each iteration the policy runs
+``stop.evaluation_episodes`` more times; those rollouts are stored as kind ``eval``, never
+enter the training data, and can carry the success test on their mean."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from pirem.algorithms import build_experiment, train
+from pirem.algorithms.loop import evaluation_summary, is_success, mean_is_success
+from pirem.spec import SpecError, load_spec, parse_spec
+from pirem.store import RunReader, RunWriter
+from pirem.systems import Rollout
+
+ROOT = Path(__file__).resolve().parents[1]
+PENDULUM = ROOT / "experiments" / "pendulum" / "pirem-ilqr-open.yaml"
+PLATE_1D = ROOT / "experiments" / "ball_plate_1d" / "pirem-ilqr-closed.yaml"
+DT = 0.025
+
+
+def pendulum_spec(episodes: int):
+    """Two never-successful iterations of open-loop PIREM-iLQR on the pendulum."""
+    spec = load_spec(PENDULUM)
+    success = spec.stop.success.model_copy(update={"tolerance": 1e-12})
+    return spec.model_copy(update={"stop": spec.stop.model_copy(update={
+        "max_rollouts": 2, "evaluation_episodes": episodes, "success": success})})
+
+
+def run(tmp_path: Path, spec, name: str) -> Path:
+    exp = build_experiment(spec)
+    writer = RunWriter.create(tmp_path, spec.model_dump(mode="json"), spec.seed, name=name)
+    try:
+        train(exp, writer)
+    finally:
+        exp.plant.close()
+    return writer.run_dir
+
+
+def test_evaluation_episodes_are_stored_as_eval_and_never_become_training_data(tmp_path):
+    with_eval = RunReader(run(tmp_path, pendulum_spec(3), "eval"))
+    without = RunReader(run(tmp_path, pendulum_spec(0), "plain"))
+
+    evals = with_eval.rollouts(kind="eval")
+    assert [(r["iteration"], r["episode"], r["policy_iteration"]) for r in evals] == [
+        (k, e, k) for k in (0, 1) for e in (1, 2, 3)]
+    # their start states are fresh draws (start std 0.1), not the training rollout's
+    starts = np.array([r["x"][0] for r in with_eval.rollouts(iteration=0)])
+    assert len(np.unique(starts[:, 0])) == 4
+
+    # the training rollouts, the GP's data and the plans are those of the run without evaluation
+    train_a, train_b = with_eval.rollouts(kind="train"), without.rollouts(kind="train")
+    for a, b in zip(train_a, train_b, strict=True):
+        np.testing.assert_array_equal(a["x"], b["x"])
+    (gp,) = [m.data for m in with_eval.messages("/gp", iteration=1)]
+    assert gp["n_data"] == pendulum_spec(0).horizon            # one training rollout's transitions, no eval
+    assert gp["n_data"] == [m.data for m in without.messages("/gp", iteration=1)][0]["n_data"]
+
+    # the summary's final distance is the eval episodes' |theta_T - pi| (success dims [1]; true state)
+    for summary in with_eval.summaries():
+        ours = [r for r in evals if r["iteration"] == summary["iteration"]]
+        d = np.abs(np.angle(np.exp(1j * (np.array([r["extras"]["true_state"][-1][1] for r in ours]) - np.pi))))
+        ev = summary["evaluation"]
+        assert ev["episodes"] == 3 and ev["successes"] == 0 and ev["failed"] == 0
+        assert ev["final_distance_mean"] == pytest.approx(d.mean(), rel=1e-12)
+        assert ev["final_distance_std"] == pytest.approx(d.std(), rel=1e-12)
+    assert all(s.get("evaluation") is None for s in without.summaries())
+
+
+def plate_rollout(final_x: float, steps: int, status: str = "ok") -> Rollout:
+    """A 1D plate rollout whose true ball comes to rest at ``final_x``."""
+    true = np.zeros((steps + 1, 3))
+    true[:, 0] = final_x
+    return Rollout(x=true.copy(), u=np.zeros((steps, 1)), t=np.arange(steps + 1) * DT,
+                   extras={"true_state": true[1:]}, status=status)
+
+
+def test_mean_success_judges_the_mean_of_the_episodes_errors():
+    spec = load_spec(PLATE_1D)
+    T = spec.horizon
+    # two episodes 8 cm either side of the centre: each fails, their mean is at the centre
+    pair = [plate_rollout(0.08, T), plate_rollout(-0.08, T)]
+    assert not any(is_success(r, spec) for r in pair) and mean_is_success(pair, spec)
+    # six at the centre and one stuck 0.42 m off: mean 6 cm, fails; 0.28 m off: mean 4 cm, succeeds
+    assert not mean_is_success([plate_rollout(0.0, T)] * 6 + [plate_rollout(0.42, T)], spec)
+    assert mean_is_success([plate_rollout(0.0, T)] * 6 + [plate_rollout(0.28, T)], spec)
+    # an episode the plant ended early fails the mean whatever the others do
+    broken = plate_rollout(0.0, T, status="nan")
+    assert not mean_is_success([plate_rollout(0.0, T)] * 6 + [broken], spec)
+    summary = evaluation_summary([plate_rollout(0.0, T)] * 6 + [broken], spec)
+    assert summary["failed"] == 1 and summary["successes"] == 6 and not summary["mean_success"]
+    summary = evaluation_summary(pair, spec)
+    assert summary["final_distance_mean"] == pytest.approx(0.08) and summary["final_distance_std"] == pytest.approx(0.0)
+
+
+def test_the_mean_rule_needs_evaluation_episodes():
+    text = PLATE_1D.read_text().replace(
+        "stop:\n", "stop:\n  evaluation_episodes: 0\n").replace("success: {", "success: {judged_by: evaluation_mean, ")
+    with pytest.raises(SpecError, match="evaluation_mean needs evaluation_episodes >= 1"):
+        parse_spec(yaml.safe_load(text), "test")
