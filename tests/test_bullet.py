@@ -117,6 +117,49 @@ def test_actuator_delay_and_lag():
     assert np.all(lagged[:10] < ideal[:10]) and lagged[-1] == pytest.approx(10 * lim, rel=0.01)
 
 
+def step_response(mount: str, lag: float, delay: int, size: float, steps: int = 40) -> np.ndarray:
+    """Measured tilt after each control step when the command steps by ``size`` in step 0."""
+    pl = plant(ball="rigid", dims=1, mount=mount, lag_s=lag, delay_steps=delay, rate_limit=np.deg2rad(120.0),
+               start_mean=(0.0, 0.0, 0.0))
+    try:
+        pl.reset(np.random.default_rng(0))
+        _, infos = hold(pl, steps, u=lambda k: [size] if k == 0 else [0.0])
+    finally:
+        pl.close()
+    return np.array([i["tilt"][0] for i in infos])
+
+
+def test_a_step_command_appears_delay_steps_later_then_follows_the_lag():
+    """Plate mount: nothing moves for ``delay`` control steps; the command's ramp then goes
+    through the first-order lag, y(t) = (s/dt)(t - tau(1 - exp(-t/tau))) during it and
+    s - (s - y(dt)) exp(-(t - dt)/tau) after it (closed forms of a first-order lag)."""
+    s, lag, delay = np.deg2rad(2.0), 0.1, 4
+    tilt = step_response("plate", lag, delay, s)
+    assert np.all(tilt[:delay] == 0.0)
+    y_dt = s / DT * (DT - lag * (1.0 - np.exp(-DT / lag)))
+    t_after = np.arange(0, len(tilt) - delay) * DT
+    closed = s - (s - y_dt) * np.exp(-t_after / lag)
+    # the 1 kHz discrete lag sees the ramp's end value of each 1 ms: ~h/2 early, 2 % of s at most
+    np.testing.assert_allclose(tilt[delay:], closed, atol=0.02 * s)
+    # after the ramp the lag decays exactly (while the remaining error is well above the ~1e-8 rad
+    # resolution of the tilt read back from the plate's pose)
+    ratios = (s - tilt[delay + 2:delay + 12]) / (s - tilt[delay + 1:delay + 11])
+    np.testing.assert_allclose(ratios, np.exp(-DT / lag), rtol=1e-5)
+
+
+def test_kuka_step_command_appears_delay_steps_later_and_follows_the_arm_lag():
+    """KUKA mount: the delay is exact; the arm then tracks like a first-order lag of time
+    constant ``lag_s`` (the per-step decay of the remaining error within 2 % of exp(-dt/lag))."""
+    s, lag, delay = np.deg2rad(2.0), 0.1, 4
+    tilt = step_response("kuka", lag, delay, s)
+    rest = tilt[0]                                        # the arm's sag under the plate: ~0.01 deg
+    assert np.all(np.abs(tilt[:delay] - rest) < np.deg2rad(0.005))
+    assert tilt[delay] - rest > 0.1 * s
+    err = tilt[-1] - tilt[delay + 2:delay + 10]
+    np.testing.assert_allclose(err[1:] / err[:-1], np.exp(-DT / lag), rtol=0.02)
+    assert tilt[-1] == pytest.approx(s + rest, abs=np.deg2rad(0.03))
+
+
 def test_rigid_fence_contact_reported():
     pl = plant(ball="rigid", dims=1, fence_height=0.1, start_mean=(0.5, 0.0, np.deg2rad(5.0)))
     try:
