@@ -1,7 +1,8 @@
 """Figures from stored runs: predicted state trajectories against the real rollout (thesis fig. 3.2).
 
 ``trajectories_<system>.png`` plots the measured rollout of every system;
-``fig3_2_<system>.png`` (ball and plate) the true ball position against the prediction.
+``fig3_2_<system>.png`` (ball and plate) the true ball position against the prediction;
+the robot study's figures 3.7-3.10 and 3.12 come from :mod:`pirem.report.robot`.
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import numpy as np  # noqa: E402
 
 from ..store import RunReader  # noqa: E402
 from .calibration import BAND_SIGMAS, calibration_2sigma, read_iteration  # noqa: E402
+from .robot import write_robot_figures  # noqa: E402
 from .tables import FINAL_STATE_COLUMNS, RunRecord, plate_layout  # noqa: E402
 
 #: Position axes of the ball-and-plate state: (label, state index).
@@ -119,7 +121,8 @@ def true_position_figure(records: list[RunRecord], path: Path) -> Path:
 
 def write_figures(records: list[RunRecord], out_dir: Path) -> list[Path]:
     """``trajectories_<system>.png`` per system and ``fig3_2_<system>.png`` per
-    ball-and-plate system: the lowest seed of every algorithm."""
+    ball-and-plate system: the lowest seed of every algorithm; then the robot study's figures
+    (:func:`pirem.report.robot.write_robot_figures`)."""
     written = []
     for system in sorted({r.system for r in records}):
         chosen: dict[str, RunRecord] = {}
@@ -128,4 +131,4 @@ def write_figures(records: list[RunRecord], out_dir: Path) -> list[Path]:
         written.append(trajectory_figure(list(chosen.values()), Path(out_dir) / f"trajectories_{system}.png"))
         if plate_layout(system):
             written.append(true_position_figure(list(chosen.values()), Path(out_dir) / f"fig3_2_{system}.png"))
-    return written
+    return written + write_robot_figures(records, out_dir)

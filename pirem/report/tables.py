@@ -74,6 +74,8 @@ class RunRecord:
     #: the spec's horizon in steps and its control step [s]
     horizon: int | None = None
     dt: float | None = None
+    #: ``stop.success.judged_by`` of the spec: ``rollout`` (also specs without the key) or ``evaluation_mean``
+    success_judged_by: str = "rollout"
 
 
 def find_runs(runs_dir: Path) -> list[Path]:
@@ -141,7 +143,8 @@ def read_run(run_dir: Path) -> RunRecord | None:
         status=str(last.get("status", "")), policy_search_s_per_iteration=per_iteration,
         final_true_state=final_true_state(truths[-1]), calibration_2sigma=[calibration_2sigma(t) for t in truths],
         warnings=[w for s in summaries for w in s.get("warnings", [])],
-        damaged_files=damaged, horizon=spec.get("horizon"), dt=spec.get("dt"))
+        damaged_files=damaged, horizon=spec.get("horizon"), dt=spec.get("dt"),
+        success_judged_by=str(spec.get("stop", {}).get("success", {}).get("judged_by", "rollout")))
 
 
 def collect(runs_dir: Path) -> list[RunRecord]:
@@ -163,7 +166,11 @@ def _std(values) -> float:
 
 def group_rows(records: list[RunRecord]) -> list[dict]:
     """One row per (system, algorithm) over its complete runs: counts, mean and std as
-    numbers, medians, thesis values; ``unfinished`` counts the runs left out."""
+    numbers, medians, thesis values; ``unfinished`` counts the runs left out.  Robot runs
+    also get the columns of :func:`pirem.report.robot.robot_csv_columns`."""
+    from .robot import robot_csv_columns   # robot builds on this module
+
+    robot = robot_csv_columns(records)
     rows = []
     for (system, algorithm), every in _groups(records).items():
         rs = [r for r in every if r.complete]
@@ -185,6 +192,7 @@ def group_rows(records: list[RunRecord]) -> list[dict]:
         row.update(_thesis_columns(system, algorithm))
         if plate_layout(system):
             row.update(_ball_plate_columns(system, algorithm, rs))
+        row.update(robot.get((system, algorithm), {}))
         rows.append(row)
     return rows
 
@@ -393,7 +401,8 @@ def _groups(records: list[RunRecord]) -> dict[tuple[str, str], list[RunRecord]]:
 
 
 def render(records: list[RunRecord], fmt: str) -> str:
-    """The report as ``md`` (thesis tables per system), ``csv`` (one row per system and
+    """The report as ``md`` (thesis tables per system, then the robot study's section,
+    :func:`pirem.report.robot.robot_markdown`), ``csv`` (one row per system and
     algorithm; the union of the systems' columns, blank where a system has none) or
     ``json`` (one object per run: the fields of :class:`RunRecord`)."""
     if fmt == "json":
@@ -410,7 +419,9 @@ def render(records: list[RunRecord], fmt: str) -> str:
         raise ValueError(f"unknown format {fmt!r} (md, csv or json)")
     if not records:
         return "_no finished runs_\n"
+    from .robot import robot_markdown   # robot builds on this module
+
     lines: list[str] = []
     for system in sorted({r.system for r in records}):
         lines += system_tables(system, records)
-    return "\n".join(lines)
+    return "\n".join(lines + robot_markdown(records))
