@@ -465,6 +465,8 @@ def report(
     Unfinished runs (interrupted or failed) are listed but not counted. Ball-and-plate runs also get the
     policy-search time and the ± 2σ calibration per iteration, and the true (not measured) final state. With
     --out, also the fig. 3.2-style trajectory figures (predicted mean ± 2σ against the real rollout) as PNG files.
+    KUKA (robot) runs also get the robot-study table and, with --out, figs. 3.7-3.10 and 3.12 where their data is
+    stored.
     """
     from pirem.report.figures import write_figures
     from pirem.report.tables import collect, render

@@ -22,6 +22,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from ..store import RunReader  # noqa: E402
 from .calibration import read_iteration  # noqa: E402
@@ -111,7 +112,8 @@ def seed_mean(series: list[dict], key: str) -> tuple[np.ndarray, np.ndarray]:
 
 def final_state_figure(runs: list[RunRecord], ball: str, path: Path) -> Path | None:
     """Fig. 3.7: final true position (cm) and velocity (cm/s) over the iteration index, one
-    colour per algorithm: each seed faint, the mean over seeds bold; the 5 cm / 5 cm/s
+    colour per algorithm: each seed faint, bold the mean over the seeds that reached the
+    iteration (a seed that succeeded stops there); the 5 cm / 5 cm/s
     success band shaded.  ``None`` (nothing written) when no run stored a true state."""
     by_alg = _by_algorithm(runs)
     series = {a: [final_state_series(Path(r.path)) for r in rs] for a, rs in by_alg.items()}
@@ -121,15 +123,17 @@ def final_state_figure(runs: list[RunRecord], ball: str, path: Path) -> Path | N
     panels = (("x", "final position x [cm]", SUCCESS_POSITION_M), ("vx", "final velocity vx [cm/s]",
                                                                       SUCCESS_VELOCITY_M_S))
     for ax, (key, label, band) in zip(axes, panels):
-        ax.axhspan(-100 * band, 100 * band, color="tab:green", alpha=0.15, label=f"success band ± {100 * band:g}")
+        unit = label[label.index("[") + 1:-1]
+        ax.axhspan(-100 * band, 100 * band, color="tab:green", alpha=0.15, label=f"success band ± {100 * band:g} {unit}")
         for c, (algorithm, ss) in enumerate(series.items()):
             colour = f"C{c}"
             for s in ss:
                 ax.plot(s["iteration"], 100 * s[key], color=colour, alpha=0.3, lw=0.8, marker=".")
             ks, mean = seed_mean(ss, key)
-            ax.plot(ks, 100 * mean, color=colour, lw=2, marker="o", label=f"{algorithm} (mean of {len(ss)} seeds)")
+            ax.plot(ks, 100 * mean, color=colour, lw=2, marker="o", label=f"{algorithm}: mean over the seeds at k (of {len(ss)})")
         ax.axhline(0.0, color="k", lw=0.5)
         ax.set_xlabel("iteration k (real rollout k + 1)")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="best")
@@ -182,6 +186,7 @@ def evaluation_figure(runs: list[RunRecord], ball: str, path: Path) -> Path | No
         ax.axhline(100 * SUCCESS_POSITION_M, color="tab:green", ls="--", label=f"success limit {100 * SUCCESS_POSITION_M:g} cm")
         ax.set_ylim(bottom=0.0)
         ax.set_xlabel("iteration k (policy of real rollout k + 1)")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_ylabel("final |x| [cm], mean ± std over episodes")
         ax.set_title(algorithm, fontsize=9)
         ax.grid(alpha=0.3)
@@ -229,8 +234,8 @@ def tilt_figure(runs: list[RunRecord], ball: str, path: Path) -> Path | None:
     ax.plot(s["t"], s["tilt"], color="tab:red", label="measured tilt")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("plate tilt θx [deg]")
-    ax.set_title(f"Fig. 3.9 ({ball} ball, KUKA): {run.name}, {run.algorithm} seed {run.seed}, "
-                 f"iteration {k} (rollout {k + 1})", fontsize=9)
+    ax.set_title(f"Fig. 3.9 ({ball} ball, KUKA): commanded vs measured tilt\n{run.name}, {run.algorithm} "
+                 f"seed {run.seed}, iteration {k} (training rollout {k + 1})", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     return _save(fig, path)
