@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 from pathlib import Path
 
 import matplotlib.image
@@ -123,6 +124,8 @@ def test_markdown_and_csv_sections(runs):
     assert closed["robot_rollouts_to_success"] == "x;1" and float(closed["robot_median_rollouts_to_success"]) == 1
     assert closed["robot_search_growth_10_3"] == ""
     assert rows[("ball_plate_1d_rice_kuka", "pirem-ilqr-closed")]["robot_success_judged_by"] == "evaluation_mean"
+    judged = {r["name"]: r["success_judged_by"] for r in json.loads(render(records, "json"))}
+    assert judged["rice-closed-s0"] == "evaluation_mean" and judged["sponge-closed-s0"] == "rollout"
 
 
 def test_fig_3_8_series_is_numpy_over_the_evaluation_episodes_final_true_x(runs):
@@ -179,7 +182,8 @@ def test_fig_3_10_pirem_feedforward_is_the_executed_policy_total_feedforward(run
         np.testing.assert_allclose(series[k], np.degrees(np.asarray(ff)[:, 0]) / dt, rtol=1e-12, atol=1e-12)
     pilco = dict(robot.feedforward_series(runs / "sponge-pilco-ilqr-s0", dt))
     assert sorted(pilco) == [1]                                # iteration 0 is random: no plan
-    policy = policy_from_message([m.data for m in reader(runs, "sponge-pilco-ilqr-s0").messages("/policy", iteration=1)][0])
+    pilco_policies = reader(runs, "sponge-pilco-ilqr-s0").messages("/policy", iteration=1)
+    policy = policy_from_message([m.data for m in pilco_policies][0])
     np.testing.assert_allclose(pilco[1], np.degrees(policy.u_ref[:, 0]) / dt, rtol=1e-12, atol=1e-12)
 
 

@@ -1,7 +1,8 @@
 """The robot study (thesis 3.2.2, 3.2.3): figures 3.7-3.10 and 3.12 and its table, over KUKA runs.
 
 A robot run is a 1D ball-and-plate run on the KUKA mount (the thesis' robot study is 1D):
-:func:`pirem.report.tables.system_label` gives it ``ball_plate_1d_<ball>_kuka``.  Everything is computed from what the runs stored:
+:func:`pirem.report.tables.system_label` gives it ``ball_plate_1d_<ball>_kuka``.  Everything
+is computed from what the runs stored:
 the true state (``true_state`` extra, never the measured one) of the training rollout
 (``kind: train``) and of the evaluation episodes (``kind: eval``, the thesis' 7 executions
 of one policy), the commanded and measured plate tilt (``command``, ``tilt`` extras), the
@@ -124,13 +125,15 @@ def final_state_figure(runs: list[RunRecord], ball: str, path: Path) -> Path | N
                                                                       SUCCESS_VELOCITY_M_S))
     for ax, (key, label, band) in zip(axes, panels):
         unit = label[label.index("[") + 1:-1]
-        ax.axhspan(-100 * band, 100 * band, color="tab:green", alpha=0.15, label=f"success band ± {100 * band:g} {unit}")
+        ax.axhspan(-100 * band, 100 * band, color="tab:green", alpha=0.15,
+                   label=f"success band ± {100 * band:g} {unit}")
         for c, (algorithm, ss) in enumerate(series.items()):
             colour = f"C{c}"
             for s in ss:
                 ax.plot(s["iteration"], 100 * s[key], color=colour, alpha=0.3, lw=0.8, marker=".")
             ks, mean = seed_mean(ss, key)
-            ax.plot(ks, 100 * mean, color=colour, lw=2, marker="o", label=f"{algorithm}: mean over the seeds at k (of {len(ss)})")
+            ax.plot(ks, 100 * mean, color=colour, lw=2, marker="o",
+                    label=f"{algorithm}: mean over the seeds at k (of {len(ss)})")
         ax.axhline(0.0, color="k", lw=0.5)
         ax.set_xlabel("iteration k (real rollout k + 1)")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
@@ -183,7 +186,8 @@ def evaluation_figure(runs: list[RunRecord], ball: str, path: Path) -> Path | No
             shift = 0.08 * (j - (len(per_seed) - 1) / 2)
             ax.errorbar(s["iteration"] + shift, 100 * s["mean"], yerr=100 * s["std"], marker="o", capsize=3,
                         label=f"seed {r.seed} ({s['episodes'].max()} episodes)")
-        ax.axhline(100 * SUCCESS_POSITION_M, color="tab:green", ls="--", label=f"success limit {100 * SUCCESS_POSITION_M:g} cm")
+        ax.axhline(100 * SUCCESS_POSITION_M, color="tab:green", ls="--",
+                   label=f"success limit {100 * SUCCESS_POSITION_M:g} cm")
         ax.set_ylim(bottom=0.0)
         ax.set_xlabel("iteration k (policy of real rollout k + 1)")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
@@ -420,7 +424,8 @@ def robot_rows(records: list[RunRecord]) -> list[RobotRow]:
 
 
 def _judged_text(judged_by: list[str]) -> str:
-    return ", ".join("evaluation mean" if k == "evaluation_mean" else "training rollout" for k in sorted(set(judged_by)))
+    kinds = sorted(set(judged_by))
+    return ", ".join("evaluation mean" if k == "evaluation_mean" else "training rollout" for k in kinds)
 
 
 def _seconds(v: float | None) -> str:
@@ -464,9 +469,9 @@ def robot_markdown(records: list[RunRecord]) -> list[str]:
         ours = [r for r in rows if r.ball == ball]
         width = max(len(r.search_medians) for r in ours)
         out += ["", f"### Robot, {ball} ball: policy-search time per iteration [s] (median over seeds)", ""]
-        out += _markdown(["algorithm", *map(str, range(width))],
-                         [[r.algorithm, *[_seconds(m) for m in r.search_medians], *[""] * (width - len(r.search_medians))]
-                          for r in ours])
+        body = [[r.algorithm, *map(_seconds, r.search_medians), *[""] * (width - len(r.search_medians))]
+                for r in ours]
+        out += _markdown(["algorithm", *map(str, range(width))], body)
         judged = sorted({j for r in ours for j in r.judged_by})
         if ball == "rice" or "evaluation_mean" in judged:
             out += ["", _judged_sentence(ball, ours)]
