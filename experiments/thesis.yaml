@@ -5,8 +5,7 @@
 #
 # Spec paths are relative to this file.  A study's `seeds` give the seeds per profile
 # (a profile it does not name skips it); a spec line {spec: ..., seeds: {...}}
-# overrides them.  Adding a spec is one line in its study.  Not covered yet: the robot
-# study with the KUKA arm and the four balls (figures 3.7-3.12).
+# overrides them.  Adding a spec is one line in its study.
 profiles:
   quick: pendulum (six algorithms, three seeds), the rigid-ball plate with open- and closed-loop PIREM-iLQR in 1D and 2D (one seed) and the 1D sponge iLQR baseline; about two minutes on two cores
   full: every study below with five seeds
@@ -43,3 +42,19 @@ studies:
       - {spec: ball_plate_2d/pirem.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
       - {spec: ball_plate_2d/pilco-ilqr.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
       - {spec: ball_plate_2d_sponge/ilqr.yaml, seeds: {full: [0]}}             # sponge baseline
+  robot:
+    regenerates: [figure 3.7, figure 3.8, figure 3.9, figure 3.10, figure 3.12]   # and the robot-study table
+    seeds: {full: [0, 1, 2, 3, 4]}
+    specs:
+      - robot/sponge-pirem-ilqr-closed.yaml
+      - robot/sponge-pilco-ilqr.yaml
+      - robot/sponge-pirem-ilqr-open.yaml
+      - robot/sponge-pilco.yaml
+      - robot/water-pirem-ilqr-closed.yaml
+      - robot/water-pilco-ilqr.yaml
+      - robot/water-pirem-ilqr-open.yaml
+      - robot/water-pilco.yaml
+      - robot/rice-pirem-ilqr-closed.yaml
+      - robot/rice-pilco-ilqr.yaml
+      - robot/rice-pirem-ilqr-open.yaml
+      - robot/rice-pilco.yaml

@@ -31,16 +31,10 @@ EPISODES = 3
 
 def robot_spec(ball: str, algorithm: str, seed: int, rollouts: int = 2, episodes: int = EPISODES,
                start_x: float = 0.3, judged_by: str = "rollout", horizon: int = 40):
-    """A small 1D KUKA spec (``horizon`` steps) from the sponge closed-loop PIREM-iLQR spec; PILCO-iLQR
-    takes its iLQR, GP and stop settings from the rigid-ball PILCO-iLQR spec."""
-    data = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d_sponge" / "pirem-ilqr-closed.yaml").read_text())
-    if algorithm == "pilco-ilqr":
-        other = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d" / "pilco-ilqr.yaml").read_text())
-        data.update(ilqr=other["ilqr"], gp=other["gp"], stop=other["stop"])
-    data.update(name=f"robot-{ball}-{algorithm}", seed=seed, algorithm=algorithm, horizon=horizon,
-                start={"mean": [start_x, 0.0, 0.0], "std": [0.02, 0.0, 0.0]})
-    data["system"].update(mount="kuka", approx_model="tanh_friction", plate_half_extent=0.5, ball=ball)
-    data["ilqr"]["init_control"] = -0.0013            # the tanh model has no gradient at rest
+    """The study's spec ``experiments/robot/<ball>-<algorithm>.yaml``, made small: ``horizon``
+    steps, ``rollouts`` real rollouts, ``episodes`` evaluation episodes, start ``start_x`` +- 2 cm."""
+    data = yaml.safe_load((ROOT / "experiments" / "robot" / f"{ball}-{algorithm}.yaml").read_text())
+    data.update(seed=seed, horizon=horizon, start={"mean": [start_x, 0.0, 0.0], "std": [0.02, 0.0, 0.0]})
     data["stop"].update(max_rollouts=rollouts, evaluation_episodes=episodes)
     data["stop"]["success"]["judged_by"] = judged_by
     return parse_spec(data, "test")
@@ -99,11 +93,11 @@ def test_table_rollouts_to_success_and_policy_search_times_are_those_stored(runs
     sponge = rows[("sponge", "pirem-ilqr-closed")]
     assert sponge.rollouts_to_success == [None, 1]          # seed 0 fails, seed 1 succeeds at once
     assert sponge.median_rollouts_to_success == 1.0 and sponge.successes == 1
-    assert sponge.growth is None                             # iteration 10 not reached
+    assert sponge.growth is None                             # the 10th iteration not reached
     first = [reader(runs, n).summaries()[0]["policy_search_s"] for n in ("sponge-closed-s0", "sponge-closed-s1")]
     second = reader(runs, "sponge-closed-s0").summaries()[1]["policy_search_s"]   # seed 1 stopped after one
     t0, t1 = np.median(first), second
-    assert robot.growth_ratio(sponge.search_medians, late=1, early=0) == pytest.approx(t1 / t0, rel=1e-12)
+    assert robot.growth_ratio(sponge.search_medians, late=2, early=1) == pytest.approx(t1 / t0, rel=1e-12)
     assert rows[("rice", "pirem-ilqr-closed")].judged_by == ["evaluation_mean"]
     assert rows[("sponge", "pilco-ilqr")].judged_by == ["rollout"]
 
@@ -115,7 +109,7 @@ def test_markdown_and_csv_sections(runs):
     assert "| sponge | pirem-ilqr-closed | 1 / 2 | s0: ✗, s1: 1 | 1 |" in section
     assert "| sponge | pilco-ilqr | 0 / 1 | s0: ✗ | ✗ |" in section
     assert "converged in 4 rollouts" in section and "8.5 h" in section and "2 h for the 11th" in section
-    assert "– (iteration 10 not reached)" in section
+    assert "– (10th iteration not reached)" in section
     rice = section[section.index("### Robot, rice ball"):]
     assert "pirem-ilqr-closed: the 1 run on the mean of the evaluation episodes" in rice
     assert "judged_by" in rice

@@ -34,11 +34,12 @@ ALGORITHMS = ("pilco", "pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-closed")
 #: The thesis' success band: the ball within 5 cm of the centre and below 5 cm/s (tables 3.4, 3.6).
 SUCCESS_POSITION_M = 0.05
 SUCCESS_VELOCITY_M_S = 0.05
-#: Iteration indices whose policy-search times are compared (flat growth: ratio <= GROWTH_TARGET).
+#: The iterations whose policy-search times are compared, counted from 1 (the 10th and the 3rd:
+#: indices k = 9 and k = 2; flat growth: ratio <= GROWTH_TARGET).
 GROWTH_LATE, GROWTH_EARLY, GROWTH_TARGET = 10, 3, 2.0
 #: What thesis 3.2.2 reports per ball and algorithm ("" where the thesis ran no such experiment).
 THESIS_OUTCOME = {
-    "sponge": {"pirem-ilqr-closed": "converged in 4 rollouts; final x 2 ± 2 cm over 7 executions",
+    "sponge": {"pirem-ilqr-closed": "converged in 4 rollouts (fig. 3.8: the spread over 7 executions shrinks)",
                "pilco-ilqr": "did not converge in 10 rollouts"},
     "water": {"pirem-ilqr-closed": "did not converge in 10 rollouts",
               "pilco-ilqr": "did not converge in 10 rollouts"},
@@ -377,7 +378,8 @@ class RobotRow:
     per run the real rollouts of its successful iteration, ``None`` for a run that did not
     succeed; ``search_medians``: per iteration index the median policy-search time [s] over
     the seeds that reached it; ``growth``: ``search_medians[GROWTH_LATE] /
-    search_medians[GROWTH_EARLY]`` (``None``: an index not reached or a zero time)."""
+    search_medians[GROWTH_EARLY]`` of the 10th and 3rd iterations (``None``: not reached or a
+    zero time)."""
 
     system: str
     ball: str
@@ -401,10 +403,12 @@ class RobotRow:
 
 
 def growth_ratio(medians: list[float | None], late: int = GROWTH_LATE, early: int = GROWTH_EARLY) -> float | None:
-    """``medians[late] / medians[early]``; ``None`` when either is missing or the early one is 0."""
-    if max(late, early) >= len(medians) or medians[late] is None or not medians[early]:
+    """The ``late``-th iteration's median over the ``early``-th's (counted from 1: indices
+    ``late - 1``, ``early - 1``); ``None`` when either is missing or the early one is 0."""
+    i, j = late - 1, early - 1
+    if max(i, j) >= len(medians) or medians[i] is None or not medians[j]:
         return None
-    return float(medians[late] / medians[early])
+    return float(medians[i] / medians[j])
 
 
 def robot_rows(records: list[RunRecord]) -> list[RobotRow]:
@@ -445,25 +449,26 @@ def robot_markdown(records: list[RunRecord]) -> list[str]:
            "KUKA-mounted plate in PyBullet, 1D.  Rollouts to success: per seed the real rollouts of the successful "
            "iteration, ✗ for a run that never succeeded; the median is over the successful runs.  Policy search: "
            "GP fit and policy improvement, summed over the run.  Growth: median (over seeds) policy search of "
-           f"iteration {GROWTH_LATE} over that of iteration {GROWTH_EARLY}; flat-growth target ≤ {GROWTH_TARGET:g}.",
+           f"the {GROWTH_LATE}th iteration (k = {GROWTH_LATE - 1}) over that of the {GROWTH_EARLY}rd (k = "
+           f"{GROWTH_EARLY - 1}); flat-growth target ≤ {GROWTH_TARGET:g}.",
            "", THESIS_TIME, ""]
     body = []
     for row in rows:
         cells = ", ".join(f"s{s}: {'✗' if n is None else n}" for s, n in zip(row.seeds, row.rollouts_to_success))
         median = row.median_rollouts_to_success
         if row.growth is None:
-            growth = f"– (iteration {GROWTH_LATE} not reached)" if len(row.search_medians) <= GROWTH_LATE else "–"
+            growth = f"– ({GROWTH_LATE}th iteration not reached)" if len(row.search_medians) < GROWTH_LATE else "–"
         else:
             verdict = "meets" if row.growth <= GROWTH_TARGET else f"misses by {row.growth - GROWTH_TARGET:.2g}"
             growth = f"{row.growth:.2f} ({verdict} ≤ {GROWTH_TARGET:g})"
-        search = [row.search_medians[k] if k < len(row.search_medians) else None for k in (GROWTH_EARLY, GROWTH_LATE)]
+        search = [row.search_medians[n - 1] if n <= len(row.search_medians) else None for n in (GROWTH_EARLY, GROWTH_LATE)]
         body.append([row.ball, row.algorithm, f"{row.successes} / {len(row.seeds)}", cells,
                      "✗" if median is None else f"{median:g}", _mean_std(row.policy_search_s),
                      _seconds(search[0]), _seconds(search[1]), growth, _judged_text(row.judged_by),
                      THESIS_OUTCOME.get(row.ball, {}).get(row.algorithm, "not run in the thesis")])
     out += _markdown(["ball", "algorithm", "successes / runs", "rollouts to success", "median rollouts to success",
-                      "policy search [s] (mean ± std)", f"iteration {GROWTH_EARLY} [s]",
-                      f"iteration {GROWTH_LATE} [s]", f"growth {GROWTH_LATE}/{GROWTH_EARLY}", "success judged on",
+                      "policy search [s] (mean ± std)", f"{GROWTH_EARLY}rd iteration [s]",
+                      f"{GROWTH_LATE}th iteration [s]", f"growth {GROWTH_LATE}th/{GROWTH_EARLY}rd", "success judged on",
                       "thesis"], body)
     for ball in dict.fromkeys(r.ball for r in rows):
         ours = [r for r in rows if r.ball == ball]
