@@ -7,7 +7,8 @@ meshes are exactly mirror-symmetric, but PyBullet's deformable solver resolves t
 contacts one after another in an order that breaks the symmetry, and a faceted ball
 rolling along its mirror plane amplifies the difference (the rolling axis turns by up to
 ~15 deg).  Those cases are strict expected failures: they turn into failures of this
-test the day the drift is gone, so that the marker is removed with the fix.
+test the day the drift is gone, so that the marker is removed with the fix.  The rice
+ball is a random polyhedron, not mirror-symmetric: it veers by design and is not tested here.
 """
 import numpy as np
 import pytest
@@ -48,7 +49,6 @@ SOFT_DRIFT = pytest.mark.xfail(strict=True, reason="PyBullet's deformable face-c
 
 
 @pytest.mark.parametrize("kind", [pytest.param("sponge", marks=SOFT_DRIFT),
-                                  pytest.param("water", marks=[SOFT_DRIFT, pytest.mark.slow]),
-                                  pytest.param("rice", marks=[SOFT_DRIFT, pytest.mark.slow])])
+                                  pytest.param("water", marks=[SOFT_DRIFT, pytest.mark.slow])])
 def test_soft_ball_keeps_its_y(kind):
     assert max(y_excursion(kind, seed) for seed in (0, 1, 2)) <= 0.02

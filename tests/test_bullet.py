@@ -1,6 +1,9 @@
 """PyBullet ball-and-plate plant: physics oracles, soft balls, sensing, failures, KUKA."""
 from __future__ import annotations
 
+import dataclasses
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -13,6 +16,7 @@ from pirem.systems.bullet import balls  # noqa: E402
 from pirem.systems.bullet.plant import BulletBallPlate, BulletConfig, tilt_from_rotation, tilt_rotation  # noqa: E402
 
 DT = 1.0 / 40.0
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def plant(**kw) -> BulletBallPlate:
@@ -200,21 +204,6 @@ def test_sponge_rolls_slower_than_rigid():
     assert 0.2 * acc["rigid"] < acc["sponge"] < 0.85 * acc["rigid"]
 
 
-def test_rice_stays_put_at_two_degrees():
-    lim = np.deg2rad(6.0) * DT
-    n_ramp = int(np.ceil(np.deg2rad(2.0) / lim))
-    for seed in (0, 1, 2):
-        pl = plant(ball="rice", dims=1, start_mean=(0.3, 0.0, 0.0))
-        try:
-            x0 = pl.reset(np.random.default_rng(seed))
-            xs, infos = hold(pl, 80, u=lambda k: [lim if k < n_ramp else 0.0])
-        finally:
-            pl.close()
-        assert infos[-1]["status"] == "ok"
-        assert infos[-1]["tilt"][0] == pytest.approx(np.deg2rad(2.0), abs=np.deg2rad(0.2))
-        assert np.max(np.abs(xs[:, 0] - x0[0])) < 0.05
-
-
 def test_same_seed_same_rollout_other_seed_other_noise():
     def run(seed, kind):
         spec = _spec(dims=2, ball=kind, noise=0.002, horizon=12)
@@ -294,7 +283,7 @@ def test_nan_control_and_ball_through_plate():
 
 def test_exploding_soft_ball_is_reported(monkeypatch):
     """A probe of PyBullet: stiffness 5000 at 1 kHz explodes; the first step reports it."""
-    stiff = balls.replace(balls.SOFT_BALLS["sponge"], stiffness=5000.0, damping=0.02)
+    stiff = dataclasses.replace(balls.SOFT_BALLS["sponge"], stiffness=5000.0, damping=0.02)
     monkeypatch.setitem(balls.SOFT_BALLS, "sponge", stiff)
     pl = plant(ball="sponge", start_mean=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
     try:
@@ -334,7 +323,7 @@ def _spec(dims, ball, noise, horizon, fence=0.05, mount="plate", start=None):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("kind", ["sponge", "water", "rice"])
+@pytest.mark.parametrize("kind", ["sponge", "water"])
 @pytest.mark.parametrize("deg", [10.0, 15.0])
 def test_soft_balls_stable_for_ten_seconds(kind, deg):
     pl = plant(ball=kind, fence_height=0.15, start_mean=(0.0, 0.0, 0.0, 0.0, np.deg2rad(deg), np.deg2rad(deg / 3)))
@@ -347,18 +336,40 @@ def test_soft_balls_stable_for_ten_seconds(kind, deg):
     assert np.all(np.isfinite(xs))
 
 
-def test_rice_is_inconsistent():
-    """Same start, same tilt, other seed: stuck in some runs, rolling far in others (fig. 3.12)."""
-    finals = []
-    for seed in range(4):
-        pl = plant(ball="rice", dims=1, start_mean=(-0.6, 0.0, np.deg2rad(6.0)))
-        try:
-            pl.reset(np.random.default_rng(seed))
-            xs, _ = hold(pl, 60)
-        finally:
-            pl.close()
-        finals.append(xs[-1, 0])
-    assert np.ptp(finals) > 0.2
+def robot_finals(ball: str, episodes: int = 7, deg: float = 6.0) -> np.ndarray:
+    """Start and final true x of ``episodes`` executions of one policy (ramp the tilt to 6 deg
+    towards the centre in 1 s, hold) on the robot study's KUKA plate, start 0.30 +- 0.01 m."""
+    from pirem.algorithms import build_experiment
+    from pirem.algorithms.loop import evaluate
+    from pirem.spec import load_spec
+
+    spec = load_spec(ROOT / "experiments" / "robot" / f"{ball}-pirem-ilqr-open.yaml")
+    spec = spec.model_copy(update={"horizon": 100, "start": spec.start.model_copy(update={"std": [0.01, 0.0, 0.0]}),
+                                   "stop": spec.stop.model_copy(update={"evaluation_episodes": episodes})})
+    exp = build_experiment(spec)
+    lim = float(exp.u_max[0])
+    ramp = int(round(np.deg2rad(deg) / lim))
+    try:
+        rollouts = evaluate(exp, lambda x, t: np.array([-lim if t < ramp else 0.0]), 0)
+    finally:
+        exp.plant.close()
+    assert all(r.status == "ok" for r in rollouts)
+    return np.array([[r.extras["true_state"][0][0], r.extras["true_state"][-1][0]] for r in rollouts])
+
+
+def test_one_policy_on_seven_rice_episodes_gives_different_outcomes_the_sponge_the_same():
+    """Thesis fig. 3.12: under one policy and nearly the same start the rice balloon stays stuck
+    in some episodes and rolls past the centre in others (its lumps, stiffness and friction are
+    drawn per episode); the sponge's seven episodes end within a few centimetres (their starts
+    spread by ~3 cm)."""
+    rice, sponge = robot_finals("rice"), robot_finals("sponge")
+    moved = rice[:, 0] - rice[:, 1]
+    assert np.any(moved < 0.05), rice          # stuck: moved less than 5 cm in 2.5 s
+    assert np.any(rice[:, 1] < -0.1), rice     # rolled past the centre
+    assert np.ptp(rice[:, 1]) > 0.3
+    assert np.ptp(sponge[:, 1]) < 0.08, sponge
+    assert np.ptp(rice[:, 1]) > 4 * np.ptp(sponge[:, 1])
+    assert np.all(sponge[:, 0] - sponge[:, 1] > 0.2)
 
 
 @pytest.mark.slow

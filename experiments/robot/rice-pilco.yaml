@@ -1,11 +1,12 @@
-# PILCO (thesis Algorithm 1) on the KUKA-held plate with the rice-filled balloon (42-vertex lossy shell; every episode draws its stiffness, friction, flattening, bumpy vertex radii and yaw)
+# PILCO (thesis Algorithm 1) on the KUKA-held plate with the rice-filled balloon (a lumpy rigid polyhedron: the hull of 300 points drawn on the sphere every episode)
 # (thesis 3.2.2-3.2.3, figs. 3.7-3.12: the real-robot study).  Generated with the other robot specs
 # from the 1D rigid-plate spec; they differ only in the ball and the algorithm.
 # Setting: the plate and its fence are fixed links of PyBullet's KUKA iiwa, tilted about x by
 # inverse kinematics and joint position control (the arm's own lag, lag_s: 0.1 sets its gain) after
 # a pure command delay of 4 control steps (0.1 s) standing in for the robot's impedance controller
 # (fig. 3.9: the real tilt follows the command visibly later).  Plate half side 0.5 m (a plate an
-# arm can carry), start 0.30 m, 160 steps at 40 Hz (4.0 s), 6 deg/s.
+# arm can carry) with a 10 cm barrier (a 5 cm fence let fast balls jump off), start 0.30 m,
+# 160 steps at 40 Hz (4.0 s), 6 deg/s.
 # The approximate model (tanh friction with a 3 deg rolling threshold, thesis fig. 3.3) is named for
 # the record only: PILCO-family algorithms learn the whole dynamics from the rollouts.
 # After each iteration the policy runs 7 more times (stop.evaluation_episodes, fig. 3.8), stored
@@ -26,7 +27,7 @@ system:
   ball_radius: 0.10
   mount: kuka
   plate_half_extent: 0.5
-  fence_height: 0.05
+  fence_height: 0.10
   actuator: {lag_s: 0.1, delay_steps: 4}   # arm gain; 0.1 s command delay (fig. 3.9)
   position_noise_std: 0.002      # depth-camera noise on the ball position [m]
   velocity_estimate: kalman

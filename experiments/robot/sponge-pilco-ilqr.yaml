@@ -5,7 +5,8 @@
 # inverse kinematics and joint position control (the arm's own lag, lag_s: 0.1 sets its gain) after
 # a pure command delay of 4 control steps (0.1 s) standing in for the robot's impedance controller
 # (fig. 3.9: the real tilt follows the command visibly later).  Plate half side 0.5 m (a plate an
-# arm can carry), start 0.30 m, 160 steps at 40 Hz (4.0 s), 6 deg/s.
+# arm can carry) with a 10 cm barrier (a 5 cm fence let fast balls jump off), start 0.30 m,
+# 160 steps at 40 Hz (4.0 s), 6 deg/s.
 # The approximate model (tanh friction with a 3 deg rolling threshold, thesis fig. 3.3) is named for
 # the record only: PILCO-family algorithms learn the whole dynamics from the rollouts.
 # After each iteration the policy runs 7 more times (stop.evaluation_episodes, fig. 3.8), stored
@@ -24,7 +25,7 @@ system:
   ball_radius: 0.10
   mount: kuka
   plate_half_extent: 0.5
-  fence_height: 0.05
+  fence_height: 0.10
   actuator: {lag_s: 0.1, delay_steps: 4}   # arm gain; 0.1 s command delay (fig. 3.9)
   position_noise_std: 0.002      # depth-camera noise on the ball position [m]
   velocity_estimate: kalman

@@ -5,7 +5,8 @@
 # inverse kinematics and joint position control (the arm's own lag, lag_s: 0.1 sets its gain) after
 # a pure command delay of 4 control steps (0.1 s) standing in for the robot's impedance controller
 # (fig. 3.9: the real tilt follows the command visibly later).  Plate half side 0.5 m (a plate an
-# arm can carry), start 0.30 m, 160 steps at 40 Hz (4.0 s), 6 deg/s.
+# arm can carry) with a 10 cm barrier (a 5 cm fence let fast balls jump off), start 0.30 m,
+# 160 steps at 40 Hz (4.0 s), 6 deg/s.
 # Approximate model: tanh friction with a 3 deg rolling threshold (thesis fig. 3.3).  At rest below
 # the threshold it has no gradient in the tilt, so iLQR starts from a ramp towards the centre
 # (ilqr.init_control: -0.0013 rad per step, half the rate limit); from zero it stops at once.
@@ -25,7 +26,7 @@ system:
   ball_radius: 0.10
   mount: kuka
   plate_half_extent: 0.5
-  fence_height: 0.05
+  fence_height: 0.10
   actuator: {lag_s: 0.1, delay_steps: 4}   # arm gain; 0.1 s command delay (fig. 3.9)
   position_noise_std: 0.002      # depth-camera noise on the ball position [m]
   velocity_estimate: kalman

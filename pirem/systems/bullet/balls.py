@@ -1,4 +1,5 @@
-"""Ball kinds of the PyBullet plant: a rigid sphere and three mass-spring soft balls.
+"""Ball kinds of the PyBullet plant: a rigid sphere, two mass-spring soft balls and a lumpy
+rigid rice balloon.
 
 The soft balls are geodesic-sphere shells (generated in code, written as OBJ to a
 temporary directory) loaded with ``loadSoftBody(useMassSpring=1, useBendingSprings=1)``
@@ -9,25 +10,35 @@ it deforms at the contact, which dissipates.
 Tuning (1 kHz physics; ``benchmarks/bullet.py``): the mass-spring model explodes when
 ``(k / m) dt^2`` exceeds ~0.005 (k spring stiffness, m ball mass), spring damping makes
 the implicit solve expensive, and the cost grows with the vertex count (162 vertices:
-~0.7-0.85 CPU s per simulated second, 92: ~0.35, 42: ~0.2).  Hence 92 vertices for the
-sponge and water ball, 42 (faceted, sticky) for the rice balloon.
+~0.7-0.85 CPU s per simulated second, 92: ~0.35, 42: ~0.2).  Hence 92 vertices.
+
+Breakaway: set down on a tilted plate the sponge rolls at 2 deg, but settled on a level
+plate that then tilts slowly (3 deg/s) it stays put up to 4-9 deg before rolling away, and
+the further from the plate centre, the later (0.3 m: ~3.7 deg, 0.6 m: beyond 3.75 deg).
+This is PyBullet's deformable contact, not a parameter of ours; the learning has to cope.
 
 ``sponge``  0.2 kg, k = 1000, damped: consistent; ~45 % of 5/7 g sin(theta) at 5 deg,
             ~70 % at 10 deg (threshold ~1.5 deg); rebounds off the fence at ~60 %.
 ``water``   1 kg, k = 4000, nearly undamped: heavier and livelier (~65 % of the
             rigid ball's acceleration, wobbles and rebounds).
-``rice``    42-vertex, soft, lossy, high-friction shell with a flattened contact patch:
-            stays put at 2 deg; every reset draws its stiffness, friction, flattening,
-            bumpy vertex radii and yaw from the rng, so the same policy gives very
-            different trajectories at 5-8 deg (stuck, halfway, far; thesis fig. 3.12).
+``rice``    a lumpy balloon (thesis fig. 3.12): a rigid polyhedron, the convex hull of 300
+            points drawn uniformly on the sphere at every reset (0.5 kg, inertia 2/5 m r^2).
+            Its faces reach ~8 deg from their centre (median; 13 deg for one in ten, up to
+            20 deg); the face it settles on decides whether it rolls at a few degrees or stays
+            put beyond the policy's tilt.  Under one policy (ramp to 6 deg and hold, from 0.3 m) some episodes stay
+            stuck for the whole episode and the others roll past the centre to different
+            distances (tests/test_bullet.py).  A soft shell could not do this reproducibly:
+            PyBullet's deformable contact made the outcome depend on the draws erratically
+            (all seven episodes of one seed alike, of another all different).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pybullet as p
+from scipy.spatial import ConvexHull
 
 from .mesh import geodesic_sphere, write_obj
 
@@ -44,21 +55,30 @@ class SoftBallParams:
     #: geodesic frequency of the mesh: 10 f^2 + 2 vertices (2: 42, 3: 92, 4: 162)
     frequency: int = 3
     margin: float = 0.004
-    #: rice only: relative spread of stiffness/friction and of the vertex radii per reset
-    randomness: float = 0.0
-    #: fraction of the radius cut off at the bottom (flat contact patch), before randomness
-    flatten: float = 0.0
 
 
 SOFT_BALLS: dict[str, SoftBallParams] = {
     "sponge": SoftBallParams(mass=0.2, stiffness=1000.0, damping=0.1, bending=100.0, friction=1.0),
     "water": SoftBallParams(mass=1.0, stiffness=4000.0, damping=0.02, bending=300.0, friction=0.8),
-    "rice": SoftBallParams(mass=0.5, stiffness=400.0, damping=0.1, bending=40.0, friction=1.2,
-                           frequency=2, randomness=0.25, flatten=0.06),
 }
 
 #: Rigid sphere: mass [kg], lateral, rolling and spinning friction, restitution.
 RIGID_BALL = dict(mass=0.5, lateral_friction=1.0, rolling_friction=1e-6, spinning_friction=1e-4, restitution=0.0)
+
+
+@dataclass(frozen=True)
+class LumpyBallParams:
+    """The rice balloon: the rigid convex hull of random points on a sphere."""
+
+    mass: float = 0.5
+    #: points drawn uniformly on the sphere per reset; their hull's faces are the lumps
+    points: int = 300
+    lateral_friction: float = 1.0
+    rolling_friction: float = 1e-6
+    spinning_friction: float = 1e-4
+
+
+RICE_BALL = LumpyBallParams()
 
 
 def create_rigid_ball(client: int, radius: float, position: np.ndarray) -> int:
@@ -75,35 +95,50 @@ def create_rigid_ball(client: int, radius: float, position: np.ndarray) -> int:
     return body
 
 
-def soft_ball_mesh(params: SoftBallParams, radius: float, rng: np.random.Generator | None) -> tuple[np.ndarray, np.ndarray]:
-    """Icosphere vertices/faces, flattened at the bottom and (rice) randomly bumpy."""
-    v, f = geodesic_sphere(params.frequency, radius)
-    if params.randomness > 0.0 and rng is not None:
-        v = v * (1.0 + 0.25 * params.randomness * rng.uniform(-1.0, 1.0, size=(len(v), 1)))
-    if params.flatten > 0.0:
-        flat = params.flatten * (rng.uniform(0.8, 1.6) if (rng is not None and params.randomness > 0) else 1.0)
-        v[:, 2] = np.maximum(v[:, 2], -radius * (1.0 - flat))
-    return v, f
+def lumpy_ball_points(params: LumpyBallParams, radius: float,
+                      rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``points`` points drawn uniformly on the sphere of ``radius`` and the triangles of their
+    convex hull (outward or not: PyBullet takes the hull of the points, the visual the faces)."""
+    v = rng.standard_normal((params.points, 3))
+    v = radius * v / np.linalg.norm(v, axis=1, keepdims=True)
+    return v, ConvexHull(v).simplices
 
 
-def create_soft_ball(client: int, kind: str, radius: float, position: np.ndarray, workdir: Path,
-                     rng: np.random.Generator | None) -> tuple[int, SoftBallParams]:
-    """Load a soft ball of ``kind`` centred at ``position``; returns (body id, drawn parameters)."""
+def create_lumpy_ball(client: int, radius: float, position: np.ndarray,
+                      rng: np.random.Generator) -> tuple[int, dict]:
+    """The rice balloon centred (sphere centre) above ``position`` so that its lowest point is
+    where a sphere's would be; inertia 2/5 m r^2.  Returns (body id, ``{"points": (V, 3)}``)."""
+    params = RICE_BALL
+    v, f = lumpy_ball_points(params, radius, rng)
+    shape = p.createCollisionShape(p.GEOM_MESH, vertices=v.tolist(), physicsClientId=client)
+    visual = p.createVisualShape(p.GEOM_MESH, vertices=v.tolist(), indices=f.reshape(-1).tolist(),
+                                 rgbaColor=[0.95, 0.9, 0.7, 1], physicsClientId=client)
+    pos = np.asarray(position, dtype=float).copy()
+    pos[2] += -v[:, 2].min() - radius
+    body = p.createMultiBody(baseMass=params.mass, baseCollisionShapeIndex=shape, baseVisualShapeIndex=visual,
+                             basePosition=list(pos), physicsClientId=client)
+    inertia = 0.4 * params.mass * radius**2
+    p.changeDynamics(body, -1, lateralFriction=params.lateral_friction, rollingFriction=params.rolling_friction,
+                     spinningFriction=params.spinning_friction, restitution=0.0, linearDamping=0.0,
+                     angularDamping=0.0, localInertiaDiagonal=[inertia] * 3, physicsClientId=client)
+    return body, {"points": v}
+
+
+def soft_ball_mesh(params: SoftBallParams, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Icosphere vertices and faces of a soft ball."""
+    return geodesic_sphere(params.frequency, radius)
+
+
+def create_soft_ball(client: int, kind: str, radius: float, position: np.ndarray,
+                     workdir: Path) -> tuple[int, SoftBallParams]:
+    """Load a soft ball of ``kind`` centred at ``position``; returns (body id, its parameters)."""
     params = SOFT_BALLS[kind]
-    orientation = [0.0, 0.0, 0.0, 1.0]
-    if params.randomness > 0.0 and rng is not None:
-        r = params.randomness
-        params = replace(params, stiffness=params.stiffness * rng.uniform(1 - r, 1 + r),
-                         friction=params.friction * rng.uniform(1 - r, 1 + r))
-        yaw = rng.uniform(-np.pi, np.pi)
-        orientation = list(p.getQuaternionFromEuler([0.0, 0.0, yaw]))
-    v, f = soft_ball_mesh(SOFT_BALLS[kind], radius, rng)
-    bottom = -v[:, 2].min()
+    v, f = soft_ball_mesh(params, radius)
     path = write_obj(Path(workdir) / f"{kind}_ball.obj", v, f)
     pos = np.asarray(position, dtype=float).copy()
-    pos[2] += bottom - radius
+    pos[2] += -v[:, 2].min() - radius      # the lowest vertex where a sphere's lowest point would be
     body = p.loadSoftBody(
-        str(path), basePosition=list(pos), baseOrientation=orientation, scale=1.0, mass=params.mass,
+        str(path), basePosition=list(pos), baseOrientation=[0.0, 0.0, 0.0, 1.0], scale=1.0, mass=params.mass,
         collisionMargin=params.margin, useMassSpring=1, useBendingSprings=1, useNeoHookean=0,
         springElasticStiffness=params.stiffness, springDampingStiffness=params.damping,
         springBendingStiffness=params.bending, frictionCoeff=params.friction,

@@ -22,7 +22,7 @@ interpolated at 200 Hz and tracked by POSITION_CONTROL with force limits,
 so the lag comes from the arm (``lag_s`` sets the position gain).
 
 Sensing: the state's tilt is the MEASURED plate tilt (joint sensors), the position is
-the ball centre in plate coordinates (rigid: base position; soft: mesh centroid) plus
+the ball centre in plate coordinates (rigid and rice: base position; soft: mesh centroid) plus
 Gaussian noise ``position_noise_std``.  The velocity (``velocity_estimate``) is either
 the difference of consecutive measured positions over ``dt`` (``difference``, thesis
 3.2.2; ~sqrt(2) 2 mm / 25 ms = 0.11 m/s of noise) or the estimate of a constant-velocity
@@ -51,7 +51,7 @@ import pybullet_data
 
 from .. import velocity
 from ..base import STATUS_OK
-from .balls import SOFT_BALLS, create_rigid_ball, create_soft_ball, soft_vertices
+from .balls import SOFT_BALLS, create_lumpy_ball, create_rigid_ball, create_soft_ball, soft_vertices
 
 #: World position of the plate's top centre on the KUKA mount [m].
 KUKA_PIVOT = (0.45, 0.0, 0.95)
@@ -152,7 +152,7 @@ class BulletBallPlate:
     """
 
     def __init__(self, config: BulletConfig):
-        if config.ball not in ("rigid",) + tuple(SOFT_BALLS):
+        if config.ball not in ("rigid", "rice") + tuple(SOFT_BALLS):
             raise ValueError(f"unknown ball kind {config.ball!r}")
         if config.mount not in ("plate", "kuka"):
             raise ValueError(f"unknown mount {config.mount!r}")
@@ -188,7 +188,8 @@ class BulletBallPlate:
 
     @property
     def soft(self) -> bool:
-        return self.cfg.ball != "rigid"
+        """A mass-spring ball (sponge, water); the rigid sphere and the lumpy rice ball are rigid bodies."""
+        return self.cfg.ball in SOFT_BALLS
 
     def close(self) -> None:
         """Disconnect the physics client and remove the generated meshes."""
@@ -376,13 +377,15 @@ class BulletBallPlate:
         r = cfg.radius
         centre = origin + rot @ np.array([pos0[0], pos0[1], r + 0.002])
         if self.soft:
-            self.ball, self.ball_params = create_soft_ball(self.client, cfg.ball, r, centre, self._workdir, rng)
+            self.ball, self.ball_params = create_soft_ball(self.client, cfg.ball, r, centre, self._workdir)
             if np.any(vel0):
                 p.resetBaseVelocity(self.ball, linearVelocity=list(rot @ np.array([vel0[0], vel0[1], 0.0])),
                                     physicsClientId=self.client)
         else:
-            self.ball = create_rigid_ball(self.client, r, centre)
-            self.ball_params = None
+            if cfg.ball == "rice":
+                self.ball, self.ball_params = create_lumpy_ball(self.client, r, centre, rng)
+            else:
+                self.ball, self.ball_params = create_rigid_ball(self.client, r, centre), None
             v_world = rot @ np.array([vel0[0], vel0[1], 0.0])
             w_world = np.cross(rot[:, 2], v_world) / r
             p.resetBaseVelocity(self.ball, list(v_world), list(w_world), physicsClientId=self.client)
