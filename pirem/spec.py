@@ -277,8 +277,8 @@ class SuccessSpec(Strict):
         "measured: the noisy measured state")
     judged_by: Literal["rollout", "evaluation_mean"] = Field(
         "rollout", description="rollout: the iteration's training rollout; evaluation_mean: the mean over the "
-        "stop.evaluation_episodes evaluation episodes of the states' errors (a ball whose single rollouts "
-        "scatter, thesis fig. 3.8)")
+        "stop.evaluation_episodes evaluation episodes of the states' distances from the target (a ball whose "
+        "single rollouts scatter, thesis fig. 3.8)")
 
     @model_validator(mode="after")
     def _tolerance_lengths(self) -> "SuccessSpec":

@@ -75,12 +75,15 @@ def plate_rollout(final_x: float, steps: int, status: str = "ok") -> Rollout:
                    extras={"true_state": true[1:]}, status=status)
 
 
-def test_mean_success_judges_the_mean_of_the_episodes_errors():
+def test_mean_success_judges_the_mean_distance_over_the_episodes():
     spec = load_spec(PLATE_1D)
     T = spec.horizon
-    # two episodes 8 cm either side of the centre: each fails, their mean is at the centre
+    # two episodes 8 cm either side of the centre: each fails, and so does their mean distance
+    # (8 cm: a ball stuck on one side and one past the centre do not cancel)
     pair = [plate_rollout(0.08, T), plate_rollout(-0.08, T)]
-    assert not any(is_success(r, spec) for r in pair) and mean_is_success(pair, spec)
+    assert not any(is_success(r, spec) for r in pair) and not mean_is_success(pair, spec)
+    # 3 cm on one side and 6 cm on the other: the second fails alone, the mean distance 4.5 cm passes
+    assert mean_is_success([plate_rollout(0.03, T), plate_rollout(-0.06, T)], spec)
     # six at the centre and one stuck 0.42 m off: mean 6 cm, fails; 0.28 m off: mean 4 cm, succeeds
     assert not mean_is_success([plate_rollout(0.0, T)] * 6 + [plate_rollout(0.42, T)], spec)
     assert mean_is_success([plate_rollout(0.0, T)] * 6 + [plate_rollout(0.28, T)], spec)

@@ -14,7 +14,7 @@
 # as kind eval and never training data.
 # Success: the true state at rest at the centre (last 5 steps within 5 cm, last step within
 # 5 cm/s),
-# judged on the mean of the 7 evaluation episodes' errors (stop.success.judged_by: evaluation_mean;
+# judged on the mean final distance over the 7 evaluation episodes (stop.success.judged_by: evaluation_mean;
 # the thesis' fig. 3.8), as one rice rollout says little about the policy.
 name: robot-rice-pirem-ilqr-closed
 seed: 0

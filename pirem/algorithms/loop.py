@@ -197,12 +197,13 @@ def is_success(rollout: Rollout, spec: ExperimentSpec) -> bool:
 
 
 def mean_is_success(rollouts: list[Rollout], spec: ExperimentSpec) -> bool:
-    """The success test on the mean of the rollouts' final errors (thesis fig. 3.8: the mean
-    over 7 executions); any failed or incomplete rollout fails it."""
+    """The success test on the mean over the rollouts of the final errors' magnitudes (thesis
+    fig. 3.8: the mean final distance over 7 executions), so that balls stuck on one side and
+    balls past the centre on the other do not cancel; any failed or incomplete rollout fails it."""
     errs = [final_errors(r, spec) for r in rollouts]
     if not errs or any(e is None for e in errs):
         return False
-    return errors_succeed(np.mean(errs, axis=0), spec)
+    return errors_succeed(np.mean(np.abs(errs), axis=0), spec)
 
 
 def final_distance(rollout: Rollout, spec: ExperimentSpec) -> float:
