@@ -106,6 +106,9 @@ class BallPlateSystem(Strict):
     dims: Literal[1, 2] = 2
     approx_model: Literal["rolling", "tanh_friction"] = "rolling"
     friction_threshold_deg: float = Field(3.0, ge=0.0, description="tilt below which the ball stays put (tanh model)")
+    friction_kinetic_deg: float | None = Field(
+        None, ge=0.0, allow_inf_nan=False, description="tilt equivalent of a moving ball's rolling resistance "
+        "(tanh model; default: the threshold, as the thesis' model)")
     friction_velocity_scale: float = Field(0.02, gt=0.0, description="velocity scale v_s of the tanh friction [m/s]")
     rate_limit_deg_s: float = Field(6.0, gt=0.0, description="maximum tilt rate per axis [deg/s]")
     ball: Literal["rigid", "sponge", "water", "rice"] = "sponge"

@@ -91,6 +91,21 @@ def test_tanh_moves_above_threshold_and_saturates():
         assert np.sign(m.acceleration(np.array([v]), np.array([np.deg2rad(2.0)]))[0]) == -np.sign(v)
 
 
+def test_tanh_kinetic_resistance_below_the_threshold():
+    """Breakaway at 3 deg, rolling resistance 1 deg: still at rest below 3 deg, and a moving
+    ball's acceleration tends to 5/7 g (sin th - sin 1 deg) (eq. of the module docstring)."""
+    m = BallPlateModel(dims=1, kind="tanh_friction", threshold=np.deg2rad(3.0), kinetic=np.deg2rad(1.0))
+    xs = m.rollout(np.array([0.6, 0.0, np.deg2rad(2.9)]), np.zeros((200, 1)))
+    assert np.max(np.abs(xs[:, 0] - 0.6)) < 1e-12
+    for th in (np.deg2rad(2.0), np.deg2rad(5.0)):
+        a = m.acceleration(np.array([1.0]), np.array([th]))[0]
+        np.testing.assert_allclose(a, K * (np.sin(th) - np.sin(np.deg2rad(1.0))), rtol=1e-6)
+    default = BallPlateModel(dims=1, kind="tanh_friction", threshold=np.deg2rad(3.0))
+    same = BallPlateModel(dims=1, kind="tanh_friction", threshold=np.deg2rad(3.0), kinetic=np.deg2rad(3.0))
+    v, th = np.linspace(-0.1, 0.1, 7), np.deg2rad(np.linspace(-5, 5, 7))
+    np.testing.assert_array_equal(default.acceleration(v, th), same.acceleration(v, th))
+
+
 def test_tanh_friction_is_smooth():
     m = BallPlateModel(dims=1, kind="tanh_friction", threshold=np.deg2rad(3.0))
     th = np.linspace(-0.2, 0.2, 4001)

@@ -21,19 +21,23 @@ axes as decoupled.
 ``a = 5/7 g sin(theta)``.
 
 ``tanh_friction`` model (thesis fig. 3.3, real robot): with ``s = sin(theta_th)``
-(threshold tilt, default 3 deg), ``z = sin(theta)/s`` and ``w = tanh(v / v_s)``::
+(threshold tilt, default 3 deg), ``s_k = sin(theta_k)`` (rolling resistance of a moving
+ball, default ``theta_k = theta_th`` as in the thesis), ``z = sin(theta)/s`` and
+``w = tanh(v / v_s)``::
 
-    a = 5/7 g [sin(theta) - s (w + (1 - w^2) c(z))]
+    a = 5/7 g [sin(theta) - s_k w - s (1 - w^2) c(z)]
     c(z) = z                                   for |z| <= 1
     c(z) = sign(z) (1 + eps tanh((|z| - 1)/eps)) for |z| > 1
 
-The friction term has the asymptotes ``+-s`` (Coulomb-like rolling resistance equal to
-the threshold tilt) when the ball moves.  At rest (``w = 0``) it equals ``s c(z)``,
+The friction term has the asymptotes ``+-s_k`` (Coulomb-like rolling resistance; the
+thesis' model takes it equal to the threshold, ``s_k = s``) when the ball moves.  A ball
+that sticks until it breaks away and then rolls freely (the simulated soft balls) has
+``theta_k`` well below ``theta_th``.  At rest (``w = 0``) it equals ``s c(z)``,
 which cancels the slope exactly while ``|theta| <= theta_th`` (static friction), so
 ``v = 0`` is an equilibrium; the right-hand side is Lipschitz (``c`` is C^2), so the
 solution from rest is unique and the ball provably does not move below the threshold.
-For ``|z| < 1`` and ``v != 0`` the acceleration is ``s w (z w - 1)``, opposite to ``v``:
-a ball under a sub-threshold tilt decelerates towards rest.
+For ``|z| < 1``, ``v != 0`` and ``s_k = s`` the acceleration is ``s w (z w - 1)``, opposite
+to ``v``: a ball under a sub-threshold tilt decelerates towards rest.
 
 Feasibility of the thesis settings (benchmarks/feasibility.py prints the table).  With
 ``a ~ 5/7 g theta`` and ``|dtheta/dt| <= omega`` the ball is jerk-limited,
@@ -86,6 +90,8 @@ class BallPlateModel:
     kind: str = "rolling"
     rate_limit: float = float(np.deg2rad(6.0))
     threshold: float = float(np.deg2rad(3.0))
+    #: tilt equivalent of the moving ball's rolling resistance [rad]; ``None``: the threshold
+    kinetic: float | None = None
     velocity_scale: float = 0.02
     static_eps: float = 0.1
     gravity: float = GRAVITY
@@ -124,9 +130,10 @@ class BallPlateModel:
         s = np.sin(self.threshold)
         if s <= 0.0:
             return k * np.sin(theta)
+        s_k = s if self.kinetic is None else np.sin(self.kinetic)
         w = np.tanh(v / self.velocity_scale)
         z = np.sin(theta) / s
-        return k * (np.sin(theta) - s * (w + (1.0 - w * w) * _static_clip(z, self.static_eps)))
+        return k * (np.sin(theta) - s_k * w - s * (1.0 - w * w) * _static_clip(z, self.static_eps))
 
     def _split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         d = self.dims
@@ -172,6 +179,7 @@ def model_from_spec(spec: Any) -> BallPlateModel:
         dims=s.dims, dt=spec.dt, kind=s.approx_model,
         rate_limit=float(np.deg2rad(s.rate_limit_deg_s)),
         threshold=float(np.deg2rad(s.friction_threshold_deg)),
+        kinetic=None if s.friction_kinetic_deg is None else float(np.deg2rad(s.friction_kinetic_deg)),
         velocity_scale=float(s.friction_velocity_scale),
     )
 
