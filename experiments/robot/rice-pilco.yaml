@@ -7,8 +7,9 @@
 # (fig. 3.9: the real tilt follows the command visibly later).  Plate half side 0.5 m (a plate an
 # arm can carry) with a 10 cm barrier (a 5 cm fence let fast balls jump off), start 0.30 m,
 # 160 steps at 40 Hz (4.0 s), 6 deg/s.
-# The approximate model (tanh friction with a 3 deg rolling threshold, thesis fig. 3.3) is named for
-# the record only: PILCO-family algorithms learn the whole dynamics from the rollouts.
+# The approximate model (tanh friction with a 3 deg rolling threshold, thesis fig. 3.3, and 1 deg of
+# rolling resistance) is named for the record only: PILCO-family algorithms learn the whole
+# dynamics from the rollouts.
 # After each iteration the policy runs 7 more times (stop.evaluation_episodes, fig. 3.8), stored
 # as kind eval and never training data.
 # Success: the true state at rest at the centre (last 5 steps within 5 cm, last step within
@@ -22,6 +23,7 @@ system:
   kind: ball_plate
   dims: 1
   approx_model: tanh_friction   # thesis fig. 3.3 (3 deg rolling threshold)
+  friction_kinetic_deg: 1.0      # a moving ball's rolling resistance (see above)
   rate_limit_deg_s: 6.0          # thesis value
   ball: rice
   ball_radius: 0.10

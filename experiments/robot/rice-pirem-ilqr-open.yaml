@@ -7,9 +7,14 @@
 # (fig. 3.9: the real tilt follows the command visibly later).  Plate half side 0.5 m (a plate an
 # arm can carry) with a 10 cm barrier (a 5 cm fence let fast balls jump off), start 0.30 m,
 # 160 steps at 40 Hz (4.0 s), 6 deg/s.
-# Approximate model: tanh friction with a 3 deg rolling threshold (thesis fig. 3.3).  At rest below
-# the threshold it has no gradient in the tilt, so iLQR starts from a ramp towards the centre
-# (ilqr.init_control: -0.0013 rad per step, half the rate limit); from zero it stops at once.
+# Approximate model: tanh friction with a 3 deg rolling threshold (thesis fig. 3.3) and a rolling
+# resistance of 1 deg once the ball moves (system.friction_kinetic_deg; the thesis' model takes it
+# equal to the threshold).  Set down on the tilted KUKA plate the sponge accelerates at 1.00, 0.61
+# and 0.55 times 5/7 g sin(theta) at 2, 4 and 6 deg (0-2.7 deg of resistance), where the thesis'
+# model gives 0, 0.25 and 0.50; with it closed-loop PIREM-iLQR seed 0 missed in 10 rollouts, with
+# 1 deg it succeeded in 4.  At rest below the threshold the model has no gradient in the tilt, so
+# iLQR starts from a ramp towards the centre (ilqr.init_control: -0.0013 rad per step, half the
+# rate limit); from zero it stops at once.
 # After each iteration the policy runs 7 more times (stop.evaluation_episodes, fig. 3.8), stored
 # as kind eval and never training data.
 # Success: the true state at rest at the centre (last 5 steps within 5 cm, last step within
@@ -23,6 +28,7 @@ system:
   kind: ball_plate
   dims: 1
   approx_model: tanh_friction   # thesis fig. 3.3 (3 deg rolling threshold)
+  friction_kinetic_deg: 1.0      # a moving ball's rolling resistance (see above)
   rate_limit_deg_s: 6.0          # thesis value
   ball: rice
   ball_radius: 0.10
