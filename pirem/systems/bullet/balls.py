@@ -19,8 +19,11 @@ This is PyBullet's deformable contact, not a parameter of ours; the learning has
 
 ``sponge``  0.2 kg, k = 1000, damped: consistent; ~45 % of 5/7 g sin(theta) at 5 deg,
             ~70 % at 10 deg (threshold ~1.5 deg); rebounds off the fence at ~60 %.
-``water``   1 kg, k = 4000, nearly undamped: heavier and livelier (~65 % of the
-            rigid ball's acceleration, wobbles and rebounds).
+``water``   1 kg, k = 4000, nearly undamped, bending stiffness 1000 (a rubber shell that
+            keeps its round shape): heavier and livelier (0.5-0.7 times the rigid ball's
+            acceleration at 2-6 deg, wobbles and rebounds).  With a bending stiffness of 300
+            its contact patch held it on the KUKA plate up to ~10 deg; with 1000 it breaks
+            away at ~3.5-4 deg, like the sponge.
 ``rice``    a lumpy balloon (thesis fig. 3.12): a rigid polyhedron, the convex hull of 300
             points drawn uniformly on the sphere at every reset (0.5 kg, inertia 2/5 m r^2).
             Its faces reach ~8 deg from their centre (median; 13 deg for one in ten, up to
@@ -59,7 +62,7 @@ class SoftBallParams:
 
 SOFT_BALLS: dict[str, SoftBallParams] = {
     "sponge": SoftBallParams(mass=0.2, stiffness=1000.0, damping=0.1, bending=100.0, friction=1.0),
-    "water": SoftBallParams(mass=1.0, stiffness=4000.0, damping=0.02, bending=300.0, friction=0.8),
+    "water": SoftBallParams(mass=1.0, stiffness=4000.0, damping=0.02, bending=1000.0, friction=0.8),
 }
 
 #: Rigid sphere: mass [kg], lateral, rolling and spinning friction, restitution.
