@@ -5,7 +5,8 @@ What is asserted is what the study stores and what the issue asks of the compute
 iteration stores its training rollout and its 7 evaluation episodes (never training
 data: the GP's data are the training rollouts' transitions less the fence exclusions),
 the report writes the study's figures, and the policy search stays flat (the 10th
-iteration's at most twice the 3rd's).  The success targets are separate tests below.
+iteration's at most twice the 3rd's).  The success targets are the tests at the end (the
+rice target is missed: a strict expected failure).
 About 40 minutes on two cores: ``python -m pytest -m slow tests/test_robot_study.py``.
 """
 from __future__ import annotations
@@ -67,8 +68,18 @@ def rows(study):
     return {(r.ball, r.algorithm): r for r in robot.robot_rows(collect(study))}
 
 
-@pytest.mark.xfail(strict=True, reason="measured 0/5 (closing note of the robot study): the sponge's breakaway "
-                   "and the 0.2 s actuator delay leave the ball 5-15 cm off or still rolling")
-def test_sponge_closed_loop_pirem_ilqr_meets_the_target(study):
+def test_sponge_closed_loop_pirem_ilqr_succeeds_on_every_seed_in_at_most_four_rollouts(study):
     row = rows(study)[("sponge", "pirem-ilqr-closed")]
     assert row.successes == 5 and row.median_rollouts_to_success <= 4
+
+
+def test_water_closed_loop_pirem_ilqr_succeeds_on_three_of_five_seeds(study):
+    row = rows(study)[("water", "pirem-ilqr-closed")]
+    assert row.successes >= 3
+
+
+@pytest.mark.xfail(strict=True, reason="measured 0/5 on the evaluation mean (README, robot study): the episodes "
+                   "that stay stuck on a large face keep the mean final distance at 8-13 cm")
+def test_rice_closed_loop_pirem_ilqr_succeeds_on_three_of_five_seeds_on_the_evaluation_mean(study):
+    row = rows(study)[("rice", "pirem-ilqr-closed")]
+    assert row.successes >= 3

@@ -196,7 +196,7 @@ def evaluation_figure(runs: list[RunRecord], ball: str, path: Path) -> Path | No
         ax.set_title(algorithm, fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="best")
-    fig.suptitle(f"Fig. 3.8 ({ball} ball, KUKA): final distance to the centre along x over the evaluation "
+    fig.suptitle(f"Fig. 3.8 ({ball} ball, KUKA): final distance to the centre along x\nover the evaluation "
                  "episodes (true state)", fontsize=10)
     return _save(fig, path)
 
@@ -239,8 +239,8 @@ def tilt_figure(runs: list[RunRecord], ball: str, path: Path) -> Path | None:
     ax.plot(s["t"], s["tilt"], color="tab:red", label="measured tilt")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("plate tilt θx [deg]")
-    ax.set_title(f"Fig. 3.9 ({ball} ball, KUKA): commanded vs measured tilt\n{run.name}, {run.algorithm} "
-                 f"seed {run.seed}, iteration {k} (training rollout {k + 1})", fontsize=9)
+    ax.set_title(f"Fig. 3.9 ({ball} ball, KUKA): commanded vs measured tilt\n{run.name}\n{run.algorithm} "
+                 f"seed {run.seed}, iteration {k} (training rollout {k + 1})", fontsize=8)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     return _save(fig, path)
@@ -348,7 +348,7 @@ def spread_figure(runs: list[RunRecord], path: Path) -> Path | None:
         ax.set_ylabel(f"true {label}")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="best")
-    fig.suptitle(f"Fig. 3.12 (rice ball, KUKA): one policy, {len(s['rollouts'])} executions: {run.name}, "
+    fig.suptitle(f"Fig. 3.12 (rice ball, KUKA): one policy, {len(s['rollouts'])} executions\n{run.name}, "
                  f"{run.algorithm} seed {run.seed}, iteration {s['iteration']} (final x spread "
                  f"{100 * s['spread']:.1f} cm)", fontsize=9)
     return _save(fig, path)
@@ -498,8 +498,9 @@ def _judged_sentence(ball: str, rows: list[RobotRow]) -> str:
         else:
             parts.append(f"{row.algorithm}: {n_mean} of {n} runs on the mean of the evaluation episodes, "
                          f"{n - n_mean} on the training rollout")
-    return (f"Success ({ball} ball) is judged by `stop.success.judged_by`: `evaluation_mean` judges the mean of the "
-            "evaluation episodes' final errors (fig. 3.8), `rollout` (also specs without the key) the training "
+    return (f"Success ({ball} ball) is judged by `stop.success.judged_by`: `evaluation_mean` judges the mean over the "
+            "evaluation episodes of the final distance from the target (fig. 3.8), `rollout` (also specs without the "
+            "key) the training "
             "rollout.  " + "; ".join(parts) + ".")
 
 
