@@ -1,9 +1,9 @@
 """Wall (and CPU) seconds per simulated second of the PyBullet ball-and-plate plant.
 
-For each ball kind on the plate mount and for rigid/sponge on the KUKA mount: median of
-3 episodes of 2.5 s (100 control steps at 40 Hz, 1 kHz physics) under a slow tilt
-ramp; reset (world rebuild + 0.2 s settling) is timed separately.
-Run: ``python benchmarks/bullet.py [--runs N]``.
+For each ball kind on the plate and on the KUKA mount: median of 3 episodes of 2.5 s
+(100 control steps at 40 Hz, 1 kHz physics) under a slow tilt ramp; reset (world rebuild
++ 0.2 s settling) is timed separately.
+Run: ``python benchmarks/bullet.py [--runs N] [--cases kuka:rice,plate:water]``.
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from pirem.systems.bullet.plant import BulletBallPlate, BulletConfig  # noqa: E402
 
 CASES = [("plate", "rigid"), ("plate", "sponge"), ("plate", "water"), ("plate", "rice"),
-         ("kuka", "rigid"), ("kuka", "sponge")]
+         ("kuka", "rigid"), ("kuka", "sponge"), ("kuka", "water"), ("kuka", "rice")]
 
 
 def one_run(mount: str, ball: str, seed: int, steps: int = 100) -> tuple[float, float, float, str]:
@@ -48,9 +48,14 @@ def one_run(mount: str, ball: str, seed: int, steps: int = 100) -> tuple[float, 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--cases", default="", help="mount:ball,... (default: every case)")
     args = ap.parse_args()
+    cases = [tuple(c.split(":")) for c in args.cases.split(",")] if args.cases else CASES
+    unknown = [c for c in cases if c not in CASES]
+    if unknown:
+        ap.error(f"unknown cases {unknown}; known: {', '.join(f'{m}:{b}' for m, b in CASES)}")
     print(f"{'mount':<6} {'ball':<7} {'wall s/sim s':>12} {'cpu s/sim s':>12} {'reset s':>8}  runs  status")
-    for mount, ball in CASES:
+    for mount, ball in cases:
         rows = [one_run(mount, ball, seed) for seed in range(args.runs)]
         wall, cpu, reset = (float(np.median([r[i] for r in rows])) for i in range(3))
         status = ",".join(sorted({r[3] for r in rows}))
