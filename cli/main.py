@@ -200,12 +200,16 @@ def _train_one(spec, writer, context: RunContext) -> bool:
     finally:
         exp.plant.close()
     names = state_names(spec)
+    evaluated = spec.stop.evaluation_episodes > 0
     table = _table(f"{spec.name} ({spec.algorithm}, seed {spec.seed})",
                    ["iteration", "rollouts", "policy search [s]", *(f"final {n}" for n in names), "final cost",
-                    "status", "success"])
+                    "status", *(["evaluation: final distance", "evaluation successes"] if evaluated else []), "success"])
     for s in summaries:
+        ev = s.evaluation or {}
+        cells = ([f"{_num(ev.get('final_distance_mean'))} ± {_num(ev.get('final_distance_std'))}",
+                  f"{ev.get('successes', 0)}/{ev.get('episodes', 0)}"] if evaluated else [])
         table.add_row(str(s.iteration), str(s.real_rollouts), f"{s.policy_search_s:.3f}", *_state_cells(s.final_state),
-                      f"{s.final_cost:.4g}", s.status, "yes" if s.success else "no")
+                      f"{s.final_cost:.4g}", s.status, *cells, "yes" if s.success else "no")
     out.print(table)
     for s in summaries:
         if s.status != "ok":

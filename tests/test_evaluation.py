@@ -101,3 +101,20 @@ def test_the_mean_rule_needs_evaluation_episodes():
         "stop:\n", "stop:\n  evaluation_episodes: 0\n").replace("success: {", "success: {judged_by: evaluation_mean, ")
     with pytest.raises(SpecError, match="evaluation_mean needs evaluation_episodes >= 1"):
         parse_spec(yaml.safe_load(text), "test")
+
+
+def test_train_prints_the_evaluation_episodes(tmp_path):
+    from tests.cli_runner import run_cli
+
+    data = yaml.safe_load((ROOT / "experiments" / "pendulum" / "ilqr.yaml").read_text())
+    data["stop"] = {**data.get("stop", {}), "evaluation_episodes": 2}
+    spec = tmp_path / "ilqr-eval.yaml"
+    spec.write_text(yaml.safe_dump(data))
+    res = run_cli("train", spec, "--out", tmp_path / "runs")
+    assert res.returncode == 0, res.stderr
+    (run,) = (tmp_path / "runs").iterdir()
+    (summary,) = RunReader(run).summaries()
+    ev = summary["evaluation"]
+    assert "evaluation: final distance" in res.stdout
+    assert f"{ev['final_distance_mean']:.4g} ± {ev['final_distance_std']:.4g}" in res.stdout
+    assert f"{ev['successes']}/2" in res.stdout

@@ -30,10 +30,11 @@ SPECS = ROOT / "experiments" / "robot"
 def study(tmp_path_factory) -> Path:
     runs = tmp_path_factory.mktemp("robot-study")
     for ball in ("sponge", "water", "rice"):
-        res = run_cli(["train", str(SPECS / f"{ball}-pirem-ilqr-closed.yaml"), "--seeds", "0-4", "--out", str(runs)])
-        assert res.exit_code == 0, res.output
-    res = run_cli(["train", str(SPECS / "sponge-pilco-ilqr.yaml"), "--seeds", "0-1", "--out", str(runs)])
-    assert res.exit_code == 0, res.output
+        res = run_cli("train", SPECS / f"{ball}-pirem-ilqr-closed.yaml", "--seeds", "0-4", "--out", runs,
+                      timeout=3600)
+        assert res.returncode == 0, res.stderr
+    res = run_cli("train", SPECS / "sponge-pilco-ilqr.yaml", "--seeds", "0-1", "--out", runs, timeout=3600)
+    assert res.returncode == 0, res.stderr
     return runs
 
 
@@ -51,8 +52,8 @@ def test_every_iteration_stores_seven_evaluation_episodes_outside_the_training_d
 
 
 def test_the_report_writes_the_study_figures(study, tmp_path):
-    res = run_cli(["report", str(study), "--out", str(tmp_path)])
-    assert res.exit_code == 0, res.output
+    res = run_cli("report", study, "--out", tmp_path)
+    assert res.returncode == 0, res.stderr
     for name in ("fig3_7_sponge", "fig3_8_sponge", "fig3_9_sponge", "fig3_10_sponge", "fig3_7_rice", "fig3_12"):
         assert (tmp_path / f"{name}.png").stat().st_size > 10_000
     assert "## Robot study (thesis 3.2.2)" in (tmp_path / "report.md").read_text()
