@@ -233,6 +233,10 @@ class GPSpec(Strict):
     max_iter: int = Field(300, ge=1)
     sparse_above: int = Field(400, ge=1, description="use FITC with pseudo-inputs above this many data points")
     n_inducing: int = Field(100, ge=1)
+    fit_points: int | None = Field(
+        None, ge=1, description="optimise FITC's hyperparameters and pseudo-inputs on at most this many data "
+        "points drawn at random (the predictor conditions on all of them), so that the fit's cost stops "
+        "growing with the data (not in the thesis); none: on all of them")
     residual_prior: Literal["zero", "model"] = Field(
         "zero", description="prior mean of the PIREM-iLQR residual GP: zero (thesis) or the approximate "
         "model's linearisation [A_t - I, B_t] [dx; du] along its plan")

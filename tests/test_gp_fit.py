@@ -278,6 +278,38 @@ def test_sparse_fit_learns_pseudo_inputs_and_is_deterministic():
     assert per.inducing.shape == (2, 10, 2) and per.support.shape == (2, 10, 2)
 
 
+def test_sparse_fit_on_a_subset_conditions_on_all_the_data():
+    """``fit_points``: the optimisation sees a random subset (its optimum is the subset's
+    FITC optimum), the returned predictor is the FITC posterior of all the data."""
+    true = np.log(np.array([[1.0, 1.5, 1.0, 0.1]]))
+    X, Y = sample_gp_data(np.random.default_rng(3), 400, true)
+    kw = dict(n_inducing=15, restarts=0, max_iter=60, init_log_hyp=true + 0.3)
+    gp = SparseGP.fit(X, Y, rng=np.random.default_rng(9), fit_points=120, **kw)
+    assert gp.fit_info["fit_points"] == 120 and gp.n_data == 400
+    # the predictor: all 400 points with the learned hyperparameters and pseudo-inputs
+    Xs = np.random.default_rng(4).uniform(-2.5, 2.5, size=(30, 2))
+    m, v = gp.predict(Xs)
+    m_all, v_all = SparseGP.from_log_hyp(X, Y, gp.log_hyp, gp.inducing).predict(Xs)
+    np.testing.assert_allclose(m, m_all, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(v, v_all, rtol=1e-12, atol=1e-12)
+    # the optimisation: the same as fitting the subset the rng draws first
+    keep = np.sort(np.random.default_rng(9).choice(400, size=120, replace=False))
+    sub = SparseGP.fit(X[keep], Y[keep], rng=_after_choice(9, 400, 120), **kw)
+    np.testing.assert_array_equal(gp.log_hyp, sub.log_hyp)
+    np.testing.assert_array_equal(gp.inducing, sub.inducing)
+    # at least as many points as the data: the plain fit
+    plain = SparseGP.fit(X[:100], Y[:100], rng=np.random.default_rng(9), **kw)
+    capped = SparseGP.fit(X[:100], Y[:100], rng=np.random.default_rng(9), fit_points=100, **kw)
+    np.testing.assert_array_equal(plain.log_hyp, capped.log_hyp)
+
+
+def _after_choice(seed: int, n: int, k: int) -> np.random.Generator:
+    """An rng in the state ``default_rng(seed)`` is in after drawing a subset of ``k`` of ``n``."""
+    rng = np.random.default_rng(seed)
+    rng.choice(n, size=k, replace=False)
+    return rng
+
+
 def test_fit_gp_dispatches_on_data_size():
     X, Y = sample_gp_data(np.random.default_rng(6), 80, np.log([[1.0, 1.0, 1.0, 0.1]]))
     rng = np.random.default_rng(0)

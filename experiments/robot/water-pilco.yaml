@@ -47,6 +47,7 @@ gp:
   max_iter: 200
   sparse_above: 400      # FITC with 100 pseudo-inputs above 400 points: flat cost per rollout
   n_inducing: 100
+  fit_points: 500        # FITC optimised on at most 500 random points: a fit time that stays flat
   # per output its physical inputs (the reference PILCO code's per-output input lists):
   # dx <- v; dv <- v, theta, u; dtheta <- theta, u.  With every input the position GP
   # picked up a spurious dependence on x that the policy search exploited (ball to the fence)

@@ -63,6 +63,7 @@ def fit_dynamics_gp(spec: ExperimentSpec, X, Y, rng, previous=None, columns=None
     (the training record's column names) map ``gp.input_groups`` to per-output inputs."""
     g = spec.gp
     kw = dict(sparse_above=g.sparse_above, n_inducing=g.n_inducing, restarts=g.restarts, max_iter=g.max_iter,
+              fit_points=g.fit_points,
               active=None if columns is None else active_inputs(columns, g.input_groups, Y.shape[1]))
     with stage("GP fit"):
         if previous is not None and np.shape(previous) == (Y.shape[1], X.shape[1] + 2):

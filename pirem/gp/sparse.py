@@ -194,6 +194,7 @@ class SparseGP(GPBase):
         snr_max: float = 500.0,
         perturb: float = 0.3,
         active=None,
+        fit_points: int | None = None,
     ) -> "SparseGP":
         """Joint L-BFGS-B optimisation of log-hyperparameters and pseudo-inputs
         on the penalised FITC NLML (eq. 2.57) with analytic gradients.
@@ -205,9 +206,18 @@ class SparseGP(GPBase):
         perturbs the hyperparameters by ``N(0, perturb^2)``; the best is kept.
         Pseudo-inputs are optimised in coordinates standardised by the input
         mean and std.  ``active (E, D)`` restricts each output to a subset of the inputs
-        (:func:`pirem.gp.exact.fix_inactive`).
+        (:func:`pirem.gp.exact.fix_inactive`).  With ``fit_points`` the optimisation sees
+        at most that many data points drawn at random (its cost stops growing with N)
+        and the returned predictor conditions on all of them.
         """
-        X, Y = validate_data(X, Y)
+        X_all, Y_all = validate_data(X, Y)
+        if fit_points is not None and fit_points < 1:
+            raise GPError(f"fit_points must be >= 1, got {fit_points}")
+        if fit_points is not None and X_all.shape[0] > fit_points:
+            keep = np.sort(rng.choice(X_all.shape[0], size=int(fit_points), replace=False))
+            X, Y = X_all[keep], Y_all[keep]
+        else:
+            X, Y = X_all, Y_all
         N, D = X.shape
         E = Y.shape[1]
         active = validate_active(active, D, E)
@@ -280,10 +290,11 @@ class SparseGP(GPBase):
             raise GPError("FITC fit failed: no restart gave a factorisable kernel matrix")
         h, U = unpack(best[1])
         info = {"restarts": int(restarts), "max_iter": int(max_iter), "runs": runs,
-                "penalised_objective": float(best[0]), "shared_inducing": bool(shared_inducing)}
+                "penalised_objective": float(best[0]), "shared_inducing": bool(shared_inducing),
+                "fit_points": int(N)}
         if active is not None:
             info["active"] = active.astype(int).tolist()
-        return cls(X, Y, h, U, _fit_info=info)
+        return cls(X_all, Y_all, h, U, _fit_info=info)
 
     # ---------------------------------------------------------------- contract
     @property
