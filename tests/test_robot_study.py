@@ -80,7 +80,7 @@ def test_water_closed_loop_pirem_ilqr_succeeds_on_three_of_five_seeds(study):
 
 
 @pytest.mark.xfail(strict=True, reason="measured 0/5 on the evaluation mean (README, robot study): the episodes "
-                   "that stay stuck on a large face keep the mean final distance at 8-13 cm")
+                   "that stay stuck on a large face keep the 7-episode mean final distance at 4-21 cm")
 def test_rice_closed_loop_pirem_ilqr_succeeds_on_three_of_five_seeds_on_the_evaluation_mean(study):
     row = rows(study)[("rice", "pirem-ilqr-closed")]
     assert row.successes >= 3
