@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import yaml
 
-from pirem.algorithms import build_experiment, train
-from pirem.algorithms.loop import evaluation_summary, is_success, mean_is_success
+from pirem.algorithms.loop import evaluation_summary, is_success
 from pirem.spec import SpecError, load_spec, parse_spec
-from pirem.store import RunReader, RunWriter
+from pirem.store import RunReader
 from pirem.systems import Rollout
+from tests.stored_runs import trained
 
 ROOT = Path(__file__).resolve().parents[1]
 PENDULUM = ROOT / "experiments" / "pendulum" / "pirem-ilqr-open.yaml"
@@ -27,19 +27,9 @@ def pendulum_spec(episodes: int):
         "max_rollouts": 2, "evaluation_episodes": episodes, "success": success})})
 
 
-def run(tmp_path: Path, spec, name: str) -> Path:
-    exp = build_experiment(spec)
-    writer = RunWriter.create(tmp_path, spec.model_dump(mode="json"), spec.seed, name=name)
-    try:
-        train(exp, writer)
-    finally:
-        exp.plant.close()
-    return writer.run_dir
-
-
 def test_evaluation_episodes_are_stored_as_eval_and_never_become_training_data(tmp_path):
-    with_eval = RunReader(run(tmp_path, pendulum_spec(3), "eval"))
-    without = RunReader(run(tmp_path, pendulum_spec(0), "plain"))
+    with_eval = RunReader(trained(tmp_path, pendulum_spec(3), "eval"))
+    without = RunReader(trained(tmp_path, pendulum_spec(0), "plain"))
 
     evals = with_eval.rollouts(kind="eval")
     assert [(r["iteration"], r["episode"], r["policy_iteration"]) for r in evals] == [
@@ -73,6 +63,10 @@ def plate_rollout(final_x: float, steps: int, status: str = "ok") -> Rollout:
     true[:, 0] = final_x
     return Rollout(x=true.copy(), u=np.zeros((steps, 1)), t=np.arange(steps + 1) * DT,
                    extras={"true_state": true[1:]}, status=status)
+
+
+def mean_is_success(rollouts, spec) -> bool:
+    return evaluation_summary(rollouts, spec)["mean_success"]
 
 
 def test_mean_success_judges_the_mean_distance_over_the_episodes():

@@ -18,13 +18,13 @@ import numpy as np
 import pytest
 import yaml
 
-from pirem.algorithms import build_experiment, train
 from pirem.algorithms.loop import policy_from_message
 from pirem.report import robot
 from pirem.report.tables import collect, render
 from pirem.spec import parse_spec
-from pirem.store import RunReader, RunWriter
+from pirem.store import RunReader
 from tests.cli_runner import ROOT, run_cli
+from tests.stored_runs import trained
 
 EPISODES = 3
 
@@ -40,16 +40,6 @@ def robot_spec(ball: str, algorithm: str, seed: int, rollouts: int = 2, episodes
     return parse_spec(data, "test")
 
 
-def trained(runs: Path, name: str, spec) -> Path:
-    exp = build_experiment(spec)
-    writer = RunWriter.create(runs, spec.model_dump(mode="json"), spec.seed, name=name)
-    try:
-        train(exp, writer)
-    finally:
-        exp.plant.close()
-    return writer.run_dir
-
-
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory) -> Path:
     """Sponge: closed-loop PIREM-iLQR seeds 0 (start 0.3 m, 80 steps: in 40 the model plan
@@ -57,11 +47,11 @@ def runs(tmp_path_factory) -> Path:
     centre: at rest there, succeeds), PILCO-iLQR seed 0; rice: closed-loop PIREM-iLQR judged on
     the evaluation mean; water: one random PILCO-iLQR rollout without evaluation episodes."""
     runs = tmp_path_factory.mktemp("robot-runs")
-    trained(runs, "sponge-closed-s0", robot_spec("sponge", "pirem-ilqr-closed", 0, horizon=80))
-    trained(runs, "sponge-closed-s1", robot_spec("sponge", "pirem-ilqr-closed", 1, start_x=0.01))
-    trained(runs, "sponge-pilco-ilqr-s0", robot_spec("sponge", "pilco-ilqr", 0))
-    trained(runs, "rice-closed-s0", robot_spec("rice", "pirem-ilqr-closed", 0, judged_by="evaluation_mean"))
-    trained(runs, "water-pilco-ilqr-s0", robot_spec("water", "pilco-ilqr", 0, rollouts=1, episodes=0))
+    trained(runs, robot_spec("sponge", "pirem-ilqr-closed", 0, horizon=80), "sponge-closed-s0")
+    trained(runs, robot_spec("sponge", "pirem-ilqr-closed", 1, start_x=0.01), "sponge-closed-s1")
+    trained(runs, robot_spec("sponge", "pilco-ilqr", 0), "sponge-pilco-ilqr-s0")
+    trained(runs, robot_spec("rice", "pirem-ilqr-closed", 0, judged_by="evaluation_mean"), "rice-closed-s0")
+    trained(runs, robot_spec("water", "pilco-ilqr", 0, rollouts=1, episodes=0), "water-pilco-ilqr-s0")
     return runs
 
 

@@ -196,11 +196,10 @@ def is_success(rollout: Rollout, spec: ExperimentSpec) -> bool:
     return err is not None and errors_succeed(err, spec)
 
 
-def mean_is_success(rollouts: list[Rollout], spec: ExperimentSpec) -> bool:
-    """The success test on the mean over the rollouts of the final errors' magnitudes (thesis
-    fig. 3.8: the mean final distance over 7 executions), so that balls stuck on one side and
-    balls past the centre on the other do not cancel; any failed or incomplete rollout fails it."""
-    errs = [final_errors(r, spec) for r in rollouts]
+def _mean_errors_succeed(errs: list[np.ndarray | None], spec: ExperimentSpec) -> bool:
+    """The success test on the mean over rollouts of the final errors' magnitudes (thesis fig.
+    3.8: the mean final distance over 7 executions), so that balls stuck on one side and balls
+    past the centre on the other do not cancel; a failed or incomplete rollout (``None``) fails it."""
     if not errs or any(e is None for e in errs):
         return False
     return errors_succeed(np.mean(np.abs(errs), axis=0), spec)
@@ -220,12 +219,13 @@ def final_distance(rollout: Rollout, spec: ExperimentSpec) -> float:
 def evaluation_summary(rollouts: list[Rollout], spec: ExperimentSpec) -> dict[str, Any]:
     """What the evaluation episodes of one iteration show: how many, how many succeeded
     one by one, how many the plant ended early, the final distance's mean and std, and the
-    success test on their mean."""
+    success test on their mean (``mean_success``: ``stop.success.judged_by: evaluation_mean``)."""
     dist = np.array([final_distance(r, spec) for r in rollouts])
-    return {"episodes": len(rollouts), "successes": int(sum(is_success(r, spec) for r in rollouts)),
+    errs = [final_errors(r, spec) for r in rollouts]
+    return {"episodes": len(rollouts), "successes": int(sum(e is not None and errors_succeed(e, spec) for e in errs)),
             "failed": int(sum(not r.ok for r in rollouts)),
             "final_distance_mean": float(np.mean(dist)), "final_distance_std": float(np.std(dist)),
-            "mean_success": mean_is_success(rollouts, spec)}
+            "mean_success": _mean_errors_succeed(errs, spec)}
 
 
 @dataclass
@@ -350,8 +350,9 @@ def _iteration(exp: Experiment, writer: Any, k: int, max_iter: int, history: lis
         with stage("evaluation"):
             evaluations = evaluate(exp, plan.policy, k)
             eval_costs = [rollout_cost(exp, r) for r in evaluations]
-    if spec.stop.success.judged_by == "evaluation_mean":
-        success = mean_is_success(evaluations, spec)
+    evaluation = evaluation_summary(evaluations, spec) if evaluations else None
+    if spec.stop.success.judged_by == "evaluation_mean":      # the spec guarantees evaluation episodes
+        success = evaluation["mean_success"]
     else:
         success = is_success(rollout, spec)
     summary = IterationSummary(
@@ -360,7 +361,7 @@ def _iteration(exp: Experiment, writer: Any, k: int, max_iter: int, history: lis
         final_cost=float(costs[-1]), total_cost=float(costs.sum()), status=rollout.status,
         message=rollout.message, plan_converged=plan.record.converged, run_complete=success or k == max_iter - 1,
         warnings=plan_warnings(plan),
-        evaluation=evaluation_summary(evaluations, spec) if evaluations else None)
+        evaluation=evaluation)
     with stage("storing"), writer.iteration(k) as it:
         if plan.trajectory is not None:
             it.write_ilqr_trajectory(**plan.trajectory)

@@ -76,12 +76,18 @@ def _eval_rollouts(reader: RunReader, k: int) -> list[dict]:
     return sorted(reader.rollouts(iteration=k, kind="eval", damaged=False), key=lambda r: r["episode"])
 
 
-def _final_true(rollout: dict) -> np.ndarray | None:
-    """The true state after a stored rollout's last step, or ``None`` without one."""
+def _true_states(rollout: dict) -> np.ndarray | None:
+    """The true states ``(T, n)`` after each step of a stored rollout, or ``None`` without them."""
     true = rollout["extras"].get("true_state")
     if true is None or len(true) == 0:
         return None
-    return np.asarray(true, float).reshape(len(rollout["t"]) - 1, -1)[-1]
+    return np.asarray(true, float).reshape(len(rollout["t"]) - 1, -1)
+
+
+def _final_true(rollout: dict) -> np.ndarray | None:
+    """The true state after a stored rollout's last step, or ``None`` without one."""
+    true = _true_states(rollout)
+    return None if true is None else true[-1]
 
 
 # --- fig. 3.7 -------------------------------------------------------------------------------------------
@@ -316,10 +322,9 @@ def spread_series(run_dir: Path) -> dict | None:
         chosen = reader.rollouts(iteration=k, kind="train", damaged=False)[:1] + _eval_rollouts(reader, k)
         curves = []
         for r in chosen:
-            true = r["extras"].get("true_state")
-            if true is None or len(true) == 0:
+            true = _true_states(r)
+            if true is None:
                 continue
-            true = np.asarray(true, float).reshape(len(r["t"]) - 1, -1)
             label = "training rollout" if r["kind"] == "train" else f"evaluation episode {r['episode']}"
             curves.append((label, np.asarray(r["t"], float)[1:], true[:, 0], true[:, 1]))
         finals = np.array([c[2][-1] for c in curves if np.isfinite(c[2][-1])])

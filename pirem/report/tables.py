@@ -314,7 +314,9 @@ def system_tables(system: str, records: list[RunRecord]) -> list[str]:
     t_cost, t_final = THESIS_TABLES.get(system, ("", ""))
     title = f" (thesis table {t_cost})" if t_cost else ""
     out = [f"### {system}: real rollouts and policy-search time{title}", ""]
-    if plate_layout(system) and not system.endswith("_kuka"):   # the robot study starts at 0.30 m
+    from .robot import robot_ball   # robot builds on this module
+
+    if plate_layout(system) and robot_ball(system) is None:   # the robot study starts at 0.30 m
         out += [_horizon_note(records, system), ""]
     body = []
     complete = [r for r in records if r.complete]

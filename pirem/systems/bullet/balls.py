@@ -65,78 +65,58 @@ SOFT_BALLS: dict[str, SoftBallParams] = {
     "water": SoftBallParams(mass=1.0, stiffness=4000.0, damping=0.02, bending=1000.0, friction=0.8),
 }
 
-#: Rigid sphere: mass [kg], lateral, rolling and spinning friction, restitution.
+#: The rigid balls (sphere and rice): mass [kg], lateral, rolling and spinning friction, restitution.
 RIGID_BALL = dict(mass=0.5, lateral_friction=1.0, rolling_friction=1e-6, spinning_friction=1e-4, restitution=0.0)
+#: The rice balloon: points drawn uniformly on the sphere per reset; their hull's faces are the lumps.
+RICE_POINTS = 300
 
 
-@dataclass(frozen=True)
-class LumpyBallParams:
-    """The rice balloon: the rigid convex hull of random points on a sphere."""
-
-    mass: float = 0.5
-    #: points drawn uniformly on the sphere per reset; their hull's faces are the lumps
-    points: int = 300
-    lateral_friction: float = 1.0
-    rolling_friction: float = 1e-6
-    spinning_friction: float = 1e-4
-
-
-RICE_BALL = LumpyBallParams()
+def _rigid_ball_body(client: int, shape: int, visual: int, position, inertia: float | None = None) -> int:
+    """A :data:`RIGID_BALL` body of collision ``shape`` at ``position``, without velocity damping
+    (``inertia``: its diagonal, when PyBullet's own from the shape is not the ball's)."""
+    body = p.createMultiBody(baseMass=RIGID_BALL["mass"], baseCollisionShapeIndex=shape,
+                             baseVisualShapeIndex=visual, basePosition=list(position), physicsClientId=client)
+    extra = {} if inertia is None else {"localInertiaDiagonal": [inertia] * 3}
+    p.changeDynamics(body, -1, lateralFriction=RIGID_BALL["lateral_friction"],
+                     rollingFriction=RIGID_BALL["rolling_friction"],
+                     spinningFriction=RIGID_BALL["spinning_friction"],
+                     restitution=RIGID_BALL["restitution"], linearDamping=0.0, angularDamping=0.0,
+                     physicsClientId=client, **extra)
+    return body
 
 
 def create_rigid_ball(client: int, radius: float, position: np.ndarray) -> int:
     """A rigid sphere (inertia 2/5 m r^2) with no velocity damping."""
     shape = p.createCollisionShape(p.GEOM_SPHERE, radius=radius, physicsClientId=client)
     visual = p.createVisualShape(p.GEOM_SPHERE, radius=radius, rgbaColor=[0.9, 0.4, 0.1, 1], physicsClientId=client)
-    body = p.createMultiBody(baseMass=RIGID_BALL["mass"], baseCollisionShapeIndex=shape,
-                             baseVisualShapeIndex=visual, basePosition=list(position), physicsClientId=client)
-    p.changeDynamics(body, -1, lateralFriction=RIGID_BALL["lateral_friction"],
-                     rollingFriction=RIGID_BALL["rolling_friction"],
-                     spinningFriction=RIGID_BALL["spinning_friction"],
-                     restitution=RIGID_BALL["restitution"], linearDamping=0.0, angularDamping=0.0,
-                     physicsClientId=client)
-    return body
+    return _rigid_ball_body(client, shape, visual, position)
 
 
-def lumpy_ball_points(params: LumpyBallParams, radius: float,
-                      rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """``points`` points drawn uniformly on the sphere of ``radius`` and the triangles of their
-    convex hull (outward or not: PyBullet takes the hull of the points, the visual the faces)."""
-    v = rng.standard_normal((params.points, 3))
+def lumpy_ball_points(radius: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """:data:`RICE_POINTS` points drawn uniformly on the sphere of ``radius`` and the triangles of
+    their convex hull (outward or not: PyBullet takes the hull of the points, the visual the faces)."""
+    v = rng.standard_normal((RICE_POINTS, 3))
     v = radius * v / np.linalg.norm(v, axis=1, keepdims=True)
     return v, ConvexHull(v).simplices
 
 
-def create_lumpy_ball(client: int, radius: float, position: np.ndarray,
-                      rng: np.random.Generator) -> tuple[int, dict]:
-    """The rice balloon centred (sphere centre) above ``position`` so that its lowest point is
-    where a sphere's would be; inertia 2/5 m r^2.  Returns (body id, ``{"points": (V, 3)}``)."""
-    params = RICE_BALL
-    v, f = lumpy_ball_points(params, radius, rng)
+def create_lumpy_ball(client: int, radius: float, position: np.ndarray, rng: np.random.Generator) -> int:
+    """The rice balloon, its sphere centre above ``position`` so that its lowest point is where a
+    sphere's would be; inertia 2/5 m r^2."""
+    v, f = lumpy_ball_points(radius, rng)
     shape = p.createCollisionShape(p.GEOM_MESH, vertices=v.tolist(), physicsClientId=client)
     visual = p.createVisualShape(p.GEOM_MESH, vertices=v.tolist(), indices=f.reshape(-1).tolist(),
                                  rgbaColor=[0.95, 0.9, 0.7, 1], physicsClientId=client)
     pos = np.asarray(position, dtype=float).copy()
     pos[2] += -v[:, 2].min() - radius
-    body = p.createMultiBody(baseMass=params.mass, baseCollisionShapeIndex=shape, baseVisualShapeIndex=visual,
-                             basePosition=list(pos), physicsClientId=client)
-    inertia = 0.4 * params.mass * radius**2
-    p.changeDynamics(body, -1, lateralFriction=params.lateral_friction, rollingFriction=params.rolling_friction,
-                     spinningFriction=params.spinning_friction, restitution=0.0, linearDamping=0.0,
-                     angularDamping=0.0, localInertiaDiagonal=[inertia] * 3, physicsClientId=client)
-    return body, {"points": v}
-
-
-def soft_ball_mesh(params: SoftBallParams, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """Icosphere vertices and faces of a soft ball."""
-    return geodesic_sphere(params.frequency, radius)
+    return _rigid_ball_body(client, shape, visual, pos, inertia=0.4 * RIGID_BALL["mass"] * radius**2)
 
 
 def create_soft_ball(client: int, kind: str, radius: float, position: np.ndarray,
-                     workdir: Path) -> tuple[int, SoftBallParams]:
-    """Load a soft ball of ``kind`` centred at ``position``; returns (body id, its parameters)."""
+                     workdir: Path) -> int:
+    """Load a soft ball of ``kind`` (a geodesic-sphere shell) centred at ``position``."""
     params = SOFT_BALLS[kind]
-    v, f = soft_ball_mesh(params, radius)
+    v, f = geodesic_sphere(params.frequency, radius)
     path = write_obj(Path(workdir) / f"{kind}_ball.obj", v, f)
     pos = np.asarray(position, dtype=float).copy()
     pos[2] += -v[:, 2].min() - radius      # the lowest vertex where a sphere's lowest point would be
@@ -146,7 +126,7 @@ def create_soft_ball(client: int, kind: str, radius: float, position: np.ndarray
         springElasticStiffness=params.stiffness, springDampingStiffness=params.damping,
         springBendingStiffness=params.bending, frictionCoeff=params.friction,
         useSelfCollision=0, useFaceContact=1, physicsClientId=client)
-    return body, params
+    return body
 
 
 def soft_vertices(client: int, body: int) -> np.ndarray:

@@ -377,15 +377,13 @@ class BulletBallPlate:
         r = cfg.radius
         centre = origin + rot @ np.array([pos0[0], pos0[1], r + 0.002])
         if self.soft:
-            self.ball, self.ball_params = create_soft_ball(self.client, cfg.ball, r, centre, self._workdir)
+            self.ball = create_soft_ball(self.client, cfg.ball, r, centre, self._workdir)
             if np.any(vel0):
                 p.resetBaseVelocity(self.ball, linearVelocity=list(rot @ np.array([vel0[0], vel0[1], 0.0])),
                                     physicsClientId=self.client)
         else:
-            if cfg.ball == "rice":
-                self.ball, self.ball_params = create_lumpy_ball(self.client, r, centre, rng)
-            else:
-                self.ball, self.ball_params = create_rigid_ball(self.client, r, centre), None
+            self.ball = (create_lumpy_ball(self.client, r, centre, rng) if cfg.ball == "rice"
+                         else create_rigid_ball(self.client, r, centre))
             v_world = rot @ np.array([vel0[0], vel0[1], 0.0])
             w_world = np.cross(rot[:, 2], v_world) / r
             p.resetBaseVelocity(self.ball, list(v_world), list(w_world), physicsClientId=self.client)
