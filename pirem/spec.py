@@ -264,6 +264,10 @@ class PolicySpec(Strict):
     restarts: int = Field(
         0, ge=0, description="PILCO: extra policy searches per iteration from fresh random policies "
         "(besides the warm start); the lowest expected cost wins (not in the thesis)")
+    inputs: Literal["state", "trig"] = Field(
+        "state", description="PILCO: what the RBF policy reads; state: the state (the thesis); trig: the "
+        "angles through their sin and cos, as the reference PILCO code's pendulum policy (periodic in the "
+        "angle; needs a system with angles and a start std > 0)")
 
 
 class SuccessSpec(Strict):
@@ -379,6 +383,14 @@ class ExperimentSpec(Strict):
             raise ValueError(f"u_max needs {m} entries (one per control)")
         if isinstance(self.cost, QuadraticCostSpec) and len(self.cost.R) != m:
             raise ValueError(f"cost.R needs {m} entries (one per control)")
+        if self.policy.inputs == "trig":
+            if self.algorithm != "pilco":
+                raise ValueError(f"policy.inputs: trig is PILCO's (algorithm: pilco), not {self.algorithm}'s")
+            if not isinstance(self.system, PendulumSystem):
+                raise ValueError("policy.inputs: trig needs a system with angles (the pendulum)")
+            if min(self.start.std_vector()) <= 0.0:
+                raise ValueError("policy.inputs: trig needs start.std > 0 in every state (the policy's input "
+                                 "covariance is factorised)")
         return self
 
 

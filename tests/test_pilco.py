@@ -96,12 +96,28 @@ def test_policy_gradient_matches_central_differences():
     assert np.linalg.norm(g - fd) / np.linalg.norm(fd) <= 1e-5
 
 
-def test_expected_cost_against_monte_carlo():
+def _trig_input(pol, seed=6):
+    """A policy on [dtheta, sin theta, cos theta] with as many centres as ``pol``."""
+    from pirem.control.policies import TrigInputPolicy
+
+    rng = np.random.default_rng(seed)
+    inner = random_rbf_policy(pol.n_basis, [0.0, 0.3, 0.9], [1.0, 0.3, 0.3], [2.0], rng)
+    inner.set_params(np.r_[inner.centres.ravel(), rng.normal(size=pol.n_basis), inner.log_ell.ravel()])
+    return TrigInputPolicy(inner, 2, ANG)
+
+
+@pytest.mark.parametrize("inputs", ["state", "trig"])
+def test_expected_cost_against_monte_carlo(inputs):
     """Sample trajectories through the GP (predictive mean + latent variance + noise at
-    each step); moment matching must agree within sampling error for a short horizon."""
+    each step); moment matching must agree within sampling error for a short horizon,
+    with the policy on the state and on the angle's sin/cos: the expected cost, and the
+    final state's mean and covariance within moment matching's approximation (4-5 % here;
+    leaving out the policy's cross-covariance with the state is 7.5 % off)."""
     gp, pol, cost = small_problem(seed=5, sf=0.3, noise=0.03)
+    if inputs == "trig":
+        pol = _trig_input(pol)
     m0, s0 = np.array([0.0, 0.3]), np.diag([0.01, 0.01])
-    T, S = 3, 40000
+    T, S = 3, 100000
     rng = np.random.default_rng(0)
     x = rng.multivariate_normal(m0, s0, size=S)
     total = np.zeros(S)
@@ -115,6 +131,9 @@ def test_expected_cost_against_monte_carlo():
     J = expected_cost(pol, gp, m0, s0, T, cost, ANG, gradient=False)
     se = total.std() / np.sqrt(S)
     assert abs(J - total.mean()) <= 4 * se + 2e-3 * abs(J)
+    mean, cov, _ = predict_trajectory(pol, gp, m0, s0, T, cost, ANG)
+    assert np.all(np.abs(mean[-1] - x.mean(0)) <= 0.1 * np.sqrt(np.diag(cov[-1])))
+    assert np.linalg.norm(cov[-1] - np.cov(x.T)) <= 0.06 * np.linalg.norm(cov[-1])
 
 
 def _write_spec(tmp_path, algorithm, **over):
@@ -189,3 +208,25 @@ def test_failed_gp_warm_start_is_recorded():
     assert warning.startswith("GP warm start from the previous hyperparameters failed")
     ok = fit_dynamics_gp(spec, X, Y, rng, previous=np.asarray(gp.log_hyp))
     assert "warm_start_failed" not in ok.fit_info and plan_warnings(Plan(policy=None, gp_snapshot=ok.to_snapshot())) == []
+
+
+def test_trig_policy_gradient_matches_central_differences():
+    """The policy on [dtheta, sin theta, cos theta] through the whole belief rollout."""
+    gp, pol, cost = small_problem(seed=3)
+    pol = _trig_input(pol, seed=4)
+    m0, s0 = np.array([0.0, 0.1]), np.diag([0.05, 0.05])
+    T = 5
+    J, g = expected_cost(pol, gp, m0, s0, T, cost, ANG)
+    th = pol.get_params()
+    h = 1e-5
+    fd = np.empty_like(th)
+    for i in range(th.size):
+        e = np.zeros_like(th)
+        e[i] = h
+        pol.set_params(th + e)
+        a = expected_cost(pol, gp, m0, s0, T, cost, ANG, gradient=False)
+        pol.set_params(th - e)
+        b = expected_cost(pol, gp, m0, s0, T, cost, ANG, gradient=False)
+        fd[i] = (a - b) / (2 * h)
+    pol.set_params(th)
+    assert np.linalg.norm(g - fd) / np.linalg.norm(fd) <= 1e-5

@@ -161,3 +161,59 @@ def test_rbf_policy_derivatives_and_roundtrip():
     M, S, C = pol.moments(x, np.zeros((3, 3)))
     np.testing.assert_allclose(M, pol(x), atol=1e-12)
     np.testing.assert_allclose(S, 0, atol=1e-12)
+
+
+# ---------------------------------------------------------------- RBF policy on sin/cos of the angles
+
+from pirem.control.policies import TrigInputPolicy  # noqa: E402
+
+
+def _trig_policy(rng, N=6):
+    """A pendulum-like state [dtheta, theta] read as [dtheta, sin theta, cos theta]."""
+    inner = random_rbf_policy(N, np.zeros(3), np.ones(3), [2.0], rng)
+    inner.set_params(np.r_[inner.centres.ravel(), rng.normal(size=N), inner.log_ell.ravel()])
+    return TrigInputPolicy(inner, 2, (1,))
+
+
+def test_trig_policy_reads_sin_cos_and_is_periodic():
+    rng = np.random.default_rng(34)
+    pol = _trig_policy(rng)
+    X = rng.normal(size=(5, 2)) * 2
+    z = np.column_stack([X[:, 0], np.sin(X[:, 1]), np.cos(X[:, 1])])
+    np.testing.assert_allclose(pol(X), pol.inner(z), rtol=1e-14)
+    np.testing.assert_allclose(pol(X + [0.0, 2 * np.pi]), pol(X), rtol=1e-12)
+    np.testing.assert_allclose(pol(X[0], 3), pol.inner(z[0]), rtol=1e-14)
+    p2 = policy_from_dict(json.loads(json.dumps(pol.to_dict())))
+    np.testing.assert_array_equal(p2(X), pol(X))
+    np.testing.assert_array_equal(p2.get_params(), pol.get_params())
+    with pytest.raises(ValueError, match="inputs"):
+        TrigInputPolicy(pol.inner, 3, (1,))
+
+
+def test_trig_policy_moments_monte_carlo():
+    """Oracle: Monte Carlo of the control u = pi(z(x)) for x ~ N(m, s).  Moment matching
+    treats z and the squashing's input as Gaussian (PILCO's approximation, exact as the
+    spread vanishes: S/var is 0.77 at an angle std of 0.17 rad, 0.995 at 0.03 rad), so the
+    check is at a small spread, where a wrong cross-covariance chain would still be off by
+    its full size."""
+    rng = np.random.default_rng(35)
+    pol = _trig_policy(rng)
+    m = np.array([0.3, 2.5])
+    s = 0.03 * np.array([[0.04, 0.01], [0.01, 0.03]])
+    M, S, C = pol.moments(m, s)
+    x = rng.multivariate_normal(m, s, size=N_MC)
+    u = pol(x)[:, 0]
+    sd = np.sqrt(np.var(u))
+    assert abs(M[0] - u.mean()) < 0.01 * sd
+    assert S[0, 0] == pytest.approx(np.var(u), rel=0.02)
+    Cmc = ((x - x.mean(0)) * (u - u.mean())[:, None]).mean(0)
+    np.testing.assert_allclose(C[:, 0], Cmc, atol=0.03 * np.abs(Cmc).max())
+
+
+def test_trig_policy_derivatives():
+    """Oracle: central differences of the moments w.r.t. m, s and the parameters."""
+    rng = np.random.default_rng(36)
+    pol = _trig_policy(rng)
+    m = np.array([0.3, 2.5])
+    s = np.array([[0.04, 0.01], [0.01, 0.03]])
+    _check_derivs(pol, m, s, lambda: TrigInputPolicy.from_dict(pol.to_dict()))

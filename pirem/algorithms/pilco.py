@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from ..control.policies import RBFPolicy, TimeVaryingAffinePolicy
+from ..control.policies import RBFPolicy, TimeVaryingAffinePolicy, TrigInputPolicy
 from ..gp import GPError, fit_gp
 from ..spec import ExperimentSpec
 from ..systems import Model, Rollout, angle_dims
@@ -28,7 +28,7 @@ from .dataset import active_inputs, gp_snapshot, training_set
 from .loop import Plan, PlanRecord, stage
 from .policy_search import expected_cost, minimize_policy, predict_trajectory, prepare_gp
 
-__all__ = ["Pilco", "random_policy", "fit_dynamics_gp", "init_rbf_policy", "start_distribution"]
+__all__ = ["Pilco", "random_policy", "fit_dynamics_gp", "init_rbf_policy", "init_policy", "start_distribution"]
 
 
 def start_distribution(spec: ExperimentSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -91,6 +91,19 @@ def init_rbf_policy(n_basis: int, states: np.ndarray, u_max: np.ndarray, rng: np
     return RBFPolicy(centres, targets, log_ell, u_max)
 
 
+def init_policy(spec: ExperimentSpec, states: np.ndarray, u_max: np.ndarray,
+                rng: np.random.Generator) -> RBFPolicy | TrigInputPolicy:
+    """A fresh random policy of ``spec.policy`` (:func:`init_rbf_policy`); with ``policy.inputs:
+    trig`` its centres and length-scales live in the sin/cos features of ``states``."""
+    p = spec.policy
+    if p.inputs == "state":
+        return init_rbf_policy(p.n_basis, states, u_max, rng, ell_factor=p.init_ell_factor)
+    angles = angle_dims(spec)
+    inner = init_rbf_policy(p.n_basis, TrigInputPolicy.features(states, angles), u_max, rng,
+                            ell_factor=p.init_ell_factor)
+    return TrigInputPolicy(inner, states.shape[1], angles)
+
+
 def search_record(kind: str, res, predicted_cost: float, gp_fit_s: float | None, improve_s: float,
                   n_data: int | None, restarts: int | None = None) -> PlanRecord:
     """The :class:`PlanRecord` of an L-BFGS policy search (:class:`OptimResult` ``res``, the
@@ -101,7 +114,7 @@ def search_record(kind: str, res, predicted_cost: float, gp_fit_s: float | None,
                       failed_evaluations=res.failed_evaluations, restarts=restarts, message=res.message)
 
 
-def degenerate_kernel(policy: RBFPolicy, theta: np.ndarray) -> bool:
+def degenerate_kernel(policy: RBFPolicy | TrigInputPolicy, theta: np.ndarray) -> bool:
     """Whether RBF parameters ``theta`` make the policy's kernel matrix non-finite: a
     non-finite parameter, or length-scales whose squares overflow or underflow to zero."""
     with np.errstate(over="ignore", under="ignore", invalid="ignore"):
@@ -109,7 +122,7 @@ def degenerate_kernel(policy: RBFPolicy, theta: np.ndarray) -> bool:
     return not (np.all(np.isfinite(theta)) and np.all(np.isfinite(ell2)) and np.all(ell2 > 0.0))
 
 
-def optimise_policy(policy: RBFPolicy, objective, max_iter: int):
+def optimise_policy(policy: RBFPolicy | TrigInputPolicy, objective, max_iter: int):
     """Minimise ``objective(policy) -> (J, dJ)`` over ``policy.get_params()`` (L-BFGS-B);
     leaves the best parameters in ``policy`` and returns the :class:`OptimResult`.  A step to
     parameters with a non-finite kernel matrix counts as a failed Cholesky (the optimiser
@@ -143,7 +156,7 @@ class Pilco:
 
     def restore(self, policy, gp_snapshot: dict | None) -> None:
         """Warm starts of a resumed run: the last stored policy and GP hyperparameters."""
-        if isinstance(policy, RBFPolicy):
+        if isinstance(policy, (RBFPolicy, TrigInputPolicy)):
             self.theta = policy.get_params()
         if gp_snapshot is not None:
             self.log_hyp = np.asarray(gp_snapshot["log_hyp"], dtype=np.float64)
@@ -158,8 +171,7 @@ class Pilco:
         t_gp = time.perf_counter() - t0
         self.log_hyp = np.array(gp.log_hyp)
         states = np.concatenate([r.x for r in history])
-        policy = init_rbf_policy(spec.policy.n_basis, states, self.u_max, rng,
-                                    ell_factor=spec.policy.init_ell_factor)
+        policy = init_policy(spec, states, self.u_max, rng)
         if self.theta is not None and self.theta.size == policy.get_params().size:
             policy.set_params(self.theta)
         m0, s0 = start_distribution(spec)
@@ -171,8 +183,7 @@ class Pilco:
 
         res = optimise_policy(policy, objective, spec.policy.max_iter)
         for _ in range(spec.policy.restarts):
-            fresh = init_rbf_policy(spec.policy.n_basis, states, self.u_max, rng,
-                                    ell_factor=spec.policy.init_ell_factor)
+            fresh = init_policy(spec, states, self.u_max, rng)
             other = optimise_policy(fresh, objective, spec.policy.max_iter)
             if other.cost < res.cost:
                 policy, res = fresh, other

@@ -22,7 +22,7 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import minimize
 
-from ..control.policies import RBFPolicy
+from ..control.policies import RBFPolicy, TrigInputPolicy
 from ..control.squash import squash, squash_slope
 from ..control.trig_cost import TrigSaturatingCost
 from ..features import augment_moments
@@ -110,7 +110,7 @@ class ResidualTask:
     p_a: np.ndarray
 
 
-def _rollout(policy: RBFPolicy, gp, m0, s0, horizon, cost: TrigSaturatingCost, angle_idx=(),
+def _rollout(policy: RBFPolicy | TrigInputPolicy, gp, m0, s0, horizon, cost: TrigSaturatingCost, angle_idx=(),
              residual: ResidualTask | None = None, gradient=True, keep=False):
     """Forward pass of the belief (and its tangents); returns ``J``, ``dJ/dtheta_raw``,
     and optionally the trajectory of the predicted (real-state) Gaussians."""
@@ -130,6 +130,9 @@ def _rollout(policy: RBFPolicy, gp, m0, s0, horizon, cost: TrigSaturatingCost, a
         means.append(real(0, m))
         covs.append(s.copy())
     k = policy.control_dim
+    if isinstance(policy, TrigInputPolicy) and (residual is not None or policy.angle_idx != tuple(angle_idx)):
+        raise ValueError("a policy on sin/cos reads the GP's angles (PILCO's transition task), "
+                         f"got angles {tuple(angle_idx)} and residual={residual is not None}")
     if residual is None:  # GP input [x, sin/cos(angles), u] from the features of [x; u]
         Fd = 2 * len(tuple(angle_idx))
         Jn = n + k
@@ -146,7 +149,15 @@ def _rollout(policy: RBFPolicy, gp, m0, s0, horizon, cost: TrigSaturatingCost, a
         dst = np.zeros((Dt, Dt, K)) if gradient else None
         rows = np.arange(nd, nd + n)
     for t in range(horizon):
-        if residual is None:
+        if isinstance(policy, TrigInputPolicy):  # one trig block: the policy reads y = [x, sin, cos]
+            my, sy, dmy, dsy = _trig(m, s, dm, ds, angle_idx)
+            mt, st, dmt, dst = _joint(my, sy, dmy, dsy, *policy.propagate_features(my, sy, dmy, dsy))
+            if t > 0:
+                c, dc = _cost_tangent(cost.sat, my, sy, dmy, dsy)
+                J += c
+                if gradient:
+                    dJ += dc
+        elif residual is None:
             my, sy, dmy, dsy = _trig(*_joint(m, s, dm, ds, *policy.propagate(m, s, dm, ds)), angle_idx)
             mt, st = my[perm], sy[pp]
             dmt = dmy[perm] if gradient else None

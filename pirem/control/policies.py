@@ -1,4 +1,5 @@
-"""Policies: time-varying affine (iLQR), superposition and residual (PIREM), RBF (PILCO).
+"""Policies: time-varying affine (iLQR), superposition and residual (PIREM), RBF (PILCO),
+and the RBF policy on the angles' sin/cos (:class:`TrigInputPolicy`).
 
 Deterministic evaluation: ``policy(x, t) -> u`` with ``x`` of shape ``(n,)`` (or a batch
 ``(B, n)``) and ``t`` an integer time index.  Every policy serialises to a JSON-friendly
@@ -15,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
+from ..features import augment, augment_moments
 from ..gaussian import Derivatives, sym, triu_pairs
 from ..gp.moments import SEFunction, se_moments
 from .squash import squash, squash_with_gain
@@ -23,6 +25,7 @@ __all__ = [
     "TimeVaryingAffinePolicy",
     "SuperposedPolicy",
     "RBFPolicy",
+    "TrigInputPolicy",
     "policy_from_dict",
     "ResidualPolicy",
 ]
@@ -148,6 +151,7 @@ def policy_from_dict(d: dict):
         "affine": TimeVaryingAffinePolicy,
         "superposed": SuperposedPolicy,
         "rbf": RBFPolicy,
+        "trig_rbf": TrigInputPolicy,
         "residual": ResidualPolicy,
     }
     kind = d.get("kind")
@@ -370,6 +374,104 @@ class RBFPolicy:
     @classmethod
     def from_dict(cls, d: dict) -> "RBFPolicy":
         return cls(d["centres"], d["targets"], d["log_ell"], d["u_max"], d.get("sigma_pi2", 0.01))
+
+
+class TrigInputPolicy:
+    """An :class:`RBFPolicy` that reads the angles of the state through their sin and cos
+    instead of the raw angles, as the reference PILCO code's policy inputs (``poli``; the
+    pendulum's ``[dtheta, sin theta, cos theta]``): ``u = pi(z)``, ``z = [x without its
+    angles, sin x_i, cos x_i ..]``.  The policy is then periodic in every angle, so a
+    pendulum that swings past upright meets the same policy at ``3 pi``.
+
+    A Gaussian block: for ``x ~ N(m, s)`` the moments of ``y = [x, sin, cos]`` are exact
+    (:func:`~pirem.features.augment_moments`), ``z`` (rows of ``y``) enters the RBF policy
+    as a Gaussian, and ``cov[x, u] = cov[x, z] cov[z]^{-1} cov[z, u]`` (the reference code's
+    chaining of cross-covariances, exact where ``z`` is linear in ``x``; a Cholesky solve).
+    The parameters are the inner policy's (``get_params``, ``n_raw``, ``raw_to_flat``).
+    """
+
+    kind = "trig_rbf"
+
+    def __init__(self, inner: RBFPolicy, state_dim: int, angle_idx):
+        self.inner = inner
+        self.angle_idx = tuple(int(i) for i in angle_idx)
+        n, k = int(state_dim), len(self.angle_idx)
+        self.inputs = np.r_[[i for i in range(n) if i not in self.angle_idx], n + np.arange(2 * k)].astype(int)
+        if inner.state_dim != self.inputs.size:
+            raise ValueError(f"the inner policy reads {inner.state_dim} inputs, the features are {self.inputs.size}")
+        self._n = n
+
+    @staticmethod
+    def features(x, angle_idx) -> np.ndarray:
+        """The policy inputs ``z`` of states ``x (..., n)``: the non-angle states, then each
+        angle's sin and cos."""
+        x = np.asarray(x, dtype=np.float64)
+        keep = [i for i in range(x.shape[-1]) if i not in tuple(angle_idx)]
+        return np.concatenate([x[..., keep], augment(x, angle_idx)[..., x.shape[-1]:]], axis=-1)
+
+    # the inner policy's parameters
+    state_dim = property(lambda self: self._n)
+    control_dim = property(lambda self: self.inner.control_dim)
+    n_raw = property(lambda self: self.inner.n_raw)
+    u_max = property(lambda self: self.inner.u_max)
+    log_ell = property(lambda self: self.inner.log_ell)
+
+    def get_params(self) -> np.ndarray:
+        return self.inner.get_params()
+
+    def set_params(self, theta) -> None:
+        self.inner.set_params(theta)
+
+    def raw_to_flat(self, g: np.ndarray) -> np.ndarray:
+        return self.inner.raw_to_flat(g)
+
+    def __call__(self, x, t=None) -> np.ndarray:
+        """Deterministic control for ``x (n,)`` or ``(B,n)``."""
+        return self.inner(self.features(x, self.angle_idx))
+
+    def propagate(self, m, s, dm=None, ds=None, offset=None, param_col: int | None = 0):
+        """``(Mu, Su, Cu = cov[x, u])`` for ``x ~ N(m, s)`` and their tangents (as
+        :meth:`RBFPolicy.propagate`)."""
+        n = self._n
+        if dm is None:
+            My, Sy, _ = augment_moments(m, s, self.angle_idx)
+            dMy = dSy = None
+        else:
+            My, Sy, _, d = augment_moments(m, s, self.angle_idx, derivatives=True, cross=False)
+            dMy, dSy, _ = d.push(dm, ds)
+        Mu, Su, Cy, dMu, dSu, dCy = self.propagate_features(My, Sy, dMy, dSy, offset, param_col)
+        return Mu, Su, Cy[:n], dMu, dSu, None if dCy is None else dCy[:n]
+
+    def propagate_features(self, My, Sy, dMy=None, dSy=None, offset=None, param_col: int | None = 0):
+        """The same from the Gaussian of the augmented state ``y = [x, sin, cos ..]``
+        (:func:`~pirem.features.augment_moments`, with tangents): ``(Mu, Su, cov[y, u])``,
+        ``cov[y, u] = cov[y, z] cov[z]^{-1} cov[z, u]``, so that the belief step needs one
+        trig block for the policy and the GP input."""
+        zi = self.inputs
+        Sz = Sy[np.ix_(zi, zi)]
+        tangents = dMy is not None
+        dmz, dsz = (dMy[zi], dSy[zi][:, zi]) if tangents else (None, None)
+        Mu, Su, Cz, dMu, dSu, dCz = self.inner.propagate(My[zi], Sz, dmz, dsz, offset, param_col)
+        cf = cho_factor(Sz, lower=True)
+        A = cho_solve(cf, Cz)                      # cov[z]^{-1} cov[z, u]
+        Syz = Sy[:, zi]
+        Cy = Syz @ A
+        if not tangents:
+            return Mu, Su, Cy, None, None, None
+        rhs = dCz - np.einsum("ijk,jm->imk", dsz, A)
+        dA = cho_solve(cf, rhs.reshape(zi.size, -1)).reshape(rhs.shape)
+        dCy = np.einsum("ijk,jm->imk", dSy[:, zi], A) + np.einsum("ij,jmk->imk", Syz, dA)
+        return Mu, Su, Cy, dMu, dSu, dCy
+
+    moments = RBFPolicy.moments  # the same unit-tangent construction over this propagate
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "inner": self.inner.to_dict(), "state_dim": self._n,
+                "angle_idx": list(self.angle_idx)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrigInputPolicy":
+        return cls(RBFPolicy.from_dict(d["inner"]), d["state_dim"], d["angle_idx"])
 
 
 class ResidualPolicy:
