@@ -1,9 +1,10 @@
 """PILCO on the public implementations' own pendulum tasks (issue 13).
 
-Usage: python benchmarks/pilco_tasks.py [--tasks reference,gym] [--seeds 0-4]
+Usage: python benchmarks/pilco_tasks.py [--tasks reference,gym,thesis] [--seeds 0-4]
                                         [--set policy.restarts=0 ...] [--out DIR]
 
-Runs ``experiments/pendulum/pilco-<task>.yaml`` for each seed exactly as ``pirem train``
+Runs ``experiments/pendulum/pilco-<task>.yaml`` (``thesis``: ``pilco.yaml``, the thesis
+pendulum, for ablations across the three tasks) for each seed exactly as ``pirem train``
 does (runs stored under --out, default a temporary folder) and prints per seed the real
 rollouts (the random ones included), the total policy-search time (GP training plus
 policy learning, wall time as ``pirem train`` reports it), the CPU time of the whole run
@@ -65,7 +66,7 @@ def main() -> None:
     print(f"{'task':<10} {'seed':>4} {'rollouts':>8} {'search [s]':>10} {'run CPU [s]':>11} {'wall [s]':>9} success")
     results: dict[str, list[tuple[int, float, float, bool]]] = {}
     for task in args.tasks.split(","):
-        path = ROOT / "experiments" / "pendulum" / f"pilco-{task}.yaml"
+        path = ROOT / "experiments" / "pendulum" / ("pilco.yaml" if task == "thesis" else f"pilco-{task}.yaml")
         data = yaml.safe_load(path.read_text())
         for item in args.set:
             key, _, value = item.partition("=")
@@ -82,11 +83,15 @@ def main() -> None:
           f"{'target':>14}   public implementation")
     for task, rows in results.items():
         n, s, c, ok = (np.array(v) for v in zip(*rows))
+        head = (f"{task:<10} {int(ok.sum()):>3}/{len(ok):<3} {np.median(n):>13g} {np.median(s):>15.2f} "
+                f"{np.median(c):>9.2f}")
+        if task not in TARGETS:  # the thesis pendulum: no public implementation, no target
+            print(head)
+            continue
         t_ok, t_n, t_s = TARGETS[task]
         pub = PUBLIC[task]
-        print(f"{task:<10} {int(ok.sum()):>3}/{len(ok):<3} {np.median(n):>13g} {np.median(s):>15.2f} {np.median(c):>9.2f} "
-              f"{f'{t_ok}/5, {t_n}, {t_s:g} s':>14}   {pub['name']}: {pub['successes']}, rollouts {pub['rollouts']}, "
-              f"{pub['search_s']} s")
+        print(f"{head} {f'{t_ok}/5, {t_n}, {t_s:g} s':>14}   {pub['name']}: {pub['successes']}, "
+              f"rollouts {pub['rollouts']}, {pub['search_s']} s")
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 

@@ -19,14 +19,17 @@ target: [0.0, 3.141592653589793]      # ExponentialReward t = [1, 0, 0] (cos phi
 u_max: [2.0]                 # max_action = 2 (env.max_torque)
 cost:                        # ExponentialReward: exp(-(x - t)^T W (x - t) / 2); ours: 1 - the same shape
   kind: saturating
-  width: 0.5                 # PILCO's pendulum width (the example's reward: about 0.707, with a velocity term)
+  width: 1.0                 # ours, on the tip distance (the example: about 0.707, with a velocity term).  This
+                             # swing-up needs several swings, and a width of 1 m (half the tip's range) gives the
+                             # policy search a slope from the first swings on; 0.5 left seed 0 spinning (README)
   weights: [0.0, 1.0]        # tip distance only (the example also weights dphi)
 gp: {restarts: 1, max_iter: 100, sparse_above: 400, n_inducing: 100}
-# The example: RbfController with num_basis_functions = 30, optimised with restarts.  Ours: 20 centres, 50 L-BFGS iterations from length-scales half
-# the visited states' std, warm-started, plus one search from a fresh random policy per
-# iteration (the lower expected cost wins): it freed the one stuck seed in five before main's
-# Gaussian-block refactor; after it seeds 0 and 3 still spin (README, benchmark section).
-policy: {kind: rbf, n_basis: 20, max_iter: 50, init_ell_factor: 0.5, restarts: 1}
+# The example: RbfController with num_basis_functions = 30 on (cos phi, sin phi, dphi), optimised
+# with restarts.  Ours: 20 centres on [dtheta, sin theta, cos theta] (policy.inputs: trig), 50
+# L-BFGS iterations from length-scales half the visited states' std, warm-started, plus one search
+# from a fresh random policy per iteration (the lower expected cost wins; without it seed 2
+# failed, README).
+policy: {kind: rbf, n_basis: 20, max_iter: 50, init_ell_factor: 0.5, restarts: 1, inputs: trig}
 stop:
   max_rollouts: 10
   initial_random_rollouts: 1 # the example: 4 random rollouts (env.action_space.sample() per step)

@@ -20,9 +20,11 @@ cost:                        # loss.m: 1 - exp(-d^2 / (2 cost.width^2)), d the t
   width: 0.5                 # cost.width
   weights: [0.0, 1.0]        # cost.p = l = 1: the angle acts through (sin, cos), i.e. the tip distance
 gp: {restarts: 1, max_iter: 100, sparse_above: 400, n_inducing: 100}   # dynmodel (trainGP); ours, warm-started
-# nc = 20 centres (conCat(@congp, @gSat)); the reference bounds its optimiser by opt.length line
-# searches, we run 75 L-BFGS iterations from length-scales half the visited states' std.
-policy: {kind: rbf, n_basis: 20, max_iter: 75, init_ell_factor: 0.5}
+# nc = 20 centres (conCat(@congp, @gSat)) on poli = [1 3 4], i.e. [dtheta, sin theta, cos theta]:
+# policy.inputs: trig (with the raw angle the policy is not periodic, and a swing past upright
+# meets an untrained policy at 3 pi).  The reference bounds its optimiser by opt.length line
+# searches; we run 75 L-BFGS iterations from length-scales half the visited states' std.
+policy: {kind: rbf, n_basis: 20, max_iter: 75, init_ell_factor: 0.5, inputs: trig}
 stop:
   max_rollouts: 10           # N: learning episodes (ours: 10 real rollouts in all)
   initial_random_rollouts: 1 # J = 1

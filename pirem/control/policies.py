@@ -452,14 +452,16 @@ class TrigInputPolicy:
         tangents = dMy is not None
         dmz, dsz = (dMy[zi], dSy[zi][:, zi]) if tangents else (None, None)
         Mu, Su, Cz, dMu, dSu, dCz = self.inner.propagate(My[zi], Sz, dmz, dsz, offset, param_col)
-        cf = cho_factor(Sz, lower=True)
-        A = cho_solve(cf, Cz)                      # cov[z]^{-1} cov[z, u]
+        # no finiteness check: a non-finite belief gives a non-finite cost (or LinAlgError),
+        # which the policy search counts as a failed evaluation
+        cf = cho_factor(Sz, lower=True, check_finite=False)
+        A = cho_solve(cf, Cz, check_finite=False)  # cov[z]^{-1} cov[z, u]
         Syz = Sy[:, zi]
         Cy = Syz @ A
         if not tangents:
             return Mu, Su, Cy, None, None, None
         rhs = dCz - np.einsum("ijk,jm->imk", dsz, A)
-        dA = cho_solve(cf, rhs.reshape(zi.size, -1)).reshape(rhs.shape)
+        dA = cho_solve(cf, rhs.reshape(zi.size, -1), check_finite=False).reshape(rhs.shape)
         dCy = np.einsum("ijk,jm->imk", dSy[:, zi], A) + np.einsum("ij,jmk->imk", Syz, dA)
         return Mu, Su, Cy, dMu, dSu, dCy
 
