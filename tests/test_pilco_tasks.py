@@ -1,4 +1,5 @@
 """The public implementations' pendulum tasks (issue 13): spec, physics, exploration, restarts."""
+import re
 from pathlib import Path
 
 import numpy as np
@@ -177,8 +178,8 @@ def test_policy_restarts_keep_the_lowest_expected_cost():
 @pytest.mark.slow
 @pytest.mark.parametrize("task,seed", [("reference", 0), ("gym", 2)])
 def test_pilco_swings_up_the_public_tasks(tmp_path, task, seed):
-    """The whole run through the CLI (reference seed 0: 3 real rollouts; gym seed 2: 2 rollouts.
-    Gym seeds 0 and 3 do not succeed within 10, see the README's benchmark section)."""
+    """The whole run through the CLI (reference seed 0: 3 real rollouts; gym seed 2: 3 rollouts;
+    every seed 0-4 of both succeeds, see the README's benchmark section)."""
     from pirem.store import RunReader
 
     from .cli_runner import run_cli
@@ -208,3 +209,41 @@ def test_degenerate_policy_kernel_is_detected():
     t = theta.copy()
     t[-1] = 400.0
     assert degenerate_kernel(pol, t) and 2 * t[-1] > np.log(np.finfo(float).max)
+
+
+@pytest.mark.parametrize("change,message", [
+    ({"algorithm": "pirem"}, "PILCO's"),
+    ({"start": {"mean": [0.0, 0.0], "std": [0.1, 0.0]}}, "start.std > 0"),
+])
+def test_trig_policy_inputs_are_checked(change, message):
+    """``policy.inputs: trig`` is PILCO's and needs a non-degenerate start (its input
+    covariance is factorised); a plate spec has no angles for it."""
+    data = {**spec_data("reference"), **change}
+    with pytest.raises(SpecError, match=re.escape(message)):
+        parse_spec(data)
+    plate = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d" / "pilco.yaml").read_text())
+    plate["policy"]["inputs"] = "trig"
+    with pytest.raises(SpecError, match="angles"):
+        parse_spec(plate)
+
+
+def test_trig_policy_run_stores_a_policy_that_replays(tmp_path):
+    """A PILCO run with the policy on sin/cos stores it; the stored policy, rebuilt from the
+    store, gives the stored rollout's controls from its measured states."""
+    from pirem.algorithms.loop import policy_from_message
+    from pirem.control.policies import TrigInputPolicy
+    from pirem.store import RunReader
+
+    from .stored_runs import trained
+
+    data = spec_data("reference")
+    data.update(horizon=15)
+    data["policy"].update(n_basis=5, max_iter=5)
+    data["stop"].update(max_rollouts=2)
+    run = trained(tmp_path, parse_spec(data), "trig")
+    reader = RunReader(run)
+    policy = policy_from_message(next(reader.messages("/policy", iteration=1)).data)
+    assert isinstance(policy, TrigInputPolicy)
+    roll = reader.rollouts(1, kind="train")[0]
+    u = np.array([policy(x, t) for t, x in enumerate(roll["x"][:-1])])
+    np.testing.assert_allclose(u, roll["u"], rtol=1e-12, atol=1e-12)
