@@ -264,6 +264,10 @@ class PolicySpec(Strict):
     restarts: int = Field(
         0, ge=0, description="PILCO: extra policy searches per iteration from fresh random policies "
         "(besides the warm start); the lowest expected cost wins (not in the thesis)")
+    approx_start_std: float | list[float] | None = Field(
+        None, description="PIREM: std (scalar or one per state) of the start distribution whose 2n+1 sigma "
+        "points train the approximate-model policy (default: start.std; not in the thesis: from one "
+        "deterministic start the RBF feedback is trained on one trajectory and is brittle on the plant)")
     inputs: Literal["state", "trig"] = Field(
         "state", description="PILCO: what the RBF policy reads; state: the state (the thesis); trig: the "
         "angles through their sin and cos, as the reference PILCO code's pendulum policy (periodic in the "
@@ -383,6 +387,14 @@ class ExperimentSpec(Strict):
             raise ValueError(f"u_max needs {m} entries (one per control)")
         if isinstance(self.cost, QuadraticCostSpec) and len(self.cost.R) != m:
             raise ValueError(f"cost.R needs {m} entries (one per control)")
+        a = self.policy.approx_start_std
+        if a is not None:
+            if self.algorithm != "pirem":
+                raise ValueError(f"policy.approx_start_std is PIREM's (algorithm: pirem), not {self.algorithm}'s")
+            if isinstance(a, list) and len(a) != n:
+                raise ValueError(f"policy.approx_start_std needs {n} entries (one per state), got {len(a)}")
+            if any(v < 0 or not math.isfinite(v) for v in (a if isinstance(a, list) else [a])):
+                raise ValueError("policy.approx_start_std must be finite and non-negative")
         if self.policy.inputs == "trig":
             if self.algorithm != "pilco":
                 raise ValueError(f"policy.inputs: trig is PILCO's (algorithm: pilco), not {self.algorithm}'s")

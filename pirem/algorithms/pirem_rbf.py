@@ -66,7 +66,8 @@ def optimise_approximate_policy(spec: ExperimentSpec, model: Model, u_max, rng, 
     2. RBF fit: ``n_basis`` centres on the iLQR states, pseudo-targets the pre-squash
        values ``sigma^{-1}(u_t / u_max)`` of its controls, length-scales half the state std.
     3. Refinement: L-BFGS-B on the task's saturating cost of deterministic closed-loop
-       rollouts of the model from the start mean and the ``2n`` sigma points, with exact
+       rollouts of the model from the start mean and the ``2n`` sigma points of the start
+       distribution (its std ``policy.approx_start_std``, default ``start.std``), with exact
        forward tangents through the model's finite-difference Jacobians.
 
     Returns ``(policy, OptimResult of step 3, iLQR result)``.
@@ -94,7 +95,8 @@ def optimise_approximate_policy(spec: ExperimentSpec, model: Model, u_max, rng, 
     std = np.std(lq.x, axis=0)
     std = np.where(std > 1e-6, std, 1.0)
     policy = RBFPolicy(states, inverse_squash(lq.u[idx], u_max), np.tile(np.log(0.5 * std), (u_max.size, 1)), u_max)
-    X0 = sigma_points(m0, spec.start.std_vector())
+    a = spec.policy.approx_start_std
+    X0 = sigma_points(m0, spec.start.std_vector() if a is None else a)
 
     def objective(pol):
         out = deterministic_cost_and_grad(pol, model, X0, T, cost)
