@@ -170,3 +170,41 @@ def test_pirem_pendulum_learns(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     run = next((tmp_path / "runs").iterdir())
     assert RunReader(run).summaries()[-1]["success"]
+
+
+def test_approximate_policy_trains_on_the_sigma_points_of_approx_start_std():
+    """With ``policy.approx_start_std`` the approximate-model policy is optimised on the
+    2n+1 sigma points of that spread (the plate's start is deterministic): the optimiser's
+    best cost is the mean closed-loop cost of the returned policy recomputed from those
+    start states by hand, and a spread of zero is the single start."""
+    from pirem.algorithms.costs import saturating_cost
+    from pirem.algorithms.pirem_rbf import optimise_approximate_policy
+    import yaml
+
+    from pirem.spec import SpecError, parse_spec
+    from pirem.systems import control_limit, make_system
+
+    data = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d" / "pirem.yaml").read_text())
+    data.update(horizon=40)
+    data["policy"].update(n_basis=6, approx_max_iter=5, approx_start_std=[0.05, 0.05, 0.01])
+    spec = parse_spec(data)
+    plant, model = make_system(spec)
+    plant.close()
+    cost = saturating_cost(spec)
+    u_max = control_limit(spec)
+    pol, res, _ = optimise_approximate_policy(spec, model, u_max, np.random.default_rng(0), cost)
+    m0 = np.array(spec.start.mean)
+    d = np.sqrt(3) * np.diag([0.05, 0.05, 0.01])
+    X0 = np.concatenate([m0[None], m0 + d, m0 - d])
+    J = deterministic_cost_and_grad(pol, model, X0, spec.horizon, cost, gradient=False)["J"]
+    assert J == pytest.approx(res.cost, rel=1e-12)
+    J1 = deterministic_cost_and_grad(pol, model, m0[None], spec.horizon, cost, gradient=False)["J"]
+    assert abs(J1 - res.cost) > 1e-6 * abs(res.cost)   # the spread is really used
+    for bad, msg in (([0.05, 0.05], "3 entries"), (-1.0, "non-negative")):
+        data["policy"]["approx_start_std"] = bad
+        with pytest.raises(SpecError, match=msg):
+            parse_spec(data)
+    pil = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d" / "pilco.yaml").read_text())
+    pil["policy"]["approx_start_std"] = 0.1
+    with pytest.raises(SpecError, match="PIREM's"):
+        parse_spec(pil)
