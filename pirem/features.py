@@ -136,7 +136,7 @@ def augment_moments(m, s, angle_idx, derivatives: bool = False, cross: bool = Tr
         mu, Sf, Cf, dd = _trig_moments(m, s, _geometry(n, idx), derivatives)
         M = np.concatenate([m, mu], axis=1)
         S[:, :n, n:] = Cf
-        S[:, n:, :n] = np.swapaxes(Cf, 1, 2)
+        S[:, n:, :n] = Cf.swapaxes(1, 2)
         S[:, n:, n:] = Sf
     else:
         M, dd = m.copy(), None
@@ -153,10 +153,10 @@ def augment_moments(m, s, angle_idx, derivatives: bool = False, cross: bool = Tr
             dMdm[:, n:] = dmu_dm
             dMds[:, n:] = dmu_ds
             dSdm[:, :n, n:] = dCf_dm
-            dSdm[:, n:, :n] = np.swapaxes(dCf_dm, 1, 2)
+            dSdm[:, n:, :n] = dCf_dm.swapaxes(1, 2)
             dSdm[:, n:, n:] = dSf_dm
             dSds[:, :n, n:] = dCf_ds
-            dSds[:, n:, :n] = np.swapaxes(dCf_ds, 1, 2)
+            dSds[:, n:, :n] = dCf_ds.swapaxes(1, 2)
             dSds[:, n:, n:] = dSf_ds
         out += (Derivatives(dMdm, dMds, dSdm, dSds, *((dSdm[:, :n], dSds[:, :n]) if cross else ())),)
     if single:

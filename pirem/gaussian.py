@@ -70,7 +70,7 @@ def spd_inv_logdet(H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if n == 0:
         return np.zeros(H.shape), np.zeros(H.shape[:-2])
     L = np.linalg.cholesky(H)
-    Linv = np.linalg.solve(L, np.broadcast_to(eye(n), H.shape))
+    Linv = np.linalg.inv(L)                   # the triangular solve L X = I (LAPACK gesv)
     return Linv.mT @ Linv, 2.0 * np.log(np.diagonal(L, axis1=-2, axis2=-1)).sum(-1)
 
 

@@ -62,7 +62,7 @@ def _joint(m, s, dm, ds, Mu, Su, Cu, dMu, dSu, dCu):
     dsj = np.empty((n + k, n + k, dm.shape[1]))
     dsj[:n, :n] = ds
     dsj[:n, n:] = dCu
-    dsj[n:, :n] = np.swapaxes(dCu, 0, 1)
+    dsj[n:, :n] = dCu.swapaxes(0, 1)
     dsj[n:, n:] = dSu
     return mj, sj, np.concatenate([dm, dMu]), dsj
 
@@ -86,7 +86,7 @@ def _gp_step(g: SEFunction, mt, st, dmt, dst, rows):
     if dmt is None:
         return r.M[0], dS_tot, None, None
     dM, dS, dC = r.d.at(0).push(dmt, dst)
-    return r.M[0], dS_tot, dM, dS + dC + np.swapaxes(dC, 0, 1)
+    return r.M[0], dS_tot, dM, dS + dC + dC.swapaxes(0, 1)
 
 
 def _cost_tangent(sat, my, sy, dmy, dsy):

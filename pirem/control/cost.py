@@ -52,12 +52,12 @@ class SaturatingCost:
         Bm = V @ s @ V.T
         Bm += np.eye(r)
         L = np.linalg.cholesky(Bm)                        # reads the lower triangle only
-        logdet = 2.0 * np.sum(np.log(np.diagonal(L, axis1=-2, axis2=-1)), axis=-1)
+        logdet = 2.0 * np.log(np.diagonal(L, axis1=-2, axis2=-1)).sum(-1)
         y = d @ V.T                                       # (B,r)
         sol = np.linalg.solve(Bm, np.concatenate([y[..., None], np.broadcast_to(V, (m.shape[0],) + V.shape)],
                                                  axis=-1) if derivatives else y[..., None])
         z = sol[..., 0]
-        q = np.exp(-0.5 * logdet - 0.5 * np.sum(y * z, axis=-1))
+        q = np.exp(-0.5 * logdet - 0.5 * (y * z).sum(-1))
         if not derivatives:
             return q
         Wt = V.T @ sol[..., 1:]                           # W (I + s W)^{-1}

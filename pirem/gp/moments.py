@@ -152,8 +152,8 @@ def _pair_chunk(sl, *, ia, ib, lam, sqAR, FR, ldR, nu, zeta, logk, beta, W, G, r
     zaR, zbR = (za, zb) if full else (za[..., rnd], zb[..., rnd])
     ua = zaR @ XiR
     ub = zbR @ XiR
-    al = logk[:, a] + 0.5 * np.sum(zaR * ua, axis=-1) - 0.5 * ldR[:, sl, None]
-    ga = logk[:, b] + 0.5 * np.sum(zbR * ub, axis=-1)
+    al = logk[:, a] + 0.5 * (zaR * ua).sum(-1) - 0.5 * ldR[:, sl, None]
+    ga = logk[:, b] + 0.5 * (zbR * ub).sum(-1)
     # log(|R|^-1/2 Q_ij) = al_i + ga_j + ua_i . zb_j, as one matrix product
     one = np.ones(al.shape + (1,))
     GQ = np.concatenate([ua, al[..., None], one], axis=-1) @ np.concatenate([zbR, one, ga[..., None]], axis=-1).mT
@@ -202,10 +202,10 @@ def _pair_chunk(sl, *, ia, ib, lam, sqAR, FR, ldR, nu, zeta, logk, beta, W, G, r
         out["xa"] = -za[0] * rr + la * (uaF * rr + GQub)
         out["xb"] = -zb[0] * cc + lb * (ubF * cc + GQtua)
         common = -0.5 * np.diagonal(XiF, axis1=-2, axis2=-1) * Esum[0][:, None] - 0.5 * (
-            _wsum(r0, uaF * uaF) + _wsum(c0, ubF * ubF) + 2.0 * np.sum(uaF * GQub, axis=1))
+            _wsum(r0, uaF * uaF) + _wsum(c0, ubF * ubF) + 2.0 * (uaF * GQub).sum(1))
         na, nb = nu[0, a], nu[0, b]
-        dla = common - 0.5 * _wsum(r0, na * na) + np.sum(na * (uaF * rr + GQub), axis=1)
-        dlb = common - 0.5 * _wsum(c0, nb * nb) + np.sum(nb * (ubF * cc + GQtua), axis=1)
+        dla = common - 0.5 * _wsum(r0, na * na) + (na * (uaF * rr + GQub)).sum(1)
+        dlb = common - 0.5 * _wsum(c0, nb * nb) + (nb * (ubF * cc + GQtua)).sum(1)
         out["la"] = -2.0 * lam[a] * dla                 # d/dlog l = -2 lambda d/dlambda
         out["lb"] = -2.0 * lam[b] * dlb
     return out
@@ -248,7 +248,7 @@ def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, par
     iB = inv[:, :E] if full else _embed(inv[:, :E], rnd, det, lam[None, :, det])
     ld = lds[:, :E] + sum_log_lamR[None]                 # log|s Lambda^-1 + I|
     t = nu @ iB                                          # (B,E,P,D)
-    q = (sf2[None] * np.exp(-0.5 * ld))[..., None] * np.exp(-0.5 * np.sum(nu * t, axis=-1))
+    q = (sf2[None] * np.exp(-0.5 * ld))[..., None] * np.exp(-0.5 * (nu * t).sum(-1))
     bq = beta[None] * q
     M = bq.sum(-1)                                       # (B,E)
     v = (bq[..., None, :] @ t)[..., 0, :]                # dM/dm (B,E,D)
@@ -256,7 +256,7 @@ def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, par
     C = sr @ v.mT                                        # (B,R,E)
 
     zeta = nu * lam[None, :, None, :]
-    logk = f.log_sf2[None, :, None] - 0.5 * np.sum(nu * zeta, axis=-1)
+    logk = f.log_sf2[None, :, None] - 0.5 * (nu * zeta).sum(-1)
     Kp = ia.size
     step = max(1, _CHUNK_ELEMS // max(1, B * P * P))
     parts = [_pair_chunk(slice(k0, min(Kp, k0 + step)), ia=ia, ib=ib, lam=lam, sqAR=sqAR, FR=inv[:, E:],
@@ -283,9 +283,9 @@ def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, par
         bqt = bq[..., None] * t
         dMds = 0.5 * (bqt.mT @ t - M[..., None, None] * iB)
         dSds -= dMds[:, :, None] * M[:, None, :, None, None] + M[:, :, None, None, None] * dMds[:, None]
-        dCdm = 2.0 * np.swapaxes(sr[:, None] @ dMds, 1, 2)   # (B,R,E,D)
+        dCdm = 2.0 * (sr[:, None] @ dMds).swapaxes(1, 2)   # (B,R,E,D)
         sriB = sr[:, None] @ iB                              # s iB rows, (B,E,R,D)
-        siB = np.swapaxes(sriB, 1, 2)
+        siB = sriB.swapaxes(1, 2)
         dCds = (eye(D)[rows][None, :, None, :, None] - siB[..., None]) * v[:, None, :, None, :]
         dCds -= 0.5 * C[..., None, None] * iB[:, None]
         # + 1/2 sum_p beta q (s t_p)_r t_p t_p^T, only rows r of s that are not zero
@@ -294,7 +294,7 @@ def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, par
             st = t @ sr[:, rr].mT                            # (B,E,P,Rr)
             V = ((bq[..., None] * st)[..., :, None] * t[..., None, :]).reshape(B, E, P, rr.size * D)
             T3 = (V.mT @ t).reshape(B, E, rr.size, D, D)
-            dCds[:, rr] += 0.5 * np.swapaxes(T3, 1, 2)
+            dCds[:, rr] += 0.5 * T3.swapaxes(1, 2)
         res.d = Derivatives(v, dMds, dSdm, dSds, dCdm, sym(dCds))
     if params:
         if W is not None or B != 1:
