@@ -268,6 +268,9 @@ class PolicySpec(Strict):
         None, description="PIREM: std (scalar or one per state) of the start distribution whose 2n+1 sigma "
         "points train the approximate-model policy (default: start.std; not in the thesis: from one "
         "deterministic start the RBF feedback is trained on one trajectory and is brittle on the plant)")
+    residual_proximal_weight: float = Field(
+        0.0, ge=0.0, description="PIREM: w of a trust region w/2 |E[u_t] - u^a_t|^2 per step around the nominal "
+        "controls in the residual policy search (0: none, the thesis; not in the thesis)")
     inputs: Literal["state", "trig"] = Field(
         "state", description="PILCO: what the RBF policy reads; state: the state (the thesis); trig: the "
         "angles through their sin and cos, as the reference PILCO code's pendulum policy (periodic in the "
@@ -387,6 +390,8 @@ class ExperimentSpec(Strict):
             raise ValueError(f"u_max needs {m} entries (one per control)")
         if isinstance(self.cost, QuadraticCostSpec) and len(self.cost.R) != m:
             raise ValueError(f"cost.R needs {m} entries (one per control)")
+        if self.policy.residual_proximal_weight and self.algorithm != "pirem":
+            raise ValueError(f"policy.residual_proximal_weight is PIREM's (algorithm: pirem), not {self.algorithm}'s")
         a = self.policy.approx_start_std
         if a is not None:
             if self.algorithm != "pirem":

@@ -1,4 +1,6 @@
 """PIREM (Algorithm 2): residual set, residual prediction and gradients, policy, CLI run."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -53,8 +55,10 @@ def residual_problem(seed=0, N=20, nb=4, T=5):
     return gp, pol, cost, ResidualTask(x_a=x_a, u_a=u_a, p_a=p_a)
 
 
-def test_residual_gradient_matches_central_differences():
+@pytest.mark.parametrize("proximal_weight", [0.0, 3.0])
+def test_residual_gradient_matches_central_differences(proximal_weight):
     gp, pol, cost, task = residual_problem(seed=2)
+    task = dataclasses.replace(task, proximal_weight=proximal_weight)
     m0, s0 = np.zeros(2), np.diag([0.01, 0.02])
     J, g = expected_cost(pol, gp, m0, s0, 5, cost, residual=task)
     th = pol.get_params()
@@ -208,3 +212,21 @@ def test_approximate_policy_trains_on_the_sigma_points_of_approx_start_std():
     pil["policy"]["approx_start_std"] = 0.1
     with pytest.raises(SpecError, match="PIREM's"):
         parse_spec(pil)
+
+
+def test_residual_trust_region_adds_the_squared_mean_control_change():
+    """Oracle: the predicted residual beliefs, and the policy's control moments recomputed
+    from them step by step: ``J(w) - J(0) = w/2 sum_t |E[u_t] - u_a,t|^2``."""
+    gp, pol, cost, task = residual_problem(seed=3)
+    m0, s0 = np.zeros(2), np.diag([0.01, 0.02])
+    T, w = 5, 7.0
+    J0 = expected_cost(pol, gp, m0, s0, T, cost, residual=task, gradient=False)
+    Jw = expected_cost(pol, gp, m0, s0, T, cost, residual=dataclasses.replace(task, proximal_weight=w),
+                       gradient=False)
+    mean, cov, _ = predict_trajectory(pol, gp, m0, s0, T, cost, residual=task)
+    pen = 0.0
+    for t in range(T):
+        Mu = pol.propagate(mean[t] - task.x_a[t], cov[t], offset=task.p_a[t])[0]
+        pen += float(np.sum((Mu - task.u_a[t]) ** 2))
+    assert pen > 1e-3
+    assert Jw - J0 == pytest.approx(0.5 * w * pen, rel=1e-10)

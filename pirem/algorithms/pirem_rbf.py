@@ -29,6 +29,7 @@ the plant but not in the moment-matched prediction).
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -169,8 +170,10 @@ class Pirem:
         T = min(spec.horizon, nom.u_a.shape[0])
         g = prepare_gp(gp, process_noise=spec.gp.noise == "process")
 
+        task = dataclasses.replace(nom, proximal_weight=spec.policy.residual_proximal_weight)
+
         def objective(pol):
-            return expected_cost(pol, g, dm0, s0, T, self.cost, residual=nom)
+            return expected_cost(pol, g, dm0, s0, T, self.cost, residual=task)
 
         res = optimise_policy(inner, objective, spec.policy.max_iter)
         self.theta = inner.get_params()

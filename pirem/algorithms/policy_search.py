@@ -103,11 +103,14 @@ class ResidualTask:
     trajectory ``x_a (T+1,n)``, ``u_a (T,m)`` and the pre-squash nominal policy
     values ``p_a (T,m)`` (``u_a = u_max sigma(p_a)``).  The GP input is
     ``[x_a, u_a, dx, du]`` (column order of :func:`~pirem.algorithms.dataset.residual_dataset`)
-    and the control is ``u = u_max sigma(p_a + pi~_r(dx))``, ``du = u - u_a``."""
+    and the control is ``u = u_max sigma(p_a + pi~_r(dx))``, ``du = u - u_a``.
+    ``proximal_weight`` ``w`` adds ``w/2 |E[u_t] - u_a,t|^2`` per step to ``J``: a trust region
+    around the nominal controls (``policy.residual_proximal_weight``, not in the thesis)."""
 
     x_a: np.ndarray
     u_a: np.ndarray
     p_a: np.ndarray
+    proximal_weight: float = 0.0
 
 
 def _rollout(policy: RBFPolicy | TrigInputPolicy, gp, m0, s0, horizon, cost: TrigSaturatingCost, angle_idx=(),
@@ -171,6 +174,11 @@ def _rollout(policy: RBFPolicy | TrigInputPolicy, gp, m0, s0, horizon, cost: Tri
         else:
             xa, ua, pa = residual.x_a[t], residual.u_a[t], residual.p_a[t]
             Mu, Su, Cu, dMu, dSu, dCu = policy.propagate(m, s, dm, ds, offset=pa)
+            if residual.proximal_weight:
+                du = Mu - ua
+                J += 0.5 * residual.proximal_weight * float(du @ du)
+                if gradient:
+                    dJ += residual.proximal_weight * (du @ dMu)
             mj, sj, dmj, dsj = _joint(m, s, dm, ds, Mu - ua, Su, Cu, dMu, dSu, dCu)
             mt = np.concatenate([xa, ua, mj])
             st[nd:, nd:] = sj
