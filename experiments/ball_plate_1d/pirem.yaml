@@ -61,7 +61,12 @@ gp:
     - {states: [0], inputs: [1]}
     - {states: [1], inputs: [1, 2], controls: [0]}
     - {states: [2], inputs: [2], controls: [0]}
-policy: {kind: rbf, n_basis: 20, max_iter: 50, approx_max_iter: 100}
+# policy.residual_proximal_weight (not in the thesis): a trust region w/2 |E[u_t] - u^a_t|^2 per
+# step around the nominal controls in the residual search (u is the tilt change per step, at most
+# 2.6e-3 rad, so 1e5 weighs a change of 1e-3 rad like 0.05 of saturating cost).  Without it the
+# first residual policies threw the ball 0.5-0.9 m off the nominal path and back (seeds 0-4: 6, 5,
+# 5, 6, 5 rollouts); with it 2, 4, 7, 6, 4 (README).
+policy: {kind: rbf, n_basis: 20, max_iter: 50, approx_max_iter: 100, residual_proximal_weight: 1.0e+5}
 stop:
   max_rollouts: 10
   success: {last_steps: 5, dims: [0], tolerance: 0.05, final_dims: [1], final_tolerance: 0.05}
