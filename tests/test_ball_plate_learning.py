@@ -64,3 +64,12 @@ def test_rigid_ball_study_pirem_ilqr(tmp_path, dims, algorithm):
     assert summaries[-1]["success"]
     assert len(summaries) <= THESIS_ROLLOUTS[dims][algorithm]
     assert_at_rest_at_the_centre(rollouts[-1], dims)
+
+
+@pytest.mark.slow
+def test_rigid_ball_study_pirem_1d(tmp_path):
+    """1D PIREM with its residual trust region (seed 0: 2 real rollouts; seeds 0-4 in the README)."""
+    summaries, rollouts = train_and_read(ROOT / "experiments" / "ball_plate_1d" / "pirem.yaml", tmp_path)
+    assert summaries[-1]["success"]
+    assert len(summaries) <= THESIS_ROLLOUTS[1]["pirem"]
+    assert_at_rest_at_the_centre(rollouts[-1], 1)
