@@ -230,3 +230,28 @@ def test_trig_policy_gradient_matches_central_differences():
         fd[i] = (a - b) / (2 * h)
     pol.set_params(th)
     assert np.linalg.norm(g - fd) / np.linalg.norm(fd) <= 1e-5
+
+
+def test_flat_warm_start_is_redrawn():
+    """A previous policy whose basis functions all lie far from the predicted beliefs is flat:
+    L-BFGS-B cannot move from it (zero iterations), so the fresh random policy is searched
+    instead; an ordinary previous policy is taken as the warm start."""
+    from pirem.algorithms.pilco import optimise_policy, warm_start
+
+    gp, pol, cost = small_problem(seed=3)
+    m0, s0 = np.array([0.0, 0.1]), np.diag([0.05, 0.05])
+
+    def objective(p):
+        return expected_cost(p, gp, m0, s0, 5, cost, ANG)
+
+    fresh = pol.get_params().copy()
+    previous = fresh + 0.01
+    assert warm_start(pol, previous, objective)
+    np.testing.assert_array_equal(pol.get_params(), previous)
+    flat = fresh.copy()
+    flat[: pol.centres.size] += 1e3                      # every centre 1000 length units away
+    pol.set_params(fresh)
+    assert not warm_start(pol, flat, objective)
+    np.testing.assert_array_equal(pol.get_params(), fresh)
+    pol.set_params(flat)
+    assert optimise_policy(pol, objective, 10).iterations == 0

@@ -28,7 +28,8 @@ from .dataset import active_inputs, gp_snapshot, training_set
 from .loop import Plan, PlanRecord, stage
 from .policy_search import expected_cost, minimize_policy, predict_trajectory, prepare_gp
 
-__all__ = ["Pilco", "random_policy", "fit_dynamics_gp", "init_rbf_policy", "init_policy", "start_distribution"]
+__all__ = ["Pilco", "random_policy", "fit_dynamics_gp", "init_rbf_policy", "init_policy", "start_distribution",
+           "warm_start"]
 
 
 def start_distribution(spec: ExperimentSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -105,13 +106,15 @@ def init_policy(spec: ExperimentSpec, states: np.ndarray, u_max: np.ndarray,
 
 
 def search_record(kind: str, res, predicted_cost: float, gp_fit_s: float | None, improve_s: float,
-                  n_data: int | None, restarts: int | None = None) -> PlanRecord:
+                  n_data: int | None, restarts: int | None = None, flat_warm_start: bool = False) -> PlanRecord:
     """The :class:`PlanRecord` of an L-BFGS policy search (:class:`OptimResult` ``res``, the
-    winner of ``restarts`` further searches where there were any)."""
+    winner of ``restarts`` further searches where there were any; ``flat_warm_start``: the
+    previous policy was flat and a fresh one was searched instead, :func:`warm_start`)."""
+    note = "flat warm start: searched from a fresh random policy; " if flat_warm_start else ""
     return PlanRecord(kind, gp_fit_s=gp_fit_s, improve_s=improve_s, n_data=n_data,
                       initial_cost=res.initial_cost, predicted_cost=float(predicted_cost),
                       iterations=res.iterations, evaluations=res.evaluations,
-                      failed_evaluations=res.failed_evaluations, restarts=restarts, message=res.message)
+                      failed_evaluations=res.failed_evaluations, restarts=restarts, message=note + res.message)
 
 
 def degenerate_kernel(policy: RBFPolicy | TrigInputPolicy, theta: np.ndarray) -> bool:
@@ -120,6 +123,25 @@ def degenerate_kernel(policy: RBFPolicy | TrigInputPolicy, theta: np.ndarray) ->
     with np.errstate(over="ignore", under="ignore", invalid="ignore"):
         ell2 = np.exp(2.0 * np.asarray(theta[-policy.log_ell.size:], dtype=np.float64))
     return not (np.all(np.isfinite(theta)) and np.all(np.isfinite(ell2)) and np.all(ell2 > 0.0))
+
+
+#: largest |dJ/dtheta| at which a warm start is flat: L-BFGS-B's gtol, it would not move from there
+FLAT_GRADIENT = 1e-12
+
+
+def warm_start(policy, theta: np.ndarray, objective) -> bool:
+    """Set ``policy`` (holding fresh random parameters) to the previous iteration's ``theta``
+    unless the objective's gradient vanishes there: a flat policy, every basis function away
+    from the predicted beliefs, from which the search cannot move and which would be applied
+    unchanged rollout after rollout.  Then the fresh parameters stay.  Returns whether the warm
+    start was taken."""
+    fresh = policy.get_params()
+    policy.set_params(theta)
+    _, grad = objective(policy)
+    if np.max(np.abs(grad)) > FLAT_GRADIENT:
+        return True
+    policy.set_params(fresh)
+    return False
 
 
 def optimise_policy(policy: RBFPolicy | TrigInputPolicy, objective, max_iter: int):
@@ -172,14 +194,15 @@ class Pilco:
         self.log_hyp = np.array(gp.log_hyp)
         states = np.concatenate([r.x for r in history])
         policy = init_policy(spec, states, self.u_max, rng)
-        if self.theta is not None and self.theta.size == policy.get_params().size:
-            policy.set_params(self.theta)
         m0, s0 = start_distribution(spec)
         T = spec.horizon
         g = prepare_gp(gp, process_noise=spec.gp.noise == "process")
 
         def objective(pol):
             return expected_cost(pol, g, m0, s0, T, self.cost, self.angle_idx)
+
+        flat = (self.theta is not None and self.theta.size == policy.get_params().size
+                and not warm_start(policy, self.theta, objective))
 
         res = optimise_policy(policy, objective, spec.policy.max_iter)
         for _ in range(spec.policy.restarts):
@@ -194,4 +217,4 @@ class Pilco:
                     prediction=(mean, cov),
                     gp_snapshot=gp_snapshot(gp, data, X),
                     record=search_record("pilco", res, J, t_gp, elapsed - t_gp, X.shape[0],
-                                         restarts=spec.policy.restarts or None))
+                                         restarts=spec.policy.restarts or None, flat_warm_start=flat))

@@ -43,7 +43,8 @@ from .costs import DeterministicCost, deterministic_cost, saturating_cost
 from .dataset import gp_snapshot, training_set
 from .ilqr_plan import plan_on_model
 from .loop import Plan
-from .pilco import fit_dynamics_gp, init_rbf_policy, optimise_policy, search_record, start_distribution
+from .pilco import (fit_dynamics_gp, init_rbf_policy, optimise_policy, search_record, start_distribution,
+                    warm_start)
 from .policy_search import ResidualTask, deterministic_cost_and_grad, expected_cost, predict_trajectory, prepare_gp
 
 __all__ = ["Pirem", "optimise_approximate_policy", "sigma_points"]
@@ -163,17 +164,17 @@ class Pirem:
         self.log_hyp = np.array(gp.log_hyp)
         dxs = np.concatenate([r.x[: nom.u_a.shape[0] + 1] - nom.x_a[: r.x.shape[0]] for r in history])
         inner = init_rbf_policy(spec.policy.n_basis, dxs, self.u_max, rng)
-        if self.theta is not None and self.theta.size == inner.get_params().size:
-            inner.set_params(self.theta)
         m0, s0 = start_distribution(spec)
         dm0 = m0 - nom.x_a[0]
         T = min(spec.horizon, nom.u_a.shape[0])
         g = prepare_gp(gp, process_noise=spec.gp.noise == "process")
-
         task = dataclasses.replace(nom, proximal_weight=spec.policy.residual_proximal_weight)
 
         def objective(pol):
             return expected_cost(pol, g, dm0, s0, T, self.cost, residual=task)
+
+        flat = (self.theta is not None and self.theta.size == inner.get_params().size
+                and not warm_start(inner, self.theta, objective))
 
         res = optimise_policy(inner, objective, spec.policy.max_iter)
         self.theta = inner.get_params()
@@ -183,4 +184,5 @@ class Pirem:
         return Plan(policy=policy, policy_search_s=elapsed, optimizer_trace=res.trace,
                     prediction=(mean, cov),
                     gp_snapshot=gp_snapshot(gp, data, X),
-                    record=search_record("pirem", res, J, t_gp, elapsed - t_gp, X.shape[0]))
+                    record=search_record("pirem", res, J, t_gp, elapsed - t_gp, X.shape[0],
+                                         flat_warm_start=flat))
