@@ -390,19 +390,19 @@ class ExperimentSpec(Strict):
             raise ValueError(f"u_max needs {m} entries (one per control)")
         if isinstance(self.cost, QuadraticCostSpec) and len(self.cost.R) != m:
             raise ValueError(f"cost.R needs {m} entries (one per control)")
-        if self.policy.residual_proximal_weight and self.algorithm != "pirem":
-            raise ValueError(f"policy.residual_proximal_weight is PIREM's (algorithm: pirem), not {self.algorithm}'s")
-        a = self.policy.approx_start_std
+        p = self.policy
+        for key, used, owner in (("policy.residual_proximal_weight", bool(p.residual_proximal_weight), "pirem"),
+                                 ("policy.approx_start_std", p.approx_start_std is not None, "pirem"),
+                                 ("policy.inputs: trig", p.inputs == "trig", "pilco")):
+            if used and self.algorithm != owner:
+                raise ValueError(f"{key} is {owner.upper()}'s (algorithm: {owner}), not {self.algorithm}'s")
+        a = p.approx_start_std
         if a is not None:
-            if self.algorithm != "pirem":
-                raise ValueError(f"policy.approx_start_std is PIREM's (algorithm: pirem), not {self.algorithm}'s")
             if isinstance(a, list) and len(a) != n:
                 raise ValueError(f"policy.approx_start_std needs {n} entries (one per state), got {len(a)}")
             if any(v < 0 or not math.isfinite(v) for v in (a if isinstance(a, list) else [a])):
                 raise ValueError("policy.approx_start_std must be finite and non-negative")
-        if self.policy.inputs == "trig":
-            if self.algorithm != "pilco":
-                raise ValueError(f"policy.inputs: trig is PILCO's (algorithm: pilco), not {self.algorithm}'s")
+        if p.inputs == "trig":
             if not isinstance(self.system, PendulumSystem):
                 raise ValueError("policy.inputs: trig needs a system with angles (the pendulum)")
             if min(self.start.std_vector()) <= 0.0:

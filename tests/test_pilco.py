@@ -6,6 +6,7 @@ import pytest
 import yaml
 
 from .cli_runner import train
+from .oracles import fd_m
 from .reference import next_state, random_rbf_policy
 
 from pirem.algorithms.dataset import transition_columns, transition_dataset
@@ -76,22 +77,23 @@ def test_expected_cost_with_sparse_gp_matches_belief_chain():
     assert expected_cost(pol, sgp, m0, s0, 4, cost, ANG, gradient=False) == pytest.approx(J, rel=1e-12)
 
 
-def test_policy_gradient_matches_central_differences():
+@pytest.mark.parametrize("inputs", ["state", "trig"])
+def test_policy_gradient_matches_central_differences(inputs):
+    """With the policy on the state and on [dtheta, sin theta, cos theta], through the whole
+    belief rollout."""
     gp, pol, cost = small_problem(seed=3)
+    if inputs == "trig":
+        pol = _trig_input(pol, seed=4)
     m0, s0 = np.array([0.0, 0.1]), np.diag([0.05, 0.05])
     T = 5
     J, g = expected_cost(pol, gp, m0, s0, T, cost, ANG)
     th = pol.get_params()
-    h = 1e-5
-    fd = np.empty_like(th)
-    for i in range(th.size):
-        e = np.zeros_like(th)
-        e[i] = h
-        pol.set_params(th + e)
-        a = expected_cost(pol, gp, m0, s0, T, cost, ANG, gradient=False)
-        pol.set_params(th - e)
-        b = expected_cost(pol, gp, m0, s0, T, cost, ANG, gradient=False)
-        fd[i] = (a - b) / (2 * h)
+
+    def J_at(theta):
+        pol.set_params(theta)
+        return expected_cost(pol, gp, m0, s0, T, cost, ANG, gradient=False)
+
+    fd = fd_m(J_at, th)
     pol.set_params(th)
     assert np.linalg.norm(g - fd) / np.linalg.norm(fd) <= 1e-5
 
@@ -210,33 +212,12 @@ def test_failed_gp_warm_start_is_recorded():
     assert "warm_start_failed" not in ok.fit_info and plan_warnings(Plan(policy=None, gp_snapshot=ok.to_snapshot())) == []
 
 
-def test_trig_policy_gradient_matches_central_differences():
-    """The policy on [dtheta, sin theta, cos theta] through the whole belief rollout."""
-    gp, pol, cost = small_problem(seed=3)
-    pol = _trig_input(pol, seed=4)
-    m0, s0 = np.array([0.0, 0.1]), np.diag([0.05, 0.05])
-    T = 5
-    J, g = expected_cost(pol, gp, m0, s0, T, cost, ANG)
-    th = pol.get_params()
-    h = 1e-5
-    fd = np.empty_like(th)
-    for i in range(th.size):
-        e = np.zeros_like(th)
-        e[i] = h
-        pol.set_params(th + e)
-        a = expected_cost(pol, gp, m0, s0, T, cost, ANG, gradient=False)
-        pol.set_params(th - e)
-        b = expected_cost(pol, gp, m0, s0, T, cost, ANG, gradient=False)
-        fd[i] = (a - b) / (2 * h)
-    pol.set_params(th)
-    assert np.linalg.norm(g - fd) / np.linalg.norm(fd) <= 1e-5
-
-
 def test_flat_warm_start_is_redrawn():
     """A previous policy whose basis functions all lie far from the predicted beliefs is flat:
     L-BFGS-B cannot move from it (zero iterations), so the fresh random policy is searched
-    instead; an ordinary previous policy is taken as the warm start."""
-    from pirem.algorithms.pilco import optimise_policy, warm_start
+    instead; an ordinary previous policy is taken as the warm start.  Oracle: the same search
+    run by hand from the previous or the fresh parameters."""
+    from pirem.algorithms.pilco import optimise_policy, search_from_previous
 
     gp, pol, cost = small_problem(seed=3)
     m0, s0 = np.array([0.0, 0.1]), np.diag([0.05, 0.05])
@@ -244,14 +225,23 @@ def test_flat_warm_start_is_redrawn():
     def objective(p):
         return expected_cost(p, gp, m0, s0, 5, cost, ANG)
 
+    def by_hand(theta):
+        pol.set_params(theta)
+        return optimise_policy(pol, objective, 10).theta
+
     fresh = pol.get_params().copy()
     previous = fresh + 0.01
-    assert warm_start(pol, previous, objective)
-    np.testing.assert_array_equal(pol.get_params(), previous)
     flat = fresh.copy()
     flat[: pol.centres.size] += 1e3                      # every centre 1000 length units away
-    pol.set_params(fresh)
-    assert not warm_start(pol, flat, objective)
-    np.testing.assert_array_equal(pol.get_params(), fresh)
+    warm, fresh_search = by_hand(previous), by_hand(fresh)
     pol.set_params(flat)
     assert optimise_policy(pol, objective, 10).iterations == 0
+    pol.set_params(fresh)
+    res, was_flat = search_from_previous(pol, previous, objective, 10)
+    assert not was_flat
+    np.testing.assert_array_equal(res.theta, warm)
+    pol.set_params(fresh)
+    res, was_flat = search_from_previous(pol, flat, objective, 10)
+    assert was_flat
+    np.testing.assert_array_equal(res.theta, fresh_search)
+    np.testing.assert_array_equal(pol.get_params(), fresh_search)

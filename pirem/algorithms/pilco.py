@@ -29,7 +29,7 @@ from .loop import Plan, PlanRecord, stage
 from .policy_search import expected_cost, minimize_policy, predict_trajectory, prepare_gp
 
 __all__ = ["Pilco", "random_policy", "fit_dynamics_gp", "init_rbf_policy", "init_policy", "start_distribution",
-           "warm_start"]
+           "search_from_previous"]
 
 
 def start_distribution(spec: ExperimentSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -109,7 +109,7 @@ def search_record(kind: str, res, predicted_cost: float, gp_fit_s: float | None,
                   n_data: int | None, restarts: int | None = None, flat_warm_start: bool = False) -> PlanRecord:
     """The :class:`PlanRecord` of an L-BFGS policy search (:class:`OptimResult` ``res``, the
     winner of ``restarts`` further searches where there were any; ``flat_warm_start``: the
-    previous policy was flat and a fresh one was searched instead, :func:`warm_start`)."""
+    previous policy was flat and a fresh one was searched instead, :func:`search_from_previous`)."""
     note = "flat warm start: searched from a fresh random policy; " if flat_warm_start else ""
     return PlanRecord(kind, gp_fit_s=gp_fit_s, improve_s=improve_s, n_data=n_data,
                       initial_cost=res.initial_cost, predicted_cost=float(predicted_cost),
@@ -123,25 +123,6 @@ def degenerate_kernel(policy: RBFPolicy | TrigInputPolicy, theta: np.ndarray) ->
     with np.errstate(over="ignore", under="ignore", invalid="ignore"):
         ell2 = np.exp(2.0 * np.asarray(theta[-policy.log_ell.size:], dtype=np.float64))
     return not (np.all(np.isfinite(theta)) and np.all(np.isfinite(ell2)) and np.all(ell2 > 0.0))
-
-
-#: largest |dJ/dtheta| at which a warm start is flat: L-BFGS-B's gtol, it would not move from there
-FLAT_GRADIENT = 1e-12
-
-
-def warm_start(policy, theta: np.ndarray, objective) -> bool:
-    """Set ``policy`` (holding fresh random parameters) to the previous iteration's ``theta``
-    unless the objective's gradient vanishes there: a flat policy, every basis function away
-    from the predicted beliefs, from which the search cannot move and which would be applied
-    unchanged rollout after rollout.  Then the fresh parameters stay.  Returns whether the warm
-    start was taken."""
-    fresh = policy.get_params()
-    policy.set_params(theta)
-    _, grad = objective(policy)
-    if np.max(np.abs(grad)) > FLAT_GRADIENT:
-        return True
-    policy.set_params(fresh)
-    return False
 
 
 def optimise_policy(policy: RBFPolicy | TrigInputPolicy, objective, max_iter: int):
@@ -159,6 +140,28 @@ def optimise_policy(policy: RBFPolicy | TrigInputPolicy, objective, max_iter: in
     res = minimize_policy(fun, policy.get_params(), max_iter)
     policy.set_params(res.theta)
     return res
+
+
+#: gradient norm at or below which a warm start is flat (L-BFGS-B's gtol: it does not move from there)
+FLAT_GRADIENT = 1e-12
+
+
+def search_from_previous(policy, theta: np.ndarray | None, objective, max_iter: int):
+    """:func:`optimise_policy` warm-started from the previous iteration's ``theta`` (where it fits
+    ``policy``, which holds fresh random parameters), unless that warm start is flat: L-BFGS-B
+    made no iteration from it and its gradient vanishes there (every basis function away from the
+    predicted beliefs), so it would be applied unchanged rollout after rollout.  Then the search
+    runs from the fresh parameters.  Returns ``(OptimResult, flat)``; detecting flatness costs
+    nothing beyond the first search's own evaluations."""
+    fresh = policy.get_params()
+    if theta is None or theta.size != fresh.size:
+        return optimise_policy(policy, objective, max_iter), False
+    policy.set_params(theta)
+    res = optimise_policy(policy, objective, max_iter)
+    if res.iterations > 0 or res.trace[0]["grad_norm"] > FLAT_GRADIENT:
+        return res, False
+    policy.set_params(fresh)
+    return optimise_policy(policy, objective, max_iter), True
 
 
 class Pilco:
@@ -201,10 +204,7 @@ class Pilco:
         def objective(pol):
             return expected_cost(pol, g, m0, s0, T, self.cost, self.angle_idx)
 
-        flat = (self.theta is not None and self.theta.size == policy.get_params().size
-                and not warm_start(policy, self.theta, objective))
-
-        res = optimise_policy(policy, objective, spec.policy.max_iter)
+        res, flat = search_from_previous(policy, self.theta, objective, spec.policy.max_iter)
         for _ in range(spec.policy.restarts):
             fresh = init_policy(spec, states, self.u_max, rng)
             other = optimise_policy(fresh, objective, spec.policy.max_iter)

@@ -43,8 +43,8 @@ from .costs import DeterministicCost, deterministic_cost, saturating_cost
 from .dataset import gp_snapshot, training_set
 from .ilqr_plan import plan_on_model
 from .loop import Plan
-from .pilco import (fit_dynamics_gp, init_rbf_policy, optimise_policy, search_record, start_distribution,
-                    warm_start)
+from .pilco import (fit_dynamics_gp, init_rbf_policy, optimise_policy, search_from_previous, search_record,
+                    start_distribution)
 from .policy_search import ResidualTask, deterministic_cost_and_grad, expected_cost, predict_trajectory, prepare_gp
 
 __all__ = ["Pirem", "optimise_approximate_policy", "sigma_points"]
@@ -173,10 +173,7 @@ class Pirem:
         def objective(pol):
             return expected_cost(pol, g, dm0, s0, T, self.cost, residual=task)
 
-        flat = (self.theta is not None and self.theta.size == inner.get_params().size
-                and not warm_start(inner, self.theta, objective))
-
-        res = optimise_policy(inner, objective, spec.policy.max_iter)
+        res, flat = search_from_previous(inner, self.theta, objective, spec.policy.max_iter)
         self.theta = inner.get_params()
         elapsed = time.perf_counter() - t0
         mean, cov, J = predict_trajectory(inner, g, dm0, s0, T, self.cost, residual=nom)

@@ -395,19 +395,26 @@ class TrigInputPolicy:
     def __init__(self, inner: RBFPolicy, state_dim: int, angle_idx):
         self.inner = inner
         self.angle_idx = tuple(int(i) for i in angle_idx)
-        n, k = int(state_dim), len(self.angle_idx)
-        self.inputs = np.r_[[i for i in range(n) if i not in self.angle_idx], n + np.arange(2 * k)].astype(int)
+        self._n = int(state_dim)
+        self.inputs = self.input_rows(self._n, self.angle_idx)
         if inner.state_dim != self.inputs.size:
             raise ValueError(f"the inner policy reads {inner.state_dim} inputs, the features are {self.inputs.size}")
-        self._n = n
+        self._zz = np.ix_(self.inputs, self.inputs)
 
     @staticmethod
-    def features(x, angle_idx) -> np.ndarray:
-        """The policy inputs ``z`` of states ``x (..., n)``: the non-angle states, then each
-        angle's sin and cos."""
+    def input_rows(n: int, angle_idx) -> np.ndarray:
+        """Rows ``z`` of the augmented state ``y = [x, sin, cos ..]`` the policy reads: the
+        non-angle states, then each angle's sin and cos."""
+        angles = tuple(angle_idx)
+        return np.r_[[i for i in range(n) if i not in angles], n + np.arange(2 * len(angles))].astype(int)
+
+    @classmethod
+    def features(cls, x, angle_idx) -> np.ndarray:
+        """The policy inputs ``z`` of states ``x (..., n)``."""
         x = np.asarray(x, dtype=np.float64)
-        keep = [i for i in range(x.shape[-1]) if i not in tuple(angle_idx)]
-        return np.concatenate([x[..., keep], augment(x, angle_idx)[..., x.shape[-1]:]], axis=-1)
+        # C order, as the states themselves: a column-gathered copy would be Fortran-ordered,
+        # and numpy's reductions over it (the initial length-scales) round differently
+        return np.ascontiguousarray(augment(x, angle_idx)[..., cls.input_rows(x.shape[-1], angle_idx)])
 
     # the inner policy's parameters
     state_dim = property(lambda self: self._n)
@@ -448,7 +455,7 @@ class TrigInputPolicy:
         ``cov[y, u] = cov[y, z] cov[z]^{-1} cov[z, u]``, so that the belief step needs one
         trig block for the policy and the GP input."""
         zi = self.inputs
-        Sz = Sy[np.ix_(zi, zi)]
+        Sz = Sy[self._zz]
         tangents = dMy is not None
         dmz, dsz = (dMy[zi], dSy[zi][:, zi]) if tangents else (None, None)
         Mu, Su, Cz, dMu, dSu, dCz = self.inner.propagate(My[zi], Sz, dmz, dsz, offset, param_col)
