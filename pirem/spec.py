@@ -313,7 +313,9 @@ class StopSpec(Strict):
     random_levels: Literal["uniform", "extremes"] = Field(
         "uniform", description="PILCO's random rollouts: torque levels drawn U(-u_max, u_max) (uniform) "
         "or +-u_max with random signs (extremes, a random telegraph signal; not in the thesis)")
-    random_hold_s: float = Field(0.5, gt=0.0, description="PILCO's random rollouts: seconds each level is held")
+    random_hold_s: float | None = Field(
+        None, gt=0.0, description="random rollouts (PILCO, PILCO-iLQR): seconds each level is held; unset: "
+        "PILCO 0.5 s, PILCO-iLQR one control step (thesis Algorithm 3: i.i.d. per step)")
     evaluation_episodes: int = Field(
         0, ge=0, description="after each iteration's rollout the same policy runs this many more times on the "
         "plant from fresh start draws (thesis fig. 3.8: 7); stored as kind eval, never training data")

@@ -64,6 +64,19 @@ def test_plan_executes_feedforward_plus_mean_feedback():
     assert plan.gp_snapshot["n_data"] == 8 and plan.ilqr_trace and plan.policy_search_s > 0
 
 
+@pytest.mark.parametrize("hold_s, steps", [(None, 1), (0.5, 5)])
+def test_random_rollout_is_per_step_unless_a_hold_is_set(hold_s, steps):
+    """Algorithm 3's random controls are i.i.d. per step; ``stop.random_hold_s`` holds each
+    level (0.5 s = 5 steps of 0.1 s), with the same uniform draws, one per level."""
+    data = load_spec(SPEC).model_dump(mode="json")
+    data["stop"]["random_hold_s"] = hold_s
+    spec = parse_spec(data)
+    u = PilcoIlqr(spec, None, np.array([5.0])).plan(0, [], np.random.default_rng(3)).policy.u_ref[:, 0]
+    n_levels = -(-spec.horizon // steps)
+    levels = np.random.default_rng(3).uniform(-1.0, 1.0, size=n_levels) * 5.0
+    np.testing.assert_array_equal(u, np.repeat(levels, steps)[:spec.horizon])
+
+
 def test_train_smoke(tmp_path):
     res = train(reduced_spec(SPEC, tmp_path), tmp_path / "runs")
     assert res.returncode == 0, res.stderr

@@ -39,15 +39,17 @@ def start_distribution(spec: ExperimentSpec) -> tuple[np.ndarray, np.ndarray]:
 
 
 def random_policy(spec: ExperimentSpec, u_max: np.ndarray, rng: np.random.Generator,
-                  hold_s: float | None = None) -> TimeVaryingAffinePolicy:
-    """Random controls as an open-loop affine policy (``K = 0``): levels held for ``hold_s``
-    seconds (default ``stop.random_hold_s``; piecewise constant; one step: i.i.d. per step).
+                  hold_s: float = 0.5) -> TimeVaryingAffinePolicy:
+    """Random controls as an open-loop affine policy (``K = 0``): levels held for
+    ``stop.random_hold_s`` seconds, or ``hold_s`` (the algorithm's default) where the spec
+    leaves it unset (piecewise constant; one step: i.i.d. per step).
     Held values excite the system far more than per-step draws that average out.  Levels are
     ``U(-u_max, u_max)`` (``stop.random_levels: uniform``) or ``+-u_max`` with random signs
     (``extremes``: a random telegraph signal, which pumps more energy into an under-actuated
     swing; not in the thesis)."""
     T, n, m = spec.horizon, len(spec.target), u_max.size
-    hold = max(1, int(round((spec.stop.random_hold_s if hold_s is None else hold_s) / spec.dt)))
+    hold_s = hold_s if spec.stop.random_hold_s is None else spec.stop.random_hold_s
+    hold = max(1, int(round(hold_s / spec.dt)))
     shape = (-(-T // hold), m)
     if spec.stop.random_levels == "extremes":
         levels = rng.choice([-1.0, 1.0], size=shape) * u_max

@@ -1,7 +1,8 @@
 """PILCO-iLQR (thesis Algorithm 3, section 2.6).
 
-* Iterations ``k < stop.initial_random_rollouts``: random controls, i.i.d. uniform in
-  ``[-u_max, u_max]`` per step.
+* Iterations ``k < stop.initial_random_rollouts``: random controls, uniform in
+  ``[-u_max, u_max]``, i.i.d. per step (thesis Algorithm 3) or each level held for
+  ``stop.random_hold_s`` where the spec sets it.
 * Later: a GP on all real transitions, inputs ``[x, sin/cos(angles), u]`` (the raw
   angle is kept, as the policy search and belief iLQR expect), targets ``x_{t+1} - x_t`` (eq. 2.18);
   control-limited iLQR in belief space ``b = (mu, vech Sigma)`` with a deterministic
