@@ -28,7 +28,7 @@ system:
   mount: plate
   plate_half_extent: 1.0
   fence_height: 0.05
-  actuator: {lag_s: 0.05, delay_steps: 0}
+  actuator: {lag_s: 0.0, delay_steps: 0}   # the plate follows its command at once, as in the thesis' Bullet study (the robot study has the arm's lag)
   position_noise_std: 0.002      # depth-camera noise on the ball position [m]
   velocity_estimate: kalman
   kalman_accel_std: 0.5

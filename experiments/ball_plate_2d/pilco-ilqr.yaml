@@ -28,7 +28,7 @@ system:
   mount: plate
   plate_half_extent: 1.0
   fence_height: 0.05
-  actuator: {lag_s: 0.05, delay_steps: 0}
+  actuator: {lag_s: 0.0, delay_steps: 0}   # the plate follows its command at once, as in the thesis' Bullet study (the robot study has the arm's lag)
   position_noise_std: 0.002      # depth-camera noise on the ball position [m]
   velocity_estimate: kalman
   kalman_accel_std: 0.5
@@ -68,4 +68,5 @@ gp:
 stop:
   max_rollouts: 10
   initial_random_rollouts: 1
+  random_hold_s: 0.5             # each random level held 0.5 s (thesis Algorithm 3: per step, which barely tilts the plate)
   success: {last_steps: 5, dims: [0, 1], tolerance: 0.05, final_dims: [2, 3], final_tolerance: 0.05}
