@@ -169,7 +169,9 @@ class SaturatingCostSpec(Strict):
     """``1 - exp(-(x-z)^T W (x-z)/2)`` with ``W = diag(weights)/width^2`` (eq. 2.48)."""
 
     kind: Literal["saturating"] = "saturating"
-    width: float = Field(0.25, gt=0.0, description="sigma_c of eq. 2.48")
+    width: float | list[float] = Field(
+        0.25, description="sigma_c of eq. 2.48; a list: the mean of the saturating costs of each width, a scale "
+        "mixture as in the reference PILCO code's losses (not in the thesis)")
     weights: list[float] | None = Field(None, description="diagonal of W before division by width^2")
     final_weight: float = Field(
         1.0, gt=0.0, description="weight of the final state's cost in the sum over the horizon (1: the "
@@ -178,6 +180,15 @@ class SaturatingCostSpec(Strict):
     control_weight: float = Field(0.0, ge=0.0, description="quadratic control penalty (iLQR)")
     variance_weights: list[float] | None = Field(
         None, description="per-state weights of the covariance trace (belief iLQR; default ones)")
+
+
+    @field_validator("width")
+    @classmethod
+    def _positive_widths(cls, v):
+        widths = v if isinstance(v, list) else [v]
+        if not widths or any(w <= 0 for w in widths):
+            raise ValueError("cost.width must be positive (a number or a non-empty list of numbers)")
+        return v
 
 
 CostSpec = Annotated[Union[QuadraticCostSpec, SaturatingCostSpec], Field(discriminator="kind")]

@@ -1,12 +1,18 @@
 """Tests for pirem.control.squash and pirem.control.cost (Monte Carlo + finite differences)."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
+import yaml
 
 from pirem.control.cost import QuadraticCost, SaturatingCost
+from pirem.control.trig_cost import TrigSaturatingCost
 from pirem.control.squash import squash, squash_moments
 
 from .oracles import N_MC, fd_m, fd_s, mc_check, random_cov, rel_err  # noqa: F401
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 # ---------------------------------------------------------------- squash (eq. 2.40)
@@ -94,6 +100,57 @@ def test_saturating_deterministic_limit():
     cost = _sat(rng, 2)
     x = rng.normal(size=2)
     assert np.isclose(cost.expected(x, np.zeros((2, 2))), cost(x))
+
+
+def _mixture(widths=(0.1, 0.5, 2.0)):
+    """The plate's trig-free cost with a scale mixture of widths, and a belief near it."""
+    return TrigSaturatingCost([0.0, 0.0, 0.0], [1.0, 1.0, 10.0], list(widths))
+
+
+def test_width_mixture_expected_monte_carlo():
+    """E[c] of the mean of three saturating costs (widths 0.1, 0.5, 2) against samples of c(x)."""
+    rng = np.random.default_rng(21)
+    cost = _mixture()
+    m = np.array([0.15, -0.05, 0.01])
+    s = random_cov(rng, 3, 0.01)
+    x = rng.multivariate_normal(m, s, size=N_MC)
+    c = cost(x)
+    expected = (sum(1.0 - np.exp(-0.5 * np.sum(x * x * np.array([1.0, 1.0, 10.0]), axis=1) / w**2)
+                    for w in (0.1, 0.5, 2.0)) / 3)
+    np.testing.assert_allclose(c, expected)                 # the deterministic cost is the mean
+    assert abs(c.mean() - cost.expected(m, s)) < 5 * c.std() / np.sqrt(N_MC)
+
+
+def test_width_mixture_derivatives():
+    rng = np.random.default_rng(22)
+    cost = _mixture()
+    m = np.array([0.2, 0.1, -0.02])
+    s = random_cov(rng, 3, 0.02)
+    v, dm, ds = cost.expected(m, s, derivatives=True)
+    assert np.isclose(v, cost.expected(m, s))
+    assert rel_err(dm, fd_m(lambda mm: cost.expected(mm, s), m)) < 1e-6
+    assert rel_err(ds, fd_s(lambda ss: cost.expected(m, ss), s)) < 1e-6
+    x = rng.normal(size=(4, 3)) * 0.3
+    c, g = cost.gradient(x)
+    np.testing.assert_allclose(c, cost(x))
+    num = np.stack([fd_m(lambda xx: cost(xx[None])[0], xi) for xi in x])
+    assert rel_err(g, num) < 1e-6
+
+
+def test_width_list_in_a_spec():
+    from pirem.spec import SpecError, parse_spec
+    from pirem.algorithms.costs import saturating_cost
+    data = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d" / "pilco.yaml").read_text())
+    data["cost"]["width"] = [0.1, 0.5]
+    spec = parse_spec(data)
+    sat = saturating_cost(spec)
+    x = np.array([[0.3, -0.1, 0.02]])
+    single = [saturating_cost(parse_spec({**data, "cost": {**data["cost"], "width": w}}))(x) for w in (0.1, 0.5)]
+    np.testing.assert_allclose(sat(x), np.mean(single, axis=0))
+    for bad in ([], [0.5, -0.1], 0.0):
+        data["cost"]["width"] = bad
+        with pytest.raises(SpecError, match="width"):
+            parse_spec(data)
 
 
 # ---------------------------------------------------------------- quadratic cost

@@ -34,7 +34,7 @@ import time
 
 import numpy as np
 
-from ..control.cost import SaturatingCost
+from ..control.cost import saturating
 from ..control.policies import RBFPolicy, ResidualPolicy
 from ..control.squash import inverse_squash
 from ..spec import ExperimentSpec, SaturatingCostSpec
@@ -83,7 +83,7 @@ def optimise_approximate_policy(spec: ExperimentSpec, model: Model, u_max, rng, 
         # the hanging start), and a small control penalty for a smooth, fittable hold
         n = len(spec.target)
         w = np.ones(n) if c.weights is None else np.asarray(c.weights, dtype=np.float64)
-        sat = SaturatingCost(np.asarray(spec.target, dtype=np.float64), np.diag(w) / (4.0 * c.width) ** 2)
+        sat = saturating(np.asarray(spec.target, dtype=np.float64), w, 4.0 * np.asarray(c.width, dtype=np.float64))
         rw = max(c.control_weight, 1e-3)
         plan_cost = DeterministicCost(lambda x, u, t: sat(x) + 0.5 * rw * np.sum(np.asarray(u) ** 2, axis=-1), sat)
     else:

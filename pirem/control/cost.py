@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SaturatingCost", "QuadraticCost"]
+__all__ = ["SaturatingCost", "SaturatingMixture", "saturating", "QuadraticCost"]
 
 
 class SaturatingCost:
@@ -35,6 +35,11 @@ class SaturatingCost:
     @property
     def state_dim(self) -> int:
         return self.target.size
+
+    @property
+    def parts(self) -> list["SaturatingCost"]:
+        """The components of a scale mixture: a single cost is its own one component."""
+        return [self]
 
     def __call__(self, x) -> np.ndarray:
         """Deterministic cost of a batch ``x (B, n) -> (B,)`` (or ``(n,) -> ()``)."""
@@ -108,6 +113,43 @@ class SaturatingCost:
     @classmethod
     def from_dict(cls, d: dict) -> "SaturatingCost":
         return cls(d["target"], d["W"])
+
+
+class SaturatingMixture:
+    """The mean of saturating costs (eq. 2.48) with one target and several weight matrices
+    ``Ws (k, n, n)``: a scale mixture of cost widths, as the reference PILCO code's losses
+    sum over ``cost.width`` (not in the thesis).  A wide component gives a gradient far from
+    the target, a narrow one the precision near it.  Same interface as
+    :class:`SaturatingCost` (``__call__``, ``expected``); the expectation and its
+    derivatives are the components' means (eq. 2.50 is linear in the cost)."""
+
+    def __init__(self, target, Ws):
+        self.parts = [SaturatingCost(target, W) for W in Ws]
+        self.target = self.parts[0].target
+
+    @property
+    def state_dim(self) -> int:
+        return self.target.size
+
+    def __call__(self, x) -> np.ndarray:
+        return sum(c(x) for c in self.parts) / len(self.parts)
+
+    def expected(self, m, s, derivatives: bool = False):
+        """``E[c(x)]`` for ``x ~ N(m, s)``, as :meth:`SaturatingCost.expected`."""
+        outs = [c.expected(m, s, derivatives) for c in self.parts]
+        k = len(outs)
+        if not derivatives:
+            return sum(outs) / k
+        return tuple(sum(o[i] for o in outs) / k for i in range(3))
+
+
+def saturating(target, weights, width):
+    """The saturating cost with ``W = diag(weights) / width^2``; ``width`` a list: the
+    :class:`SaturatingMixture` of those widths."""
+    w = np.asarray(weights, dtype=np.float64)
+    if np.ndim(width) == 0:
+        return SaturatingCost(target, np.diag(w / float(width) ** 2))
+    return SaturatingMixture(target, [np.diag(w / float(wd) ** 2) for wd in width])
 
 
 class QuadraticCost:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..features import augment, augment_moments
-from .cost import SaturatingCost
+from .cost import saturating
 
 __all__ = ["TrigSaturatingCost"]
 
@@ -28,15 +28,15 @@ class TrigSaturatingCost:
     (the algorithms that sum it read it; the per-state values here are unweighted).
     """
 
-    def __init__(self, target, weights, width: float, angle_idx=(), final_weight: float = 1.0):
+    def __init__(self, target, weights, width: float | list[float], angle_idx=(), final_weight: float = 1.0):
         self.target = np.asarray(target, dtype=np.float64).reshape(-1)
         self.final_weight = float(final_weight)
         n = self.target.size
         self.angle_idx = tuple(int(i) for i in angle_idx)
         w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64).reshape(n)
-        wy = np.concatenate([w, np.repeat(w[list(self.angle_idx)], 2)]) / width**2
+        wy = np.concatenate([w, np.repeat(w[list(self.angle_idx)], 2)])
         wy[list(self.angle_idx)] = 0.0
-        self.sat = SaturatingCost(augment(self.target, self.angle_idx), np.diag(wy))
+        self.sat = saturating(augment(self.target, self.angle_idx), wy, width)   # a mixture for a list of widths
 
     @classmethod
     def from_spec(cls, spec) -> "TrigSaturatingCost":
@@ -67,11 +67,14 @@ class TrigSaturatingCost:
         """Cost and its gradient for a batch ``x (B, n)``: ``(B,), (B, n)``."""
         y = augment(x, self.angle_idx)
         d = y - self.sat.target
-        Wd = d @ self.sat.W
-        e = np.exp(-0.5 * np.sum(d * Wd, axis=1))
-        gy = e[:, None] * Wd  # dc/dy
+        parts = self.sat.parts
+        c, gy = 0.0, 0.0
+        for part in parts:
+            Wd = d @ part.W
+            e = np.exp(-0.5 * np.sum(d * Wd, axis=1))
+            c, gy = c + (1.0 - e) / len(parts), gy + e[:, None] * Wd / len(parts)  # c and dc/dy
         n = self.target.size
         gx = gy[:, :n].copy()
         for j, i in enumerate(self.angle_idx):
             gx[:, i] += gy[:, n + 2 * j] * np.cos(x[:, i]) - gy[:, n + 2 * j + 1] * np.sin(x[:, i])
-        return 1.0 - e, gx
+        return c, gx
