@@ -67,9 +67,11 @@ def test_rigid_ball_study_pirem_ilqr(tmp_path, dims, algorithm):
 
 
 @pytest.mark.slow
-def test_rigid_ball_study_pirem_1d(tmp_path):
-    """1D PIREM with its residual trust region (seed 0: 2 real rollouts; seeds 0-4 in the README)."""
-    summaries, rollouts = train_and_read(ROOT / "experiments" / "ball_plate_1d" / "pirem.yaml", tmp_path)
+@pytest.mark.parametrize("algorithm", ["pirem", "pilco", "pilco-ilqr"])
+def test_rigid_ball_study_learners_1d(tmp_path, algorithm):
+    """The 1D learners on seed 0 (PIREM 2, PILCO 4, PILCO-iLQR 4 real rollouts; seeds 0-4
+    in the README), within the thesis' count."""
+    summaries, rollouts = train_and_read(ROOT / "experiments" / "ball_plate_1d" / f"{algorithm}.yaml", tmp_path)
     assert summaries[-1]["success"]
-    assert len(summaries) <= THESIS_ROLLOUTS[1]["pirem"]
+    assert len(summaries) <= THESIS_ROLLOUTS[1][algorithm]
     assert_at_rest_at_the_centre(rollouts[-1], 1)
