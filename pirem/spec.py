@@ -219,6 +219,9 @@ class IlqrSpec(Strict):
     belief_restarts: int = Field(
         0, ge=0, description="extra belief-iLQR runs from perturbed controls when the warm-started run "
         "stalls (<= 2 iterations) after a failed rollout; the lowest predicted cost wins")
+    belief_restart_centre: Literal["warm", "zero"] = Field(
+        "warm", description="centre of the restarts' perturbed controls: the warm start (warm) or zero "
+        "controls (zero: away from a plan stuck where the expected cost saturates, e.g. a ball held at the fence)")
     belief_proximal_weight: float = Field(
         0.0, ge=0.0, description="trust region of belief-space iLQR: + w |u_t - u_prev,t|^2 / 2 per step "
         "around the previous plan's controls (PIREM-iLQR: the model plan at first), so that a plan stays "

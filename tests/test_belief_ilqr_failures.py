@@ -76,3 +76,30 @@ def test_warm_start_with_a_non_finite_rollout_falls_back_to_the_fresh_start():
     plan = belief_ilqr_restarts(Diverging(), cost, b0, warm, np.array([1.0]), spec, rng, False, fresh_u=fresh)
     assert plan.warm_start_failed
     assert np.all(np.isfinite(plan.result.x))
+
+
+@pytest.mark.parametrize("centre", ["warm", "zero"])
+def test_restarts_of_a_stalled_plan_perturb_their_centre(centre):
+    """A stalled plan (one iteration) after a failed rollout is restarted twice from
+    ``clip(c + N(0, (u_max/2)^2))``, c the warm start or zero; the lowest predicted cost wins
+    (the same runs made by hand from the same draws)."""
+    from pirem.algorithms.belief_ilqr import belief_ilqr
+
+    rng = np.random.default_rng(2)
+    gp = _gp(rng)
+    dyn = GPBeliefDynamics(gp, 2)
+    cost = BeliefCost(TrigSaturatingCost([0.0, 0.0], None, 1.0), 2)
+    spec = IlqrSpec(max_iter=1, belief_restarts=2, belief_restart_centre=centre)
+    b0 = pack(np.array([0.5, 0.5]), 0.01 * np.eye(2))
+    u_max = np.array([1.0])
+    warm = np.full((6, 1), 0.6)
+    plan = belief_ilqr_restarts(dyn, cost, b0, warm, u_max, spec, np.random.default_rng(7), True)
+    draws = np.random.default_rng(7)
+    c = warm if centre == "warm" else np.zeros_like(warm)
+    runs = [belief_ilqr(dyn, cost, b0, warm, u_max, spec)]
+    runs += [belief_ilqr(dyn, cost, b0, np.clip(c + 0.5 * draws.standard_normal(warm.shape), -1.0, 1.0), u_max, spec)
+             for _ in range(2)]
+    best = min(runs, key=lambda r: r.result.cost)
+    assert plan.restarts == 2
+    assert plan.result.cost == best.result.cost
+    np.testing.assert_array_equal(plan.result.u, best.result.u)

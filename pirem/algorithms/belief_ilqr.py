@@ -579,7 +579,8 @@ def belief_ilqr_restarts(dynamics, cost: BeliefCost, b0, u_init, u_max, ilqr_spe
                          stalled_ok: bool, time_varying: bool = False, fresh_u=None) -> BeliefPlan:
     """:func:`belief_ilqr` from ``u_init``; if it stalls (at most 2 iterations) and
     ``stalled_ok`` (the last real rollout failed), ``ilqr.belief_restarts`` further runs
-    from ``clip(u_init + N(0, (u_max/2)^2))`` (drawn from ``rng``); the plan with the lowest
+    from ``clip(c + N(0, (u_max/2)^2))`` (drawn from ``rng``) with the centre ``c`` the
+    warm start ``u_init`` or zero (``ilqr.belief_restart_centre``); the plan with the lowest
     predicted cost is returned, with ``restarts`` made.  A warm start ``u_init`` whose
     belief rollout is not finite falls back to ``fresh_u`` (``warm_start_failed``).
     ``failed_candidates``: line-search candidates rejected for an indefinite covariance."""
@@ -595,8 +596,9 @@ def belief_ilqr_restarts(dynamics, cost: BeliefCost, b0, u_init, u_max, ilqr_spe
         best = belief_ilqr(dynamics, cost, b0, u_init, u_max, ilqr_spec, time_varying)
     restarts = 0
     if stalled_ok and best.result.iterations <= 2:
+        centre = u_init if ilqr_spec.belief_restart_centre == "warm" else np.zeros(np.shape(u_init))
         for _ in range(ilqr_spec.belief_restarts):
-            u0 = np.clip(u_init + 0.5 * u_max * rng.standard_normal(np.shape(u_init)), -u_max, u_max)
+            u0 = np.clip(centre + 0.5 * u_max * rng.standard_normal(np.shape(u_init)), -u_max, u_max)
             cand = belief_ilqr(dynamics, cost, b0, u0, u_max, ilqr_spec, time_varying)
             restarts += 1
             if cand.result.cost < best.result.cost:
