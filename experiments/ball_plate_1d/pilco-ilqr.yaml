@@ -50,7 +50,8 @@ ilqr:
   belief_alphas: [1.0, 0.5, 0.25, 0.1]
   belief_feedback: true          # propagate the belief with the previous search's feedback
   belief_proximal_weight: 1.0e+5 # trust region around the previous plan (not in the thesis)
-  belief_restarts: 2             # a plan stalled after a failed rollout: two more iLQR runs from perturbed controls
+  belief_restarts: 2             # a plan stalled after a failed rollout: two more iLQR runs ...
+  belief_restart_centre: zero    # ... from perturbed zero controls (a plan stuck at the fence has a saturated cost)
 gp:
   restarts: 0
   max_iter: 200
