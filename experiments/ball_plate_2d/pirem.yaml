@@ -39,7 +39,7 @@ start: {mean: [0.60, 0.70, 0.0, 0.0, 0.0, 0.0], std: 0.0}
 target: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # centre, at rest, plate level
 cost:
   kind: saturating
-  width: 0.5
+  width: [0.1, 0.5]              # a scale mixture (the reference PILCO code sums over its widths): 0.5 for a gradient far away, 0.1 to tell 6 cm from the centre (width 0.5 alone: the ball came to rest 5-15 cm off)
   final_weight: 30.0             # the ball at rest at the end (not in the thesis)
   weights: [1.0, 1.0, 1.0, 1.0, 10.0, 10.0]
 ilqr:                            # iLQR seed of the approximate-model RBF policy
