@@ -181,7 +181,6 @@ class SaturatingCostSpec(Strict):
     variance_weights: list[float] | None = Field(
         None, description="per-state weights of the covariance trace (belief iLQR; default ones)")
 
-
     @field_validator("width")
     @classmethod
     def _positive_widths(cls, v):

@@ -36,15 +36,17 @@ class SaturatingCost:
     def state_dim(self) -> int:
         return self.target.size
 
-    @property
-    def parts(self) -> list["SaturatingCost"]:
-        """The components of a scale mixture: a single cost is its own one component."""
-        return [self]
-
     def __call__(self, x) -> np.ndarray:
         """Deterministic cost of a batch ``x (B, n) -> (B,)`` (or ``(n,) -> ()``)."""
         d = np.asarray(x, dtype=np.float64) - self.target
         return 1.0 - np.exp(-0.5 * np.einsum("...i,ij,...j->...", d, self.W, d))
+
+    def value_and_gradient(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """``c(x) (B,)`` and ``dc/dx (B, n)`` for a batch ``x (B, n)``."""
+        d = x - self.target
+        Wd = d @ self.W
+        e = np.exp(-0.5 * np.sum(d * Wd, axis=1))
+        return 1.0 - e, e[:, None] * Wd
 
     def _q(self, m, s, V, derivatives):
         """``q = E[exp(-d^T V^T V d / 2)] = |B|^{-1/2} exp(-y^T B^{-1} y / 2)``, ``y = V d``, for a
@@ -120,7 +122,7 @@ class SaturatingMixture:
     ``Ws (k, n, n)``: a scale mixture of cost widths, as the reference PILCO code's losses
     sum over ``cost.width`` (not in the thesis).  A wide component gives a gradient far from
     the target, a narrow one the precision near it.  Same interface as
-    :class:`SaturatingCost` (``__call__``, ``expected``); the expectation and its
+    :class:`SaturatingCost` (``__call__``, ``value_and_gradient``, ``expected``); the expectation and its
     derivatives are the components' means (eq. 2.50 is linear in the cost)."""
 
     def __init__(self, target, Ws):
@@ -133,6 +135,15 @@ class SaturatingMixture:
 
     def __call__(self, x) -> np.ndarray:
         return sum(c(x) for c in self.parts) / len(self.parts)
+
+    def value_and_gradient(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """The components' mean of :meth:`SaturatingCost.value_and_gradient`."""
+        k = len(self.parts)
+        c, g = 0.0, 0.0
+        for part in self.parts:
+            cp, gp = part.value_and_gradient(x)
+            c, g = c + cp / k, g + gp / k
+        return c, g
 
     def expected(self, m, s, derivatives: bool = False):
         """``E[c(x)]`` for ``x ~ N(m, s)``, as :meth:`SaturatingCost.expected`."""

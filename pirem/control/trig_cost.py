@@ -65,14 +65,7 @@ class TrigSaturatingCost:
 
     def gradient(self, x) -> tuple[np.ndarray, np.ndarray]:
         """Cost and its gradient for a batch ``x (B, n)``: ``(B,), (B, n)``."""
-        y = augment(x, self.angle_idx)
-        d = y - self.sat.target
-        parts = self.sat.parts
-        c, gy = 0.0, 0.0
-        for part in parts:
-            Wd = d @ part.W
-            e = np.exp(-0.5 * np.sum(d * Wd, axis=1))
-            c, gy = c + (1.0 - e) / len(parts), gy + e[:, None] * Wd / len(parts)  # c and dc/dy
+        c, gy = self.sat.value_and_gradient(augment(x, self.angle_idx))   # c and dc/dy
         n = self.target.size
         gx = gy[:, :n].copy()
         for j, i in enumerate(self.angle_idx):
