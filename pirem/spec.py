@@ -119,17 +119,23 @@ class BallPlateSystem(Strict):
     actuator: ActuatorSpec = ActuatorSpec()
     position_noise_std: float = Field(0.002, ge=0.0, description="std of the measured ball position [m]")
     physics_hz: int = Field(1000, ge=40, description="physics steps per second")
-    velocity_estimate: Literal["difference", "kalman"] = Field(
+    velocity_estimate: Literal["difference", "kalman", "kalman_ca"] = Field(
         "difference", description="measured velocity: difference of consecutive measured positions over dt "
-        "(thesis 3.2.2) or a constant-velocity Kalman filter's estimate (not in the thesis)")
+        "(thesis 3.2.2), a constant-velocity Kalman filter's estimate (kalman; it lags behind an "
+        "acceleration) or a constant-acceleration Kalman filter's (kalman_ca; no lag behind a constant "
+        "acceleration); the filters are not in the thesis")
     kalman_accel_std: float = Field(
         0.5, gt=0.0, allow_inf_nan=False, description="std of the white-noise acceleration of the Kalman "
         "filter's constant-velocity model [m/s^2] (default: the rolling ball's 5/7 g sin 4 deg)")
+    kalman_jerk_std: float = Field(
+        1.0, gt=0.0, allow_inf_nan=False, description="std of the white-noise jerk of the kalman_ca "
+        "filter's constant-acceleration model [m/s^3] (the rolling ball's jerk at the 6 deg/s tilt "
+        "rate limit is 0.73 m/s^3)")
 
     @model_validator(mode="after")
     def _kalman_needs_noise(self) -> "BallPlateSystem":
-        if self.velocity_estimate == "kalman" and self.position_noise_std <= 0.0:
-            raise ValueError("velocity_estimate: kalman needs position_noise_std > 0 (the filter's measurement "
+        if self.velocity_estimate != "difference" and self.position_noise_std <= 0.0:
+            raise ValueError(f"velocity_estimate: {self.velocity_estimate} needs position_noise_std > 0 (the filter's measurement "
                              "noise); with exact positions use difference")
         return self
 

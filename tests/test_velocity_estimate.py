@@ -101,6 +101,79 @@ def test_constant_velocity_error_is_below_the_riccati_bound():
     assert abs(np.mean(kalman[50:])) < 1e-3  # unbiased
 
 
+def batch_least_squares(z: np.ndarray, dt: float, q: float, sigma: float, order: int) -> np.ndarray:
+    """The posterior mean of the last state of one axis, solved as one weighted least-squares
+    problem over the whole record (the oracle for the recursive filter).
+
+    The filter's prior is the two-point start from ``z[0], z[1]`` (mean ``m0``, covariance ``P0``
+    of the state at the time of ``z[1]``), then ``x_{k+1} = F x_k + Gamma w_k`` with
+    ``w_k ~ N(0, q^2)`` and ``z_k = p_k + N(0, sigma^2)`` for the measurements after ``z[1]``.
+    Every state is linear in the unknowns ``(x_0, w)``: ``x_k = F^k x_0 + sum_j F^(k-1-j) Gamma w_j``,
+    so the MAP estimate minimises ``|L^-1 (x_0 - m0)|^2 + |w / q|^2 + sum_k ((z_k - p_k) / sigma)^2``
+    (``P0 = L L^T``), a linear least-squares problem (``numpy.linalg.lstsq``)."""
+    f0 = velocity.init(z[:1], z[1:2], dt, q, sigma, order)
+    m0, P0 = f0.mean[0], f0.cov[0]
+    F = velocity.transition(dt, order)
+    gamma = np.array([dt ** (order - i) / np.prod(np.arange(1, order - i + 1)) for i in range(order)])
+    meas = z[2:]
+    n_w = len(meas)
+    # x_k = A_k @ theta, theta = (x_0, w_0 .. w_{n_w - 1})
+    A = np.zeros((order, order + n_w))
+    A[:, :order] = np.eye(order)
+    rows, rhs = [], []
+    L = np.linalg.cholesky(P0)
+    prior = np.zeros((order, order + n_w))
+    prior[:, :order] = scipy.linalg.solve_triangular(L, np.eye(order), lower=True)
+    rows.append(prior)
+    rhs.append(prior[:, :order] @ m0)
+    for k in range(n_w):
+        A = F @ A
+        A[:, order + k] += gamma
+        rows.append(A[:1] / sigma)
+        rhs.append(np.array([meas[k] / sigma]))
+    w_rows = np.zeros((n_w, order + n_w))
+    w_rows[:, order:] = np.eye(n_w) / q
+    rows.append(w_rows)
+    rhs.append(np.zeros(n_w))
+    theta, *_ = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)
+    return A @ theta
+
+
+@pytest.mark.parametrize("order,q", [(2, Q_ACC), (3, 1.0), (3, 0.2)])
+def test_filter_is_the_batch_least_squares_estimate(order, q):
+    """The recursive filter's last posterior mean equals the weighted least-squares estimate of
+    the same linear-Gaussian model from the whole record, for a ball that rolls, reverses and stops."""
+    t = np.arange(60) * DT
+    rng = np.random.default_rng(order)
+    truth = 0.3 - 0.4 * t + 0.35 * t ** 2 - 0.1 * t ** 3
+    z = truth + rng.normal(0.0, SIGMA, t.size)
+    f = velocity.init(z[:1], z[1:2], DT, q, SIGMA, order)
+    for zk in z[2:]:
+        f, v = velocity.update(f, zk[None])
+    expected = batch_least_squares(z, DT, q, SIGMA, order)
+    np.testing.assert_allclose(f.mean[0], expected, rtol=1e-7, atol=1e-9)
+    assert v[0] == f.mean[0, 1]
+
+
+def test_constant_acceleration_filter_does_not_lag_behind_an_acceleration():
+    """Noise-free positions of a constant acceleration: the constant-velocity filter settles to its
+    closed-form lag (the fixed point of e = (I - K H)(F e - [a dt^2/2, a dt])), the
+    constant-acceleration filter to no error at all, and it recovers the acceleration."""
+    a = 0.3
+    t = np.arange(400) * DT
+    z = 0.5 * a * t ** 2
+    filters = {2: velocity.init(z[:1], z[1:2], DT, Q_ACC, SIGMA, 2), 3: velocity.init(z[:1], z[1:2], DT, 1.0, SIGMA, 3)}
+    for zk in z[2:]:
+        for n in filters:
+            filters[n], _ = velocity.update(filters[n], zk[None])
+    K = velocity.steady_state_gain(DT, Q_ACC, SIGMA)
+    A = np.eye(2) - np.outer(K, [1.0, 0.0])
+    lag = np.linalg.solve(np.eye(2) - A @ velocity.transition(DT), -A @ np.array([0.5 * a * DT * DT, a * DT]))
+    np.testing.assert_allclose(filters[2].mean[0, 1] - a * t[-1], lag[1], rtol=1e-6)
+    assert lag[1] < -0.01                                   # the constant-velocity filter lags by > 1 cm/s
+    np.testing.assert_allclose(filters[3].mean[0], [z[-1], a * t[-1], a], atol=1e-9)
+
+
 def test_init_is_two_point_difference():
     f = velocity.init(np.array([0.1, 0.2]), np.array([0.11, 0.19]), DT, Q_ACC, SIGMA)
     np.testing.assert_allclose(f.mean, [[0.11, 0.4], [0.19, -0.4]], atol=1e-12)
@@ -134,10 +207,11 @@ def rigid_run(estimate: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_plant_kalman_velocity_is_close_to_the_true_velocity():
-    """Same seeds, same physics, same position noise: the filter's velocity error is a fraction of
-    the difference's, and its mean along the slope is the alpha-beta filter's steady-state lag
-    behind the constant acceleration 5/7 g sin(theta)."""
-    runs = {est: [rigid_run(est, seed) for seed in range(SEEDS)] for est in ("difference", "kalman")}
+    """Same seeds, same physics, same position noise: the filters' velocity errors are a fraction
+    of the difference's; along the slope the constant-velocity filter's mean error is the
+    alpha-beta filter's steady-state lag behind the constant acceleration 5/7 g sin(theta), the
+    constant-acceleration filter's is none."""
+    runs = {est: [rigid_run(est, seed) for seed in range(SEEDS)] for est in ("difference", "kalman", "kalman_ca")}
     err = {}
     for est, rs in runs.items():
         err[est] = np.stack([x[1:, 2:4] - t[1:, 2:4] for x, t in rs])  # (seeds, steps, 2)
@@ -158,6 +232,10 @@ def test_plant_kalman_velocity_is_close_to_the_true_velocity():
     expected = lag[1] + 0.5 * a * DT
     assert np.mean(err["kalman"][:, 15:, 0]) == pytest.approx(expected, abs=0.003)
     assert abs(np.mean(err["kalman"][:, 15:, 1])) < 0.003  # no acceleration across the slope
+    # the constant-acceleration filter has no steady-state lag: only the half step of true_state
+    assert rms["kalman_ca"] < 0.25 * rms["difference"]
+    assert np.mean(err["kalman_ca"][:, 15:, 0]) == pytest.approx(0.5 * a * DT, abs=0.003)
+    assert abs(np.mean(err["kalman_ca"][:, 15:, 1])) < 0.003
 
 
 def _spec(**system):
@@ -169,21 +247,33 @@ def _spec(**system):
 def test_spec_default_is_the_difference_and_kalman_reaches_the_plant():
     spec = parse_spec(_spec())
     assert spec.system.velocity_estimate == "difference" and spec.system.kalman_accel_std == 0.5
+    assert spec.system.kalman_jerk_std == 1.0
     pl = plant_from_spec(parse_spec(_spec(velocity_estimate="kalman", kalman_accel_std=0.8, position_noise_std=0.003)))
     try:
         assert (pl.cfg.velocity_estimate, pl.cfg.kalman_accel_std, pl.cfg.noise_std) == ("kalman", 0.8, 0.003)
+    finally:
+        pl.close()
+    pl = plant_from_spec(parse_spec(_spec(velocity_estimate="kalman_ca", kalman_jerk_std=2.0)))
+    try:
+        assert (pl.cfg.velocity_estimate, pl.cfg.kalman_jerk_std) == ("kalman_ca", 2.0)
+        pl.reset(np.random.default_rng(0))
+        assert pl._filter.order == 3 and pl._filter.process_std == 2.0
     finally:
         pl.close()
 
 
 @pytest.mark.parametrize("system,message", [
     (dict(velocity_estimat="kalman"), "system.velocity_estimat: unknown key"),
-    (dict(velocity_estimate="ukf"), "system.velocity_estimate: Input should be 'difference' or 'kalman'"),
+    (dict(velocity_estimate="ukf"), "system.velocity_estimate: Input should be 'difference', 'kalman' or 'kalman_ca'"),
     (dict(velocity_estimate="kalman", kalman_accel_std=0.0), "system.kalman_accel_std: Input should be greater than 0"),
     (dict(velocity_estimate="kalman", kalman_accel_std=-1.0), "system.kalman_accel_std: Input should be greater than 0"),
     (dict(velocity_estimate="kalman", kalman_accel_std=float("inf")), "system.kalman_accel_std: Input should be a finite"),
     (dict(velocity_estimate="kalman", kalman_accel_std=float("nan")), "system.kalman_accel_std: Input should be a finite"),
     (dict(velocity_estimate="kalman", position_noise_std=0.0), "system: velocity_estimate: kalman needs position_noise_std > 0"),
+    (dict(velocity_estimate="kalman_ca", kalman_jerk_std=0.0), "system.kalman_jerk_std: Input should be greater than 0"),
+    (dict(velocity_estimate="kalman_ca", kalman_jerk_std=float("nan")), "system.kalman_jerk_std: Input should be a finite"),
+    (dict(velocity_estimate="kalman_ca", position_noise_std=0.0),
+     "system: velocity_estimate: kalman_ca needs position_noise_std > 0"),
 ])
 def test_spec_rejects_bad_velocity_options(system, message):
     with pytest.raises(SpecError) as e:
@@ -199,9 +289,9 @@ def test_plant_rejects_unknown_estimate():
 def test_kalman_reset_velocity_has_tracked_the_settling_ball():
     """On a level plate the ball is at rest when the episode starts: the difference of two
     2 mm-noise positions gives ~sqrt(2) sigma / dt = 0.11 m/s of velocity noise, the filter
-    that tracked the settling phase a fraction of it."""
+    that tracked the settling phase a fraction of it (either model)."""
     v0 = {}
-    for est in ("difference", "kalman"):
+    for est in ("difference", "kalman", "kalman_ca"):
         vs = []
         for seed in range(20):
             pl = BulletBallPlate(BulletConfig(dims=1, ball="rigid", noise_std=SIGMA, velocity_estimate=est,
@@ -213,3 +303,4 @@ def test_kalman_reset_velocity_has_tracked_the_settling_ball():
         v0[est] = float(np.sqrt(np.mean(np.square(vs))))
     assert v0["difference"] == pytest.approx(np.sqrt(2) * SIGMA / DT, rel=0.35)
     assert v0["kalman"] < 0.5 * v0["difference"]
+    assert v0["kalman_ca"] < 0.5 * v0["difference"]

@@ -1,17 +1,27 @@
-"""Velocity estimate from noisy positions: a constant-velocity Kalman filter per axis.
+"""Velocity estimate from noisy positions: a Kalman filter per axis on a white-noise
+derivative model, constant velocity (order 2) or constant acceleration (order 3).
 
-Each axis has the state ``[p, v]`` of the discrete white-noise acceleration model
-(Bar-Shalom, Li and Kirubarajan, *Estimation with Applications to Tracking and
-Navigation*, 2001, sec. 6.3.3): ``x_{k+1} = F x_k + Gamma a_k`` with
-``F = [[1, dt], [0, 1]]``, ``Gamma = [dt^2/2, dt]`` and an acceleration ``a_k ~ N(0, q^2)``
-held over each step, so ``Q = q^2 [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]``; the position is
-measured, ``z_k = p_k + w_k`` with ``w_k ~ N(0, sigma^2)`` (``H = [1, 0]``, ``R = sigma^2``).
-Its steady state is the alpha-beta filter of Kalata's tracking index (:func:`steady_state_gain`).
+Order 2, the constant-velocity model (Bar-Shalom, Li and Kirubarajan, *Estimation with
+Applications to Tracking and Navigation*, 2001, sec. 6.3.3): each axis has the state
+``[p, v]``, ``x_{k+1} = F x_k + Gamma a_k`` with ``F = [[1, dt], [0, 1]]``,
+``Gamma = [dt^2/2, dt]`` and an acceleration ``a_k ~ N(0, q^2)`` held over each step, so
+``Q = q^2 [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]``.  Its steady state is the alpha-beta filter of
+Kalata's tracking index (:func:`steady_state_gain`); behind a constant acceleration its
+velocity lags by a constant amount.
 
-The filter starts from two measurements one step apart (two-point differencing, ibid.
-sec. 5.5.3): ``p = z_1``, ``v = (z_1 - z_0)/dt`` with the covariance of that estimate,
-``[[s^2, s^2/dt], [s^2/dt, 2 s^2/dt^2]]``, so its first velocity is the plain difference
-of thesis 3.2.2.  Axes are independent and processed together: ``mean (d, 2)``, ``cov (d, 2, 2)``.
+Order 3, the constant-acceleration model (ibid. sec. 6.3.3, the Wiener-sequence
+acceleration model): the state ``[p, v, a]``, ``F`` the Taylor matrix of the step
+(``F_ij = dt^(j-i) / (j-i)!``), ``Gamma = [dt^3/6, dt^2/2, dt]`` and a jerk ``j_k ~ N(0, q^2)``
+held over each step.  It follows a constant acceleration without lag (a ball on a plate that
+tilts at a bounded rate has a bounded jerk).
+
+In both the position is measured, ``z_k = p_k + w_k`` with ``w_k ~ N(0, sigma^2)``
+(``H = [1, 0, ...]``, ``R = sigma^2``).  The filter starts from two measurements one step
+apart (two-point differencing, ibid. sec. 5.5.3): ``p = z_1``, ``v = (z_1 - z_0)/dt`` with the
+covariance of that estimate, ``[[s^2, s^2/dt], [s^2/dt, 2 s^2/dt^2]]``, so its first velocity
+is the plain difference of thesis 3.2.2; order 3 adds ``a = 0`` with std
+:data:`INIT_ACCEL_STD`, uncorrelated.  Axes are independent and processed together:
+``mean (d, n)``, ``cov (d, n, n)``.
 """
 from __future__ import annotations
 
@@ -20,39 +30,62 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: std of the unknown initial acceleration of the order-3 filter [m/s^2]: about 5/7 g sin 2.5 deg.
+#: With 1.0 the filter that tracked a ball at rest through the plant's 0.2 s settling phase
+#: still had 0.037 m/s RMS of velocity error at the start (0.3: 0.019; constant velocity: 0.016).
+INIT_ACCEL_STD = 0.3
+
 
 @dataclass(frozen=True)
 class VelocityFilter:
-    """The filter after a measurement: posterior ``mean (d, 2)`` of ``[p, v]``, ``cov (d, 2, 2)``,
-    and the model's step ``dt`` [s], acceleration std ``accel_std`` [m/s^2] and measurement std
-    ``noise_std`` [m]."""
+    """The filter after a measurement: posterior ``mean (d, n)`` of ``[p, v]`` (order 2) or
+    ``[p, v, a]`` (order 3), ``cov (d, n, n)``, and the model's step ``dt`` [s], the std
+    ``process_std`` of its white-noise highest derivative (acceleration [m/s^2] for order 2,
+    jerk [m/s^3] for order 3) and the measurement std ``noise_std`` [m]."""
 
     mean: np.ndarray
     cov: np.ndarray
     dt: float
-    accel_std: float
+    process_std: float
     noise_std: float
 
-
-def transition(dt: float) -> np.ndarray:
-    """``F = [[1, dt], [0, 1]]`` of the constant-velocity model."""
-    return np.array([[1.0, dt], [0.0, 1.0]])
-
-
-def process_noise(dt: float, accel_std: float) -> np.ndarray:
-    """``Q = q^2 Gamma Gamma^T`` of the discrete white-noise acceleration model, ``Gamma = [dt^2/2, dt]``."""
-    gamma = np.array([0.5 * dt * dt, dt])
-    return accel_std ** 2 * np.outer(gamma, gamma)
+    @property
+    def order(self) -> int:
+        return self.mean.shape[-1]
 
 
-def init(previous: np.ndarray, current: np.ndarray, dt: float, accel_std: float, noise_std: float) -> VelocityFilter:
-    """The filter from two position measurements ``(d,)`` taken ``dt`` apart (two-point differencing)."""
+def transition(dt: float, order: int = 2) -> np.ndarray:
+    """``F`` of the model of ``order``: ``F_ij = dt^(j-i) / (j-i)!`` (order 2: ``[[1, dt], [0, 1]]``)."""
+    F = np.eye(order)
+    for i in range(order):
+        for j in range(i + 1, order):
+            F[i, j] = dt ** (j - i) / math.factorial(j - i)
+    return F
+
+
+def process_noise(dt: float, process_std: float, order: int = 2) -> np.ndarray:
+    """``Q = q^2 Gamma Gamma^T`` of the white-noise model, ``Gamma_i = dt^(n-i) / (n-i)!``
+    (order 2: ``[dt^2/2, dt]``, order 3: ``[dt^3/6, dt^2/2, dt]``)."""
+    gamma = np.array([dt ** (order - i) / math.factorial(order - i) for i in range(order)])
+    return process_std ** 2 * np.outer(gamma, gamma)
+
+
+def init(previous: np.ndarray, current: np.ndarray, dt: float, process_std: float, noise_std: float,
+         order: int = 2) -> VelocityFilter:
+    """The filter from two position measurements ``(d,)`` taken ``dt`` apart (two-point
+    differencing; order 3 starts from zero acceleration with std :data:`INIT_ACCEL_STD`)."""
+    if order not in (2, 3):
+        raise ValueError(f"the velocity filter's order is 2 (constant velocity) or 3 (constant acceleration), got {order}")
     previous, current = np.asarray(previous, dtype=float), np.asarray(current, dtype=float)
     s2 = noise_std ** 2
-    mean = np.stack([current, (current - previous) / dt], axis=-1)
-    cov0 = np.array([[s2, s2 / dt], [s2 / dt, 2.0 * s2 / dt ** 2]])
-    cov = np.broadcast_to(cov0, current.shape + (2, 2)).copy()
-    return VelocityFilter(mean, cov, float(dt), float(accel_std), float(noise_std))
+    columns = [current, (current - previous) / dt] + [np.zeros_like(current)] * (order - 2)
+    mean = np.stack(columns, axis=-1)
+    cov0 = np.zeros((order, order))
+    cov0[:2, :2] = [[s2, s2 / dt], [s2 / dt, 2.0 * s2 / dt ** 2]]
+    if order == 3:
+        cov0[2, 2] = INIT_ACCEL_STD ** 2
+    cov = np.broadcast_to(cov0, current.shape + (order, order)).copy()
+    return VelocityFilter(mean, cov, float(dt), float(process_std), float(noise_std))
 
 
 def update(state: VelocityFilter, measurement: np.ndarray) -> tuple[VelocityFilter, np.ndarray]:
@@ -63,22 +96,23 @@ def update(state: VelocityFilter, measurement: np.ndarray) -> tuple[VelocityFilt
     positive definite; the innovation variance ``S = P^-_pp + R`` is a scalar per axis, so
     ``K = P^- H^T / S`` is its (1x1) solve.
     """
-    F = transition(state.dt)
+    n = state.order
+    F = transition(state.dt, n)
     mean = state.mean @ F.T
-    cov = F @ state.cov @ F.T + process_noise(state.dt, state.accel_std)
+    cov = F @ state.cov @ F.T + process_noise(state.dt, state.process_std, n)
     r = state.noise_std ** 2
     S = cov[:, 0, 0] + r
     K = cov[:, :, 0] / S[:, None]
     innovation = np.asarray(measurement, dtype=float) - mean[:, 0]
     mean = mean + K * innovation[:, None]
-    A = np.eye(2) - K[:, :, None] * np.array([1.0, 0.0])
+    A = np.eye(n) - K[:, :, None] * np.eye(n)[0]
     cov = A @ cov @ np.swapaxes(A, -1, -2) + r * K[:, :, None] * K[:, None, :]
-    new = VelocityFilter(mean, cov, state.dt, state.accel_std, state.noise_std)
+    new = VelocityFilter(mean, cov, state.dt, state.process_std, state.noise_std)
     return new, mean[:, 1].copy()
 
 
 def steady_state_gain(dt: float, accel_std: float, noise_std: float) -> np.ndarray:
-    """Steady-state Kalman gain ``[alpha, beta/dt]`` of the filter (an alpha-beta filter).
+    """Steady-state Kalman gain ``[alpha, beta/dt]`` of the order-2 filter (an alpha-beta filter).
 
     Kalata's closed form (P. R. Kalata, "The tracking index: a generalized parameter for
     alpha-beta and alpha-beta-gamma target trackers", IEEE Trans. AES 20(2), 1984) in the

@@ -28,10 +28,11 @@ the difference of consecutive measured positions over ``dt`` (``difference``, th
 3.2.2; ~sqrt(2) 2 mm / 25 ms = 0.11 m/s of noise) or the estimate of a constant-velocity
 Kalman filter per axis fed with the measured positions (``kalman``,
 :mod:`pirem.systems.velocity`; white-noise acceleration std ``kalman_accel_std``,
-measurement std ``position_noise_std``).  The reset velocity is the difference with a
+measurement std ``position_noise_std``), or of a constant-acceleration one (``kalman_ca``,
+white-noise jerk std ``kalman_jerk_std``; no lag behind a constant acceleration).  The reset velocity is the difference with a
 measurement taken a control step earlier, during the settling phase (difference), or the
 filter's estimate after tracking the settling ball at every control step of the 0.2 s
-(kalman; started from the first two of those measurements), and the state's position stays
+(kalman, kalman_ca; started from the first two of those measurements), and the state's position stays
 the raw measurement,
 so the position noise model is the thesis' whichever estimate gives the velocity.
 ``info["true_state"]`` is the noise-free state either way.
@@ -63,6 +64,8 @@ PLATE_THICKNESS = 0.04
 FENCE_THICKNESS = 0.03
 #: Time the ball settles on the plate during reset before the episode starts [s].
 SETTLE_S = 0.2
+#: The Kalman velocity estimates and the order of their models (velocity.py).
+KALMAN_ORDER = {"kalman": 2, "kalman_ca": 3}
 #: Fence contact for soft balls: centroid closer to a fence than radius + this [m].
 FENCE_MARGIN = 0.01
 
@@ -113,10 +116,13 @@ class BulletConfig:
     lag_s: float = 0.05
     delay_steps: int = 0
     noise_std: float = 0.002
-    #: "difference" of measured positions or "kalman" (constant-velocity filter)
+    #: "difference" of measured positions, "kalman" (constant-velocity filter) or "kalman_ca"
+    #: (constant-acceleration filter)
     velocity_estimate: str = "difference"
-    #: white-noise acceleration std of the Kalman filter [m/s^2]
+    #: white-noise acceleration std of the constant-velocity filter [m/s^2]
     kalman_accel_std: float = 0.5
+    #: white-noise jerk std of the constant-acceleration filter [m/s^3]
+    kalman_jerk_std: float = 1.0
     physics_hz: int = 1000
     rate_limit: float = float(np.deg2rad(6.0))
     start_mean: tuple[float, ...] = (0.6, 0.7, 0.0, 0.0, 0.0, 0.0)
@@ -134,7 +140,7 @@ def plant_from_spec(spec: Any) -> "BulletBallPlate":
         half_extent=s.plate_half_extent, fence_height=s.fence_height,
         lag_s=s.actuator.lag_s, delay_steps=s.actuator.delay_steps,
         noise_std=s.position_noise_std, velocity_estimate=s.velocity_estimate,
-        kalman_accel_std=s.kalman_accel_std, physics_hz=s.physics_hz,
+        kalman_accel_std=s.kalman_accel_std, kalman_jerk_std=s.kalman_jerk_std, physics_hz=s.physics_hz,
         rate_limit=float(np.deg2rad(s.rate_limit_deg_s)),
         start_mean=tuple(spec.start.mean), start_std=tuple(spec.start.std_vector()),
     )
@@ -156,10 +162,12 @@ class BulletBallPlate:
             raise ValueError(f"unknown ball kind {config.ball!r}")
         if config.mount not in ("plate", "kuka"):
             raise ValueError(f"unknown mount {config.mount!r}")
-        if config.velocity_estimate not in ("difference", "kalman"):
+        if config.velocity_estimate not in ("difference",) + tuple(KALMAN_ORDER):
             raise ValueError(f"unknown velocity estimate {config.velocity_estimate!r}")
         if config.velocity_estimate == "kalman" and not (config.noise_std > 0 and config.kalman_accel_std > 0):
             raise ValueError("the Kalman velocity estimate needs positive noise_std and kalman_accel_std")
+        if config.velocity_estimate == "kalman_ca" and not (config.noise_std > 0 and config.kalman_jerk_std > 0):
+            raise ValueError("the kalman_ca velocity estimate needs positive noise_std and kalman_jerk_std")
         n = 3 * config.dims
         if len(config.start_mean) != n or len(config.start_std) not in (0, n):
             raise ValueError(f"start mean/std need {n} entries for dims={config.dims}")
@@ -391,7 +399,7 @@ class BulletBallPlate:
         # step (difference) or at every control step of the settling (kalman: the tracker has
         # converged when the episode starts, as a real tracking pipeline that runs all along)
         n_settle = max(self.n_sub, int(round(SETTLE_S / self.h)))
-        kalman = cfg.velocity_estimate == "kalman"
+        kalman = cfg.velocity_estimate in KALMAN_ORDER
         tracked = []                     # measurements at control-step boundaries before the last one
         for i in range(n_settle - 1):
             self._physics_step(self.tilt)
@@ -403,7 +411,9 @@ class BulletBallPlate:
         meas = self._measure(obs["local"])
         tracked = (tracked or [meas]) + [meas]
         if kalman:
-            self._filter = velocity.init(tracked[0], tracked[1], cfg.dt, cfg.kalman_accel_std, cfg.noise_std)
+            order = KALMAN_ORDER[cfg.velocity_estimate]
+            process_std = cfg.kalman_accel_std if order == 2 else cfg.kalman_jerk_std
+            self._filter = velocity.init(tracked[0], tracked[1], cfg.dt, process_std, cfg.noise_std, order)
             for z in tracked[2:]:
                 self._filter, _ = velocity.update(self._filter, z)
             vel0_est = self._filter.mean[:, 1].copy()
@@ -508,7 +518,7 @@ class BulletBallPlate:
         if status != STATUS_OK:
             return self._end(status, message, obs)
         meas = self._measure(local)
-        if cfg.velocity_estimate == "kalman":
+        if cfg.velocity_estimate in KALMAN_ORDER:
             self._filter, vel = velocity.update(self._filter, meas)
         else:
             vel = (meas - self._meas) / cfg.dt
