@@ -29,12 +29,12 @@ the difference of consecutive measured positions over ``dt`` (``difference``, th
 Kalman filter per axis fed with the measured positions (``kalman``,
 :mod:`pirem.systems.velocity`; white-noise acceleration std ``kalman_accel_std``,
 measurement std ``position_noise_std``), or of a constant-acceleration one (``kalman_ca``,
-white-noise jerk std ``kalman_jerk_std``; no lag behind a constant acceleration).  The reset velocity is the difference with a
-measurement taken a control step earlier, during the settling phase (difference), or the
-filter's estimate after tracking the settling ball at every control step of the 0.2 s
-(kalman, kalman_ca; started from the first two of those measurements), and the state's position stays
-the raw measurement,
-so the position noise model is the thesis' whichever estimate gives the velocity.
+white-noise jerk std ``kalman_jerk_std``; no lag behind a constant acceleration).  The
+reset velocity is the difference with a measurement taken a control step earlier, during
+the settling phase (difference), or the filter's estimate after tracking the settling ball
+at every control step of the 0.2 s (kalman, kalman_ca; started from the first two of those
+measurements), and the state's position stays the raw measurement, so the position noise
+model is the thesis' whichever estimate gives the velocity.
 ``info["true_state"]`` is the noise-free state either way.
 """
 from __future__ import annotations
