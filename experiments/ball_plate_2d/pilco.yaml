@@ -7,9 +7,12 @@
 # rest at the centre at 6 deg/s (jerk-limited: rest to rest with the plate level at both ends
 # reaches J T^3 / 32 = 0.36 m in 2.5 s; benchmarks/feasibility.py), 125 steps is the bare
 # minimum for the rolling model, 160 steps leaves margin.
-# Velocity: a constant-velocity Kalman filter on the measured position (velocity_estimate:
-# kalman) -- the thesis' difference of 2 mm-noise positions gives ~0.11 m/s of velocity
-# noise, which saturates the feedback (the plain difference: velocity_estimate: difference).
+# Velocity: a constant-ACCELERATION Kalman filter on the measured position (velocity_estimate:
+# kalman_ca) -- the thesis' difference of 2 mm-noise positions gives ~0.11 m/s of velocity
+# noise, which saturates the feedback (the plain difference: velocity_estimate: difference);
+# the constant-velocity filter of the other plate specs (kalman) trails the rolling ball by
+# 0.017 m/s, and the GP, which learns the dynamics of that estimate, predicted the ball
+# slower than it rolled; with it no seed succeeded (README).
 # Success (thesis tables 3.4): the TRUE state at rest at the centre -- the last 5 steps
 # within 5 cm on every position coordinate and the last step within 5 cm/s on every
 # velocity coordinate.
@@ -30,8 +33,8 @@ system:
   fence_height: 0.05
   actuator: {lag_s: 0.0, delay_steps: 0}   # the plate follows its command at once, as in the thesis' Bullet study (the robot study has the arm's lag)
   position_noise_std: 0.002      # depth-camera noise on the ball position [m]
-  velocity_estimate: kalman
-  kalman_accel_std: 0.5
+  velocity_estimate: kalman_ca
+  kalman_jerk_std: 1.0           # white-noise jerk [m/s^3]; the rolling ball's at 6 deg/s is 0.73
   physics_hz: 1000
 dt: 0.025                        # 40 Hz control
 horizon: 160                     # 4.0 s (thesis: 100 steps, infeasible, see above)
@@ -57,7 +60,10 @@ gp:
     - {states: [3], inputs: [3, 5], controls: [1]}
     - {states: [4], inputs: [4], controls: [0]}
     - {states: [5], inputs: [5], controls: [1]}
-policy: {kind: rbf, n_basis: 20, max_iter: 50}
+# one search from a fresh random policy beside the warm-started one, the better kept: without
+# it two seeds of five held a warm-started constant tilt that rolls the ball through the
+# centre for the whole run (predicted cost 111 of 190, where a fresh search reached 83)
+policy: {kind: rbf, n_basis: 20, max_iter: 50, restarts: 1}
 stop:
   max_rollouts: 10
   initial_random_rollouts: 1
