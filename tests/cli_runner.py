@@ -12,6 +12,6 @@ def run_cli(*args, timeout: float = 1200) -> subprocess.CompletedProcess:
                           cwd=ROOT, timeout=timeout)
 
 
-def train(spec, out) -> subprocess.CompletedProcess:
-    """``pirem train SPEC --out OUT``."""
-    return run_cli("train", spec, "--out", out)
+def train(spec, out, *extra, timeout: float = 1200) -> subprocess.CompletedProcess:
+    """``pirem train SPEC --out OUT [EXTRA...]``."""
+    return run_cli("train", spec, "--out", out, *extra, timeout=timeout)

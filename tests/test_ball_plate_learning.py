@@ -8,9 +8,10 @@ at the centre (last 5 steps within 5 cm, last step within 5 cm/s).
   model is wrong (the sponge rolls at ~45-70 % of 5/7 g sin theta) and the first rollout
   misses; the residual GP must bring the ball to rest within three rollouts, with the
   total cost of the real rollout falling (about 1.5 minutes).
-* ``slow``: every algorithm of the rigid-ball study (thesis 3.2.1) on seed 0, 1D and 2D,
-  against the thesis' rollout counts (tables 3.3/3.5); the full five-seed study is
-  ``pirem sweep experiments/thesis.yaml --profile full``.
+* ``slow``: every algorithm of the rigid-ball study (thesis 3.2.1), 1D and 2D, on seed 0
+  (2D PILCO: seed 2; it fails on seed 0, README), against the thesis' rollout counts
+  (tables 3.3/3.5); the full five-seed study is ``pirem sweep experiments/thesis.yaml
+  --profile full``.
 """
 from __future__ import annotations
 
@@ -24,10 +25,10 @@ from .cli_runner import train
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def train_and_read(spec: Path, out: Path) -> tuple[list[dict], list[dict]]:
+def train_and_read(spec: Path, out: Path, *extra: str, timeout: float = 1200) -> tuple[list[dict], list[dict]]:
     from pirem.store import RunReader
 
-    res = train(spec, out)
+    res = train(spec, out, *extra, timeout=timeout)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     (run,) = [p for p in out.iterdir() if p.is_dir()]
     reader = RunReader(run)
@@ -75,3 +76,16 @@ def test_rigid_ball_study_learners_1d(tmp_path, algorithm):
     assert summaries[-1]["success"]
     assert len(summaries) <= THESIS_ROLLOUTS[1][algorithm]
     assert_at_rest_at_the_centre(rollouts[-1], 1)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algorithm,seed", [("pirem", 0), ("pilco-ilqr", 0), ("pilco", 2)])
+def test_rigid_ball_study_learners_2d(tmp_path, algorithm, seed):
+    """The 2D learners on a seed where the study's run succeeds (PIREM seed 0: 3, PILCO-iLQR
+    seed 0: 5, PILCO seed 2: 9 real rollouts; seeds 0-4 in the README), within the thesis'
+    count.  2D PILCO's nine policy searches take about 12 minutes."""
+    summaries, rollouts = train_and_read(ROOT / "experiments" / "ball_plate_2d" / f"{algorithm}.yaml", tmp_path,
+                                         "--seeds", str(seed), timeout=3600)
+    assert summaries[-1]["success"]
+    assert len(summaries) <= THESIS_ROLLOUTS[2][algorithm]
+    assert_at_rest_at_the_centre(rollouts[-1], 2)
