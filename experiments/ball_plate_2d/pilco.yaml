@@ -11,8 +11,8 @@
 # kalman_ca) -- the thesis' difference of 2 mm-noise positions gives ~0.11 m/s of velocity
 # noise, which saturates the feedback (the plain difference: velocity_estimate: difference);
 # the constant-velocity filter of the other plate specs (kalman) trails the rolling ball by
-# 0.017 m/s, and the GP, which learns the dynamics of that estimate, predicted the ball
-# slower than it rolled; with it no seed succeeded (README).
+# 0.017 m/s, and the GP, which learns the dynamics of that estimate, mispredicted the approach
+# (the ball stopped 7-8 cm out where the plan had it at 3-4 cm); with it no seed succeeded (README).
 # Success (thesis tables 3.4): the TRUE state at rest at the centre -- the last 5 steps
 # within 5 cm on every position coordinate and the last step within 5 cm/s on every
 # velocity coordinate.
