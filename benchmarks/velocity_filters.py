@@ -20,6 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from cli.main import parse_seeds  # noqa: E402
 from pirem.systems.bullet.plant import BulletBallPlate, BulletConfig  # noqa: E402
 
 STEPS = 160
@@ -55,11 +56,7 @@ def main() -> None:
     ap.add_argument("--accel", type=float, default=0.5, help="kalman: white-noise acceleration std [m/s^2]")
     ap.add_argument("--jerk", type=float, default=1.0, help="kalman_ca: white-noise jerk std [m/s^3]")
     args = ap.parse_args()
-    if "-" in args.seeds:
-        a, b = args.seeds.split("-")
-        seeds = list(range(int(a), int(b) + 1))
-    else:
-        seeds = [int(s) for s in args.seeds.split(",")]
+    seeds = parse_seeds(args.seeds)
     print(f"{'estimate':<11} {'RMS error m/s':>14} {'mean error along the acceleration m/s':>38} "
           f"{'std of the step change of the error m/s':>40} {'steps':>6}")
     for estimate in ("difference", "kalman", "kalman_ca"):
@@ -70,7 +67,8 @@ def main() -> None:
                 continue
             e = v - vt
             acc = np.gradient(vt, axis=0)
-            # the true_state velocity is the mean over the last step; compare at the same instants
+            # from step 5 on (the start transient); the error projected on the sign of the true
+            # acceleration per axis, averaged over the two axes
             errs.append(e[5:])
             along.append(np.sum(e[5:] * np.sign(acc[5:]), axis=1) / 2.0)
             steps.append(np.diff(e[5:], axis=0))

@@ -135,8 +135,8 @@ class BallPlateSystem(Strict):
     @model_validator(mode="after")
     def _kalman_needs_noise(self) -> "BallPlateSystem":
         if self.velocity_estimate != "difference" and self.position_noise_std <= 0.0:
-            raise ValueError(f"velocity_estimate: {self.velocity_estimate} needs position_noise_std > 0 (the filter's measurement "
-                             "noise); with exact positions use difference")
+            raise ValueError(f"velocity_estimate: {self.velocity_estimate} needs position_noise_std > 0 (the "
+                             "filter's measurement noise); with exact positions use difference")
         return self
 
 

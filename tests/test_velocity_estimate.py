@@ -110,11 +110,14 @@ def batch_least_squares(z: np.ndarray, dt: float, q: float, sigma: float, order:
     ``w_k ~ N(0, q^2)`` and ``z_k = p_k + N(0, sigma^2)`` for the measurements after ``z[1]``.
     Every state is linear in the unknowns ``(x_0, w)``: ``x_k = F^k x_0 + sum_j F^(k-1-j) Gamma w_j``,
     so the MAP estimate minimises ``|L^-1 (x_0 - m0)|^2 + |w / q|^2 + sum_k ((z_k - p_k) / sigma)^2``
-    (``P0 = L L^T``), a linear least-squares problem (``numpy.linalg.lstsq``)."""
+    (``P0 = L L^T``), a linear least-squares problem (``numpy.linalg.lstsq``).  ``F`` and ``Gamma``
+    are the zero-order-hold discretisation of the chain of integrators ``d/dt [p, v, ...] =
+    [v, ..., w]``, from one matrix exponential (``scipy.linalg.expm``), not the filter's own."""
     f0 = velocity.init(z[:1], z[1:2], dt, q, sigma, order)
     m0, P0 = f0.mean[0], f0.cov[0]
-    F = velocity.transition(dt, order)
-    gamma = np.array([dt ** (order - i) / np.prod(np.arange(1, order - i + 1)) for i in range(order)])
+    chain = np.eye(order + 1, k=1)                      # the continuous model with the input appended
+    zoh = scipy.linalg.expm(chain * dt)
+    F, gamma = zoh[:order, :order], zoh[:order, order]
     meas = z[2:]
     n_w = len(meas)
     # x_k = A_k @ theta, theta = (x_0, w_0 .. w_{n_w - 1})
@@ -168,7 +171,7 @@ def test_constant_acceleration_filter_does_not_lag_behind_an_acceleration():
             filters[n], _ = velocity.update(filters[n], zk[None])
     K = velocity.steady_state_gain(DT, Q_ACC, SIGMA)
     A = np.eye(2) - np.outer(K, [1.0, 0.0])
-    lag = np.linalg.solve(np.eye(2) - A @ velocity.transition(DT), -A @ np.array([0.5 * a * DT * DT, a * DT]))
+    lag = np.linalg.solve(np.eye(2) - A @ np.array([[1.0, DT], [0.0, 1.0]]), -A @ np.array([0.5 * a * DT * DT, a * DT]))
     np.testing.assert_allclose(filters[2].mean[0, 1] - a * t[-1], lag[1], rtol=1e-6)
     assert lag[1] < -0.01                                   # the constant-velocity filter lags by > 1 cm/s
     np.testing.assert_allclose(filters[3].mean[0], [z[-1], a * t[-1], a], atol=1e-9)

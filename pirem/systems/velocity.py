@@ -75,7 +75,8 @@ def init(previous: np.ndarray, current: np.ndarray, dt: float, process_std: floa
     """The filter from two position measurements ``(d,)`` taken ``dt`` apart (two-point
     differencing; order 3 starts from zero acceleration with std :data:`INIT_ACCEL_STD`)."""
     if order not in (2, 3):
-        raise ValueError(f"the velocity filter's order is 2 (constant velocity) or 3 (constant acceleration), got {order}")
+        raise ValueError(f"the velocity filter's order is 2 (constant velocity) or 3 (constant acceleration), "
+                         f"got {order}")
     previous, current = np.asarray(previous, dtype=float), np.asarray(current, dtype=float)
     s2 = noise_std ** 2
     columns = [current, (current - previous) / dt] + [np.zeros_like(current)] * (order - 2)

@@ -64,8 +64,6 @@ PLATE_THICKNESS = 0.04
 FENCE_THICKNESS = 0.03
 #: Time the ball settles on the plate during reset before the episode starts [s].
 SETTLE_S = 0.2
-#: The Kalman velocity estimates and the order of their models (velocity.py).
-KALMAN_ORDER = {"kalman": 2, "kalman_ca": 3}
 #: Fence contact for soft balls: centroid closer to a fence than radius + this [m].
 FENCE_MARGIN = 0.01
 
@@ -132,6 +130,18 @@ class BulletConfig:
     explode_factor: float = 3.0
 
 
+def kalman_model(config: BulletConfig) -> tuple[int, float, str] | None:
+    """The Kalman velocity estimate of ``config``: the order of its model (velocity.py), the std
+    of its white-noise highest derivative and that std's config field; None for the difference."""
+    if config.velocity_estimate == "kalman":
+        return 2, config.kalman_accel_std, "kalman_accel_std"
+    if config.velocity_estimate == "kalman_ca":
+        return 3, config.kalman_jerk_std, "kalman_jerk_std"
+    if config.velocity_estimate == "difference":
+        return None
+    raise ValueError(f"unknown velocity estimate {config.velocity_estimate!r}")
+
+
 def plant_from_spec(spec: Any) -> "BulletBallPlate":
     """The PyBullet plant of an ``ExperimentSpec`` with a ``ball_plate`` system."""
     s = spec.system
@@ -162,12 +172,10 @@ class BulletBallPlate:
             raise ValueError(f"unknown ball kind {config.ball!r}")
         if config.mount not in ("plate", "kuka"):
             raise ValueError(f"unknown mount {config.mount!r}")
-        if config.velocity_estimate not in ("difference",) + tuple(KALMAN_ORDER):
-            raise ValueError(f"unknown velocity estimate {config.velocity_estimate!r}")
-        if config.velocity_estimate == "kalman" and not (config.noise_std > 0 and config.kalman_accel_std > 0):
-            raise ValueError("the Kalman velocity estimate needs positive noise_std and kalman_accel_std")
-        if config.velocity_estimate == "kalman_ca" and not (config.noise_std > 0 and config.kalman_jerk_std > 0):
-            raise ValueError("the kalman_ca velocity estimate needs positive noise_std and kalman_jerk_std")
+        self._kalman = kalman_model(config)
+        if self._kalman and not (config.noise_std > 0 and self._kalman[1] > 0):
+            raise ValueError(f"the {config.velocity_estimate} velocity estimate needs positive noise_std "
+                             f"and {self._kalman[2]}")
         n = 3 * config.dims
         if len(config.start_mean) != n or len(config.start_std) not in (0, n):
             raise ValueError(f"start mean/std need {n} entries for dims={config.dims}")
@@ -399,20 +407,18 @@ class BulletBallPlate:
         # step (difference) or at every control step of the settling (kalman: the tracker has
         # converged when the episode starts, as a real tracking pipeline that runs all along)
         n_settle = max(self.n_sub, int(round(SETTLE_S / self.h)))
-        kalman = cfg.velocity_estimate in KALMAN_ORDER
         tracked = []                     # measurements at control-step boundaries before the last one
         for i in range(n_settle - 1):
             self._physics_step(self.tilt)
             before_end = n_settle - 1 - i  # physics steps still to come
-            if before_end % self.n_sub == 0 and (kalman or before_end == self.n_sub):
+            if before_end % self.n_sub == 0 and (self._kalman or before_end == self.n_sub):
                 tracked.append(self._measure(self._observe()["local"]))
         self._physics_step(self.tilt)
         obs = self._observe()
         meas = self._measure(obs["local"])
         tracked = (tracked or [meas]) + [meas]
-        if kalman:
-            order = KALMAN_ORDER[cfg.velocity_estimate]
-            process_std = cfg.kalman_accel_std if order == 2 else cfg.kalman_jerk_std
+        if self._kalman:
+            order, process_std, _ = self._kalman
             self._filter = velocity.init(tracked[0], tracked[1], cfg.dt, process_std, cfg.noise_std, order)
             for z in tracked[2:]:
                 self._filter, _ = velocity.update(self._filter, z)
@@ -518,7 +524,7 @@ class BulletBallPlate:
         if status != STATUS_OK:
             return self._end(status, message, obs)
         meas = self._measure(local)
-        if cfg.velocity_estimate in KALMAN_ORDER:
+        if self._kalman:
             self._filter, vel = velocity.update(self._filter, meas)
         else:
             vel = (meas - self._meas) / cfg.dt
