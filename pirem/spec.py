@@ -267,9 +267,11 @@ class GPSpec(Strict):
         "process", description="what the GP's learned noise is when a belief is propagated: process noise, "
         "added to the state covariance every step (PILCO, thesis 2.3), or measurement noise of the "
         "recorded states, which does not accumulate along a trajectory (a noisy camera)")
-    contact_margin_steps: int | None = Field(
-        2, ge=0, description="leave transitions in fence contact, and this many after one, out of the GP's "
-        "training data (plants that report contact); null: keep them")
+    contact_margin_steps: Annotated[int, Field(ge=0)] | Literal["auto"] | None = Field(
+        2, description="leave transitions in fence contact, and this many after one, out of the GP's "
+        "training data (plants that report contact); auto: as many as the velocity estimate needs to "
+        "settle after a bounce (1 for the plain difference, 7 for the constant-velocity Kalman filter "
+        "and 24 for the constant-acceleration one at their default settings); null: keep them")
 
 
 class PolicySpec(Strict):

@@ -11,7 +11,7 @@ from pirem.algorithms.loop import is_success
 from pirem.gp import ExactGP, SparseGP, propagate
 from pirem.gp.sparse import fitc_nlml
 from pirem.spec import InputGroup, SpecError, load_spec, parse_spec
-from pirem.systems import Rollout
+from pirem.systems import Rollout, contact_margin, velocity
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC_1D = ROOT / "experiments" / "ball_plate_1d" / "pirem-ilqr-closed.yaml"
@@ -84,14 +84,14 @@ def test_success_spec_rejects_bad_indices():
 
 
 # ------------------------------------------------------------------ fence contact
-@pytest.fixture(scope="module")
-def fence_rollout():
+def run_to_the_fence(velocity_estimate: str = "difference"):
     """A real PyBullet rollout built to hit the fence: the rigid ball starts 0.6 m out and
     the plate tilts towards the +x fence at the rate limit, then levels out."""
     from pirem.systems.bullet.plant import BulletBallPlate, BulletConfig
     from pirem.systems.base import run_episode
 
-    cfg = BulletConfig(dims=1, ball="rigid", start_mean=(0.6, 0.0, 0.0), noise_std=0.002)
+    cfg = BulletConfig(dims=1, ball="rigid", start_mean=(0.6, 0.0, 0.0), noise_std=0.002,
+                       velocity_estimate=velocity_estimate)
     plant = BulletBallPlate(cfg)
     lim = cfg.rate_limit * cfg.dt
 
@@ -103,6 +103,11 @@ def fence_rollout():
     finally:
         plant.close()
     return r, cfg
+
+
+@pytest.fixture(scope="module")
+def fence_rollout():
+    return run_to_the_fence()
 
 
 def test_contact_flags_match_the_geometry(fence_rollout):
@@ -156,6 +161,45 @@ def test_fence_contact_transitions_stay_out_of_the_training_set(fence_rollout):
     u_a = np.zeros((r.steps, 1))
     Xr, _, rec_r = training_set(rollouts, "residual", margin, x_a=x_a, u_a=u_a)
     assert Xr.shape[0] == X.shape[0] and rec_r["excluded"] == record["excluded"]
+
+
+def test_auto_margin_keeps_no_transition_with_the_bounce_in_its_velocity():
+    """The constant-acceleration filter rings for about 1 s after the bounce: with the 2-step
+    margin some kept transitions carry a velocity error above 0.2 m/s (against the simulator's
+    true velocity); with ``auto`` (its settling time) every kept transition is within 0.1 m/s,
+    as the filter is on free rolling (its RMS error there is about 0.02 m/s)."""
+    r, cfg = run_to_the_fence("kalman_ca")
+    v_true = np.asarray(r.extras["true_state"])[:, 1]            # true_state[t]: the state x_{t+1}
+    err = np.concatenate([[0.0], np.abs(r.x[1:, 1] - v_true)])
+    spec = load_spec(SPEC_2D)
+    spec = spec.model_copy(update={"gp": spec.gp.model_copy(update={"contact_margin_steps": "auto"})})
+    assert spec.system.velocity_estimate == "kalman_ca"
+    worst = {}
+    for margin in (2, contact_margin(spec)):
+        out = set(contact_exclusions([r], margin)[0]["steps"])
+        kept = np.array([t for t in range(r.steps) if t not in out])
+        worst[margin] = np.maximum(err[kept], err[kept + 1]).max()
+    auto = contact_margin(spec)
+    assert auto > 2 and worst[2] > 0.2 and worst[auto] < 0.1
+
+
+def test_auto_margin_is_the_settling_time_of_the_spec_estimate():
+    spec = load_spec(SPEC_1D)
+    for estimate, std, order in (("kalman", 0.7, 2), ("kalman_ca", 1.5, 3)):
+        s = spec.model_copy(update={
+            "system": spec.system.model_copy(update={"velocity_estimate": estimate, "kalman_accel_std": 0.7,
+                                                     "kalman_jerk_std": 1.5, "position_noise_std": 0.003}),
+            "gp": spec.gp.model_copy(update={"contact_margin_steps": "auto"})})
+        assert contact_margin(s) == velocity.settling_steps(spec.dt, std, 0.003, order)
+    s = spec.model_copy(update={"system": spec.system.model_copy(update={"velocity_estimate": "difference"}),
+                                "gp": spec.gp.model_copy(update={"contact_margin_steps": "auto"})})
+    assert contact_margin(s) == 1
+    assert contact_margin(spec) == spec.gp.contact_margin_steps == 2      # an explicit margin is kept
+    data = spec.model_dump(mode="json")
+    for bad in ("sometimes", -1):
+        data["gp"]["contact_margin_steps"] = bad
+        with pytest.raises(SpecError, match="contact_margin_steps"):
+            parse_spec(data)
 
 
 def test_gp_snapshot_records_the_excluded_transitions(fence_rollout):

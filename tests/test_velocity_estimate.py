@@ -177,6 +177,33 @@ def test_constant_acceleration_filter_does_not_lag_behind_an_acceleration():
     np.testing.assert_allclose(filters[3].mean[0], [z[-1], a * t[-1], a], atol=1e-9)
 
 
+@pytest.mark.parametrize("dt,q,sigma", [(DT, Q_ACC, SIGMA), (0.01, 2.0, 0.01), (0.1, 5.0, 0.001)])
+def test_steady_state_filter_gain_is_kalata_for_constant_velocity(dt, q, sigma):
+    np.testing.assert_allclose(velocity.steady_state_filter_gain(dt, q, sigma, 2),
+                               velocity.steady_state_gain(dt, q, sigma), rtol=1e-8)
+
+
+@pytest.mark.parametrize("order,q", [(2, Q_ACC), (3, 1.0), (3, 0.3)])
+def test_settling_steps_match_the_filter_after_a_velocity_jump(order, q):
+    """Noise-free positions of a ball at 0.4 m/s that bounces to -0.3 m/s (a jump of 0.7): the
+    filter's velocity error is beyond 10 % of the jump at the step before ``settling_steps`` and
+    within it at every step from it on."""
+    t = np.arange(600) * DT
+    jump_at = 400
+    z = np.where(t < t[jump_at], 0.4 * t, 0.4 * t[jump_at] - 0.3 * (t - t[jump_at]))
+    v_true = np.where(np.arange(600) < jump_at, 0.4, -0.3)
+    f = velocity.init(z[:1], z[1:2], DT, q, SIGMA, order)
+    err = np.zeros(600)
+    for k in range(2, 600):
+        f, v = velocity.update(f, z[k][None])
+        err[k] = v[0] - v_true[k]
+    n = velocity.settling_steps(DT, q, SIGMA, order)
+    after = np.abs(err[jump_at:]) / 0.7                   # err[jump_at + j]: j updates since the jump
+    assert after[n - 1] >= velocity.SETTLING_TOL * (1 - 1e-6)
+    assert np.all(after[n:] < velocity.SETTLING_TOL)
+    assert np.abs(err[jump_at - 50:jump_at]).max() < 1e-9  # settled before the jump
+
+
 def test_init_is_two_point_difference():
     f = velocity.init(np.array([0.1, 0.2]), np.array([0.11, 0.19]), DT, Q_ACC, SIGMA)
     np.testing.assert_allclose(f.mean, [[0.11, 0.4], [0.19, -0.4]], atol=1e-12)

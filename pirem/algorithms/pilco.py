@@ -22,7 +22,7 @@ import numpy as np
 from ..control.policies import RBFPolicy, TimeVaryingAffinePolicy, TrigInputPolicy
 from ..gp import GPError, fit_gp
 from ..spec import ExperimentSpec
-from ..systems import Model, Rollout, angle_dims
+from ..systems import Model, Rollout, angle_dims, contact_margin
 from .costs import saturating_cost
 from .dataset import active_inputs, gp_snapshot, training_set
 from .loop import Plan, PlanRecord, stage
@@ -193,7 +193,7 @@ class Pilco:
         if len(history) < max(1, spec.stop.initial_random_rollouts):
             return Plan(policy=random_policy(spec, self.u_max, rng), policy_search_s=0.0)
         t0 = time.perf_counter()
-        X, Y, data = training_set(history, "transition", spec.gp.contact_margin_steps, angle_idx=self.angle_idx)
+        X, Y, data = training_set(history, "transition", contact_margin(spec), angle_idx=self.angle_idx)
         gp = fit_dynamics_gp(spec, X, Y, rng, self.log_hyp, data["columns"])
         t_gp = time.perf_counter() - t0
         self.log_hyp = np.array(gp.log_hyp)

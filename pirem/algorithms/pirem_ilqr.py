@@ -30,7 +30,7 @@ import numpy as np
 from ..control.ilqr import finite_difference_derivatives
 from ..control.policies import SuperposedPolicy, TimeVaryingAffinePolicy
 from ..spec import ExperimentSpec
-from ..systems import Model, Rollout
+from ..systems import Model, Rollout, contact_margin
 from .belief_ilqr import ResidualBeliefDynamics, belief_cost_from_spec, belief_ilqr_restarts, start_belief
 from .costs import DeterministicCost, deterministic_cost
 from .dataset import gp_snapshot, training_set
@@ -113,7 +113,7 @@ class PiremIlqr:
                         record=ilqr_record("model-ilqr", res_a, None, t_model))
         t0 = time.perf_counter()
         G = self.prior_gains() if spec.gp.residual_prior == "model" else None
-        X, Y, data = training_set(history, "residual", spec.gp.contact_margin_steps,   # the GP models
+        X, Y, data = training_set(history, "residual", contact_margin(spec),   # the GP models
                                   x_a=x_a, u_a=u_a, prior=G)                          # y - G_t [dx; du]
         gp = fit_dynamics_gp(spec, X, Y, rng, self._log_hyp, data["columns"])
         t_gp = time.perf_counter() - t0

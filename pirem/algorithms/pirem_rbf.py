@@ -38,7 +38,7 @@ from ..control.cost import saturating
 from ..control.policies import RBFPolicy, ResidualPolicy
 from ..control.squash import inverse_squash
 from ..spec import ExperimentSpec, SaturatingCostSpec
-from ..systems import Model, Rollout, angle_dims
+from ..systems import Model, Rollout, angle_dims, contact_margin
 from .costs import DeterministicCost, deterministic_cost, saturating_cost
 from .dataset import gp_snapshot, training_set
 from .ilqr_plan import plan_on_model
@@ -158,7 +158,7 @@ class Pirem:
                             record=search_record("approximate-policy", res, J_nom, None, elapsed, None))
         nom = self.nominal
         t0 = time.perf_counter()
-        X, Y, data = training_set(history, "residual", spec.gp.contact_margin_steps, x_a=nom.x_a, u_a=nom.u_a)
+        X, Y, data = training_set(history, "residual", contact_margin(spec), x_a=nom.x_a, u_a=nom.u_a)
         gp = fit_dynamics_gp(spec, X, Y, rng, self.log_hyp, data["columns"])
         t_gp = time.perf_counter() - t0
         self.log_hyp = np.array(gp.log_hyp)

@@ -7,7 +7,8 @@ from ..spec import BallPlateSystem, ExperimentSpec, PendulumSystem
 from .base import Model, Plant, Rollout, run_episode
 from .pendulum import Pendulum, PendulumPlant
 
-__all__ = ["Model", "Plant", "Rollout", "run_episode", "make_system", "control_limit", "angle_dims", "state_names"]
+__all__ = ["Model", "Plant", "Rollout", "run_episode", "make_system", "control_limit", "angle_dims", "state_names",
+           "contact_margin"]
 
 
 def control_limit(spec: ExperimentSpec) -> np.ndarray:
@@ -27,6 +28,27 @@ def control_limit(spec: ExperimentSpec) -> np.ndarray:
 def angle_dims(spec: ExperimentSpec) -> tuple[int, ...]:
     """State indices that are angles (wrapped when compared with a target)."""
     return (1,) if isinstance(spec.system, PendulumSystem) else ()
+
+
+def contact_margin(spec: ExperimentSpec) -> int | None:
+    """``gp.contact_margin_steps`` of ``spec`` with ``auto`` resolved: the transitions after a
+    fence contact in which the measured velocity still carries the bounce.  The plain difference
+    spans one step (1); a Kalman filter needs its settling time after a jump of the velocity
+    (:func:`pirem.systems.velocity.settling_steps`); systems without a fence have none (0)."""
+    margin = spec.gp.contact_margin_steps
+    if margin != "auto":
+        return margin
+    system = spec.system
+    if not isinstance(system, BallPlateSystem):
+        return 0
+    from .bullet.plant import kalman_model
+    from .velocity import settling_steps
+
+    model = kalman_model(system)
+    if model is None:
+        return 1
+    order, process_std, _ = model
+    return settling_steps(spec.dt, process_std, system.position_noise_std, order)
 
 
 def state_names(spec: ExperimentSpec) -> list[str]:

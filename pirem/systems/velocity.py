@@ -29,11 +29,15 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
 #: std of the unknown initial acceleration of the order-3 filter [m/s^2]: about 5/7 g sin 2.5 deg.
 #: With 1.0 the filter that tracked a ball at rest through the plant's 0.2 s settling phase
 #: still had 0.037 m/s RMS of velocity error at the start (0.3: 0.019; constant velocity: 0.016).
 INIT_ACCEL_STD = 0.3
+
+#: :func:`settling_steps`: the velocity error counts as settled within this fraction of the jump
+SETTLING_TOL = 0.1
 
 
 @dataclass(frozen=True)
@@ -128,3 +132,42 @@ def steady_state_gain(dt: float, accel_std: float, noise_std: float) -> np.ndarr
     alpha = -(lam * lam + 8.0 * lam - (lam + 4.0) * root) / 8.0
     beta = (lam * lam + 4.0 * lam - lam * root) / 4.0
     return np.array([alpha, beta / dt])
+
+
+def steady_state_filter_gain(dt: float, process_std: float, noise_std: float, order: int = 2) -> np.ndarray:
+    """Steady-state Kalman gain ``K (order,)`` of the filter of ``order``: ``K = P H^T / (P_pp + R)``
+    with the prior covariance ``P`` solving the filter's discrete algebraic Riccati equation
+    ``P = F P F^T - F P H^T (H P H^T + R)^{-1} H P F^T + Q`` (``scipy.linalg.solve_discrete_are``
+    on the dual system).  For order 2 it is Kalata's closed form (:func:`steady_state_gain`)."""
+    if not noise_std > 0.0:
+        raise ValueError(f"the steady-state gain needs a positive measurement std, got {noise_std}")
+    F = transition(dt, order)
+    H = np.eye(order)[:1]
+    P = scipy.linalg.solve_discrete_are(F.T, H.T, process_noise(dt, process_std, order),
+                                        np.array([[noise_std ** 2]]))
+    return P[:, 0] / (P[0, 0] + noise_std ** 2)
+
+
+def settling_steps(dt: float, process_std: float, noise_std: float, order: int = 2,
+                   tol: float = SETTLING_TOL) -> int:
+    """Filter updates after a jump of the true velocity (a bounce off a fence, positions
+    continuous) until the steady-state filter's velocity error stays within ``tol`` times the jump.
+
+    Noise-free, the posterior error follows ``e_{k+1} = (I - K H) F e_k`` from ``e_0 = (0, 1, 0..)``
+    (``K``: :func:`steady_state_filter_gain`); the filter is stable, so the error decays
+    geometrically and is followed until its norm is below ``tol / 1000``.
+    """
+    F = transition(dt, order)
+    A = (np.eye(order) - np.outer(steady_state_filter_gain(dt, process_std, noise_std, order),
+                                  np.eye(order)[0])) @ F
+    e = np.zeros(order)
+    e[1] = 1.0
+    last_bad, k = 0, 0
+    while np.linalg.norm(e) >= 1e-3 * tol:
+        e = A @ e
+        k += 1
+        if abs(e[1]) >= tol:
+            last_bad = k
+        if k > 100_000:
+            raise ValueError("the velocity filter's error does not decay (unstable steady state)")
+    return last_bad + 1

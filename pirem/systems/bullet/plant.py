@@ -130,9 +130,10 @@ class BulletConfig:
     explode_factor: float = 3.0
 
 
-def kalman_model(config: BulletConfig) -> tuple[int, float, str] | None:
-    """The Kalman velocity estimate of ``config``: the order of its model (velocity.py), the std
-    of its white-noise highest derivative and that std's config field; None for the difference."""
+def kalman_model(config: Any) -> tuple[int, float, str] | None:
+    """The Kalman velocity estimate of ``config`` (a :class:`BulletConfig` or a ``ball_plate``
+    system spec: the same field names): the order of its model (velocity.py), the std of its
+    white-noise highest derivative and that std's field; None for the difference."""
     if config.velocity_estimate == "kalman":
         return 2, config.kalman_accel_std, "kalman_accel_std"
     if config.velocity_estimate == "kalman_ca":
