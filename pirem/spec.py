@@ -123,7 +123,8 @@ class BallPlateSystem(Strict):
         "difference", description="measured velocity: difference of consecutive measured positions over dt "
         "(thesis 3.2.2), a constant-velocity Kalman filter's estimate (kalman; it lags behind an "
         "acceleration) or a constant-acceleration Kalman filter's (kalman_ca; no lag behind a constant "
-        "acceleration); the filters are not in the thesis")
+        "acceleration); the filters are not in the thesis.  A filter rings for several steps after a bounce off "
+        "the fence: gp.contact_margin_steps: auto leaves that out of the GP")
     kalman_accel_std: float = Field(
         0.5, gt=0.0, allow_inf_nan=False, description="std of the white-noise acceleration of the Kalman "
         "filter's constant-velocity model [m/s^2] (default: the rolling ball's 5/7 g sin 4 deg)")

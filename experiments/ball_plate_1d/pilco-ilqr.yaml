@@ -13,8 +13,9 @@
 # Success (thesis tables 3.6): the TRUE state at rest at the centre -- the last 5 steps
 # within 5 cm on every position coordinate and the last step within 5 cm/s on every
 # velocity coordinate.
-# Fence contact: transitions in contact with the fence, and 2 after, stay out of the GP
-# (gp.contact_margin_steps); the snapshot lists them.
+# Fence contact: transitions in contact with the fence, and the 7 after (the Kalman filter's
+# settling time after a bounce, gp.contact_margin_steps: auto), stay out of the GP; the
+# snapshot lists them.
 name: ball-plate-1d-pilco-ilqr
 seed: 0
 algorithm: pilco-ilqr
@@ -57,6 +58,7 @@ gp:
   max_iter: 200
   sparse_above: 400      # FITC with 100 pseudo-inputs above 400 points: flat cost per rollout
   n_inducing: 100
+  contact_margin_steps: auto   # the filter rings for 7 steps after a bounce (2 before: 4, 9, 6, 5, 5 rollouts)
   # per output its physical inputs (the reference PILCO code's per-output input lists):
   # dx <- v; dv <- v, theta, u; dtheta <- theta, u.  With every input the position GP
   # picked up a spurious dependence on x that the policy search exploited (ball to the fence)

@@ -13,8 +13,9 @@
 # Success (thesis tables 3.6): the TRUE state at rest at the centre -- the last 5 steps
 # within 5 cm on every position coordinate and the last step within 5 cm/s on every
 # velocity coordinate.
-# Fence contact: transitions in contact with the fence, and 2 after, stay out of the GP
-# (gp.contact_margin_steps); the snapshot lists them.
+# Fence contact: transitions in contact with the fence, and the 7 after (the Kalman filter's
+# settling time after a bounce, gp.contact_margin_steps: auto), stay out of the GP; the
+# snapshot lists them.
 name: ball-plate-1d-pilco
 seed: 0
 algorithm: pilco
@@ -45,8 +46,10 @@ cost:
 gp:
   restarts: 0
   max_iter: 200
-  sparse_above: 400      # FITC with 100 pseudo-inputs above 400 points: flat cost per rollout
-  n_inducing: 100
+  sparse_above: 200      # FITC with 100 pseudo-inputs from the second rollout on (it predicts a held-out
+  n_inducing: 100        # rollout as the exact GP does at 294 points, and halves that search)
+  fit_points: 480        # hyperparameters fitted on at most 480 random points: a GP fit time that stays flat
+  contact_margin_steps: auto   # the filter rings for 7 steps after a bounce
   # per output its physical inputs (the reference PILCO code's per-output input lists):
   # dx <- v; dv <- v, theta, u; dtheta <- theta, u.  With every input the position GP
   # picked up a spurious dependence on x that the policy search exploited (ball to the fence)
@@ -54,7 +57,9 @@ gp:
     - {states: [0], inputs: [1]}
     - {states: [1], inputs: [1, 2], controls: [0]}
     - {states: [2], inputs: [2], controls: [0]}
-policy: {kind: rbf, n_basis: 20, max_iter: 50}
+# one search from a fresh random policy beside the warm-started one, the better kept: without it
+# seeds 3 and 4 ended 5.2-5.3 cm/s short of rest after 10 rollouts (README)
+policy: {kind: rbf, n_basis: 20, max_iter: 50, restarts: 1}
 stop:
   max_rollouts: 10
   initial_random_rollouts: 1
