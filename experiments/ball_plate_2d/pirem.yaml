@@ -7,14 +7,17 @@
 # rest at the centre at 6 deg/s (jerk-limited: rest to rest with the plate level at both ends
 # reaches J T^3 / 32 = 0.36 m in 2.5 s; benchmarks/feasibility.py), 125 steps is the bare
 # minimum for the rolling model, 160 steps leaves margin.
-# Velocity: a constant-velocity Kalman filter on the measured position (velocity_estimate:
-# kalman) -- the thesis' difference of 2 mm-noise positions gives ~0.11 m/s of velocity
-# noise, which saturates the feedback (the plain difference: velocity_estimate: difference).
+# Velocity: a constant-ACCELERATION Kalman filter on the measured position (velocity_estimate:
+# kalman_ca) -- the thesis' difference of 2 mm-noise positions gives ~0.11 m/s of velocity
+# noise, which saturates the feedback (the plain difference: velocity_estimate: difference);
+# behind the constant-velocity filter (kalman), which trails the rolling ball by 0.017 m/s, the
+# approximate-model policy of seed 4 ended 30-40 cm past the centre and its residual search
+# never recovered (seeds 0-4: 3, 3, 3, 6, x rollouts; with kalman_ca 3, 3, 4, 3, 3; README).
 # Success (thesis tables 3.4): the TRUE state at rest at the centre -- the last 5 steps
 # within 5 cm on every position coordinate and the last step within 5 cm/s on every
 # velocity coordinate.
-# Fence contact: transitions in contact with the fence, and 2 after, stay out of the GP
-# (gp.contact_margin_steps); the snapshot lists them.
+# Fence contact: transitions in contact with the fence, and the 24 after (the filter's settling
+# time after a bounce, gp.contact_margin_steps: auto), stay out of the GP; the snapshot lists them.
 name: ball-plate-2d-pirem
 seed: 0
 algorithm: pirem
@@ -30,8 +33,8 @@ system:
   fence_height: 0.05
   actuator: {lag_s: 0.0, delay_steps: 0}   # the plate follows its command at once, as in the thesis' Bullet study (the robot study has the arm's lag)
   position_noise_std: 0.002      # depth-camera noise on the ball position [m]
-  velocity_estimate: kalman
-  kalman_accel_std: 0.5
+  velocity_estimate: kalman_ca
+  kalman_jerk_std: 1.0           # white-noise jerk [m/s^3]; the rolling ball's at 6 deg/s is 0.73
   physics_hz: 1000
 dt: 0.025                        # 40 Hz control
 horizon: 160                     # 4.0 s (thesis: 100 steps, infeasible, see above)
@@ -54,6 +57,7 @@ gp:
   max_iter: 200
   sparse_above: 400      # FITC with 100 pseudo-inputs above 400 points: flat cost per rollout
   n_inducing: 100
+  contact_margin_steps: auto   # the constant-acceleration filter rings for 24 steps after a bounce
   # per output its physical inputs, per plate axis (the axes are nearly decoupled; the
   # reference PILCO code's per-output input lists): dx <- vx; dvx <- vx, theta_x, u_x;
   # dtheta_x <- theta_x, u_x; the same for y
