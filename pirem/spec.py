@@ -257,6 +257,9 @@ class GPSpec(Strict):
         None, ge=1, description="optimise FITC's hyperparameters and pseudo-inputs on at most this many data "
         "points drawn at random (the predictor conditions on all of them), so that the fit's cost stops "
         "growing with the data (not in the thesis); none: on all of them")
+    warm_start: bool = Field(
+        True, description="start each iteration's hyperparameter fit from the previous iteration's "
+        "hyperparameters (the reference PILCO code); false: from the data initialisation every time")
     residual_prior: Literal["zero", "model"] = Field(
         "zero", description="prior mean of the PIREM-iLQR residual GP: zero (thesis) or the approximate "
         "model's linearisation [A_t - I, B_t] [dx; du] along its plan")

@@ -61,7 +61,7 @@ def random_policy(spec: ExperimentSpec, u_max: np.ndarray, rng: np.random.Genera
 
 def fit_dynamics_gp(spec: ExperimentSpec, X, Y, rng, previous=None, columns=None):
     """``fit_gp`` with the spec's settings, warm-started from ``previous`` log-hyperparameters
-    (start 0; the restarts perturb it).  Falls back to the data initialisation on failure,
+    unless ``gp.warm_start`` is false (start 0; the restarts perturb it).  Falls back to the data initialisation on failure,
     recorded as ``fit_info["warm_start_failed"]`` (stored in the GP snapshot).  ``columns``
     (the training record's column names) map ``gp.input_groups`` to per-output inputs."""
     g = spec.gp
@@ -69,7 +69,7 @@ def fit_dynamics_gp(spec: ExperimentSpec, X, Y, rng, previous=None, columns=None
               fit_points=g.fit_points,
               active=None if columns is None else active_inputs(columns, g.input_groups, Y.shape[1]))
     with stage("GP fit"):
-        if previous is not None and np.shape(previous) == (Y.shape[1], X.shape[1] + 2):
+        if g.warm_start and previous is not None and np.shape(previous) == (Y.shape[1], X.shape[1] + 2):
             try:
                 return fit_gp(X, Y, rng, init_log_hyp=previous, **kw)
             except GPError as exc:
