@@ -212,6 +212,26 @@ def test_failed_gp_warm_start_is_recorded():
     assert "warm_start_failed" not in ok.fit_info and plan_warnings(Plan(policy=None, gp_snapshot=ok.to_snapshot())) == []
 
 
+def test_gp_warm_start_off_fits_as_without_previous_hyperparameters():
+    """``gp.warm_start: false``: the fit ignores the previous hyperparameters, so it equals the
+    fit without any (same generator state), and it differs from the warm-started fit."""
+    from pirem.algorithms.pilco import fit_dynamics_gp
+    from pirem.spec import load_spec
+
+    spec = load_spec(ROOT / "experiments" / "pendulum" / "pilco.yaml")
+    cold = spec.model_copy(update={"gp": spec.gp.model_copy(update={"warm_start": False, "max_iter": 5})})
+    warm = cold.model_copy(update={"gp": cold.gp.model_copy(update={"warm_start": True})})
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(40, 5))
+    Y = np.column_stack([np.sin(X[:, 0]), 0.5 * X[:, 1]]) + 0.01 * rng.normal(size=(40, 2))
+    previous = np.tile([1.0, 1.0, 1.0, 1.0, 1.0, 0.5, -1.0], (2, 1))
+    fresh = fit_dynamics_gp(cold, X, Y, np.random.default_rng(1), None)
+    ignored = fit_dynamics_gp(cold, X, Y, np.random.default_rng(1), previous)
+    started = fit_dynamics_gp(warm, X, Y, np.random.default_rng(1), previous)
+    np.testing.assert_array_equal(ignored.log_hyp, fresh.log_hyp)
+    assert not np.allclose(started.log_hyp, fresh.log_hyp)
+
+
 def test_flat_warm_start_is_redrawn():
     """A previous policy whose basis functions all lie far from the predicted beliefs is flat:
     L-BFGS-B cannot move from it (zero iterations), so the fresh random policy is searched
