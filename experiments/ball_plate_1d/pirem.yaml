@@ -54,6 +54,12 @@ gp:
   max_iter: 200
   sparse_above: 400      # FITC with 100 pseudo-inputs above 400 points: flat cost per rollout
   n_inducing: 100
+  # hyperparameters fitted from the data initialisation every iteration, not from the last
+  # iteration's: warm-started, seed 4's velocity residual GP kept length-scales of 0.0004-0.004
+  # on some inputs while its noise std fell from 0.011 to 0.002 m/s, and its search predicted
+  # 38-43 for ten rollouts while the ball ended 7-40 cm off; seeds 0-4: 2, 3, 2, 7, x rollouts
+  # warm-started, 2, 3, 2, 4, 8 fitted afresh (README)
+  warm_start: false
   # per output its physical inputs (the reference PILCO code's per-output input lists):
   # dx <- v; dv <- v, theta, u; dtheta <- theta, u.  With every input the position GP
   # picked up a spurious dependence on x that the policy search exploited (ball to the fence)
