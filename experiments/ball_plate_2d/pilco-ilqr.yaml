@@ -57,6 +57,10 @@ gp:
   max_iter: 200
   sparse_above: 400      # FITC with 100 pseudo-inputs above 400 points: flat cost per rollout
   n_inducing: 100
+  # hyperparameters fitted from the data initialisation every iteration, not from the last
+  # iteration's: warm-started, seed 1 (its random rollout ends at the fence) kept the ball there
+  # for ten rollouts; seeds 0-4: 5, x, 5, 4, 8 rollouts warm-started, 5, 9, 6, 4, 5 fitted afresh
+  warm_start: false
   # per output its physical inputs, per plate axis (the axes are nearly decoupled; the
   # reference PILCO code's per-output input lists): dx <- vx; dvx <- vx, theta_x, u_x;
   # dtheta_x <- theta_x, u_x; the same for y
