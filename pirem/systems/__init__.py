@@ -6,6 +6,7 @@ import numpy as np
 from ..spec import BallPlateSystem, ExperimentSpec, PendulumSystem
 from .base import Model, Plant, Rollout, run_episode
 from .pendulum import Pendulum, PendulumPlant
+from .velocity import kalman_model, settling_steps
 
 __all__ = ["Model", "Plant", "Rollout", "run_episode", "make_system", "control_limit", "angle_dims", "state_names",
            "contact_margin"]
@@ -41,9 +42,6 @@ def contact_margin(spec: ExperimentSpec) -> int | None:
     system = spec.system
     if not isinstance(system, BallPlateSystem):
         return 0
-    from .bullet.plant import kalman_model
-    from .velocity import settling_steps
-
     model = kalman_model(system)
     if model is None:
         return 1

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -132,6 +133,19 @@ def steady_state_gain(dt: float, accel_std: float, noise_std: float) -> np.ndarr
     alpha = -(lam * lam + 8.0 * lam - (lam + 4.0) * root) / 8.0
     beta = (lam * lam + 4.0 * lam - lam * root) / 4.0
     return np.array([alpha, beta / dt])
+
+
+def kalman_model(config: Any) -> tuple[int, float, str] | None:
+    """The Kalman velocity estimate of ``config`` (a ``BulletConfig`` or a ``ball_plate``
+    system spec: the same field names): the order of its model, the std of its
+    white-noise highest derivative and that std's field; None for the difference."""
+    if config.velocity_estimate == "kalman":
+        return 2, config.kalman_accel_std, "kalman_accel_std"
+    if config.velocity_estimate == "kalman_ca":
+        return 3, config.kalman_jerk_std, "kalman_jerk_std"
+    if config.velocity_estimate == "difference":
+        return None
+    raise ValueError(f"unknown velocity estimate {config.velocity_estimate!r}")
 
 
 def steady_state_filter_gain(dt: float, process_std: float, noise_std: float, order: int = 2) -> np.ndarray:

@@ -130,19 +130,6 @@ class BulletConfig:
     explode_factor: float = 3.0
 
 
-def kalman_model(config: Any) -> tuple[int, float, str] | None:
-    """The Kalman velocity estimate of ``config`` (a :class:`BulletConfig` or a ``ball_plate``
-    system spec: the same field names): the order of its model (velocity.py), the std of its
-    white-noise highest derivative and that std's field; None for the difference."""
-    if config.velocity_estimate == "kalman":
-        return 2, config.kalman_accel_std, "kalman_accel_std"
-    if config.velocity_estimate == "kalman_ca":
-        return 3, config.kalman_jerk_std, "kalman_jerk_std"
-    if config.velocity_estimate == "difference":
-        return None
-    raise ValueError(f"unknown velocity estimate {config.velocity_estimate!r}")
-
-
 def plant_from_spec(spec: Any) -> "BulletBallPlate":
     """The PyBullet plant of an ``ExperimentSpec`` with a ``ball_plate`` system."""
     s = spec.system
@@ -173,7 +160,7 @@ class BulletBallPlate:
             raise ValueError(f"unknown ball kind {config.ball!r}")
         if config.mount not in ("plate", "kuka"):
             raise ValueError(f"unknown mount {config.mount!r}")
-        self._kalman = kalman_model(config)
+        self._kalman = velocity.kalman_model(config)
         if self._kalman and not (config.noise_std > 0 and self._kalman[1] > 0):
             raise ValueError(f"the {config.velocity_estimate} velocity estimate needs positive noise_std "
                              f"and {self._kalman[2]}")
