@@ -174,12 +174,12 @@ def test_auto_margin_keeps_no_transition_with_the_bounce_in_its_velocity():
     spec = load_spec(SPEC_2D)
     spec = spec.model_copy(update={"gp": spec.gp.model_copy(update={"contact_margin_steps": "auto"})})
     assert spec.system.velocity_estimate == "kalman_ca"
+    auto = contact_margin(spec)
     worst = {}
-    for margin in (2, contact_margin(spec)):
+    for margin in (2, auto):
         out = set(contact_exclusions([r], margin)[0]["steps"])
         kept = np.array([t for t in range(r.steps) if t not in out])
         worst[margin] = np.maximum(err[kept], err[kept + 1]).max()
-    auto = contact_margin(spec)
     assert auto > 2 and worst[2] > 0.2 and worst[auto] < 0.1
 
 

@@ -63,8 +63,8 @@ def fit_dynamics_gp(spec: ExperimentSpec, X, Y, rng, previous=None, columns=None
     """``fit_gp`` with the spec's settings, warm-started from ``previous`` log-hyperparameters
     unless ``gp.warm_start`` is false (start 0; the restarts perturb it).  Falls back to the
     data initialisation on failure, recorded as ``fit_info["warm_start_failed"]`` (stored in
-    the GP snapshot).  ``columns``
-    (the training record's column names) map ``gp.input_groups`` to per-output inputs."""
+    the GP snapshot).  ``columns`` (the training record's column names) map ``gp.input_groups``
+    to per-output inputs."""
     g = spec.gp
     kw = dict(sparse_above=g.sparse_above, n_inducing=g.n_inducing, restarts=g.restarts, max_iter=g.max_iter,
               fit_points=g.fit_points,

@@ -113,8 +113,8 @@ class PiremIlqr:
                         record=ilqr_record("model-ilqr", res_a, None, t_model))
         t0 = time.perf_counter()
         G = self.prior_gains() if spec.gp.residual_prior == "model" else None
-        X, Y, data = training_set(history, "residual", contact_margin(spec),   # the GP models
-                                  x_a=x_a, u_a=u_a, prior=G)                          # y - G_t [dx; du]
+        X, Y, data = training_set(history, "residual", contact_margin(spec),  # the GP models
+                                  x_a=x_a, u_a=u_a, prior=G)                 # y - G_t [dx; du]
         gp = fit_dynamics_gp(spec, X, Y, rng, self._log_hyp, data["columns"])
         t_gp = time.perf_counter() - t0
         K_c = self._Kr_prev if spec.ilqr.belief_feedback else None

@@ -168,20 +168,17 @@ def settling_steps(dt: float, process_std: float, noise_std: float, order: int =
     continuous) until the steady-state filter's velocity error stays within ``tol`` times the jump.
 
     Noise-free, the posterior error follows ``e_{k+1} = (I - K H) F e_k`` from ``e_0 = (0, 1, 0..)``
-    (``K``: :func:`steady_state_filter_gain`); the filter is stable, so the error decays
-    geometrically and is followed until its norm is below ``tol / 1000``.
+    (``K``: :func:`steady_state_filter_gain`); the DARE's stabilising solution makes ``(I - K H) F``
+    stable, so the error decays geometrically and is followed until its norm is below ``tol / 1000``.
     """
     F = transition(dt, order)
-    A = (np.eye(order) - np.outer(steady_state_filter_gain(dt, process_std, noise_std, order),
-                                  np.eye(order)[0])) @ F
-    e = np.zeros(order)
-    e[1] = 1.0
+    H = np.eye(order)[0]
+    A = (np.eye(order) - np.outer(steady_state_filter_gain(dt, process_std, noise_std, order), H)) @ F
+    e = np.eye(order)[1]
     last_bad, k = 0, 0
     while np.linalg.norm(e) >= 1e-3 * tol:
         e = A @ e
         k += 1
         if abs(e[1]) >= tol:
             last_bad = k
-        if k > 100_000:
-            raise ValueError("the velocity filter's error does not decay (unstable steady state)")
     return last_bad + 1
