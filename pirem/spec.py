@@ -278,6 +278,13 @@ class GPSpec(Strict):
         "and 24 for the constant-acceleration one at their default settings); null: keep them")
 
 
+class PolicyInputGroup(Strict):
+    """RBF-policy controls that read only the states ``states`` (one plate axis, say)."""
+
+    controls: list[int] = Field(min_length=1)
+    states: list[int] = Field(min_length=1)
+
+
 class PolicySpec(Strict):
     kind: Literal["rbf"] = Field("rbf", description="the squashed RBF network of thesis eq. 2.64 (the only policy the RBF algorithms search)")
     n_basis: int = Field(50, ge=1)
@@ -300,6 +307,10 @@ class PolicySpec(Strict):
         "state", description="PILCO: what the RBF policy reads; state: the state (the thesis); trig: the "
         "angles through their sin and cos, as the reference PILCO code's pendulum policy (periodic in the "
         "angle; needs a system with angles and a start std > 0)")
+    input_groups: list[PolicyInputGroup] | None = Field(
+        None, description="PILCO/PIREM: per control the states the RBF policy's output reads, e.g. one plate "
+        "axis per tilt (each control in at most one group; controls not listed read every state; not in the "
+        "thesis); none: every control reads every state")
 
 
 class SuccessSpec(Strict):
@@ -423,6 +434,17 @@ class ExperimentSpec(Strict):
                                  ("policy.inputs: trig", p.inputs == "trig", "pilco")):
             if used and self.algorithm != owner:
                 raise ValueError(f"{key} is {owner.upper()}'s (algorithm: {owner}), not {self.algorithm}'s")
+        if p.input_groups:
+            if self.algorithm not in ("pilco", "pirem"):
+                raise ValueError(f"policy.input_groups shapes the RBF policy of pilco and pirem, not {self.algorithm}'s")
+            if p.inputs != "state":
+                raise ValueError("policy.input_groups needs policy.inputs: state (it names state indices)")
+            listed = [j for g in p.input_groups for j in g.controls]
+            if any(j < 0 or j >= m for j in listed) or len(set(listed)) != len(listed):
+                raise ValueError(f"policy.input_groups controls must be distinct control indices in [0, {m}), "
+                                 f"got {listed}")
+            if any(i < 0 or i >= n for g in p.input_groups for i in g.states):
+                raise ValueError(f"policy.input_groups states must be state indices in [0, {n})")
         a = p.approx_start_std
         if a is not None:
             if isinstance(a, list) and len(a) != n:

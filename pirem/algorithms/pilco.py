@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from ..control.policies import RBFPolicy, TimeVaryingAffinePolicy, TrigInputPolicy
+from ..control.policies import RBFPolicy, TimeVaryingAffinePolicy, TrigInputPolicy, pin_inactive
 from ..gp import GPError, fit_gp
 from ..spec import ExperimentSpec
 from ..systems import Model, Rollout, angle_dims, contact_margin
@@ -28,7 +28,7 @@ from .dataset import active_inputs, gp_snapshot, training_set
 from .loop import Plan, PlanRecord, stage
 from .policy_search import expected_cost, minimize_policy, predict_trajectory, prepare_gp
 
-__all__ = ["Pilco", "random_policy", "fit_dynamics_gp", "init_rbf_policy", "init_policy", "start_distribution",
+__all__ = ["Pilco", "random_policy", "fit_dynamics_gp", "init_rbf_policy", "init_policy", "policy_input_mask", "start_distribution",
            "search_from_previous"]
 
 
@@ -81,18 +81,32 @@ def fit_dynamics_gp(spec: ExperimentSpec, X, Y, rng, previous=None, columns=None
 
 
 def init_rbf_policy(n_basis: int, states: np.ndarray, u_max: np.ndarray, rng: np.random.Generator,
-                    target_scale: float = 0.1, ell_factor: float = 1.0) -> RBFPolicy:
+                    target_scale: float = 0.1, ell_factor: float = 1.0, active=None) -> RBFPolicy:
     """PILCO-style random RBF policy: centres drawn from ``states`` (rows, with a little
     noise), length-scales ``ell_factor`` times the std of ``states``, pseudo-targets
-    ``target_scale * N(0, 1)``."""
+    ``target_scale * N(0, 1)``; ``active (m, n)``: the states each control reads
+    (:func:`~pirem.control.policies.pin_inactive` for the others)."""
     states = np.atleast_2d(np.asarray(states, dtype=np.float64))
     std = np.std(states, axis=0)
     std = np.where(std > 1e-6, std, 1.0)
     rows = rng.choice(states.shape[0], size=n_basis, replace=states.shape[0] < n_basis)
     centres = states[rows] + 0.1 * std * rng.standard_normal((n_basis, states.shape[1]))
     targets = target_scale * rng.standard_normal((n_basis, u_max.size))
-    log_ell = np.tile(np.log(ell_factor * std), (u_max.size, 1))
-    return RBFPolicy(centres, targets, log_ell, u_max)
+    log_ell = pin_inactive(np.tile(np.log(ell_factor * std), (u_max.size, 1)), active, std)
+    return RBFPolicy(centres, targets, log_ell, u_max, active=active)
+
+
+def policy_input_mask(spec: ExperimentSpec, u_max: np.ndarray) -> np.ndarray | None:
+    """The states each control of the RBF policy reads, ``(m, n)`` (``policy.input_groups``;
+    ``None``: every control reads every state)."""
+    groups = spec.policy.input_groups
+    if not groups:
+        return None
+    mask = np.ones((np.asarray(u_max).size, len(spec.target)), dtype=bool)
+    for g in groups:
+        mask[g.controls] = False
+        mask[np.ix_(g.controls, g.states)] = True
+    return mask
 
 
 def init_policy(spec: ExperimentSpec, states: np.ndarray, u_max: np.ndarray,
@@ -101,7 +115,8 @@ def init_policy(spec: ExperimentSpec, states: np.ndarray, u_max: np.ndarray,
     trig`` its centres and length-scales live in the sin/cos features of ``states``."""
     p = spec.policy
     if p.inputs == "state":
-        return init_rbf_policy(p.n_basis, states, u_max, rng, ell_factor=p.init_ell_factor)
+        return init_rbf_policy(p.n_basis, states, u_max, rng, ell_factor=p.init_ell_factor,
+                               active=policy_input_mask(spec, u_max))
     angles = angle_dims(spec)
     inner = init_rbf_policy(p.n_basis, TrigInputPolicy.features(states, angles), u_max, rng,
                             ell_factor=p.init_ell_factor)
@@ -130,7 +145,8 @@ def degenerate_kernel(policy: RBFPolicy | TrigInputPolicy, theta: np.ndarray) ->
 
 def optimise_policy(policy: RBFPolicy | TrigInputPolicy, objective, max_iter: int):
     """Minimise ``objective(policy) -> (J, dJ)`` over ``policy.get_params()`` (L-BFGS-B);
-    leaves the best parameters in ``policy`` and returns the :class:`OptimResult`.  A step to
+    leaves the best parameters in ``policy`` and returns the :class:`OptimResult`.  The policy's
+    :meth:`~pirem.control.policies.RBFPolicy.fixed_params` stay where they are.  A step to
     parameters with a non-finite kernel matrix counts as a failed Cholesky (the optimiser
     backs off) instead of reaching the factorisation."""
 
@@ -140,7 +156,10 @@ def optimise_policy(policy: RBFPolicy | TrigInputPolicy, objective, max_iter: in
         policy.set_params(theta)
         return objective(policy)
 
-    res = minimize_policy(fun, policy.get_params(), max_iter)
+    theta0 = policy.get_params()
+    fixed = policy.fixed_params()
+    bounds = None if fixed is None else [(v, v) if f else (None, None) for v, f in zip(theta0, fixed)]
+    res = minimize_policy(fun, theta0, max_iter, bounds)
     policy.set_params(res.theta)
     return res
 

@@ -35,7 +35,7 @@ import time
 import numpy as np
 
 from ..control.cost import saturating
-from ..control.policies import RBFPolicy, ResidualPolicy
+from ..control.policies import RBFPolicy, ResidualPolicy, pin_inactive
 from ..control.squash import inverse_squash
 from ..spec import ExperimentSpec, SaturatingCostSpec
 from ..systems import Model, Rollout, angle_dims, contact_margin
@@ -43,8 +43,8 @@ from .costs import DeterministicCost, deterministic_cost, saturating_cost
 from .dataset import gp_snapshot, training_set
 from .ilqr_plan import plan_on_model
 from .loop import Plan
-from .pilco import (fit_dynamics_gp, init_rbf_policy, optimise_policy, search_from_previous, search_record,
-                    start_distribution)
+from .pilco import (fit_dynamics_gp, init_rbf_policy, optimise_policy, policy_input_mask, search_from_previous,
+                    search_record, start_distribution)
 from .policy_search import ResidualTask, deterministic_cost_and_grad, expected_cost, predict_trajectory, prepare_gp
 
 __all__ = ["Pirem", "optimise_approximate_policy", "sigma_points"]
@@ -96,7 +96,9 @@ def optimise_approximate_policy(spec: ExperimentSpec, model: Model, u_max, rng, 
     states = lq.x[idx] + 1e-3 * rng.standard_normal((idx.size, m0.size))
     std = np.std(lq.x, axis=0)
     std = np.where(std > 1e-6, std, 1.0)
-    policy = RBFPolicy(states, inverse_squash(lq.u[idx], u_max), np.tile(np.log(0.5 * std), (u_max.size, 1)), u_max)
+    active = policy_input_mask(spec, u_max)
+    policy = RBFPolicy(states, inverse_squash(lq.u[idx], u_max),
+                       pin_inactive(np.tile(np.log(0.5 * std), (u_max.size, 1)), active, std), u_max, active=active)
     a = spec.policy.approx_start_std
     X0 = sigma_points(m0, spec.start.std_vector() if a is None else a)
 
@@ -163,7 +165,8 @@ class Pirem:
         t_gp = time.perf_counter() - t0
         self.log_hyp = np.array(gp.log_hyp)
         dxs = np.concatenate([r.x[: nom.u_a.shape[0] + 1] - nom.x_a[: r.x.shape[0]] for r in history])
-        inner = init_rbf_policy(spec.policy.n_basis, dxs, self.u_max, rng)
+        inner = init_rbf_policy(spec.policy.n_basis, dxs, self.u_max, rng,
+                                active=policy_input_mask(spec, self.u_max))
         m0, s0 = start_distribution(spec)
         dm0 = m0 - nom.x_a[0]
         T = min(spec.horizon, nom.u_a.shape[0])

@@ -18,6 +18,7 @@ from scipy.linalg import cho_factor, cho_solve
 
 from ..features import augment, augment_moments
 from ..gaussian import Derivatives, sym, triu_pairs
+from ..gp.exact import IGNORED_SCALE
 from ..gp.moments import SEFunction, se_moments
 from .squash import squash, squash_with_gain
 
@@ -28,7 +29,19 @@ __all__ = [
     "TrigInputPolicy",
     "policy_from_dict",
     "ResidualPolicy",
+    "pin_inactive",
 ]
+
+
+def pin_inactive(log_ell: np.ndarray, active, scale: np.ndarray) -> np.ndarray:
+    """``log_ell (m, n)`` with the entries of the states a control does not read (``~active``)
+    at ``log(IGNORED_SCALE scale_d)`` (``scale (n,)``: the states' spread), where the SE
+    factor of such a state is 1 to rounding, as for the GP's inactive inputs."""
+    out = np.array(log_ell, dtype=np.float64)
+    if active is None:
+        return out
+    fixed = np.broadcast_to(np.log(IGNORED_SCALE * np.asarray(scale, dtype=np.float64)), out.shape)
+    return np.where(np.asarray(active, dtype=bool), out, fixed)
 
 
 def _clip(u: np.ndarray, u_min, u_max) -> np.ndarray:
@@ -179,11 +192,16 @@ class RBFPolicy:
     (``n_raw`` of them) and chains the summed gradient once with :meth:`raw_to_flat`.
     Moments: the SE core :func:`pirem.gp.moments.se_moments` and the squashing block
     :func:`pirem.control.squash.squash_with_gain` (``cov[x, u] = cov[x, pi~] diag(g)``).
+
+    ``active (m, n)`` (optional): control ``a`` reads only the states ``active[a]``, as the
+    GP's per-output inputs.  The length-scales ``log_ell[a, d]`` of the other states are held
+    where they are (:meth:`fixed_params`; :func:`pin_inactive` puts them at
+    ``IGNORED_SCALE`` times the states' spread, where the kernel factor is 1 to rounding).
     """
 
     kind = "rbf"
 
-    def __init__(self, centres, targets, log_ell, u_max, sigma_pi2: float = 0.01):
+    def __init__(self, centres, targets, log_ell, u_max, sigma_pi2: float = 0.01, active=None):
         self.centres = np.atleast_2d(np.asarray(centres, dtype=np.float64)).copy()
         N, n = self.centres.shape
         self.targets = np.asarray(targets, dtype=np.float64).reshape(N, -1).copy()
@@ -191,6 +209,14 @@ class RBFPolicy:
         self.log_ell = np.broadcast_to(np.asarray(log_ell, dtype=np.float64), (mu, n)).copy()
         self.u_max = np.broadcast_to(np.asarray(u_max, dtype=np.float64), (mu,)).copy()
         self.sigma_pi2 = float(sigma_pi2)
+        self.active = None
+        if active is not None:
+            self.active = np.asarray(active, dtype=bool).copy()
+            if self.active.shape != self.log_ell.shape:
+                raise ValueError(f"active input mask must have shape (controls, states) = {self.log_ell.shape}, "
+                                 f"got {self.active.shape}")
+            if not self.active.any(axis=1).all():
+                raise ValueError(f"controls {np.flatnonzero(~self.active.any(axis=1)).tolist()} read no state")
         self._update()
 
     # ------------------------------------------------------------------ parameters
@@ -243,6 +269,13 @@ class RBFPolicy:
         self.targets = theta[a : a + b].reshape(self.targets.shape).copy()
         self.log_ell = theta[a + b :].reshape(self.log_ell.shape).copy()
         self._update()
+
+    def fixed_params(self) -> np.ndarray | None:
+        """Mask over ``get_params()`` of the parameters policy search holds fixed: the
+        length-scales of the states a control does not read (``None``: none)."""
+        if self.active is None or self.active.all():
+            return None
+        return np.concatenate([np.zeros(self.centres.size + self.targets.size, dtype=bool), ~self.active.ravel()])
 
     def raw_to_flat(self, g: np.ndarray) -> np.ndarray:
         """Chain derivatives ``g (..., n_raw)`` w.r.t. the raw parameters to ``get_params()``.
@@ -369,11 +402,12 @@ class RBFPolicy:
             "log_ell": self.log_ell.tolist(),
             "u_max": self.u_max.tolist(),
             "sigma_pi2": self.sigma_pi2,
+            **({} if self.active is None else {"active": self.active.astype(int).tolist()}),
         }
 
     @classmethod
     def from_dict(cls, d: dict) -> "RBFPolicy":
-        return cls(d["centres"], d["targets"], d["log_ell"], d["u_max"], d.get("sigma_pi2", 0.01))
+        return cls(d["centres"], d["targets"], d["log_ell"], d["u_max"], d.get("sigma_pi2", 0.01), d.get("active"))
 
 
 class TrigInputPolicy:
@@ -431,6 +465,9 @@ class TrigInputPolicy:
 
     def raw_to_flat(self, g: np.ndarray) -> np.ndarray:
         return self.inner.raw_to_flat(g)
+
+    def fixed_params(self) -> np.ndarray | None:
+        return self.inner.fixed_params()
 
     def __call__(self, x, t=None) -> np.ndarray:
         """Deterministic control for ``x (n,)`` or ``(B,n)``."""
