@@ -16,8 +16,12 @@
 # Success (thesis tables 3.4): the TRUE state at rest at the centre -- the last 5 steps
 # within 5 cm on every position coordinate and the last step within 5 cm/s on every
 # velocity coordinate.
-# Fence contact: transitions in contact with the fence, and 2 after, stay out of the GP
-# (gp.contact_margin_steps); the snapshot lists them.
+# Fence contact: transitions in contact with the fence, and the 24 steps the constant-
+# acceleration filter needs to settle after the bounce, stay out of the GP
+# (gp.contact_margin_steps: auto); the snapshot lists them.
+# Policy: one RBF output per plate axis, each reading only its axis' states
+# (policy.input_groups; not in the thesis): with every control reading all six states the
+# search settled for the ball at rest or crawling 4-8 cm off on three seeds of five (README).
 name: ball-plate-2d-pilco
 seed: 0
 algorithm: pilco
@@ -48,8 +52,10 @@ cost:
 gp:
   restarts: 0
   max_iter: 200
-  sparse_above: 400      # FITC with 100 pseudo-inputs above 400 points: flat cost per rollout
+  sparse_above: 200      # FITC with 100 pseudo-inputs above 200 points: flat cost per rollout
   n_inducing: 100
+  fit_points: 480        # FITC's hyperparameters fitted on 480 random points (the predictor uses all)
+  contact_margin_steps: auto
   # per output its physical inputs, per plate axis (the axes are nearly decoupled; the
   # reference PILCO code's per-output input lists): dx <- vx; dvx <- vx, theta_x, u_x;
   # dtheta_x <- theta_x, u_x; the same for y
@@ -63,7 +69,14 @@ gp:
 # one search from a fresh random policy beside the warm-started one, the better kept: without
 # it two seeds of five held a warm-started constant tilt that rolls the ball through the
 # centre for the whole run (predicted cost 111 of 190, where a fresh search reached 83)
-policy: {kind: rbf, n_basis: 20, max_iter: 50, restarts: 1}
+policy:
+  kind: rbf
+  n_basis: 20
+  max_iter: 50
+  restarts: 1
+  input_groups:          # tilt about x from [x, vx, theta_x], tilt about y from [y, vy, theta_y]
+    - {controls: [0], states: [0, 2, 4]}
+    - {controls: [1], states: [1, 3, 5]}
 stop:
   max_rollouts: 10
   initial_random_rollouts: 1
