@@ -436,7 +436,8 @@ class ExperimentSpec(Strict):
                 raise ValueError(f"{key} is {owner.upper()}'s (algorithm: {owner}), not {self.algorithm}'s")
         if p.input_groups:
             if self.algorithm not in ("pilco", "pirem"):
-                raise ValueError(f"policy.input_groups shapes the RBF policy of pilco and pirem, not {self.algorithm}'s")
+                raise ValueError("policy.input_groups shapes the RBF policy of pilco and pirem, "
+                                 f"not {self.algorithm}'s")
             if p.inputs != "state":
                 raise ValueError("policy.input_groups needs policy.inputs: state (it names state indices)")
             listed = [j for g in p.input_groups for j in g.controls]

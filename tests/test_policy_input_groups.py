@@ -96,7 +96,8 @@ def test_mask_serialises_and_the_spec_builds_it(tmp_path):
     back = policy_from_dict(pol.to_dict())
     np.testing.assert_array_equal(back.active, pol.active)
     np.testing.assert_array_equal(back.fixed_params(), pol.fixed_params())
-    spec = load_spec(plate_spec(tmp_path, input_groups=[{"controls": [a], "states": idx} for a, idx in enumerate(AXES)]))
+    groups = [{"controls": [a], "states": idx} for a, idx in enumerate(AXES)]
+    spec = load_spec(plate_spec(tmp_path, input_groups=groups))
     u_max = np.array([0.0026, 0.0026])
     mask = policy_input_mask(spec, u_max)
     np.testing.assert_array_equal(mask, [[True, False, True, False, True, False],

@@ -28,8 +28,8 @@ from .dataset import active_inputs, gp_snapshot, training_set
 from .loop import Plan, PlanRecord, stage
 from .policy_search import expected_cost, minimize_policy, predict_trajectory, prepare_gp
 
-__all__ = ["Pilco", "random_policy", "fit_dynamics_gp", "init_rbf_policy", "init_policy", "policy_input_mask", "start_distribution",
-           "search_from_previous"]
+__all__ = ["Pilco", "random_policy", "fit_dynamics_gp", "init_rbf_policy", "init_policy", "policy_input_mask",
+           "start_distribution", "search_from_previous"]
 
 
 def start_distribution(spec: ExperimentSpec) -> tuple[np.ndarray, np.ndarray]:
