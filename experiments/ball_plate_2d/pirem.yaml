@@ -55,7 +55,7 @@ ilqr:                            # iLQR seed of the approximate-model RBF policy
 gp:
   restarts: 0
   max_iter: 200
-  sparse_above: 400      # FITC with 100 pseudo-inputs above 400 points: flat cost per rollout
+  sparse_above: 200      # FITC with 100 pseudo-inputs above 200 points: flat cost per rollout (400: the exact GP on 320 points took 156-270 s of the search)
   n_inducing: 100
   contact_margin_steps: auto   # the constant-acceleration filter rings for 24 steps after a bounce
   # per output its physical inputs, per plate axis (the axes are nearly decoupled; the
