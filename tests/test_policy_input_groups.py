@@ -10,8 +10,8 @@ import yaml
 from .oracles import random_cov
 
 from pirem.algorithms.pilco import init_policy, optimise_policy, policy_input_mask
-from pirem.control.policies import RBFPolicy, pin_inactive, policy_from_dict
-from pirem.gp.exact import IGNORED_SCALE
+from pirem.control.policies import RBFPolicy, policy_from_dict
+from pirem.gp.exact import IGNORED_SCALE, pin_inactive
 from pirem.spec import SpecError, load_spec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -105,6 +105,10 @@ def test_mask_serialises_and_the_spec_builds_it(tmp_path):
     states = np.random.default_rng(0).normal(size=(50, 6)) * [0.3, 0.4, 0.1, 0.2, 0.02, 0.03]
     pol = init_policy(spec, states, u_max, np.random.default_rng(1))
     np.testing.assert_allclose(pol.log_ell[~mask], np.log(IGNORED_SCALE * np.tile(states.std(0), (2, 1))[~mask]))
+    X = states[:10]
+    moved = X.copy()
+    moved[:, AXES[1]] += np.random.default_rng(2).normal(size=(10, 3)) * states.std(0)[AXES[1]]
+    np.testing.assert_allclose(pol(moved)[:, 0], pol(X)[:, 0], rtol=1e-12, atol=1e-15)  # u_x ignores the y axis
 
 
 @pytest.mark.parametrize("groups, expected", [

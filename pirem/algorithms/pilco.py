@@ -19,8 +19,9 @@ import time
 
 import numpy as np
 
-from ..control.policies import RBFPolicy, TimeVaryingAffinePolicy, TrigInputPolicy, pin_inactive
+from ..control.policies import RBFPolicy, TimeVaryingAffinePolicy, TrigInputPolicy
 from ..gp import GPError, fit_gp
+from ..gp.exact import pin_inactive
 from ..spec import ExperimentSpec
 from ..systems import Model, Rollout, angle_dims, contact_margin
 from .costs import saturating_cost
@@ -85,7 +86,7 @@ def init_rbf_policy(n_basis: int, states: np.ndarray, u_max: np.ndarray, rng: np
     """PILCO-style random RBF policy: centres drawn from ``states`` (rows, with a little
     noise), length-scales ``ell_factor`` times the std of ``states``, pseudo-targets
     ``target_scale * N(0, 1)``; ``active (m, n)``: the states each control reads
-    (:func:`~pirem.control.policies.pin_inactive` for the others)."""
+    (:func:`~pirem.gp.exact.pin_inactive` for the others)."""
     states = np.atleast_2d(np.asarray(states, dtype=np.float64))
     std = np.std(states, axis=0)
     std = np.where(std > 1e-6, std, 1.0)

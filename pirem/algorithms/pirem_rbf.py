@@ -35,8 +35,9 @@ import time
 import numpy as np
 
 from ..control.cost import saturating
-from ..control.policies import RBFPolicy, ResidualPolicy, pin_inactive
+from ..control.policies import RBFPolicy, ResidualPolicy
 from ..control.squash import inverse_squash
+from ..gp.exact import pin_inactive
 from ..spec import ExperimentSpec, SaturatingCostSpec
 from ..systems import Model, Rollout, angle_dims, contact_margin
 from .costs import DeterministicCost, deterministic_cost, saturating_cost

@@ -18,7 +18,6 @@ from scipy.linalg import cho_factor, cho_solve
 
 from ..features import augment, augment_moments
 from ..gaussian import Derivatives, sym, triu_pairs
-from ..gp.exact import IGNORED_SCALE
 from ..gp.moments import SEFunction, se_moments
 from .squash import squash, squash_with_gain
 
@@ -29,19 +28,7 @@ __all__ = [
     "TrigInputPolicy",
     "policy_from_dict",
     "ResidualPolicy",
-    "pin_inactive",
 ]
-
-
-def pin_inactive(log_ell: np.ndarray, active, scale: np.ndarray) -> np.ndarray:
-    """``log_ell (m, n)`` with the entries of the states a control does not read (``~active``)
-    at ``log(IGNORED_SCALE scale_d)`` (``scale (n,)``: the states' spread), where the SE
-    factor of such a state is 1 to rounding, as for the GP's inactive inputs."""
-    out = np.array(log_ell, dtype=np.float64)
-    if active is None:
-        return out
-    fixed = np.broadcast_to(np.log(IGNORED_SCALE * np.asarray(scale, dtype=np.float64)), out.shape)
-    return np.where(np.asarray(active, dtype=bool), out, fixed)
 
 
 def _clip(u: np.ndarray, u_min, u_max) -> np.ndarray:
@@ -195,7 +182,7 @@ class RBFPolicy:
 
     ``active (m, n)`` (optional): control ``a`` reads only the states ``active[a]``, as the
     GP's per-output inputs.  The length-scales ``log_ell[a, d]`` of the other states are held
-    where they are (:meth:`fixed_params`; :func:`pin_inactive` puts them at
+    where they are (:meth:`fixed_params`; :func:`pirem.gp.exact.pin_inactive` puts them at
     ``IGNORED_SCALE`` times the states' spread, where the kernel factor is 1 to rounding).
     """
 

@@ -34,7 +34,8 @@ from scipy.optimize import minimize
 
 from .kernel import se_kernel, split_log_hyp
 
-__all__ = ["ExactGP", "GPError", "exact_nlml", "hyp_penalty", "hyp_bounds", "validate_active", "fix_inactive"]
+__all__ = ["ExactGP", "GPError", "exact_nlml", "hyp_penalty", "hyp_bounds", "validate_active", "fix_inactive",
+           "pin_inactive"]
 
 LOG_2PI = float(np.log(2.0 * np.pi))
 NOISE_FLOOR_REL = 1e-6  # sigma_n >= NOISE_FLOOR_REL * std(y_e)
@@ -220,17 +221,28 @@ def validate_active(active: Any, D: int, E: int) -> np.ndarray | None:
     return mask
 
 
+def pin_inactive(log_ell: np.ndarray, active, scale: np.ndarray) -> np.ndarray:
+    """``log_ell (E, D)`` with the entries of inactive inputs (``~active``) at
+    ``log(IGNORED_SCALE scale_d)`` (``scale (D,)``: the inputs' spread), where their SE factor
+    is 1 to rounding; the GP's inactive inputs and the RBF policy's unread states."""
+    out = np.array(log_ell, dtype=np.float64)
+    if active is None:
+        return out
+    fixed = np.broadcast_to(np.log(IGNORED_SCALE * np.asarray(scale, dtype=np.float64)), out.shape)
+    return np.where(np.asarray(active, dtype=bool), out, fixed)
+
+
 def fix_inactive(log_hyp: np.ndarray, lo: np.ndarray, hi: np.ndarray, X: np.ndarray, Y: np.ndarray,
                  active: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pin the log-length-scales of inactive inputs to ``log(IGNORED_SCALE std(x_d))`` in the
     start and in both bounds (L-BFGS-B then leaves them alone)."""
     if active is None:
         return log_hyp, lo, hi
-    fixed = np.tile(np.log(IGNORED_SCALE * data_scales(X, Y)[0]), (Y.shape[1], 1))
+    scale = data_scales(X, Y)[0]
     out = []
     for a in (log_hyp, lo, hi):
         a = np.array(a, dtype=np.float64)
-        a[:, :-2] = np.where(active, a[:, :-2], fixed)
+        a[:, :-2] = pin_inactive(a[:, :-2], active, scale)
         out.append(a)
     return out[0], out[1], out[2]
 
