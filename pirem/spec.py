@@ -296,6 +296,9 @@ class PolicySpec(Strict):
     restarts: int = Field(
         0, ge=0, description="PILCO: extra policy searches per iteration from fresh random policies "
         "(besides the warm start); the lowest expected cost wins (not in the thesis)")
+    search_workers: int = Field(
+        1, ge=1, description="PILCO: processes running the warm-started search and the restarts at once "
+        "(forked; the results are the same for any value, only the wall time changes; 1: one after another)")
     approx_start_std: float | list[float] | None = Field(
         None, description="PIREM: std (scalar or one per state) of the start distribution whose 2n+1 sigma "
         "points train the approximate-model policy (default: start.std; not in the thesis: from one "

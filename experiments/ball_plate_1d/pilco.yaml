@@ -59,7 +59,8 @@ gp:
     - {states: [2], inputs: [2], controls: [0]}
 # one search from a fresh random policy beside the warm-started one, the better kept: without it
 # seeds 3 and 4 ended 5.2-5.3 cm/s short of rest after 10 rollouts (README)
-policy: {kind: rbf, n_basis: 20, max_iter: 50, restarts: 1}
+# search_workers: the two searches at once in two processes (same results, less wall time)
+policy: {kind: rbf, n_basis: 20, max_iter: 50, restarts: 1, search_workers: 2}
 stop:
   max_rollouts: 10
   initial_random_rollouts: 1

@@ -74,6 +74,7 @@ policy:
   n_basis: 20
   max_iter: 50
   restarts: 1
+  search_workers: 2      # the two searches at once in two processes (same results, half the wall time)
   input_groups:          # tilt about x from [x, vx, theta_x], tilt about y from [y, vy, theta_y]
     - {controls: [0], states: [0, 2, 4]}
     - {controls: [1], states: [1, 3, 5]}

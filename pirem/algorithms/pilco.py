@@ -7,7 +7,9 @@ targets ``x_{t+1} - x_t``) and minimises the expected long-term saturating cost
 ``J(theta)`` (eq. 2.15) of the squashed RBF policy by L-BFGS-B with the analytic
 gradient (eqs. 2.36-2.39, :mod:`~pirem.algorithms.policy_search`), warm-started from
 the previous iteration's policy.  With ``policy.restarts`` (not in the thesis) further
-searches start from fresh random policies and the lowest expected cost wins.
+searches start from fresh random policies and the lowest expected cost wins; with
+``policy.search_workers`` they run at once in worker processes (same results,
+:mod:`~pirem.algorithms.parallel_searches`).
 
 ``policy_search_s`` is the wall time of GP training plus policy optimisation (thesis
 table 3.1).  Warm starts (GP hyperparameters, policy parameters) live in the
@@ -27,6 +29,7 @@ from ..systems import Model, Rollout, angle_dims, contact_margin
 from .costs import saturating_cost
 from .dataset import active_inputs, gp_snapshot, training_set
 from .loop import Plan, PlanRecord, stage
+from .parallel_searches import run_searches
 from .policy_search import expected_cost, minimize_policy, predict_trajectory, prepare_gp
 
 __all__ = ["Pilco", "random_policy", "fit_dynamics_gp", "init_rbf_policy", "init_policy", "policy_input_mask",
@@ -227,12 +230,16 @@ class Pilco:
         def objective(pol):
             return expected_cost(pol, g, m0, s0, T, self.cost, self.angle_idx)
 
-        res, flat = search_from_previous(policy, self.theta, objective, spec.policy.max_iter)
-        for _ in range(spec.policy.restarts):
-            fresh = init_policy(spec, states, self.u_max, rng)
-            other = optimise_policy(fresh, objective, spec.policy.max_iter)
+        max_iter, previous = spec.policy.max_iter, self.theta
+        fresh = [init_policy(spec, states, self.u_max, rng) for _ in range(spec.policy.restarts)]
+        warm = policy
+        searches = [lambda: search_from_previous(warm, previous, objective, max_iter)]
+        searches += [lambda p=p: (optimise_policy(p, objective, max_iter), False) for p in fresh]
+        (res, flat), *others = run_searches(searches, spec.policy.search_workers)
+        for p, (other, _) in zip(fresh, others):
             if other.cost < res.cost:
-                policy, res = fresh, other
+                policy, res = p, other
+        policy.set_params(res.theta)   # a worker's search left its parameters in the worker
         self.theta = policy.get_params()
         elapsed = time.perf_counter() - t0
         mean, cov, J = predict_trajectory(policy, g, m0, s0, T, self.cost, self.angle_idx)
