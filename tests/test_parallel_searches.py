@@ -49,6 +49,15 @@ def test_a_failing_search_raises_in_the_caller():
         run_searches([tasks[0], fails], workers=2)
 
 
+def test_a_worker_that_dies_raises_instead_of_hanging():
+    import os
+    from concurrent.futures.process import BrokenProcessPool
+
+    tasks, _ = _searches(1)
+    with pytest.raises(BrokenProcessPool):
+        run_searches([tasks[0], lambda: os._exit(1)], workers=2)
+
+
 def test_pilco_plan_is_the_same_with_two_workers():
     """A whole PILCO iteration (GP fit, warm-started search and one restart) plans the same
     policy whether its two searches run in turn or at once."""

@@ -11,6 +11,7 @@ this needs a platform with ``fork`` (Linux, macOS); elsewhere the searches run i
 from __future__ import annotations
 
 import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Callable, Sequence
 
 __all__ = ["run_searches", "parallel_available"]
@@ -32,15 +33,16 @@ def run_searches(tasks: Sequence[Callable[[], Any]], workers: int = 1) -> list[A
     """``[task() for task in tasks]``, computed by up to ``workers`` forked processes at once.
 
     The results come back in order (they must be picklable); an exception of a task is raised
-    here, as in the sequential loop.  ``workers <= 1``, a single task, or no ``fork``: the
-    tasks run in this process, one after another."""
+    here, as in the sequential loop, and a worker that dies (killed, out of memory) raises
+    :class:`concurrent.futures.process.BrokenProcessPool` instead of hanging.  ``workers <= 1``,
+    a single task, or no ``fork``: the tasks run in this process, one after another."""
     global _TASKS
     n = min(int(workers), len(tasks))
     if n <= 1 or not parallel_available():
         return [task() for task in tasks]
     _TASKS = tasks
     try:
-        with multiprocessing.get_context("fork").Pool(n) as pool:
-            return pool.map(_run, range(len(tasks)), chunksize=1)
+        with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("fork")) as pool:
+            return list(pool.map(_run, range(len(tasks))))
     finally:
         _TASKS = ()
