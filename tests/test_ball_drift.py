@@ -1,14 +1,18 @@
 """Sideways drift on the 1D plate: tilted about theta_x alone, a ball must keep its y.
 
-The setup is mirror-symmetric about the x-z plane (start on y = 0, no y tilt), so the
-closed-form expectation is y(t) = y(0) for every ball kind.  The rigid ball holds it.
-The soft balls do not (known defect, measured by ``benchmarks/ball_drift.py``): their
-meshes are exactly mirror-symmetric, but PyBullet's deformable solver resolves the face
-contacts one after another in an order that breaks the symmetry, and a faceted ball
-rolling along its mirror plane amplifies the difference (the rolling axis turns by up to
-~15 deg).  Those cases are strict expected failures: they turn into failures of this
-test the day the drift is gone, so that the marker is removed with the fix.  The rice
-ball is a random polyhedron, not mirror-symmetric: it veers by design and is not tested here.
+The setup is mirror-symmetric about the x-z plane (start on y = 0, no y tilt, mirror-symmetric
+meshes), so the closed-form expectation is y(t) = y(0) for every ball kind.  The soft balls used
+to drift by 2-5 cm (``benchmarks/ball_drift.py``).  The cause was the plate, not the mesh: the
+plate is driven kinematically (its joints are reset to the actuator's tilt and rate before each
+physics step) but is free during the step, so a soft ball's contact impulses swung the 5 kg
+plate, and the deformable solver, applying the node contacts to that recoiling plate one after
+another in a mirror-asymmetric order, gave the ball a y-asymmetric push at every step (the
+plate's measured theta_y reached 3e-8 rad).  Rolling along its mirror plane the faceted shell
+amplifies any asymmetry (the asymmetry of mirrored vertices grows ~300-fold per 0.8 s whatever
+its origin), so that seed grew into centimetres.  In a deformable world the plate's links are
+now ``SOFT_PLATE_MASS_SCALE`` times heavier (effectively immovable, as a servo-held plate is):
+the seed is 1000 times smaller and the drift ~2 mm.  The rice ball is a random polyhedron, not
+mirror-symmetric: it veers by design and is not tested here.
 """
 import numpy as np
 import pytest
@@ -44,11 +48,6 @@ def test_rigid_ball_keeps_its_y():
         assert y_excursion("rigid", seed) <= 0.02
 
 
-SOFT_DRIFT = pytest.mark.xfail(strict=True, reason="PyBullet's deformable face-contact order breaks the mirror "
-                               "symmetry (benchmarks/ball_drift.py: sponge 0.048 m, water 0.094 m)")
-
-
-@pytest.mark.parametrize("kind", [pytest.param("sponge", marks=SOFT_DRIFT),
-                                  pytest.param("water", marks=[SOFT_DRIFT, pytest.mark.slow])])
+@pytest.mark.parametrize("kind", ["sponge", "water"])
 def test_soft_ball_keeps_its_y(kind):
     assert max(y_excursion(kind, seed) for seed in (0, 1, 2)) <= 0.02

@@ -5,9 +5,13 @@ checks the spec's own success criterion on the simulator's true state: the ball 
 at the centre (last 5 steps within 5 cm, last step within 5 cm/s).
 
 * In the default suite: closed-loop PIREM-iLQR on the 1D sponge ball, where the rolling
-  model is wrong (the sponge rolls at ~45-70 % of 5/7 g sin theta) and the first rollout
-  misses; the residual GP must bring the ball to rest within three rollouts, with the
-  total cost of the real rollout falling (about 1.5 minutes).
+  model is wrong (the sponge rolls at ~45-70 % of 5/7 g sin theta); the ball must be at
+  rest at the centre within three rollouts.  Until the plate was made effectively immovable
+  for soft balls (``plant.SOFT_PLATE_MASS_SCALE``, the fix of the sideways drift) its recoil
+  held the sponge at 0.6 m up to ~5.8 deg, the first rollout missed and the residual GP
+  needed three; now the sponge breaks away at ~3.9 deg there as anywhere and the first
+  rollout (the model plan with its feedback K^a) already succeeds on seed 0 (seeds 1-4:
+  6, 1, 7 and more than 10 rollouts), so this no longer exercises the residual step.
 * ``slow``: every algorithm of the rigid-ball study (thesis 3.2.1), 1D and 2D, on seed 0
   (2D PILCO: seed 2; it fails on seed 0, README), against the thesis' rollout counts
   (tables 3.3/3.5); the full five-seed study is ``pirem sweep experiments/thesis.yaml
@@ -45,10 +49,9 @@ def assert_at_rest_at_the_centre(rollout: dict, dims: int) -> None:
 def test_pirem_ilqr_closed_learns_the_sponge_residual_1d(tmp_path):
     spec = ROOT / "experiments" / "ball_plate_1d_sponge" / "pirem-ilqr-closed.yaml"
     summaries, rollouts = train_and_read(spec, tmp_path)
-    assert not summaries[0]["success"]                      # the model plan alone misses
     assert summaries[-1]["success"] and len(summaries) <= 3
     assert_at_rest_at_the_centre(rollouts[-1], 1)
-    assert summaries[-1]["total_cost"] < summaries[0]["total_cost"]
+    assert all(s["total_cost"] >= summaries[-1]["total_cost"] for s in summaries)   # ends at its best
 
 
 # thesis tables 3.3 (2D) and 3.5 (1D): real rollouts of each algorithm

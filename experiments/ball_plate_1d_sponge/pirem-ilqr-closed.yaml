@@ -2,8 +2,9 @@
 # (thesis 3.2, table 3.5) with the PyBullet sponge ball.
 # Init: iLQR on the approximate model (rolling without slipping, quadratic cost
 # ilqr.model_cost = the cost of experiments/ball_plate_1d_sponge/ilqr.yaml) gives x^a, u^a, K^a;
-# the first real rollout executes u^a + K^a (x - x^a) (= the ilqr experiment, which ends
-# ~0.16 m off).  Then per iteration: residual GP on [x^a, u^a, Delta x, Delta u] ->
+# the first real rollout executes u^a + K^a (x - x^a) (= the ilqr experiment, which ended
+# ~0.16 m off, 6.3 cm since the plate fix below; its velocity is the difference estimate).
+# Then per iteration: residual GP on [x^a, u^a, Delta x, Delta u] ->
 # Delta x' - Delta x, belief-space iLQR on the residual system with the expected
 # saturating cost of x^a + Delta x (moving target, eq. 2.67).
 # Tuned on seeds 0-2 (earlier position-only success rule): the residual GP needs the approximate model's linearisation as prior
@@ -16,6 +17,9 @@
 # kalman).  With the thesis' difference of 2 mm-noise positions (~0.11 m/s std) the feedback
 # K^a saturated the controls on about half of the steps.  Success: the true state at rest
 # (last 5 steps within 5 cm, last step within 5 cm/s): seed 0 in 3 rollouts (the default-suite test).
+# Since the plate is effectively immovable for soft balls (plant.SOFT_PLATE_MASS_SCALE, the
+# sideways-drift fix) the sponge no longer sticks at 0.6 m up to ~5.8 deg: seed 0 succeeds in
+# the first rollout (ending 0.8 cm off), seeds 1-4 in 6, 1, 7 and more than 10; not retuned.
 # State [x, vx, theta_x] (m, m/s, rad), control = change of tilt per step,
 # |u| <= 6 deg/s * dt (u_max left to the system default).
 #

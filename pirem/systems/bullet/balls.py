@@ -13,9 +13,11 @@ the implicit solve expensive, and the cost grows with the vertex count (162 vert
 ~0.7-0.85 CPU s per simulated second, 92: ~0.35, 42: ~0.2).  Hence 92 vertices.
 
 Breakaway: set down on a tilted plate the sponge rolls at 2 deg, but settled on a level
-plate that then tilts slowly (3 deg/s) it stays put up to 4-9 deg before rolling away, and
-the further from the plate centre, the later (0.3 m: ~3.7 deg, 0.6 m: beyond 3.75 deg).
-This is PyBullet's deformable contact, not a parameter of ours; the learning has to cope.
+plate that then tilts slowly (3 deg/s) it stays put up to ~3.9 deg (water: ~1.9 deg) before
+rolling away (first centimetre), at the centre as at 0.6 m.  This is PyBullet's deformable
+contact, not a parameter of ours; the learning has to cope.  (Before the plate was made
+effectively immovable for soft balls, ``plant.SOFT_PLATE_MASS_SCALE``, its recoil held the
+sponge longer the further it sat from the axis: 5.8 deg at 0.6 m.)
 
 ``sponge``  0.2 kg, k = 1000, damped: consistent; ~45 % of 5/7 g sin(theta) at 5 deg,
             ~70 % at 10 deg (threshold ~1.5 deg); rebounds off the fence at ~60 %.

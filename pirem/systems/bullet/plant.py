@@ -7,7 +7,10 @@ Plate (``mount="plate"``): a fixed-base multibody whose two revolute joints (abo
 then about x) are driven kinematically every physics step, orientation
 ``R_y(theta_x) R_x(-theta_y)`` (sign convention of :mod:`pirem.systems.ball_plate`).
 The top surface centre is the world origin.  A low fence (``fence_height``) stands on
-the plate edge (inner faces at ``+-plate_half_extent``).
+the plate edge (inner faces at ``+-plate_half_extent``).  The joints are reset to the actuator's
+tilt and rate before every physics step and are free during it; with a soft ball the
+plate's links are ``SOFT_PLATE_MASS_SCALE`` times heavier, so that the ball cannot swing
+the plate within a step (a servo-held plate does not yield to the ball).
 
 Actuator: the commanded tilt is the integral of the (rate-limited) controls; within a
 control step the reference ramps linearly to the new command, delayed by
@@ -66,6 +69,24 @@ FENCE_THICKNESS = 0.03
 SETTLE_S = 0.2
 #: Fence contact for soft balls: centroid closer to a fence than radius + this [m].
 FENCE_MARGIN = 0.01
+#: Masses of the tilting plate's links [kg]: the link between the two joints, the plate, the fence.
+PLATE_LINK_MASSES = (0.1, 5.0, 0.5)
+#: In a deformable world (soft balls) the plate's links are this many times heavier.  The plate
+#: is driven kinematically: its joints are reset to the actuator's tilt and rate before every
+#: physics step but are free during the step, so the ball's contacts swing it (the 5 kg plate
+#: weighs ~5 kg at 0.6 m from its axis, against the ball's 0.2-1 kg).  The deformable solver's
+#: reaction of that recoiling plate to a soft ball's many node contacts is not mirror-symmetric
+#: (node and contact order): the y-asymmetry it gives the ball is proportional to the plate's
+#: mobility (the plate's measured theta_y reached 3e-8 rad while commanded to 0), and the ball
+#: rolling along its mirror plane amplifies it (~300-fold per 0.8 s) into a sideways drift of
+#: 2-8 cm in 4 s (``benchmarks/ball_drift.py``).  The recoil, larger the further the ball sits
+#: from the axis, also held the sponge longer far out (breakaway under a 3 deg/s tilt: 3.9 deg
+#: at the centre, 5.8 deg at 0.6 m).  With the plate effectively immovable, as a servo-held
+#: plate is, the asymmetry is 1000 times smaller, the drift ~2 mm and the breakaway 3.8-3.9 deg
+#: anywhere; the rolling on a held tilt is unchanged (its ratio to 5/7 g sin theta at 2-10 deg
+#: moved by at most 0.02).  The rigid balls keep the light plate: its recoil moves the rigid
+#: sphere by ~4e-5 m in 2.5 s, and their calibrated runs stay bit-identical.
+SOFT_PLATE_MASS_SCALE = 1000.0
 
 
 def tilt_rotation(theta_x: float, theta_y: float) -> np.ndarray:
@@ -243,9 +264,10 @@ class BulletBallPlate:
         boxes = self._fence_boxes()
         fence_shape = p.createCollisionShapeArray([p.GEOM_BOX] * 4, halfExtents=[b[0] for b in boxes],
                                                   collisionFramePositions=[b[1] for b in boxes], physicsClientId=c)
+        scale = SOFT_PLATE_MASS_SCALE if self.soft else 1.0
         self.plate = p.createMultiBody(
             baseMass=0.0, basePosition=[0, 0, 0], physicsClientId=c,
-            linkMasses=[0.1, 5.0, 0.5], linkCollisionShapeIndices=[-1, plate_shape, fence_shape],
+            linkMasses=[scale * m for m in PLATE_LINK_MASSES], linkCollisionShapeIndices=[-1, plate_shape, fence_shape],
             linkVisualShapeIndices=[-1, plate_vis, -1], linkPositions=[[0, 0, 0]] * 3,
             linkOrientations=[[0, 0, 0, 1]] * 3, linkInertialFramePositions=[[0, 0, 0]] * 3,
             linkInertialFrameOrientations=[[0, 0, 0, 1]] * 3, linkParentIndices=[0, 1, 2],
