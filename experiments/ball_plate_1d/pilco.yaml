@@ -46,8 +46,9 @@ cost:
 gp:
   restarts: 0
   max_iter: 200
-  sparse_above: 200      # FITC with 100 pseudo-inputs from the second rollout on (it predicts a held-out
-  n_inducing: 100        # rollout as the exact GP does at 294 points, and halves that search)
+  sparse_above: 100      # FITC with 50 pseudo-inputs from the first search on (the first random rollout
+  n_inducing: 50         # gives ~150 points): half the search time of the exact GP there and of FITC-100
+                         # after it, at the same rollouts (README: 6, 4, 5, 4, 4 against 4, 3, 5, 4, 5)
   fit_points: 480        # hyperparameters fitted on at most 480 random points: a GP fit time that stays flat
   contact_margin_steps: auto   # the filter rings for 7 steps after a bounce
   # per output its physical inputs (the reference PILCO code's per-output input lists):
