@@ -99,8 +99,8 @@ def test_rigid_ball_study_learners_1d(tmp_path, algorithm):
 @pytest.mark.parametrize("algorithm,seed", [("pirem", 0), ("pilco-ilqr", 0), ("pilco", 4)])
 def test_rigid_ball_study_learners_2d(tmp_path, algorithm, seed):
     """The 2D learners on a seed where the study's run succeeds (PIREM seed 0: 3, PILCO-iLQR
-    seed 0: 5, PILCO seed 4: 4 real rollouts; seeds 0-4 in the README), within the thesis'
-    count.  2D PILCO's three policy searches take about 3 minutes."""
+    seed 0: 5, PILCO seed 4: 5 real rollouts; seeds 0-4 in the README), within the thesis'
+    count.  2D PILCO's four policy searches take about 3 minutes."""
     summaries, rollouts = train_and_read(ROOT / "experiments" / "ball_plate_2d" / f"{algorithm}.yaml", tmp_path,
                                          "--seeds", str(seed), timeout=3600)
     assert summaries[-1]["success"]
