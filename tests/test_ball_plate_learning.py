@@ -14,7 +14,7 @@ at the centre (last 5 steps within 5 cm, last step within 5 cm/s).
   seed 0 (seeds 1-4: 6, 1, 7 and more than 10 rollouts); before, the plate's recoil held it
   at 0.6 m up to ~5.8 deg and the residual GP needed three rollouts.
 * ``slow``: the other algorithms of the rigid-ball study (thesis 3.2.1), 1D and 2D, on seed 0
-  (2D PILCO: seed 4; it fails on seed 1, README), against the thesis' rollout counts
+  (2D PILCO: seed 1, whose uniform random rollout once left the x axis unlearned, README), against the thesis' rollout counts
   (tables 3.3/3.5); the full five-seed study is ``pirem sweep experiments/thesis.yaml
   --profile full``.
 """
@@ -96,11 +96,11 @@ def test_rigid_ball_study_learners_1d(tmp_path, algorithm):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algorithm,seed", [("pirem", 0), ("pilco-ilqr", 0), ("pilco", 4)])
+@pytest.mark.parametrize("algorithm,seed", [("pirem", 0), ("pilco-ilqr", 0), ("pilco", 1)])
 def test_rigid_ball_study_learners_2d(tmp_path, algorithm, seed):
     """The 2D learners on a seed where the study's run succeeds (PIREM seed 0: 3, PILCO-iLQR
-    seed 0: 5, PILCO seed 4: 5 real rollouts; seeds 0-4 in the README), within the thesis'
-    count.  2D PILCO's four policy searches take about 3 minutes."""
+    seed 0: 5, PILCO seed 1: 5 real rollouts; seeds 0-4 in the README), within the thesis'
+    count.  2D PILCO's four policy searches take about 4 minutes."""
     summaries, rollouts = train_and_read(ROOT / "experiments" / "ball_plate_2d" / f"{algorithm}.yaml", tmp_path,
                                          "--seeds", str(seed), timeout=3600)
     assert summaries[-1]["success"]

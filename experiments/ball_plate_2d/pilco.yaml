@@ -81,4 +81,9 @@ policy:
 stop:
   max_rollouts: 10
   initial_random_rollouts: 1
+  # the random rollout's levels +-u_max with random signs, held 0.5 s (not in the thesis): a spread
+  # of the tilt 1.7 times that of uniform levels, so both axes are excited before the ball reaches a
+  # fence; with uniform levels seed 1's random rollout hit the y fence after 50 steps having barely
+  # tilted about x, the GP never learned the x axis and the ball stayed at x = 0.60 m (README)
+  random_levels: extremes
   success: {last_steps: 5, dims: [0, 1], tolerance: 0.05, final_dims: [2, 3], final_tolerance: 0.05}
