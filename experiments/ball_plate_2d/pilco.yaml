@@ -53,7 +53,7 @@ gp:
   restarts: 0
   max_iter: 200
   sparse_above: 200      # FITC above 200 points: flat cost per rollout; 50 pseudo-inputs: a
-  n_inducing: 50         # quicker search and fewer rollouts than 100 (README: 6, x, 6, 9, 5 against 7, x, 10, 9, 4)
+  n_inducing: 50         # quicker search and fewer rollouts than 100 (README, uniform random levels: 6, x, 6, 9, 5 against 7, x, 10, 9, 4)
   fit_points: 480        # FITC's hyperparameters fitted on 480 random points (the predictor uses all)
   contact_margin_steps: auto
   # per output its physical inputs, per plate axis (the axes are nearly decoupled; the
