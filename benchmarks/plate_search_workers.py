@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pirem.algorithms import build_experiment  # noqa: E402
-from pirem.algorithms.pilco import random_policy  # noqa: E402
+from pirem.algorithms.pilco import Pilco, random_policy  # noqa: E402
 from pirem.spec import load_spec  # noqa: E402
 from pirem.systems import control_limit  # noqa: E402
 from pirem.systems.base import run_episode  # noqa: E402
@@ -46,8 +46,11 @@ def main() -> None:
     u_max = control_limit(base)
     exp = build_experiment(base)
     rng = np.random.default_rng(0)
-    history = [run_episode(exp.plant, random_policy(base, u_max, rng), base.horizon, rng, -u_max, u_max)
-               for _ in range(args.rollouts)]
+    try:
+        history = [run_episode(exp.plant, random_policy(base, u_max, rng), base.horizon, rng, -u_max, u_max)
+                   for _ in range(args.rollouts)]
+    finally:
+        exp.plant.close()
     n = sum(r.steps for r in history)
     print(f"{args.dims}D PILCO, {args.rollouts} random rollouts ({n} transitions), n_inducing "
           f"{base.gp.n_inducing}, {1 + base.policy.restarts} searches of {base.policy.max_iter} iterations")
@@ -56,7 +59,7 @@ def main() -> None:
     for _ in range(args.runs):
         for workers in (1, 2):
             spec = base.model_copy(update={"policy": base.policy.model_copy(update={"search_workers": workers})})
-            alg = build_experiment(spec).algorithm
+            alg = Pilco(spec, exp.model, u_max)          # fresh: no warm start from the previous plan
             t0 = time.perf_counter()
             plan = alg.plan(args.rollouts, history, np.random.default_rng(1))
             times[workers].append(time.perf_counter() - t0)

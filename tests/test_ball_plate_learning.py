@@ -14,8 +14,8 @@ at the centre (last 5 steps within 5 cm, last step within 5 cm/s).
   seed 0 (seeds 1-4: 6, 1, 7 and more than 10 rollouts); before, the plate's recoil held it
   at 0.6 m up to ~5.8 deg and the residual GP needed three rollouts.
 * ``slow``: the other algorithms of the rigid-ball study (thesis 3.2.1), 1D and 2D, on seed 0
-  (2D PILCO: seed 1, whose uniform random rollout once left the x axis unlearned, README), against the thesis' rollout counts
-  (tables 3.3/3.5); the full five-seed study is ``pirem sweep experiments/thesis.yaml
+  (2D PILCO: seed 1, whose uniform random rollout once left the x axis unlearned, README),
+  against the thesis' rollout counts (tables 3.3/3.5); the full five-seed study is ``pirem sweep experiments/thesis.yaml
   --profile full``.
 """
 from __future__ import annotations
