@@ -39,7 +39,7 @@ from pirem.gp import fit_gp  # noqa: E402
 from pirem.spec import load_spec  # noqa: E402
 from pirem.systems import control_limit  # noqa: E402
 
-SPEC = Path(__file__).resolve().parents[1] / "experiments" / "ball_plate_1d" / "pilco.yaml"
+SPEC = Path(__file__).resolve().parents[1] / "experiments" / "ball_plate_1d_rigid" / "pilco.yaml"
 
 
 def median_time(f, runs: int) -> tuple[float, object]:

@@ -7,7 +7,7 @@
 # (a profile it does not name skips it); a spec line {spec: ..., seeds: {...}}
 # overrides them.  Adding a spec is one line in its study.
 profiles:
-  quick: pendulum (six algorithms, three seeds), the rigid-ball plate with open- and closed-loop PIREM-iLQR in 1D and 2D (one seed) and the 1D sponge iLQR baseline; about two minutes on two cores
+  quick: pendulum (six algorithms, three seeds), the model plan on the 1D sponge plate and the rigid-ball control study with open- and closed-loop PIREM-iLQR in 1D and 2D (one seed); a few minutes on two cores
   full: every study below with five seeds
 studies:
   pendulum:
@@ -24,24 +24,34 @@ studies:
     regenerates: [table 3.5, table 3.6, figure 3.2]
     seeds: {quick: [0], full: [0, 1, 2, 3, 4]}
     specs:
-      - ball_plate_1d/pirem-ilqr-open.yaml
-      - ball_plate_1d/pirem-ilqr-closed.yaml
-      - {spec: ball_plate_1d/pilco.yaml, seeds: {full: [0, 1, 2, 3, 4]}}        # 5-10 min a seed: full only
+      # the sponge ball (a deformable ball, as the thesis' Bullet study); success: the policy holds
+      - {spec: ball_plate_1d/pirem-ilqr-closed.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
+      - {spec: ball_plate_1d/pirem-ilqr-open.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
+      - {spec: ball_plate_1d/pilco.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
       - {spec: ball_plate_1d/pirem.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
       - {spec: ball_plate_1d/pilco-ilqr.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
-      # sponge-ball baselines (their own report rows, ball_plate_1d_sponge; not in the thesis' Bullet study)
-      - ball_plate_1d_sponge/ilqr.yaml
-      - {spec: ball_plate_1d_sponge/pirem-ilqr-closed.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
+      - ball_plate_1d/ilqr.yaml                                              # the model plan alone
+      # control study: the rigid ball, which the model describes exactly (its own report rows)
+      - ball_plate_1d_rigid/pirem-ilqr-open.yaml
+      - ball_plate_1d_rigid/pirem-ilqr-closed.yaml
+      - {spec: ball_plate_1d_rigid/pilco.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
+      - {spec: ball_plate_1d_rigid/pirem.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
+      - {spec: ball_plate_1d_rigid/pilco-ilqr.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
   ball_plate_2d:
     regenerates: [table 3.3, table 3.4, figure 3.2]
     seeds: {quick: [0], full: [0, 1, 2, 3, 4]}
     specs:
-      - ball_plate_2d/pirem-ilqr-open.yaml
-      - ball_plate_2d/pirem-ilqr-closed.yaml
+      - {spec: ball_plate_2d/pirem-ilqr-closed.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
+      - {spec: ball_plate_2d/pirem-ilqr-open.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
       - {spec: ball_plate_2d/pilco.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
       - {spec: ball_plate_2d/pirem.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
       - {spec: ball_plate_2d/pilco-ilqr.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
-      - {spec: ball_plate_2d_sponge/ilqr.yaml, seeds: {full: [0]}}             # sponge baseline
+      - {spec: ball_plate_2d/ilqr.yaml, seeds: {full: [0]}}                    # the model plan alone
+      - ball_plate_2d_rigid/pirem-ilqr-open.yaml
+      - ball_plate_2d_rigid/pirem-ilqr-closed.yaml
+      - {spec: ball_plate_2d_rigid/pilco.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
+      - {spec: ball_plate_2d_rigid/pirem.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
+      - {spec: ball_plate_2d_rigid/pilco-ilqr.yaml, seeds: {full: [0, 1, 2, 3, 4]}}
   robot:
     regenerates: [figure 3.7, figure 3.8, figure 3.9, figure 3.10, figure 3.12]   # and the robot-study table
     seeds: {full: [0, 1, 2, 3, 4]}

@@ -332,10 +332,13 @@ class SuccessSpec(Strict):
     judged_on: Literal["true", "measured"] = Field(
         "true", description="true: the simulator's true state when the plant reports it (measured otherwise); "
         "measured: the noisy measured state")
-    judged_by: Literal["rollout", "evaluation_mean"] = Field(
-        "rollout", description="rollout: the iteration's training rollout; evaluation_mean: the mean over the "
-        "stop.evaluation_episodes evaluation episodes of the states' distances from the target (a ball whose "
-        "single rollouts scatter, thesis fig. 3.8)")
+    judged_by: Literal["rollout", "evaluation_mean", "hold"] = Field(
+        "rollout", description="rollout: the iteration's training rollout (the thesis' tables); evaluation_mean: "
+        "the mean over the stop.evaluation_episodes evaluation episodes of the states' distances from the target "
+        "(a ball whose single rollouts scatter, thesis fig. 3.8); hold: at least hold_successes of the "
+        "evaluation episodes succeed one by one (the policy holds)")
+    hold_successes: int = Field(
+        6, ge=1, description="judged_by: hold: how many evaluation episodes must succeed (6 of the thesis' 7)")
 
     @model_validator(mode="after")
     def _tolerance_lengths(self) -> "SuccessSpec":
@@ -358,12 +361,18 @@ class StopSpec(Strict):
     evaluation_episodes: int = Field(
         0, ge=0, description="after each iteration's rollout the same policy runs this many more times on the "
         "plant from fresh start draws (thesis fig. 3.8: 7); stored as kind eval, never training data")
+    evaluation_workers: int = Field(
+        1, ge=1, description="evaluation episodes run at once in this many forked processes (one simulator "
+        "each); the stored episodes are bit for bit those run in turn")
     success: SuccessSpec = SuccessSpec()
 
     @model_validator(mode="after")
     def _evaluation_for_mean(self) -> "StopSpec":
         if self.success.judged_by == "evaluation_mean" and self.evaluation_episodes < 1:
             raise ValueError("success.judged_by: evaluation_mean needs evaluation_episodes >= 1")
+        if self.success.judged_by == "hold" and self.evaluation_episodes < self.success.hold_successes:
+            raise ValueError(f"success.judged_by: hold needs evaluation_episodes >= success.hold_successes "
+                             f"({self.success.hold_successes}), got {self.evaluation_episodes}")
         return self
 
 

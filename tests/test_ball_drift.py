@@ -10,7 +10,7 @@ another in a mirror-asymmetric order, gave the ball a y-asymmetric push at every
 plate's measured theta_y reached 3e-8 rad).  Rolling along its mirror plane the faceted shell
 amplifies any asymmetry (the asymmetry of mirrored vertices grows ~300-fold per 0.8 s whatever
 its origin), so that seed grew into centimetres.  In a deformable world the plate's links are
-now ``SOFT_PLATE_MASS_SCALE`` times heavier (effectively immovable, as a servo-held plate is):
+now ``PLATE_MASS_SCALE`` times heavier (effectively immovable, as a servo-held plate is):
 the seed is 1000 times smaller and the drift ~2 mm.  The rice ball is a random polyhedron, not
 mirror-symmetric: it veers by design and is not tested here.
 """

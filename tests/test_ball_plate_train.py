@@ -16,9 +16,16 @@ FOXGLOVE = Path(__file__).resolve().parent / "data" / "foxglove"  # Foxglove's p
 def test_ilqr_experiment_runs_and_publishes_valid_scenes(tmp_path, dims):
     from pirem.store import RunReader
 
-    res = pirem("train", ROOT / "experiments" / f"ball_plate_{dims}_sponge" / "ilqr.yaml", "--out", tmp_path)
+    import yaml
+
+    data = yaml.safe_load((ROOT / "experiments" / f"ball_plate_{dims}" / "ilqr.yaml").read_text())
+    data["stop"].update(evaluation_episodes=0)               # the training rollout's scene alone
+    data["stop"]["success"]["judged_by"] = "rollout"
+    spec = tmp_path / "ilqr.yaml"
+    spec.write_text(yaml.safe_dump(data))
+    res = pirem("train", spec, "--out", tmp_path / "runs")
     assert res.returncode == 0, res.stderr
-    (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    (run,) = [p for p in (tmp_path / "runs").iterdir() if p.is_dir()]
     reader = RunReader(run)
     (rollout,) = reader.rollouts(kind="train")
     assert rollout["status"] == "ok" and np.asarray(rollout["u"]).shape[0] == 160
@@ -39,7 +46,7 @@ def test_ilqr_experiment_runs_and_publishes_valid_scenes(tmp_path, dims):
 
 
 def test_replay_renders_frames_offscreen(tmp_path):
-    res = pirem("train", ROOT / "experiments" / "ball_plate_1d_sponge" / "ilqr.yaml", "--out", tmp_path)
+    res = pirem("train", ROOT / "experiments" / "ball_plate_1d" / "ilqr.yaml", "--out", tmp_path)
     assert res.returncode == 0, res.stderr
     (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
     res = pirem("replay", run, "--frames", tmp_path / "frames")

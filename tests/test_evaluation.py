@@ -15,7 +15,7 @@ from tests.stored_runs import trained
 
 ROOT = Path(__file__).resolve().parents[1]
 PENDULUM = ROOT / "experiments" / "pendulum" / "pirem-ilqr-open.yaml"
-PLATE_1D = ROOT / "experiments" / "ball_plate_1d" / "pirem-ilqr-closed.yaml"
+PLATE_1D = ROOT / "experiments" / "ball_plate_1d_rigid" / "pirem-ilqr-closed.yaml"
 DT = 0.025
 
 

@@ -221,7 +221,7 @@ def test_trig_policy_inputs_are_checked(change, message):
     data = {**spec_data("reference"), **change}
     with pytest.raises(SpecError, match=re.escape(message)):
         parse_spec(data)
-    plate = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d" / "pilco.yaml").read_text())
+    plate = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d_rigid" / "pilco.yaml").read_text())
     plate["policy"]["inputs"] = "trig"
     with pytest.raises(SpecError, match="angles"):
         parse_spec(plate)

@@ -188,7 +188,7 @@ def test_approximate_policy_trains_on_the_sigma_points_of_approx_start_std():
     from pirem.spec import SpecError, parse_spec
     from pirem.systems import control_limit, make_system
 
-    data = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d" / "pirem.yaml").read_text())
+    data = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d_rigid" / "pirem.yaml").read_text())
     data.update(horizon=40)
     data["policy"].update(n_basis=6, approx_max_iter=5, approx_start_std=[0.05, 0.05, 0.01])
     spec = parse_spec(data)
@@ -208,7 +208,7 @@ def test_approximate_policy_trains_on_the_sigma_points_of_approx_start_std():
         data["policy"]["approx_start_std"] = bad
         with pytest.raises(SpecError, match=msg):
             parse_spec(data)
-    pil = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d" / "pilco.yaml").read_text())
+    pil = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d_rigid" / "pilco.yaml").read_text())
     pil["policy"]["approx_start_std"] = 0.1
     with pytest.raises(SpecError, match="PIREM's"):
         parse_spec(pil)

@@ -12,10 +12,11 @@ from pirem.gp import ExactGP, SparseGP, propagate
 from pirem.gp.sparse import fitc_nlml
 from pirem.spec import InputGroup, SpecError, load_spec, parse_spec
 from pirem.systems import Rollout, contact_margin, velocity
+from pirem.systems.bullet.plant import FENCE_MARGIN
 
 ROOT = Path(__file__).resolve().parents[1]
-SPEC_1D = ROOT / "experiments" / "ball_plate_1d" / "pirem-ilqr-closed.yaml"
-SPEC_2D = ROOT / "experiments" / "ball_plate_2d" / "pilco.yaml"
+SPEC_1D = ROOT / "experiments" / "ball_plate_1d_rigid" / "pirem-ilqr-closed.yaml"
+SPEC_2D = ROOT / "experiments" / "ball_plate_2d_rigid" / "pilco.yaml"
 DT = 0.025
 
 
@@ -111,6 +112,7 @@ def fence_rollout():
 
 
 def test_contact_flags_match_the_geometry(fence_rollout):
+    """Contact is decided from the measured state alone, and no true contact is missed."""
     r, cfg = fence_rollout
     contact = np.asarray(r.extras["fence_contact"], bool)
     x_true = np.asarray(r.extras["true_state"])[:, 0]
@@ -120,10 +122,15 @@ def test_contact_flags_match_the_geometry(fence_rollout):
     # centre is within sqrt(r^2 - (r - h)^2) of the fence face (the tilt <= 6 deg changes it < 1 mm)
     reach = np.sqrt(cfg.radius**2 - (cfg.radius - cfg.fence_height) ** 2)
     d = cfg.half_extent - np.abs(x_true)
-    d_prev = np.concatenate([[cfg.half_extent - 0.6], d[:-1]])
     assert np.all(contact[d < reach - 2e-3])                      # overlapping at the end of a step: contact
+    # the flag is the measured rule: measured gap below reach + margin + measured travel in a step
+    x_meas, v_meas = r.x[1:, 0], r.x[1:, 1]
+    rule = cfg.half_extent - np.abs(x_meas) < reach + FENCE_MARGIN + np.abs(v_meas) * DT
+    np.testing.assert_array_equal(contact, rule)
     travel = np.abs(v_true).max() * DT                            # within a step the ball moves <= this
-    assert np.all(np.minimum(d, d_prev)[contact] < reach + travel + 2e-3)   # contact: the edge was in reach
+    d_prev = np.concatenate([[cfg.half_extent - 0.6], d[:-1]])
+    noise = 4 * cfg.noise_std
+    assert np.all(np.minimum(d, d_prev)[contact] < reach + FENCE_MARGIN + 2 * travel + noise)
 
 
 def test_fence_contact_transitions_stay_out_of_the_training_set(fence_rollout):

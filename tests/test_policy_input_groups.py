@@ -83,8 +83,8 @@ def test_policy_search_holds_the_ignored_length_scales():
 
 
 def plate_spec(tmp_path, name="pilco", **policy):
-    """``experiments/ball_plate_2d/<name>.yaml`` with ``policy`` keys set."""
-    data = yaml.safe_load((ROOT / f"experiments/ball_plate_2d/{name}.yaml").read_text())
+    """``experiments/ball_plate_2d_rigid/<name>.yaml`` with ``policy`` keys set."""
+    data = yaml.safe_load((ROOT / f"experiments/ball_plate_2d_rigid/{name}.yaml").read_text())
     data["policy"] = {**data.get("policy", {}), **policy}
     p = tmp_path / "s.yaml"
     p.write_text(yaml.safe_dump(data))

@@ -187,10 +187,10 @@ def test_report_out_writes_the_fig_3_2_pngs(runs, tmp_path):
 def test_system_labels_keep_other_balls_and_mounts_apart_from_the_thesis_study():
     from pirem.report.tables import plate_layout, system_label
 
-    rigid = load_spec(ROOT / "experiments" / "ball_plate_1d" / "pilco.yaml").model_dump(mode="json")
-    sponge = load_spec(ROOT / "experiments" / "ball_plate_1d_sponge" / "pilco.yaml").model_dump(mode="json")
+    rigid = load_spec(ROOT / "experiments" / "ball_plate_1d_rigid" / "pilco.yaml").model_dump(mode="json")
+    sponge = load_spec(ROOT / "experiments" / "ball_plate_1d" / "pilco.yaml").model_dump(mode="json")
     kuka = {"system": {**sponge["system"], "ball": "rice", "mount": "kuka"}}
-    assert [system_label(s) for s in (rigid, sponge, kuka)] == ["ball_plate_1d", "ball_plate_1d_sponge",
+    assert [system_label(s) for s in (rigid, sponge, kuka)] == ["ball_plate_1d_rigid", "ball_plate_1d",
                                                                  "ball_plate_1d_rice_kuka"]
     assert {plate_layout(system_label(s)) for s in (rigid, sponge, kuka)} == {"ball_plate_1d"}
     assert plate_layout("pendulum") is None

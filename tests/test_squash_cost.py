@@ -140,7 +140,7 @@ def test_width_mixture_derivatives():
 
 
 def test_width_list_in_a_spec():
-    data = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d" / "pilco.yaml").read_text())
+    data = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d_rigid" / "pilco.yaml").read_text())
     data["cost"]["width"] = [0.1, 0.5]
     spec = parse_spec(data)
     sat = saturating_cost(spec)

@@ -22,6 +22,7 @@ import numpy as np
 
 from ..spec import ExperimentSpec
 from ..systems import Model, Plant, Rollout, angle_dims, control_limit, run_episode
+from .parallel_searches import run_searches
 
 #: Progress callback: receives small dicts such as ``{"stage": "plan", "iteration": 2}``.
 Progress = Callable[[dict[str, Any]], None]
@@ -142,6 +143,12 @@ class IterationSummary:
     warnings: list[str] = field(default_factory=list)
     #: The evaluation episodes' outcome (:func:`evaluation_summary`), when the spec asks for them.
     evaluation: dict[str, Any] | None = None
+    #: The thesis' criterion (tables 3.1-3.6): the training rollout alone succeeds.
+    rollout_success: bool | None = None
+    #: The run's policy so far (:func:`incumbent`): the iteration whose evaluation episodes
+    #: succeeded most often (the newer on a tie), and that count.
+    incumbent_iteration: int | None = None
+    incumbent_successes: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -155,22 +162,23 @@ def state_error(x: np.ndarray, target: np.ndarray, angles: tuple[int, ...]) -> n
     return err
 
 
-def judged_states(rollout: Rollout, spec: ExperimentSpec) -> np.ndarray:
+def judged_states(rollout: Rollout, spec: ExperimentSpec, measured: bool = False) -> np.ndarray:
     """The states ``x_1 .. x_T`` the success test judges: the plant's true states when it
-    reports them and ``stop.success.judged_on`` is ``true``, else the measured ones."""
+    reports them and ``stop.success.judged_on`` is ``true``, else (or with ``measured``: what
+    a learner may see) the measured ones."""
     true = rollout.extras.get("true_state")
-    if spec.stop.success.judged_on == "true" and true is not None and len(true) == rollout.steps:
+    if not measured and spec.stop.success.judged_on == "true" and true is not None and len(true) == rollout.steps:
         return np.asarray(true, float)
     return np.asarray(rollout.x[1:], float)
 
 
-def final_errors(rollout: Rollout, spec: ExperimentSpec) -> np.ndarray | None:
+def final_errors(rollout: Rollout, spec: ExperimentSpec, measured: bool = False) -> np.ndarray | None:
     """The judged states' errors from the target over the last ``last_steps`` steps
     ``(last_steps, n)``, or ``None`` for an incomplete, failed or non-finite rollout."""
     crit = spec.stop.success
     if not rollout.ok or rollout.steps < spec.horizon:
         return None
-    xs = judged_states(rollout, spec)[-crit.last_steps:]
+    xs = judged_states(rollout, spec, measured)[-crit.last_steps:]
     if not np.all(np.isfinite(xs)):
         return None
     return state_error(xs, np.asarray(spec.target, float), angle_dims(spec))
@@ -188,11 +196,12 @@ def errors_succeed(err: np.ndarray, spec: ExperimentSpec) -> bool:
     return bool(np.all(np.abs(err[-1, crit.final_dims]) <= final_tol))
 
 
-def is_success(rollout: Rollout, spec: ExperimentSpec) -> bool:
+def is_success(rollout: Rollout, spec: ExperimentSpec, measured: bool = False) -> bool:
     """A complete rollout whose last ``last_steps`` states lie within ``tolerance`` of the
     target on ``dims`` and whose last state lies within ``final_tolerance`` on
-    ``final_dims`` (thesis tables 3.4/3.6: the ball at rest at the centre)."""
-    err = final_errors(rollout, spec)
+    ``final_dims`` (thesis tables 3.4/3.6: the ball at rest at the centre).  ``measured``:
+    judged on the measured states, as an algorithm must (it never sees the true state)."""
+    err = final_errors(rollout, spec, measured)
     return err is not None and errors_succeed(err, spec)
 
 
@@ -216,16 +225,45 @@ def final_distance(rollout: Rollout, spec: ExperimentSpec) -> float:
     return float(np.linalg.norm(err[dims]))
 
 
+def final_speed(rollout: Rollout, spec: ExperimentSpec) -> float:
+    """Euclidean norm of the last judged state's error over ``stop.success.final_dims`` (the
+    ball's final speed when those are its velocities); ``nan`` without final dims."""
+    xs = judged_states(rollout, spec)
+    dims = spec.stop.success.final_dims
+    if not len(xs) or not dims:
+        return float("nan")
+    err = state_error(xs[-1], np.asarray(spec.target, float), angle_dims(spec))
+    return float(np.linalg.norm(err[dims]))
+
+
 def evaluation_summary(rollouts: list[Rollout], spec: ExperimentSpec) -> dict[str, Any]:
     """What the evaluation episodes of one iteration show: how many, how many succeeded
-    one by one, how many the plant ended early, the final distance's mean and std, and the
-    success test on their mean (``mean_success``: ``stop.success.judged_by: evaluation_mean``)."""
+    one by one, how many the plant ended early, the final distance's and speed's mean and std,
+    the success test on their mean (``mean_success``: ``judged_by: evaluation_mean``) and whether
+    at least ``stop.success.hold_successes`` succeeded (``hold``: ``judged_by: hold``)."""
     dist = np.array([final_distance(r, spec) for r in rollouts])
+    speed = np.array([final_speed(r, spec) for r in rollouts])
     errs = [final_errors(r, spec) for r in rollouts]
-    return {"episodes": len(rollouts), "successes": int(sum(e is not None and errors_succeed(e, spec) for e in errs)),
+    successes = int(sum(e is not None and errors_succeed(e, spec) for e in errs))
+    return {"episodes": len(rollouts), "successes": successes,
             "failed": int(sum(not r.ok for r in rollouts)),
             "final_distance_mean": float(np.mean(dist)), "final_distance_std": float(np.std(dist)),
-            "mean_success": _mean_errors_succeed(errs, spec)}
+            "final_speed_mean": float(np.mean(speed)), "final_speed_std": float(np.std(speed)),
+            "mean_success": _mean_errors_succeed(errs, spec),
+            "hold": successes >= spec.stop.success.hold_successes}
+
+
+def incumbent(summaries: list[IterationSummary]) -> tuple[int | None, int | None]:
+    """The run's policy after these iterations: a new policy replaces the incumbent only when
+    its evaluation episodes succeed at least as often, so learning never hands back a policy
+    that holds less often than one it had (``(None, None)`` without evaluation episodes)."""
+    best: tuple[int | None, int | None] = (None, None)
+    for s in summaries:
+        if s.evaluation is None:
+            continue
+        if best[1] is None or s.evaluation["successes"] >= best[1]:
+            best = (s.iteration, s.evaluation["successes"])
+    return best
 
 
 @dataclass
@@ -265,9 +303,17 @@ EVALUATION_STREAM = 1
 
 
 def evaluate(exp: Experiment, policy: Any, k: int) -> list[Rollout]:
-    """Execute iteration ``k``'s policy ``stop.evaluation_episodes`` times (thesis fig. 3.8)."""
-    return [execute(exp, policy, np.random.default_rng([exp.spec.seed, k, EVALUATION_STREAM, e]))
-            for e in range(exp.spec.stop.evaluation_episodes)]
+    """Execute iteration ``k``'s policy ``stop.evaluation_episodes`` times (thesis fig. 3.8).
+
+    Each episode is a function of its own random stream (the plant rebuilds its world at every
+    reset), so ``stop.evaluation_workers`` forked processes, each with its copy of the plant's
+    simulator, return bit for bit the episodes run one after another."""
+    stop = exp.spec.stop
+
+    def episode(e: int) -> Callable[[], Rollout]:
+        return lambda: execute(exp, policy, np.random.default_rng([exp.spec.seed, k, EVALUATION_STREAM, e]))
+
+    return run_searches([episode(e) for e in range(stop.evaluation_episodes)], stop.evaluation_workers)
 
 
 def max_iterations(exp: Experiment) -> int:
@@ -320,7 +366,7 @@ def train(exp: Experiment, writer: Any, progress: Progress | None = None,
     start = done[-1] + 1 if done else 0
     for k in range(start, max_iter):
         try:
-            summary = _iteration(exp, writer, k, max_iter, history, notify, scene_of)
+            summary = _iteration(exp, writer, k, max_iter, history, notify, scene_of, summaries)
         except StageFailure as failure:
             raise RunFailure(k, failure.stage, failure.error) from failure.error
         summaries.append(summary)
@@ -331,8 +377,9 @@ def train(exp: Experiment, writer: Any, progress: Progress | None = None,
 
 
 def _iteration(exp: Experiment, writer: Any, k: int, max_iter: int, history: list[Rollout], notify: Progress,
-               scene_of: Callable[[Rollout], Any] | None) -> IterationSummary:
-    """Plan, execute and store iteration ``k``; ``history`` gets its rollout."""
+               scene_of: Callable[[Rollout], Any] | None, previous: list[IterationSummary]) -> IterationSummary:
+    """Plan, execute and store iteration ``k`` after the ``previous`` iterations' summaries;
+    ``history`` gets its rollout."""
     spec = exp.spec
     rng = np.random.default_rng([spec.seed, k])
     notify({"stage": "plan", "iteration": k, "max_iterations": max_iter})
@@ -351,17 +398,20 @@ def _iteration(exp: Experiment, writer: Any, k: int, max_iter: int, history: lis
             evaluations = evaluate(exp, plan.policy, k)
             eval_costs = [rollout_cost(exp, r) for r in evaluations]
     evaluation = evaluation_summary(evaluations, spec) if evaluations else None
-    if spec.stop.success.judged_by == "evaluation_mean":      # the spec guarantees evaluation episodes
-        success = evaluation["mean_success"]
-    else:
-        success = is_success(rollout, spec)
+    rollout_success = is_success(rollout, spec)
+    judged_by = spec.stop.success.judged_by
+    if judged_by == "rollout":
+        success = rollout_success
+    else:                                   # the spec guarantees evaluation episodes
+        success = evaluation["mean_success" if judged_by == "evaluation_mean" else "hold"]
     summary = IterationSummary(
         iteration=k, success=success, real_rollouts=len(history),
         policy_search_s=plan.policy_search_s, final_state=rollout.x[-1].tolist(),
         final_cost=float(costs[-1]), total_cost=float(costs.sum()), status=rollout.status,
         message=rollout.message, plan_converged=plan.record.converged, run_complete=success or k == max_iter - 1,
         warnings=plan_warnings(plan),
-        evaluation=evaluation)
+        evaluation=evaluation, rollout_success=rollout_success)
+    summary.incumbent_iteration, summary.incumbent_successes = incumbent([*previous, summary])
     with stage("storing"), writer.iteration(k) as it:
         if plan.trajectory is not None:
             it.write_ilqr_trajectory(**plan.trajectory)

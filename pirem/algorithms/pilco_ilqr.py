@@ -79,7 +79,7 @@ class PilcoIlqr:
         t_gp = time.perf_counter() - t0
         K_c = self._K_prev if spec.ilqr.belief_feedback else None
         dyn = GPBeliefDynamics(gp, self.n, self.angle_idx, K_c, process_noise=spec.gp.noise == "process")
-        failed = not is_success(history[-1], spec)
+        failed = not is_success(history[-1], spec, measured=True)
         cost = belief_cost_from_spec(spec, u_ref=self._u_prev)      # trust region around the last plan
         bp = belief_ilqr_restarts(dyn, cost, start_belief(spec), self._warm_start(history),
                                   self.u_max, spec.ilqr, rng, failed, dyn.time_varying,

@@ -125,7 +125,7 @@ class PiremIlqr:
         b0[:n] -= x_a[0]
         w_init = u_a if self._w_prev is None else self._w_prev
         cost = belief_cost_from_spec(spec, offset=x_a, u_ref=w_init)   # trust region around the last plan
-        failed = not is_success(history[-1], spec)
+        failed = not is_success(history[-1], spec, measured=True)
         bp = belief_ilqr_restarts(dyn, cost, b0, w_init, self.u_max, spec.ilqr, rng, failed,
                                   time_varying=True, fresh_u=u_a)
         elapsed = time.perf_counter() - t0

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..store import RunReader
 from .calibration import calibration_2sigma, final_true_state, read_iteration
+from .hold import hold_markdown
 
 #: Thesis table 3.1 (pendulum): real rollouts and policy-search time [s].
 THESIS_PENDULUM = {
@@ -84,14 +85,16 @@ def find_runs(runs_dir: Path) -> list[Path]:
 
 
 def system_label(spec: dict) -> str:
-    """``pendulum``; ``ball_plate_1d``/``ball_plate_2d`` for the rigid ball on the plate (the
-    thesis' Bullet study, tables 3.3-3.6), with the ball and the mount appended otherwise
-    (``ball_plate_1d_sponge``, ``ball_plate_1d_rice_kuka``)."""
+    """``pendulum``; ``ball_plate_1d``/``ball_plate_2d`` for the sponge ball on the plate (the
+    thesis' Bullet study of a deformable ball, tables 3.3-3.6), with the ball appended for the
+    other balls (``ball_plate_1d_rigid``: the control study) and the ball and the mount on the
+    robot (``ball_plate_1d_sponge_kuka``)."""
     system = spec.get("system", {})
     if system.get("kind") == "ball_plate":
         label = f"ball_plate_{system.get('dims', 2)}d"
-        if system.get("ball", "sponge") != "rigid":
-            label += f"_{system.get('ball', 'sponge')}"
+        ball = system.get("ball", "sponge")
+        if ball != "sponge" or system.get("mount", "plate") != "plate":
+            label += f"_{ball}"
         if system.get("mount", "plate") != "plate":
             label += f"_{system['mount']}"
         return label
@@ -426,4 +429,5 @@ def render(records: list[RunRecord], fmt: str) -> str:
     lines: list[str] = []
     for system in sorted({r.system for r in records}):
         lines += system_tables(system, records)
+    lines += hold_markdown({key: [r.path for r in rs] for key, rs in _groups(records).items()})
     return "\n".join(lines + robot_markdown(records))

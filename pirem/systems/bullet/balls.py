@@ -14,10 +14,9 @@ the implicit solve expensive, and the cost grows with the vertex count (162 vert
 
 Breakaway: set down on a tilted plate the sponge rolls at 2 deg, but settled on a level
 plate that then tilts slowly (3 deg/s) it stays put up to ~3.9 deg (water: ~1.9 deg) before
-rolling away (first centimetre), at the centre as at 0.6 m.  This is PyBullet's deformable
-contact, not a parameter of ours; the learning has to cope.  (Before the plate was made
-effectively immovable for soft balls, ``plant.SOFT_PLATE_MASS_SCALE``, its recoil held the
-sponge longer the further it sat from the axis: 5.8 deg at 0.6 m.)
+rolling away (first centimetre), at the centre as at 0.6 m (the plate is effectively
+immovable, ``plant.PLATE_MASS_SCALE``).  This is PyBullet's deformable contact, not a
+parameter of ours; the learning has to cope.
 
 ``sponge``  0.2 kg, k = 1000, damped: consistent; ~45 % of 5/7 g sin(theta) at 5 deg,
             ~70 % at 10 deg (threshold ~1.5 deg); rebounds off the fence at ~60 %.

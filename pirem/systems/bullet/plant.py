@@ -8,9 +8,9 @@ then about x) are driven kinematically every physics step, orientation
 ``R_y(theta_x) R_x(-theta_y)`` (sign convention of :mod:`pirem.systems.ball_plate`).
 The top surface centre is the world origin.  A low fence (``fence_height``) stands on
 the plate edge (inner faces at ``+-plate_half_extent``).  The joints are reset to the actuator's
-tilt and rate before every physics step and are free during it; with a soft ball the
-plate's links are ``SOFT_PLATE_MASS_SCALE`` times heavier, so that the ball cannot swing
-the plate within a step (a servo-held plate does not yield to the ball).
+tilt and rate before every physics step and are free during it; the plate's links are
+``PLATE_MASS_SCALE`` times heavier than a light plate, so that no ball can swing the plate
+within a step (a servo-held plate does not yield to the ball).
 
 Actuator: the commanded tilt is the integral of the (rate-limited) controls; within a
 control step the reference ramps linearly to the new command, delayed by
@@ -67,26 +67,22 @@ PLATE_THICKNESS = 0.04
 FENCE_THICKNESS = 0.03
 #: Time the ball settles on the plate during reset before the episode starts [s].
 SETTLE_S = 0.2
-#: Fence contact for soft balls: centroid closer to a fence than radius + this [m].
+#: Fence contact, judged from the measured position and velocity: the ball's centre is closer to
+#: a fence than the reach of the fence's top edge plus this plus the distance its measured speed
+#: covers in one control step [m].
 FENCE_MARGIN = 0.01
 #: Masses of the tilting plate's links [kg]: the link between the two joints, the plate, the fence.
 PLATE_LINK_MASSES = (0.1, 5.0, 0.5)
-#: In a deformable world (soft balls) the plate's links are this many times heavier.  The plate
-#: is driven kinematically: its joints are reset to the actuator's tilt and rate before every
-#: physics step but are free during the step, so the ball's contacts swing it (the 5 kg plate
-#: weighs ~5 kg at 0.6 m from its axis, against the ball's 0.2-1 kg).  The deformable solver's
-#: reaction of that recoiling plate to a soft ball's many node contacts is not mirror-symmetric
-#: (node and contact order): the y-asymmetry it gives the ball is proportional to the plate's
-#: mobility (the plate's measured theta_y reached 3e-8 rad while commanded to 0), and the ball
-#: rolling along its mirror plane amplifies it (~300-fold per 0.8 s) into a sideways drift of
-#: 2-8 cm in 4 s (``benchmarks/ball_drift.py``).  The recoil, larger the further the ball sits
-#: from the axis, also held the sponge longer far out (breakaway under a 3 deg/s tilt: 3.9 deg
-#: at the centre, 5.8 deg at 0.6 m).  With the plate effectively immovable, as a servo-held
-#: plate is, the asymmetry is 1000 times smaller, the drift ~2 mm and the breakaway 3.8-3.9 deg
-#: anywhere; the rolling on a held tilt is unchanged (its ratio to 5/7 g sin theta at 2-10 deg
-#: moved by at most 0.02).  The rigid balls keep the light plate: its recoil moves the rigid
-#: sphere by ~4e-5 m in 2.5 s, and their calibrated runs stay bit-identical.
-SOFT_PLATE_MASS_SCALE = 1000.0
+#: The plate's links are this many times heavier than ``PLATE_LINK_MASSES``, for every ball.
+#: The plate is driven kinematically: its joints are reset to the actuator's tilt and rate
+#: before every physics step but are free during the step, so a light plate yields to the ball's
+#: contacts.  The deformable solver's reaction of a recoiling plate to a soft ball's many node
+#: contacts is not mirror-symmetric, and the ball rolling along its mirror plane amplifies that
+#: into a sideways drift of 2-8 cm in 4 s (``benchmarks/ball_drift.py``); the recoil also holds
+#: a soft ball longer far from the axis.  Effectively immovable, as a servo-held plate is, the
+#: plate leaves a drift of ~2 mm and a sponge breakaway of 3.8-3.9 deg anywhere; one plate model
+#: serves the rigid and the soft balls alike.
+PLATE_MASS_SCALE = 1000.0
 
 
 def tilt_rotation(theta_x: float, theta_y: float) -> np.ndarray:
@@ -264,7 +260,7 @@ class BulletBallPlate:
         boxes = self._fence_boxes()
         fence_shape = p.createCollisionShapeArray([p.GEOM_BOX] * 4, halfExtents=[b[0] for b in boxes],
                                                   collisionFramePositions=[b[1] for b in boxes], physicsClientId=c)
-        scale = SOFT_PLATE_MASS_SCALE if self.soft else 1.0
+        scale = PLATE_MASS_SCALE
         self.plate = p.createMultiBody(
             baseMass=0.0, basePosition=[0, 0, 0], physicsClientId=c,
             linkMasses=[scale * m for m in PLATE_LINK_MASSES], linkCollisionShapeIndices=[-1, plate_shape, fence_shape],
@@ -465,7 +461,6 @@ class BulletBallPlate:
         cfg, d = self.cfg, self.cfg.dims
         if not self._ready:
             raise RuntimeError("call reset(rng) before step(u)")
-        self._touched = False
         if self._dead:
             x, info = self._dead_result
             if self._dead_message:  # the failure happened during reset: report it as it is
@@ -498,7 +493,6 @@ class BulletBallPlate:
                                                 positionGains=[self._kp] * self.n_arm,
                                                 velocityGains=[1.0] * self.n_arm, physicsClientId=self.client)
                 self._physics_step(ref_from + (ref_to - ref_from) * frac)
-                self._touched = self._touched or self._touching_fence()
             if cfg.mount == "kuka":
                 self._q_target = q_new
             obs = self._observe()
@@ -541,26 +535,22 @@ class BulletBallPlate:
         true_vel = (local[:2] - self._true_prev) / cfg.dt
         self._meas, self._true_prev = meas, local[:2].copy()
         x = self._state(meas, vel, obs["tilt"])
-        info.update(status=STATUS_OK, message="", fence_contact=self._fence_contact(local),
+        info.update(status=STATUS_OK, message="", fence_contact=self._fence_contact(meas, vel),
                     true_state=self._state(local[:2], true_vel, obs["tilt"]), tilt=obs["tilt"].copy(),
                     command=self.command.copy(), ball_position=obs["world"] - obs["origin"],
                     plate_position=obs["origin"].copy())
         return x, info
 
-    def _touching_fence(self) -> bool:
-        """Rigid ball: whether the last physics step has contact points with the fence."""
-        if self.soft:
-            return False
-        return bool(p.getContactPoints(self.ball, self.plate, -1, self.fence_link, physicsClientId=self.client))
-
-    def _fence_contact(self, local: np.ndarray) -> bool:
-        """Fence contact during the last control step: a rigid ball's contact points at any
-        physics step; a soft ball's centroid within ``radius + FENCE_MARGIN`` of a fence at
-        the end of the step."""
-        if self.soft:
-            gap = self.cfg.half_extent - max(abs(local[0]), abs(local[1]))
-            return bool(gap < self.cfg.radius + FENCE_MARGIN)
-        return self._touched
+    def _fence_contact(self, position: np.ndarray, velocity: np.ndarray) -> bool:
+        """Fence contact near the end of the last control step, decided from what a camera gives:
+        the measured centre closer to a fence face than the reach of its top edge (a fence of height
+        ``h < r`` meets the ball at ``sqrt(r^2 - (r - h)^2)`` from the face, a higher one at ``r``)
+        plus ``FENCE_MARGIN`` plus the distance the measured speed covers in one control step (a
+        bounce inside the step is caught by the steps before and after it)."""
+        cfg = self.cfg
+        r, h = cfg.radius, min(cfg.fence_height, cfg.radius)
+        reach = math.sqrt(r * r - (r - h) ** 2) + FENCE_MARGIN + float(np.max(np.abs(velocity))) * cfg.dt
+        return bool(cfg.half_extent - float(np.max(np.abs(position))) < reach)
 
     def _fail_state(self) -> np.ndarray:
         return np.full(self.state_dim, np.nan)
@@ -574,8 +564,10 @@ class BulletBallPlate:
         x = self._fail_state()
         if obs is not None and np.all(np.isfinite(obs["local"])):
             local = obs["local"]
-            x = self._state(local[:2], (local[:2] - self._true_prev) / self.cfg.dt, obs["tilt"])
+            meas = self._measure(local)
+            x = self._state(meas, (meas - self._meas) / self.cfg.dt, obs["tilt"])
             info.update(tilt=obs["tilt"].copy(), ball_position=obs["world"] - obs["origin"],
-                        plate_position=obs["origin"].copy(), true_state=x.copy())
+                        plate_position=obs["origin"].copy(),
+                        true_state=self._state(local[:2], (local[:2] - self._true_prev) / self.cfg.dt, obs["tilt"]))
         self._dead_result = (x.copy(), dict(info))
         return x, info

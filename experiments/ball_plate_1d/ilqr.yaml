@@ -1,27 +1,28 @@
-# Ball and plate 2D (thesis 3.2): control-limited iLQR on the approximate model
+# Ball and plate 1D (thesis 3.2): control-limited iLQR on the approximate model
 # (rolling without slipping, a = 5/7 g sin(theta), eq. 3.5), executed as
 # u = u_bar + K (x - x_bar) on the PyBullet plant with the soft sponge ball.
-# State [x, y, vx, vy, theta_x, theta_y] (m, m/s, rad); control = change of tilt per
-# step (rad), |u| <= 6 deg/s * dt per axis (u_max left to the system default).
+# State [x, vx, theta_x] (m, m/s, rad), the ball starting at (0.60, 0) and only
+# theta_x commanded; control = change of tilt per step (rad), |u| <= 6 deg/s * dt.
 #
 # Feasibility (benchmarks/feasibility.py): at a tilt rate of 6 deg/s the ball is
 # jerk-limited, |x'''| <= J = 5/7 g * 6 deg/s = 0.73 m/s^3.  The longest rest-to-rest
 # move with the plate level at both ends (bang-bang jerk +J,-J,-J,+J) is J T^3 / 32:
 # 0.36 m in the thesis' 2.5 s (100 steps), ~0.56 m if the plate may end tilted --
-# short of the 0.70 m start on y (iLQR on the model ends 1.6 cm off at 15 cm/s with
-# the plate at 4.6 deg).  0.70 m needs T >= 3.12 s at 6 deg/s (or >= 11.7 deg/s in
+# short of the 0.60 m start (iLQR on the model ends 0.6 cm off at 6 cm/s with the
+# plate at 3.9 deg).  0.60 m needs T >= 2.97 s at 6 deg/s (or >= 10.1 deg/s in
 # 2.5 s).  We keep the robot's 6 deg/s and lengthen the horizon instead: 125 steps is
-# the bare minimum for the rigid-ball model, 140 steps (3.5 s, reach 0.98 m) is
+# the minimum for the rigid-ball model (120 is too tight), 140 steps (3.5 s, reach 0.98 m) is
 # feasible for both the rolling and the tanh-friction (3 deg) models.  The sponge in
 # PyBullet rolls at only ~45-70 % of 5/7 g sin(theta) (a hollow, faceted shell: 3/5 g
-# and a ~1.5 deg threshold), which cuts the reach at 3.5 s to ~0.6 m; 160 steps
+# and a ~1.5 deg threshold), which cuts the reach at 3.5 s to ~0.6 m, the start
+# distance itself; 160 steps
 # (4.0 s, model reach 1.47 m, sponge ~0.85 m) leaves margin, so we use 160.
-name: ball-plate-2d-sponge-ilqr
+name: ball-plate-1d-sponge-ilqr
 seed: 0
 algorithm: ilqr
 system:
   kind: ball_plate
-  dims: 2
+  dims: 1
   approx_model: rolling          # the Bullet experiments of the thesis used the rolling model
   rate_limit_deg_s: 6.0          # thesis value, kept
   ball: sponge
@@ -34,17 +35,19 @@ system:
   physics_hz: 1000
 dt: 0.025                        # 40 Hz control
 horizon: 160                     # 4.0 s (thesis: 100 steps, infeasible, see above)
-start: {mean: [0.60, 0.70, 0.0, 0.0, 0.0, 0.0], std: 0.0}
-target: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # centre, at rest, plate level
+start: {mean: [0.60, 0.0, 0.0], std: [0.01, 0.0, 0.0]}   # a ball placed by hand: 1 cm
+target: [0.0, 0.0, 0.0]   # centre, at rest, plate level
 # Cost: no running state cost and a control penalty R that matters (u ~ 2.6e-3 rad per
 # step): the plan is then a smooth tilt profile well inside the rate limit instead of
 # bang-bang, so the feedback K still has authority (clamped controls get no feedback).
 cost:                            # 0.5 (x-z)^T Q (x-z) + 0.5 u^T R u per step, 0.5 (x-z)^T Qf (x-z) at the end
   kind: quadratic
-  Q: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-  R: [1000.0, 1000.0]
-  Qf: [10000.0, 10000.0, 1000.0, 1000.0, 1000.0, 1000.0]
+  Q: [0.0, 0.0, 0.0]
+  R: [1000.0]
+  Qf: [10000.0, 1000.0, 1000.0]
 ilqr: {max_iter: 200, tol: 1.0e-9, grad_tol: 1.0e-9, reg_init: 1.0e-6, reg_min: 1.0e-9}
 stop:
+  evaluation_episodes: 7      # thesis fig. 3.8: 7 executions of the plan
+  evaluation_workers: 2
   max_rollouts: 1
-  success: {last_steps: 5, dims: [0, 1], tolerance: 0.05, final_dims: [2, 3], final_tolerance: 0.05}   # at rest (true state)
+  success: {judged_by: hold, last_steps: 5, dims: [0], tolerance: 0.05, final_dims: [1], final_tolerance: 0.05}   # at rest: last 5 steps within 5 cm, last step within 5 cm/s (true state)

@@ -1,0 +1,103 @@
+"""Whether the learned policies hold: the evaluation episodes of every iteration, per run and per
+(system, algorithm).
+
+A policy holds when at least ``stop.success.hold_successes`` of its ``stop.evaluation_episodes``
+fresh episodes (never trained on) end at rest at the centre on the true state.  Beside the hold
+count the section gives the thesis' own criterion (the training rollout alone), the model plan's
+hold count (iteration 0 of the PIREM variants: the approximate model's plan before any learning)
+against the run's incumbent policy (:func:`pirem.algorithms.loop.incumbent`), and the incumbent's
+evaluation final distance and speed.  A PIREM variant that succeeds with its model-only plan
+learned nothing: the row says "model exact: no learning".
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..store import RunReader
+
+#: Algorithms whose iteration 0 is the approximate model's plan, before any learning.
+MODEL_FIRST = ("pirem", "pirem-ilqr-open", "pirem-ilqr-closed")
+
+
+@dataclass
+class HoldRun:
+    """The evaluation outcome of one run, per iteration and for its incumbent policy."""
+
+    seed: int
+    episodes: int
+    successes: list[int]                 # per iteration: evaluation episodes at rest
+    rollout_success: list[bool]          # per iteration: the training rollout's own test (the thesis')
+    hold_iteration: int | None           # first iteration that holds (judged_by: hold), else None
+    incumbent_iteration: int
+    distance_mean: float                 # the incumbent's evaluation episodes [m], [m/s]
+    distance_std: float
+    speed_mean: float
+    speed_std: float
+
+
+def hold_run(run_dir: Path) -> HoldRun | None:
+    """The :class:`HoldRun` of a stored run, or ``None`` when no iteration has evaluation episodes."""
+    reader = RunReader(Path(run_dir))
+    summaries = [s for s in reader.summaries() if s.get("evaluation")]
+    if not summaries:
+        return None
+    meta = reader.metadata()
+    spec = meta.get("spec", {})
+    need = int(spec.get("stop", {}).get("success", {}).get("hold_successes", 6))
+    counts = [int(s["evaluation"]["successes"]) for s in summaries]
+    top = max(counts)
+    best = max(i for i, c in enumerate(counts) if c == top)       # the newest of the best (loop.incumbent)
+    ev = summaries[best]["evaluation"]
+    holds = [int(s["iteration"]) for s, c in zip(summaries, counts) if c >= need]
+    nan = float("nan")
+    return HoldRun(seed=int(meta.get("run", {}).get("seed", spec.get("seed", 0))),
+                   episodes=int(ev["episodes"]), successes=counts,
+                   rollout_success=[bool(s.get("rollout_success", s.get("success"))) for s in summaries],
+                   hold_iteration=holds[0] if holds else None, incumbent_iteration=int(summaries[best]["iteration"]),
+                   distance_mean=float(ev.get("final_distance_mean", nan)),
+                   distance_std=float(ev.get("final_distance_std", nan)),
+                   speed_mean=float(ev.get("final_speed_mean", nan) if ev.get("final_speed_mean") is not None else nan),
+                   speed_std=float(ev.get("final_speed_std", nan) if ev.get("final_speed_std") is not None else nan))
+
+
+def _cm(values: list[float]) -> str:
+    a = 100.0 * np.asarray(values, float)
+    a = a[np.isfinite(a)]
+    if not a.size:
+        return "–"
+    return f"{a.mean():.2g}" if a.size == 1 else f"{a.mean():.2g} ± {a.std(ddof=1):.2g}"
+
+
+def hold_markdown(groups: dict[tuple[str, str], list[str]]) -> list[str]:
+    """The section "Policies that hold" for ``{(system, algorithm): [run folder, ...]}``; empty
+    when no run has evaluation episodes."""
+    rows = []
+    for (system, algorithm), paths in sorted(groups.items()):
+        runs = sorted((r for r in (hold_run(Path(p)) for p in paths) if r is not None), key=lambda r: r.seed)
+        if not runs:
+            continue
+        n = runs[0].episodes
+        to_hold = ", ".join(str(r.hold_iteration + 1) if r.hold_iteration is not None else "✗" for r in runs)
+        thesis = ", ".join(str(r.rollout_success.index(True) + 1) if any(r.rollout_success) else "✗" for r in runs)
+        model = algorithm in MODEL_FIRST
+        model_vs = ", ".join(f"{r.successes[0]}→{r.successes[r.incumbent_iteration]}" for r in runs) if model else "–"
+        flag = " (model exact: no learning)" if model and any(r.hold_iteration == 0 for r in runs) else ""
+        rows.append([system, algorithm + flag, ", ".join(str(r.seed) for r in runs),
+                     f"{sum(r.hold_iteration is not None for r in runs)}/{len(runs)}", to_hold, thesis,
+                     " / ".join(",".join(map(str, r.successes)) for r in runs), model_vs,
+                     _cm([r.distance_mean for r in runs]), _cm([r.speed_mean for r in runs])])
+    if not rows:
+        return []
+    header = ["system", "algorithm", "seeds", "hold", "rollouts to hold", "rollouts to the thesis' success",
+              f"at rest of {n} per iteration", "model plan → incumbent", "incumbent distance [cm]",
+              "incumbent speed [cm/s]"]
+    lines = ["", "## Policies that hold (evaluation episodes, true state)", "",
+             "Hold: at least `stop.success.hold_successes` of the evaluation episodes (fresh start draws, never "
+             "trained on) end at rest at the centre. The thesis' success is the training rollout's own test. "
+             "Distance and speed: the incumbent policy's evaluation means, mean ± std over seeds.", "",
+             "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return lines + [""]
