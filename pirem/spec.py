@@ -234,6 +234,11 @@ class IlqrSpec(Strict):
         "near the data its GP was trained on (not in the thesis)")
     belief_alphas: list[float] | None = Field(
         None, description="line-search parameters of belief-space iLQR (default 11 values 1 .. 1e-3)")
+    model_feedback: Literal["state", "deviation"] = Field(
+        "state", description="closed-loop PIREM-iLQR: the approximate model's gains K^a act on the whole "
+        "residual, u = w + K^a (x - x^a) + K^r (x - x^a - mu) (state, Algorithm 4), or on the deviation from "
+        "the predicted mean, u = c + (K^a + K^r) (x - x^a - mu) (deviation: the planned control c is the mean "
+        "total control, so the box |c| <= u_max keeps it executable; not in the thesis)")
 
 
 class InputGroup(Strict):

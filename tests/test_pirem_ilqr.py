@@ -93,7 +93,41 @@ def test_train_swings_up_within_ten_rollouts(tmp_path, mode):
     assert summaries[-1]["success"] and len(summaries) <= 10
 
 
-@pytest.mark.parametrize("alg", ["pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-closed"])
+def deviation_spec(horizon: int = 10):
+    spec = load_spec(SPECS["closed"])
+    return spec.model_copy(update={"horizon": horizon, "ilqr": spec.ilqr.model_copy(
+        update={"belief_max_iter": 4, "max_iter": 15, "model_feedback": "deviation", "belief_feedback": True})})
+
+
+def test_model_feedback_on_the_deviation_keeps_the_planned_mean_control_in_the_box():
+    """``ilqr.model_feedback: deviation``: at the predicted mean the executed control is the
+    plan's control (inside the box), and around it the gain is ``K^a + K^r`` (central differences)."""
+    from pirem.algorithms.build import build_experiment
+    from pirem.algorithms.loop import execute
+
+    spec = deviation_spec()
+    exp = build_experiment(spec)
+    hist = []
+    for k in range(2):
+        rng = np.random.default_rng([0, k])
+        plan = exp.algorithm.plan(k, hist, rng)
+        hist.append(execute(exp, plan.policy, rng))
+    res_a = exp.algorithm.nominal()[0]
+    c = plan.trajectory["u"]
+    x_mean = plan.prediction[0]
+    u_max = exp.u_max
+    assert np.all(np.abs(c) <= u_max + 1e-12)
+    h = 1e-6
+    for t in range(spec.horizon):
+        np.testing.assert_allclose(plan.policy(x_mean[t], t), np.clip(c[t], -u_max, u_max), atol=1e-12)
+        if np.all(np.abs(c[t]) < 0.9 * u_max):
+            fd = np.stack([(plan.policy(x_mean[t] + h * e, t) - plan.policy(x_mean[t] - h * e, t)) / (2 * h)
+                           for e in np.eye(2)], axis=1)
+            K_r = plan.trajectory["K"][t][:, :2]
+            np.testing.assert_allclose(fd, res_a.K[t] + K_r, rtol=1e-5, atol=1e-8)
+
+
+@pytest.mark.parametrize("alg", ["pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-closed", "deviation"])
 def test_restore_gives_the_uninterrupted_plan(alg):
     """``restore(policy, gp_snapshot)`` (used by ``--resume``) reproduces the warm starts."""
     import json
@@ -101,9 +135,12 @@ def test_restore_gives_the_uninterrupted_plan(alg):
     from pirem.algorithms.build import build_experiment
     from pirem.algorithms.loop import execute, policy_from_message, policy_message
 
-    spec = load_spec(ROOT / "experiments" / "pendulum" / f"{alg}.yaml")
-    spec = spec.model_copy(update={"horizon": 10, "ilqr": spec.ilqr.model_copy(
-        update={"belief_max_iter": 4, "max_iter": 15})})
+    if alg == "deviation":
+        spec = deviation_spec()
+    else:
+        spec = load_spec(ROOT / "experiments" / "pendulum" / f"{alg}.yaml")
+        spec = spec.model_copy(update={"horizon": 10, "ilqr": spec.ilqr.model_copy(
+            update={"belief_max_iter": 4, "max_iter": 15})})
     exp = build_experiment(spec)
     hist, plans = [], []
     for k in range(3):

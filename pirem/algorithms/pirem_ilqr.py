@@ -20,6 +20,12 @@
 * Executed policy: ``SuperposedPolicy`` of ``u^a_t + K^a_t (x - x^a_t)`` (``K^a = 0``
   open-loop) and ``Delta u_bar_t + K^r_t (x - x^a_t - Delta mu_bar_t)``, i.e.
   ``u = u^a + K^a Delta x + Delta u_bar + K^r (Delta x - Delta mu_bar)``, clipped.
+* ``ilqr.model_feedback: deviation`` (closed-loop, not in the thesis): the model's gains act on
+  the deviation from the predicted mean only, ``u = c + (K^a + K^r) (Delta x - Delta mu_bar)``.
+  The iLQR control ``c`` is then the mean total control, and its box ``|c| <= u_max`` is the
+  limit the plant enforces; with ``K^a Delta x`` on the whole residual the planned mean control
+  ``w + K^a Delta mu_bar`` leaves the box wherever the real system lags the model (the sponge
+  ball), and the belief predicts tilt changes the plant cannot make.
 """
 from __future__ import annotations
 
@@ -81,11 +87,18 @@ class PiremIlqr:
             self._nominal = (res, time.perf_counter() - t0)
         return self._nominal
 
+    @property
+    def on_deviation(self) -> bool:
+        """Whether the model's gains act on the deviation from the predicted mean (``ilqr.model_feedback``)."""
+        return self.closed_loop and self.spec.ilqr.model_feedback == "deviation"
+
     def restore(self, policy, gp_snapshot: dict | None) -> None:
         """Warm starts of a resumed run: the last residual plan and GP hyperparameters."""
         if isinstance(policy, SuperposedPolicy):
             self._w_prev = np.asarray(policy.base.u_ref) + np.asarray(policy.residual.u_ref)
             self._Kr_prev = np.array(policy.residual.K)
+            if self.on_deviation:                     # the stored gains are K^a + K^r
+                self._Kr_prev = self._Kr_prev - self.nominal()[0].K
         if gp_snapshot is not None:
             self._log_hyp = np.asarray(gp_snapshot["log_hyp"], dtype=np.float64)
 
@@ -118,9 +131,13 @@ class PiremIlqr:
         gp = fit_dynamics_gp(spec, X, Y, rng, self._log_hyp, data["columns"])
         t_gp = time.perf_counter() - t0
         K_c = self._Kr_prev if spec.ilqr.belief_feedback else None
-        if K_c is None and spec.ilqr.belief_feedback and spec.ilqr.belief_feedback_init == "model":
-            K_c = res_a.K                       # first residual search: the model plan's gains
-        dyn = ResidualBeliefDynamics(gp, x_a, u_a, K_a, K_c, prior=G, process_noise=spec.gp.noise == "process")
+        if self.on_deviation:                   # the model's gains on the deviation from the mean only
+            K_mean, K_c = None, res_a.K + (0.0 if K_c is None else K_c)
+        else:
+            K_mean = K_a
+            if K_c is None and spec.ilqr.belief_feedback and spec.ilqr.belief_feedback_init == "model":
+                K_c = res_a.K                   # first residual search: the model plan's gains
+        dyn = ResidualBeliefDynamics(gp, x_a, u_a, K_mean, K_c, prior=G, process_noise=spec.gp.noise == "process")
         b0 = start_belief(spec)
         b0[:n] -= x_a[0]
         w_init = u_a if self._w_prev is None else self._w_prev
@@ -133,7 +150,10 @@ class PiremIlqr:
         self._w_prev = res.u.copy()
         self._Kr_prev = bp.K_mean.copy()
         self._log_hyp = np.array(gp.log_hyp)
-        policy = superposed_policy(x_a, u_a, K_a, bp.mean, res.u - u_a, bp.K_mean, self.u_max)
+        if self.on_deviation:
+            policy = superposed_policy(x_a, u_a, None, bp.mean, res.u - u_a, K_a + bp.K_mean, self.u_max)
+        else:
+            policy = superposed_policy(x_a, u_a, K_a, bp.mean, res.u - u_a, bp.K_mean, self.u_max)
         return Plan(policy=policy, policy_search_s=elapsed, ilqr_trace=res.trace,
                     trajectory=dict(x=res.x, u=res.u, k=res.k, K=res.K, name="residual-belief-plan"),
                     prediction=(x_a + bp.mean, bp.cov),
