@@ -183,6 +183,9 @@ class SaturatingCostSpec(Strict):
     final_weight: float = Field(
         1.0, gt=0.0, description="weight of the final state's cost in the sum over the horizon (1: the "
         "thesis' plain sum, eq. 2.15; larger asks for the target at the end, e.g. a ball at rest)")
+    final_steps: int = Field(
+        1, ge=1, description="belief-space iLQR: how many of the last states weigh final_weight (e.g. "
+        "stop.success.last_steps, the window the success test judges; not in the thesis)")
     variance_weight: float = Field(0.0, ge=0.0, description="weight of the trace of the state covariance (belief iLQR)")
     control_weight: float = Field(0.0, ge=0.0, description="quadratic control penalty (iLQR)")
     variance_weights: list[float] | None = Field(

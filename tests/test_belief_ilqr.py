@@ -214,6 +214,29 @@ def test_belief_cost_derivatives():
     assert np.linalg.eigvalsh(psd).min() >= -1e-12
 
 
+def test_belief_cost_final_window_weighs_the_last_states():
+    """``final_steps = k``: running steps t > T - k weigh ``final_weight`` (value against the plain
+    cost, gradient against central differences); earlier steps are unchanged."""
+    rng = np.random.default_rng(9)
+    sat = TrigSaturatingCost([0.0, np.pi], [0.1, 1.0], 1.0, (1,))
+    T = 6
+    offset = rng.normal(size=(T + 1, 2))
+    plain = BeliefCost(sat, 2, control_weight=0.1, offset=offset, final_weight=7.0)
+    window = BeliefCost(sat, 2, control_weight=0.1, offset=offset, final_weight=7.0, final_steps=3, horizon=T,
+                        psd_hessian=False)
+    b = np.stack([pack(rng.normal(size=2), _spd(rng, 2, 0.05)) for _ in range(T)])
+    u = rng.normal(size=(T, 1))
+    t = np.arange(T)
+    state = plain.running(b, u, t) - 0.05 * np.sum(u * u, axis=1)          # the state terms alone
+    w = np.where(t > T - 3, 7.0, 1.0)                                      # t = 4, 5 and the final x_T
+    np.testing.assert_allclose(window.running(b, u, t), w * state + 0.05 * np.sum(u * u, axis=1), rtol=1e-12)
+    lx, *_ = window.running_derivatives(b, u, t)
+    for i in range(T):
+        g = _central_fd(lambda z: window.running(z[None], u[i][None], t[i:i + 1]), b[i])[0]
+        np.testing.assert_allclose(lx[i], g, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(window.final(b[:1]), plain.final(b[:1]), rtol=1e-12)
+
+
 # ------------------------------------------------------------------ ilqr(time_varying)
 def test_ilqr_time_varying_matches_lqr_solution():
     """x_{t+1} = x_t + b_t u_t with cost r/2 sum u^2 + q/2 (x_T - 1)^2: closed-form optimum."""

@@ -116,7 +116,9 @@ class BeliefCost:
     ``l(b, u, t) = E[c(x_t)] + variance_weight * sum_i v_i Sigma_ii + control_weight |u|^2 / 2
     + proximal_weight |u - u_ref_t|^2 / 2`` (the last term a trust region around a reference
     plan ``u_ref (T, m)``, e.g. the previous one: not in the thesis)
-    and ``l_f(b) = E[c(x_T)] + variance_weight * sum_i v_i Sigma_ii``, where the real state is
+    and ``l_f(b) = E[c(x_T)] + variance_weight * sum_i v_i Sigma_ii``, times ``final_weight``; with
+    ``final_steps = k > 1`` the state terms of the running steps ``t > horizon - k`` weigh
+    ``final_weight`` too (the last ``k`` states: the success test's window), where the real state is
     ``x_t ~ N(offset_t + mu, Sigma)`` (``offset = x^a`` for PIREM-iLQR: the moving target
     ``Delta x_{g,t} = x_g - x^a_t`` of eq. 2.67; ``None`` for PILCO-iLQR).
     """
@@ -124,7 +126,7 @@ class BeliefCost:
     def __init__(self, sat: TrigSaturatingCost, n: int, variance_weight: float = 0.0,
                  variance_weights=None, control_weight: float = 0.0, offset=None,
                  final_weight: float = 1.0, hess_eps: float = 1e-4, psd_hessian: bool = True,
-                 u_ref=None, proximal_weight: float = 0.0):
+                 u_ref=None, proximal_weight: float = 0.0, final_steps: int = 1, horizon: int | None = None):
         self.sat = sat
         self.u_ref = None if u_ref is None or proximal_weight <= 0 else np.asarray(u_ref, dtype=np.float64)
         self.pw = float(proximal_weight) if self.u_ref is not None else 0.0
@@ -135,6 +137,8 @@ class BeliefCost:
         self.rw = float(control_weight)
         self.offset = None if offset is None else np.asarray(offset, dtype=np.float64)
         self.final_weight = float(final_weight)
+        #: running steps t > horizon - final_steps weigh final_weight too (the last final_steps states)
+        self._late = None if final_steps <= 1 or horizon is None else horizon - final_steps
         self.hess_eps = hess_eps
         self.psd_hessian = psd_hessian
         # gradient of sum_i v_i Sigma_ii w.r.t. b (Sigma_ii sits at the vech diagonal slots)
@@ -158,6 +162,13 @@ class BeliefCost:
         off = np.broadcast_to(self._offset(t), (b.shape[0], self.n))
         return rowwise(value, b, off, failures=self.failures) + b @ self._var_grad
 
+    def _step_weight(self, t, rows: int) -> np.ndarray:
+        """Weight of the state cost at running steps ``t``: ``final_weight`` in the final window."""
+        if self._late is None:
+            return np.ones(rows)
+        t = np.broadcast_to(np.asarray(t, dtype=int), (rows,))
+        return np.where(t > self._late, self.final_weight, 1.0)
+
     def _control_change(self, u, t) -> np.ndarray:
         """``u - u_ref_t`` of the trust-region term (zeros without one)."""
         if self.u_ref is None:
@@ -168,7 +179,7 @@ class BeliefCost:
         b = np.atleast_2d(b)
         u = np.atleast_2d(u)
         du = self._control_change(u, t)
-        return (self._state_value(b, t) + 0.5 * self.rw * np.sum(u * u, axis=1)
+        return (self._step_weight(t, b.shape[0]) * self._state_value(b, t) + 0.5 * self.rw * np.sum(u * u, axis=1)
                 + 0.5 * self.pw * np.sum(du * du, axis=1))
 
     def final(self, b) -> np.ndarray:
@@ -197,8 +208,9 @@ class BeliefCost:
         u = np.atleast_2d(u)
         T, m = u.shape
         t = np.asarray(t, dtype=int)
-        lx = np.stack([self._grad(b[i], t[i]) for i in range(T)])
-        lxx = self._psd(self._hess(b, t if self.offset is not None else None))
+        w = self._step_weight(t, T)
+        lx = w[:, None] * np.stack([self._grad(b[i], t[i]) for i in range(T)])
+        lxx = w[:, None, None] * self._psd(self._hess(b, t if self.offset is not None else None))
         lu = self.rw * u + self.pw * self._control_change(u, t)
         luu = np.broadcast_to((self.rw + self.pw) * np.eye(m), (T, m, m)).copy()
         return lx, lu, lxx, luu, np.zeros((T, m, self.L))
@@ -566,7 +578,8 @@ def belief_cost_from_spec(spec, offset=None, u_ref=None) -> BeliefCost:
     c = spec.cost
     sat = saturating_cost(spec)
     return BeliefCost(sat, len(spec.target), c.variance_weight, c.variance_weights, c.control_weight, offset,
-                      final_weight=c.final_weight, u_ref=u_ref, proximal_weight=spec.ilqr.belief_proximal_weight)
+                      final_weight=c.final_weight, u_ref=u_ref, proximal_weight=spec.ilqr.belief_proximal_weight,
+                      final_steps=c.final_steps, horizon=spec.horizon)
 
 
 def start_belief(spec) -> np.ndarray:
