@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..spec import ExperimentSpec
+from ..spec import BallPlateSystem, ExperimentSpec
+from ..store.foxglove import BallPlateScene
 from ..systems import control_limit, make_system
 from .costs import deterministic_cost
 from .ilqr_plan import ModelIlqr
@@ -37,12 +38,9 @@ def scene_function(spec: ExperimentSpec):
     plant reports; the start of the rollout repeats the first reported step.
     Returns ``None`` for systems without a 3D scene.
     """
-    from ..spec import BallPlateSystem
-
     system = spec.system
     if not isinstance(system, BallPlateSystem):
         return None
-    from ..store.foxglove import BallPlateScene
 
     def scene_of(rollout):
         pos, tilt = rollout.extras.get("ball_position"), rollout.extras.get("tilt")

@@ -6,7 +6,7 @@ return ``X (N, D)``, ``Y (N, n)`` stacked rollout by rollout, time step by time 
 
 A training set is also described by a JSON-friendly *record* (:func:`training_record`:
 which rollouts and steps, how the rows are formed, any prior mean) that the GP snapshot
-stores, so that :func:`pirem.store.load_gp` rebuilds the exact predictor of an iteration
+stores, so that :func:`pirem.algorithms.stored_gp.load_gp` rebuilds the exact predictor of an iteration
 from the stored rollouts (:func:`dataset_from_record`).
 """
 from __future__ import annotations
@@ -181,7 +181,7 @@ def training_set(rollouts: Sequence, kind: str, contact_margin: int | None, **kw
     """``(X, Y, record)`` of the GP training set of ``rollouts``: the :func:`training_record`
     (``kw``: ``angle_idx`` or ``x_a, u_a, prior``) with the fence-contact transitions left
     out (:func:`contact_exclusions`; ``contact_margin=None`` keeps them), and the data
-    built from that record, the same way :func:`pirem.store.load_gp` rebuilds it."""
+    built from that record, the same way :func:`pirem.algorithms.stored_gp.load_gp` rebuilds it."""
     excluded = [] if contact_margin is None else contact_exclusions(rollouts, contact_margin)
     record = training_record(rollouts, kind, excluded=excluded, **kw)
     X, Y = dataset_from_record(record, dict(enumerate(rollouts)))

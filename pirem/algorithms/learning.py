@@ -6,25 +6,23 @@ import numpy as np
 from ..spec import ExperimentSpec
 from ..systems import Model, Plant
 from .loop import Algorithm
+from .pilco import Pilco
+from .pilco_ilqr import PilcoIlqr
+from .pirem_ilqr import PiremIlqr
+from .pirem_rbf import Pirem
+
+#: The learning algorithms by spec name: ``(spec, model, u_max) -> Algorithm``.
+LEARNERS = {
+    "pilco": lambda spec, model, u_max: Pilco(spec, model, u_max),
+    "pirem": lambda spec, model, u_max: Pirem(spec, model, u_max),
+    "pilco-ilqr": lambda spec, model, u_max: PilcoIlqr(spec, model, u_max),
+    "pirem-ilqr-open": lambda spec, model, u_max: PiremIlqr(spec, model, u_max, closed_loop=False),
+    "pirem-ilqr-closed": lambda spec, model, u_max: PiremIlqr(spec, model, u_max, closed_loop=True),
+}
 
 
 def make_algorithm(spec: ExperimentSpec, plant: Plant, model: Model, u_max: np.ndarray) -> Algorithm:
     """PILCO (Alg. 1), PIREM (Alg. 2), PILCO-iLQR (Alg. 3) or PIREM-iLQR (Alg. 4)."""
-    name = spec.algorithm
-    if name == "pilco":
-        from .pilco import Pilco
-
-        return Pilco(spec, model, u_max)
-    if name == "pirem":
-        from .pirem_rbf import Pirem
-
-        return Pirem(spec, model, u_max)
-    if name == "pilco-ilqr":
-        from .pilco_ilqr import PilcoIlqr
-
-        return PilcoIlqr(spec, model, u_max)
-    if name in ("pirem-ilqr-open", "pirem-ilqr-closed"):
-        from .pirem_ilqr import PiremIlqr
-
-        return PiremIlqr(spec, model, u_max, closed_loop=name.endswith("closed"))
-    raise ValueError(f"unknown algorithm {name!r}")
+    if spec.algorithm not in LEARNERS:
+        raise ValueError(f"unknown algorithm {spec.algorithm!r}")
+    return LEARNERS[spec.algorithm](spec, model, u_max)

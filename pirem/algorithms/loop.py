@@ -20,7 +20,9 @@ from typing import Any, Callable, Iterator, Protocol
 
 import numpy as np
 
+from ..control.policies import policy_from_dict
 from ..spec import ExperimentSpec
+from ..store import RunReader, StoreError
 from ..systems import Model, Plant, Rollout, angle_dims, control_limit, run_episode
 from .parallel_searches import run_searches
 
@@ -346,8 +348,6 @@ def train(exp: Experiment, writer: Any, progress: Progress | None = None,
     read back as history instead of being repeated.  Returns all iteration summaries.
     Raises :class:`RunFailure` when an iteration fails.
     """
-    from ..store import RunReader, StoreError
-
     notify = progress or (lambda event: None)
     max_iter = max_iterations(exp)
     reader = RunReader(writer.run_dir)
@@ -443,8 +443,6 @@ def policy_message(policy: Any) -> dict:
 
 def policy_from_message(data: dict) -> Any:
     """Rebuild a policy from its ``/policy`` message (inverse of :func:`policy_message`)."""
-    from ..control.policies import policy_from_dict
-
     return policy_from_dict({"kind": data["kind"], **data["params"]})
 
 

@@ -38,14 +38,6 @@ class TrigSaturatingCost:
         wy[list(self.angle_idx)] = 0.0
         self.sat = saturating(augment(self.target, self.angle_idx), wy, width)   # a mixture for a list of widths
 
-    @classmethod
-    def from_spec(cls, spec) -> "TrigSaturatingCost":
-        """The spec's saturating cost (``cost.width``, ``cost.weights``, angles of the system)."""
-        from ..systems import angle_dims
-
-        c = spec.cost
-        return cls(spec.target, c.weights, c.width, angle_dims(spec), c.final_weight)
-
     def __call__(self, x) -> np.ndarray:
         """Deterministic cost of states ``x (B,n)`` (or ``(n,)``)."""
         return self.sat(augment(np.asarray(x, dtype=np.float64), self.angle_idx))

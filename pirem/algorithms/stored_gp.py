@@ -12,8 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .reader import RunReader
-from .schemas import StoreError
+from ..gp import ExactGP, SparseGP
+from ..store import RunReader, StoreError
+from .dataset import dataset_from_record
+from .loop import rollout_from_record
 
 __all__ = ["load_gp", "gp_snapshot_of"]
 
@@ -32,10 +34,6 @@ def gp_snapshot_of(run: Path | str, iteration: int) -> dict:
 def load_gp(run: Path | str, iteration: int):
     """The GP (:class:`~pirem.gp.ExactGP` or :class:`~pirem.gp.SparseGP`) that
     ``iteration`` of ``run`` fitted, rebuilt from the stored snapshot and rollouts."""
-    from ..algorithms.dataset import dataset_from_record
-    from ..algorithms.loop import rollout_from_record
-    from ..gp import ExactGP, SparseGP
-
     snap = gp_snapshot_of(run, iteration)
     if "data" not in snap:
         raise StoreError(f"{run}: the GP snapshot of iteration {iteration} has no training-set record "
