@@ -34,7 +34,8 @@ def scene_function(spec: ExperimentSpec):
     """For ball-and-plate runs, a function turning a rollout into a Foxglove scene.
 
     Uses the per-step ``ball_position`` (world, m) and ``tilt`` extras the PyBullet
-    plant reports; the start of the rollout repeats the first reported step.
+    plant reports; the start of the rollout repeats the first reported step.  On the KUKA
+    mount the arm is drawn at the measured ``joint_angles`` (``systems.bullet.iiwa``).
     Returns ``None`` for systems without a 3D scene.
     """
     from ..spec import BallPlateSystem
@@ -43,6 +44,8 @@ def scene_function(spec: ExperimentSpec):
     if not isinstance(system, BallPlateSystem):
         return None
     from ..store.foxglove import BallPlateScene
+    from ..systems.bullet.iiwa import arm_poses
+    from ..systems.bullet.plant import FENCE_THICKNESS, PLATE_THICKNESS
 
     def scene_of(rollout):
         pos, tilt = rollout.extras.get("ball_position"), rollout.extras.get("tilt")
@@ -50,8 +53,15 @@ def scene_function(spec: ExperimentSpec):
             return None
         pos = np.concatenate([pos[:1], pos]).astype(float)
         tilt = np.concatenate([tilt[:1], tilt]).astype(float)
+        q, origin = rollout.extras.get("joint_angles"), rollout.extras.get("plate_position")
+        if system.mount != "kuka" or q is None or origin is None:
+            return BallPlateScene(ball_radius=system.ball_radius,
+                                  plate_half_extents=(system.plate_half_extent, system.plate_half_extent),
+                                  fence_height=system.fence_height, ball_position=pos, plate_tilt=tilt)
+        arm = arm_poses(np.concatenate([q[:1], q]), np.concatenate([origin[:1], origin]), PLATE_THICKNESS)
         return BallPlateScene(ball_radius=system.ball_radius,
                               plate_half_extents=(system.plate_half_extent, system.plate_half_extent),
-                              fence_height=system.fence_height, ball_position=pos, plate_tilt=tilt)
+                              fence_height=system.fence_height, ball_position=pos, plate_tilt=tilt,
+                              plate_thickness=PLATE_THICKNESS, fence_thickness=FENCE_THICKNESS, arm=arm)
 
     return scene_of

@@ -32,7 +32,7 @@ from mcap.writer import CompressionType, Writer
 
 import pirem
 from . import schemas as S
-from .foxglove import BallPlateScene, frame_transform, scene_update
+from .foxglove import BallPlateScene, frame_transforms, scene_update
 from .reader import (ITER_RE, META_FILE, ROLLOUTS_RE, TMP_SUFFIX, RunReader, indexed_files, iter_file_name,
                      rollouts_file_name)
 from .schemas import StoreError, encode, schema_bytes
@@ -271,8 +271,8 @@ class IterationWriter:
                 time = int(times[s])
                 self.write("/rollout/step", S.ROLLOUT_STEP, msg, time)
                 if scene is not None:
-                    if np.all(np.isfinite(scene.plate_tilt[s])):
-                        self.write("/tf", S.FRAME_TRANSFORM, frame_transform(scene, s, time), time)
+                    for transform in frame_transforms(scene, s, time):
+                        self.write("/tf", S.FRAME_TRANSFORM, transform, time)
                     self.write("/scene", S.SCENE_UPDATE, scene_update(scene, s, time), time)
             summary = {"iteration": self.iteration, "rollout": index, "episode": episode, "kind": kind,
                        "status": rollout.status, "message": rollout.message, "steps": steps,

@@ -59,6 +59,8 @@ from .balls import SOFT_BALLS, create_lumpy_ball, create_rigid_ball, create_soft
 
 #: World position of the plate's top centre on the KUKA mount [m].
 KUKA_PIVOT = (0.45, 0.0, 0.95)
+#: Revolute joints of the KUKA iiwa.
+KUKA_JOINTS = 7
 #: Joint torque limits of the KUKA iiwa used by POSITION_CONTROL [N m].
 KUKA_FORCES = (320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0)
 #: Joint targets are refreshed every this many physics steps (200 Hz at 1 kHz physics).
@@ -173,7 +175,8 @@ class BulletBallPlate:
     ball end the episode with ``info["status"]`` and ``info["message"]``.  Other info
     keys: ``fence_contact`` (bool), ``true_state`` (n,), ``tilt`` (2,) measured,
     ``command`` (2,) commanded tilt, ``ball_position`` (3,) world axes with the origin at
-    the plate's top centre, ``plate_position`` (3,) world position of that centre.
+    the plate's top centre, ``plate_position`` (3,) world position of that centre, and on
+    the KUKA mount ``joint_angles`` (7,) the arm's measured joint angles (rad).
     """
 
     def __init__(self, config: BulletConfig):
@@ -309,7 +312,7 @@ class BulletBallPlate:
         c = self.client
         self.plate = p.loadURDF(str(self._kuka_urdf()), basePosition=[0, 0, 0], useFixedBase=True,
                                 physicsClientId=c)
-        self.n_arm = 7
+        self.n_arm = KUKA_JOINTS
         self.plate_link, self.fence_link = 7, 8
         info = [p.getJointInfo(self.plate, j, physicsClientId=c) for j in range(self.n_arm)]
         self._lower = [i[8] for i in info]
@@ -545,7 +548,14 @@ class BulletBallPlate:
                     true_state=self._state(local[:2], true_vel, obs["tilt"]), tilt=obs["tilt"].copy(),
                     command=self.command.copy(), ball_position=obs["world"] - obs["origin"],
                     plate_position=obs["origin"].copy())
+        if cfg.mount == "kuka":
+            info["joint_angles"] = self._joint_angles()
         return x, info
+
+    def _joint_angles(self) -> np.ndarray:
+        """The KUKA arm's measured joint angles (rad), joints 1 to 7."""
+        states = p.getJointStates(self.plate, list(range(self.n_arm)), physicsClientId=self.client)
+        return np.array([s[0] for s in states], dtype=float)
 
     def _touching_fence(self) -> bool:
         """Rigid ball: whether the last physics step has contact points with the fence."""
@@ -571,11 +581,15 @@ class BulletBallPlate:
                                     true_state=self._fail_state(), tilt=self.tilt.copy() if self.cfg.mount == "plate"
                                     else np.full(2, np.nan), command=self.command.copy(),
                                     ball_position=np.full(3, np.nan), plate_position=np.full(3, np.nan))
+        if self.cfg.mount == "kuka":
+            info["joint_angles"] = np.full(KUKA_JOINTS, np.nan)
         x = self._fail_state()
         if obs is not None and np.all(np.isfinite(obs["local"])):
             local = obs["local"]
             x = self._state(local[:2], (local[:2] - self._true_prev) / self.cfg.dt, obs["tilt"])
             info.update(tilt=obs["tilt"].copy(), ball_position=obs["world"] - obs["origin"],
                         plate_position=obs["origin"].copy(), true_state=x.copy())
+            if self.cfg.mount == "kuka":
+                info["joint_angles"] = self._joint_angles()
         self._dead_result = (x.copy(), dict(info))
         return x, info
