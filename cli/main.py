@@ -174,7 +174,7 @@ def _table(title: str, columns: list[str]) -> Table:
     return table
 
 
-def _train_one(spec, writer, context: RunContext) -> bool:
+def _train_one(spec, writer, context: RunContext, live=None) -> bool:
     from pirem.algorithms import build_experiment, train
     from pirem.algorithms.build import scene_function
     from pirem.algorithms.loop import max_iterations
@@ -190,6 +190,8 @@ def _train_one(spec, writer, context: RunContext) -> bool:
                 k = event["iteration"]
                 bar.update(task, total=event["max_iterations"],
                            description=f"{spec.name} seed {spec.seed}: iteration {k} {event['stage']}")
+                if live is not None:
+                    live.progress(event)
                 if event["stage"] == "done":
                     bar.update(task, completed=k + 1)
                     if event["summary"]["success"]:
@@ -230,24 +232,29 @@ def train(
     strict: bool = typer.Option(False, "--strict", help="Exit 1 when a run misses its success criterion."),
     workers: Optional[int] = typer.Option(None, "--workers", metavar="N", min=1,
                                           help="Train the runs in a pool of N processes."),
+    live: bool = typer.Option(False, "--live", help="Serve the run to Foxglove while it trains (docs/live.md)."),
+    port: int = typer.Option(8765, "--port", metavar="PORT", help="Port of the --live server."),
+    live_host: str = typer.Option("127.0.0.1", "--live-host", metavar="HOST",
+                                  help="Address the --live server binds (other than 127.0.0.1: open to the network)."),
 ) -> None:
     """Run experiments: learn (or plan) and execute on the real plant, storing everything."""
+    from cli.live import live_session, observer_of
     from pirem.spec import load_spec, parse_spec
     from pirem.store import RunWriter
 
     context = RunContext()
-    with exit_codes(context):
+    with exit_codes(context), live_session(live, port, live_host, err, InputError, workers is not None) as view:
         results = []
         if resume is not None:
             if specs:
                 raise InputError(["--resume takes a run folder and no spec files"])
             if workers is not None:
                 raise InputError(["--workers trains new runs in parallel; --resume continues one run"])
-            writer = RunWriter.open(resume)
+            writer = RunWriter.open(resume, observer_of(view))
             spec = parse_spec(writer.spec, f"stored in {resume}")
             for old, new, reason in writer.set_aside_damaged():
                 err.print(f"{old.name} is {reason}: kept as {new.name}; its iteration is redone")
-            results.append(_train_one(spec, writer, context))
+            results.append(_train_one(spec, writer, context, view))
         else:
             if not specs:
                 raise InputError(["give at least one spec file (or --resume RUN)"])
@@ -262,8 +269,9 @@ def train(
                 results = train_in_pool(run_specs, out_dir, workers)
             else:
                 for run_spec in run_specs:
-                    writer = RunWriter.create(out_dir, run_spec.model_dump(mode="json"), run_spec.seed)
-                    results.append(_train_one(run_spec, writer, context))
+                    writer = RunWriter.create(out_dir, run_spec.model_dump(mode="json"), run_spec.seed,
+                                              observer=observer_of(view))
+                    results.append(_train_one(run_spec, writer, context, view))
         if strict and not all(results):
             raise typer.Exit(1)
 
@@ -274,13 +282,18 @@ def rollout(
     iteration: Optional[int] = typer.Option(None, "--iteration", metavar="K",
                                             help="Execute the policy of this iteration (default: the last)."),
     episodes: int = typer.Option(1, "--episodes", min=1, metavar="N", help="How many executions."),
+    live: bool = typer.Option(False, "--live", help="Serve the rollouts to Foxglove while they run (docs/live.md)."),
+    port: int = typer.Option(8765, "--port", metavar="PORT", help="Port of the --live server."),
+    live_host: str = typer.Option("127.0.0.1", "--live-host", metavar="HOST",
+                                  help="Address the --live server binds (other than 127.0.0.1: open to the network)."),
 ) -> None:
     """Execute a stored policy again from fresh start states and store those rollouts in the run."""
+    from cli.live import live_session, observer_of
     from pirem.algorithms import rerun
     from pirem.store import RunReader
 
-    with exit_codes():
-        result = rerun(run, iteration, episodes)
+    with exit_codes(), live_session(live, port, live_host, err, InputError) as view:
+        result = rerun(run, iteration, episodes, observer=observer_of(view))
         n = len(result.episodes[0].final_state) if result.episodes else 0
         names = _state_names(RunReader(run).metadata().get("spec"), n)
         table = _table(f"policy of iteration {result.policy_iteration}",

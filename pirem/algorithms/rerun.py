@@ -17,7 +17,7 @@ import numpy as np
 from ..spec import parse_spec
 from ..store import RunReader, RunWriter, StoreError
 from ..store.reader import rollouts_file_name
-from ..store.writer import interrupts_held
+from ..store.writer import Observer, interrupts_held
 from .build import build_experiment, scene_function
 from .loop import execute, is_success, policy_from_message, rollout_cost
 
@@ -59,14 +59,15 @@ def stored_policy_iteration(reader: RunReader, iteration: int | None) -> int:
 
 
 def rerun(run_dir: Path, iteration: int | None = None, episodes: int = 1,
-          on_episode: Callable[[Episode], None] | None = None) -> Rerun:
+          on_episode: Callable[[Episode], None] | None = None, observer: Observer | None = None) -> Rerun:
     """Execute the policy of ``iteration`` (default: the last) ``episodes`` times and store them.
 
     Raises :class:`~pirem.store.StoreError` when the run, the iteration or its policy is
     missing.  On Ctrl-C the finished episodes stay stored and ``interrupted`` is set
-    (a file without any finished episode is removed).
+    (a file without any finished episode is removed).  ``observer`` sees every stored
+    message (the live view).
     """
-    writer = RunWriter.open(run_dir)
+    writer = RunWriter.open(run_dir, observer)
     spec = parse_spec(writer.spec, f"stored in {run_dir}")
     reader = RunReader(run_dir)
     k = stored_policy_iteration(reader, iteration)

@@ -12,6 +12,10 @@ that Foxglove plots the two on top of each other.
 
 Non-finite values are stored as ``null``; every writer counts them per topic
 (:attr:`IterationWriter.nonfinite`) and the iteration summary carries the counts.
+
+An ``observer`` (:data:`Observer`, e.g. the live view of :mod:`pirem.store.live`) is
+handed every message right after it is written, with its encoded bytes; it changes
+nothing in the files.
 """
 from __future__ import annotations
 
@@ -25,7 +29,7 @@ from contextlib import contextmanager
 from datetime import datetime
 from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import IO, Any, Iterator
+from typing import IO, Any, Callable, Iterator
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
@@ -45,6 +49,9 @@ ROLLOUT_GAP_NS = 1_000_000_000
 CHUNK_SIZE = 256 * 1024
 
 _STATUS_OK = "ok"
+
+#: Sees every written message: ``(topic, schema_name, message, encoded bytes, log_time_ns)``.
+Observer = Callable[[str, str, dict, bytes, int], None]
 _SOURCE_ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -166,8 +173,10 @@ def _flat(prefix: str, values: np.ndarray) -> dict[str, Any]:
 class IterationWriter:
     """Writes the messages of one MCAP data file (one iteration, or extra rollouts)."""
 
-    def __init__(self, stream: IO[bytes], iteration: int | None, time_offset_ns: int):
+    def __init__(self, stream: IO[bytes], iteration: int | None, time_offset_ns: int,
+                 observer: Observer | None = None):
         self.iteration = iteration
+        self._observer = observer
         self._writer = _start_writer(stream)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, tuple[int, str]] = {}
@@ -214,8 +223,11 @@ class IterationWriter:
                              f"({self._last_time[topic]} ns)")
         channel_id = self._channel(topic, schema_name)
         nonfinite = [0]
-        self._writer.add_message(channel_id, log_time=int(log_time_ns), data=encode(message, nonfinite),
+        data = encode(message, nonfinite)
+        self._writer.add_message(channel_id, log_time=int(log_time_ns), data=data,
                                  publish_time=int(log_time_ns), sequence=self._sequence[channel_id])
+        if self._observer is not None:
+            self._observer(topic, schema_name, message, data, int(log_time_ns))
         if nonfinite[0]:
             self.nonfinite[topic] += nonfinite[0]
         self._sequence[channel_id] += 1
@@ -346,13 +358,15 @@ class IterationWriter:
 class RunWriter:
     """A run folder being written: ``meta.mcap`` plus one MCAP file per finished iteration."""
 
-    def __init__(self, run_dir: Path, spec: dict, seed: int):
+    def __init__(self, run_dir: Path, spec: dict, seed: int, observer: Observer | None = None):
         self.run_dir = run_dir
         self.spec = spec
         self.seed = seed
+        self.observer = observer
 
     @classmethod
-    def create(cls, runs_dir: Path, spec: dict, seed: int, name: str | None = None) -> RunWriter:
+    def create(cls, runs_dir: Path, spec: dict, seed: int, name: str | None = None,
+               observer: Observer | None = None) -> RunWriter:
         """Make a new run folder under ``runs_dir`` (a suffix avoids clashes) and write ``meta.mcap``."""
         runs_dir = Path(runs_dir)
         created = datetime.now().astimezone()
@@ -373,10 +387,10 @@ class RunWriter:
             writer.add_metadata("spec", {"json": encode(spec).decode()})
             writer.add_metadata("run", run_info(seed, run_dir.name, created))
             writer.finish()
-        return cls.open(run_dir)
+        return cls.open(run_dir, observer)
 
     @classmethod
-    def open(cls, run_dir: Path) -> RunWriter:
+    def open(cls, run_dir: Path, observer: Observer | None = None) -> RunWriter:
         """Reopen an existing run (for ``--resume``); removes leftover ``*.tmp`` files."""
         run_dir = Path(run_dir)
         if not (run_dir / META_FILE).is_file():
@@ -386,7 +400,7 @@ class RunWriter:
             raise StoreError(f"{run_dir / META_FILE} lacks the spec or run metadata")
         for tmp in run_dir.glob("*" + TMP_SUFFIX):
             tmp.unlink(missing_ok=True)
-        return cls(run_dir, meta["spec"], meta["run"]["seed"])
+        return cls(run_dir, meta["spec"], meta["run"]["seed"], observer)
 
     def finished_iterations(self) -> list[int]:
         """Sorted indices of the intact iteration files."""
@@ -415,7 +429,7 @@ class RunWriter:
     def _data_file(self, path: Path, iteration: int | None, index: int,
                    keep_on_interrupt: bool = False) -> Iterator[IterationWriter]:
         with _atomic_file(path, keep_on_interrupt) as stream:
-            writer = IterationWriter(stream, iteration, index * FILE_SPAN_NS)
+            writer = IterationWriter(stream, iteration, index * FILE_SPAN_NS, self.observer)
             try:
                 yield writer
             except KeyboardInterrupt:
