@@ -332,6 +332,8 @@ def replay(
                                           help="Ball and plate: render a rollout to PNG frames in this folder."),
     iteration: Optional[int] = typer.Option(None, "--iteration", metavar="K",
                                             help="Only this iteration (default: all; rendering: the last)."),
+    layout: Optional[Path] = typer.Option(None, "--layout", metavar="FILE",
+                                          help="Write the Foxglove layout that fits the run to FILE (docs/live.md)."),
 ) -> None:
     """Show what a run holds: channels, rollouts and summaries, and on request the iLQR trace.
 
@@ -345,6 +347,12 @@ def replay(
         done = reader.iterations()
         if iteration is not None and iteration not in done:
             raise InputError([f"--iteration {iteration}: {target} holds the finished iterations {done}"])
+        if layout is not None:
+            from cli.layout import write_run_layout
+
+            system = write_run_layout(reader, layout, InputError)
+            out.print(f"wrote {layout}: the {system} layout (in Foxglove: open the run's .mcap files, then import it)")
+            return
         if frames is not None:
             _writable_folder("--frames", frames)
         if gui or video is not None or frames is not None:
@@ -421,14 +429,15 @@ def _render_replay(reader, iteration: Optional[int], gui: bool, video: Optional[
     from pirem.systems.bullet import replay as rp
 
     geometry = (system.plate_half_extent, system.fence_height, system.ball_radius)
+    arm = rp.arm_record(rec["extras"]) if system.mount == "kuka" else None
     if gui:
         if not os.environ.get("DISPLAY"):
             raise InputError(["--gui needs a display (DISPLAY is not set); use --video or --frames instead"])
-        rp.show(pos, tilt, *geometry, dt=spec.dt)
+        rp.show(pos, tilt, *geometry, dt=spec.dt, arm=arm)
     if frames is not None or video is not None:
         import matplotlib.image as mpimg
 
-        images = list(rp.render_frames(pos, tilt, *geometry))
+        images = list(rp.render_frames(pos, tilt, *geometry, arm=arm))
         if frames is not None:
             frames.mkdir(parents=True, exist_ok=True)
             for i, img in enumerate(images):
