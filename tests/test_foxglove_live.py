@@ -15,6 +15,7 @@ from pirem.algorithms import build_experiment, train
 from pirem.algorithms.build import scene_function
 from pirem.spec import load_spec
 from pirem.store import RunWriter
+from pirem.store.layouts import BAND_TOPIC
 from pirem.store.live import LIVE_TOPICS, LiveView, is_loopback
 from pirem.store.writer import IterationWriter
 from pirem.systems.base import Rollout
@@ -144,33 +145,48 @@ def test_observer_leaves_the_stored_file_byte_identical():
     assert [m[3] for m in seen] == stored
 
 
+@pytest.mark.fast
 def test_bad_live_options_are_one_line_and_exit_2(tmp_path):
-    res = pirem("train", KUKA_TINY, "--out", tmp_path, "--port", "9100")
-    assert res.returncode == 2 and res.stderr.strip() == "error: --port and --live-host set up the live view: add --live"
-    res = pirem("train", KUKA_TINY, "--out", tmp_path, "--live", "--workers", "2")
-    assert res.returncode == 2 and "--workers" in res.stderr and "Traceback" not in res.stderr
+    from typer.testing import CliRunner
+
+    from cli.main import app
+
+    def run(*args):
+        return CliRunner().invoke(app, [str(a) for a in args])
+
+    res = run("train", KUKA_TINY, "--out", tmp_path, "--port", "9100")
+    assert res.exit_code == 2 and res.stderr.strip() == "error: --port and --live-host set up the live view: add --live"
+    res = run("train", KUKA_TINY, "--out", tmp_path, "--live", "--workers", "2")
+    assert res.exit_code == 2 and "--workers" in res.stderr and res.exception.__class__ is SystemExit
+    res = run("rollout", tmp_path / "missing", "--live-host", "0.0.0.0")
+    assert res.exit_code == 2 and "add --live" in res.stderr
     with socket.socket() as busy:
         busy.bind(("127.0.0.1", 0))
         busy.listen()
-        res = pirem("train", KUKA_TINY, "--out", tmp_path, "--live", "--port", str(busy.getsockname()[1]))
-    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1 and "cannot serve" in res.stderr
+        res = run("train", KUKA_TINY, "--out", tmp_path, "--live", "--port", busy.getsockname()[1])
+    assert res.exit_code == 2 and len(res.stderr.strip().splitlines()) == 1 and "cannot serve" in res.stderr
     assert not any(tmp_path.iterdir())   # nothing was trained
     assert is_loopback("127.0.0.1") and is_loopback("localhost") and is_loopback("::1")
     assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.7")
 
 
 def test_stored_files_are_the_same_with_and_without_live(tmp_path):
-    """``pirem train --live`` stores the messages of ``pirem train``: same topics, times and content
-    (wall-clock timings aside)."""
-    port = free_port()
-    runs = {}
-    for name, extra in (("plain", []), ("live", ["--live", "--port", str(port)])):
-        res = pirem("train", KUKA_TINY, "--out", tmp_path / name, *extra)
-        assert res.returncode == 0, res.stderr
-        (runs[name],) = (tmp_path / name).iterdir()
-    a, b = stored_messages(runs["plain"]), stored_messages(runs["live"])
-    assert sorted(p.name for p in runs["plain"].iterdir()) == sorted(p.name for p in runs["live"].iterdir())
-    assert a.keys() == b.keys()
+    """``pirem train --live`` stores the messages a run without the live view stores: same files,
+    topics, log times and content (wall-clock timings aside)."""
+    spec = load_spec(KUKA_TINY)
+    writer = RunWriter.create(tmp_path / "plain", spec.model_dump(mode="json"), spec.seed, name="plain")
+    exp = build_experiment(spec)
+    try:
+        train(exp, writer, None, scene_function(spec))
+    finally:
+        exp.plant.close()
+    res = pirem("train", KUKA_TINY, "--out", tmp_path / "live", "--live", "--port", free_port())
+    assert res.returncode == 0, res.stderr
+    assert "live view: open ws://127.0.0.1:" in res.stderr
+    (live_dir,) = (tmp_path / "live").iterdir()
+    a, b = stored_messages(writer.run_dir), stored_messages(live_dir)
+    assert sorted(p.name for p in writer.run_dir.iterdir()) == sorted(p.name for p in live_dir.iterdir())
+    assert a.keys() == b.keys() and sum(map(len, a.values())) > 500
     for topic in a:
         assert [t for t, _ in a[topic]] == [t for t, _ in b[topic]], topic
         for (_, x), (_, y) in zip(a[topic], b[topic]):
@@ -185,3 +201,15 @@ def _without_clock(obj):
     if isinstance(obj, list):
         return [_without_clock(v) for v in obj]
     return obj
+
+
+def test_layout_written_for_the_run_names_only_its_topics(live_run, tmp_path):
+    from .test_foxglove_layouts import layout_topics
+
+    run_dir, _, _ = live_run
+    res = pirem("replay", run_dir, "--layout", tmp_path / "layout.json")
+    assert res.returncode == 0, res.stderr
+    layout = json.loads((tmp_path / "layout.json").read_text())
+    topics = layout_topics(layout)
+    assert {"/scene", "/prediction", "/ilqr/iteration", "/gp", "/iteration/summary", "/rollout/step"} <= topics
+    assert topics - {BAND_TOPIC} <= set(stored_messages(run_dir))
