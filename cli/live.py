@@ -24,6 +24,7 @@ def live_session(live: bool, port: int, host: str, console: Console, input_error
                  workers: bool = False) -> Iterator[object]:
     """A running :class:`~pirem.store.live.LiveView` (None without ``--live``); bad options or a
     port that cannot be bound raise ``input_error`` (the caller's bad-input exception: exit 2)."""
+    from pirem.store.layouts import LAYOUT_DIR
     from pirem.store.live import DEFAULT_HOST, DEFAULT_PORT, LiveView, is_loopback
 
     if not live:
@@ -42,8 +43,8 @@ def live_session(live: bool, port: int, host: str, console: Console, input_error
     if not is_loopback(host):
         console.print(f"warning: the live view listens on {host}:{view.port} (--live-host): other machines that reach "
                       "this address can watch the run; the default 127.0.0.1 serves this machine only")
-    console.print(f"live view: open {view.url} in Foxglove (Open connection > Foxglove WebSocket); "
-                  "the layout: pirem replay RUN --layout FILE")
+    console.print(f"live view: open {view.url} in Foxglove (Open connection > Foxglove WebSocket); layouts to "
+                  f"import: {LAYOUT_DIR}/{{pendulum,plate,robot}}.json, or pirem replay RUN --layout FILE")
     try:
         yield view
         if view.pending > DRAIN_NOTE_ABOVE:
