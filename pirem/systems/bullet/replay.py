@@ -125,7 +125,7 @@ def render_frames(ball_position: np.ndarray, tilt: np.ndarray, half_extent: floa
             view = p.computeViewMatrixFromYawPitchRoll([0, 0, 0], 2.2 * half_extent + 0.8, 35, -45, 0, 2,
                                                        physicsClientId=client)
         else:
-            view = p.computeViewMatrixFromYawPitchRoll([-0.25, 0, -0.5], 2.2 * half_extent + 1.5, 40, -28, 0, 2,
+            view = p.computeViewMatrixFromYawPitchRoll([-0.2, 0, -0.4], 2.2 * half_extent + 1.0, 40, -25, 0, 2,
                                                        physicsClientId=client)
         proj = p.computeProjectionMatrixFOV(55, width / height, 0.05, 20.0, physicsClientId=client)
         for pos, th, (q, origin) in zip(ball_position, tilt, _arm_steps(arm, len(tilt))):
