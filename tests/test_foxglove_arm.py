@@ -100,8 +100,9 @@ def test_kuka_scene_draws_the_arm_at_pybullet_link_poses(kuka_run):
     finally:
         p.disconnect(client)
     assert worst < 1e-3
-    # every link is an entity locked to its frame
+    # every link is an entity locked to its frame; the scene is valid for Foxglove's published schema
     scene = next(reader.messages("/scene", iteration=0)).data
+    jsonschema.validate(scene, json.loads((DATA / "foxglove" / "SceneUpdate.json").read_text()))
     arm_entities = {e["id"]: e for e in scene["entities"] if e["id"].startswith("arm/")}
     assert set(arm_entities) == {f"arm/{name}" for name in links}
     assert all(e["frame_locked"] and e["frame_id"] == e["id"][4:] and len(e["cylinders"]) == 1
