@@ -360,6 +360,13 @@ class BulletBallPlate:
         pos, _ = p.getBasePositionAndOrientation(self.ball, physicsClientId=self.client)
         return np.asarray(pos, dtype=float), None
 
+    def _arm_info(self) -> dict[str, Any]:
+        """On the KUKA mount ``{"joint_angles": (7,)}``, the arm's measured joint angles (rad); else ``{}``."""
+        if self.cfg.mount != "kuka":
+            return {}
+        states = p.getJointStates(self.plate, list(range(self.n_arm)), physicsClientId=self.client)
+        return {"joint_angles": np.array([s[0] for s in states], dtype=float)}
+
     def _observe(self) -> dict[str, Any]:
         """True ball position (world and plate frame), vertices, plate pose and measured tilt."""
         world, verts = self._ball_world()
@@ -532,7 +539,7 @@ class BulletBallPlate:
     def _finish(self, obs: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:
         cfg = self.cfg
         local = obs["local"]
-        info: dict[str, Any] = {}
+        info: dict[str, Any] = self._arm_info()
         status, message = self._check(obs)
         if status != STATUS_OK:
             return self._end(status, message, obs)
@@ -548,14 +555,7 @@ class BulletBallPlate:
                     true_state=self._state(local[:2], true_vel, obs["tilt"]), tilt=obs["tilt"].copy(),
                     command=self.command.copy(), ball_position=obs["world"] - obs["origin"],
                     plate_position=obs["origin"].copy())
-        if cfg.mount == "kuka":
-            info["joint_angles"] = self._joint_angles()
         return x, info
-
-    def _joint_angles(self) -> np.ndarray:
-        """The KUKA arm's measured joint angles (rad), joints 1 to 7."""
-        states = p.getJointStates(self.plate, list(range(self.n_arm)), physicsClientId=self.client)
-        return np.array([s[0] for s in states], dtype=float)
 
     def _touching_fence(self) -> bool:
         """Rigid ball: whether the last physics step has contact points with the fence."""
@@ -580,16 +580,13 @@ class BulletBallPlate:
         info: dict[str, Any] = dict(status=status, message=message, fence_contact=False,
                                     true_state=self._fail_state(), tilt=self.tilt.copy() if self.cfg.mount == "plate"
                                     else np.full(2, np.nan), command=self.command.copy(),
-                                    ball_position=np.full(3, np.nan), plate_position=np.full(3, np.nan))
-        if self.cfg.mount == "kuka":
-            info["joint_angles"] = np.full(KUKA_JOINTS, np.nan)
+                                    ball_position=np.full(3, np.nan), plate_position=np.full(3, np.nan),
+                                    **self._arm_info())
         x = self._fail_state()
         if obs is not None and np.all(np.isfinite(obs["local"])):
             local = obs["local"]
             x = self._state(local[:2], (local[:2] - self._true_prev) / self.cfg.dt, obs["tilt"])
             info.update(tilt=obs["tilt"].copy(), ball_position=obs["world"] - obs["origin"],
                         plate_position=obs["origin"].copy(), true_state=x.copy())
-            if self.cfg.mount == "kuka":
-                info["joint_angles"] = self._joint_angles()
         self._dead_result = (x.copy(), dict(info))
         return x, info
