@@ -19,7 +19,16 @@ def run_view(spec):
     kind = ("robot" if system.mount == "kuka" else "plate") if isinstance(system, BallPlateSystem) else "pendulum"
     return RunView(kind, tuple(state_names(spec)), tuple(float(u) for u in control_limit(spec)),
                    optimiser="lbfgs" if spec.algorithm in ("pilco", "pirem") else "ilqr",
-                   learns=spec.algorithm != "ilqr", evaluations=spec.stop.evaluation_episodes > 0)
+                   learns=spec.algorithm != "ilqr")
+
+
+def write_shipped_layouts(root: Path) -> None:
+    """Rebuild the shipped layouts from ``REFERENCE_SPECS`` (paths relative to the repository ``root``)."""
+    from pirem.spec import load_spec
+    from pirem.store.layouts import LAYOUT_DIR, write_layout
+
+    for system, spec in REFERENCE_SPECS.items():
+        write_layout(run_view(load_spec(root / spec)), LAYOUT_DIR / f"{system}.json")
 
 
 def write_run_layout(reader, path: Path, input_error: type) -> str:

@@ -58,7 +58,7 @@ def test_shipped_layout_is_the_one_built_from_the_reference_spec(system):
     assert sorted(p.stem for p in LAYOUT_DIR.glob("*.json")) == sorted(SYSTEMS)
     view = run_view(load_spec(ROOT / REFERENCE_SPECS[system]))
     assert view.system == system
-    assert shipped_layout(system) == layout_of(view)
+    assert shipped_layout(system) == layout_of(view), "rebuild: cli.layout.write_shipped_layouts (docs/live.md)"
     kinds = [p["panelType"] for p in panels(shipped_layout(system))]
     assert kinds.count("ThreeDee") == (system != "pendulum")
     # one prediction-vs-rollout plot per state, then the controls between their limits

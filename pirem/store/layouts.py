@@ -4,7 +4,8 @@ A layout shows, with no clicking: the 3D scene (ball and plate, with the arm on 
 mount), per state the measured train rollout against the predicted mean and its ±2σ
 band (a user script turns ``/prediction`` into ``/studio_script/prediction_band``), the
 controls between their limits, the per-iteration cost and success, the evaluation
-episodes of thesis fig. 3.8 (final distance per iteration), the iLQR / L-BFGS traces
+episodes of thesis fig. 3.8 (final distance per iteration; empty for a run without
+evaluation episodes), the iLQR / L-BFGS traces
 and the GP snapshot.  One layout per system ships in ``layouts/`` (built from the
 reference specs); ``pirem replay RUN --layout FILE`` writes the one built for the run.
 """
@@ -50,15 +51,13 @@ _MEASURED, _PREDICTED, _BAND = "#1f77b4", "#ff7f0e", "#ffbb78"
 class RunView:
     """What a layout needs to know of a run: its system, state names, control limits, the
     optimiser whose trace it stores (``"ilqr"``: ``/ilqr/iteration``, ``"lbfgs"``:
-    ``/policy_search/iteration``), whether it learns (``/gp``, ``/prediction``) and whether
-    it runs evaluation episodes."""
+    ``/policy_search/iteration``) and whether it learns (``/gp``, ``/prediction``)."""
 
     system: str
     state_names: tuple[str, ...]
     u_max: tuple[float, ...]
     optimiser: str
     learns: bool
-    evaluations: bool
 
     @property
     def scene(self) -> bool:
@@ -90,13 +89,12 @@ def _learning_panels(view: RunView) -> list:
         paths=[fl.PlotSeries(value="/iteration/summary.final_cost", label="final cost"),
                fl.PlotSeries(value="/iteration/summary.success", label="success", line_interpolation="step")],
         **per_iteration))]
-    if view.evaluations:
-        panels.append(fl.PlotPanel(title="evaluation episodes (fig. 3.8): final distance per iteration",
-                                   config=fl.PlotConfig(paths=[
-                                       fl.PlotSeries(value="/iteration/summary.evaluation.final_distance_mean",
-                                                     label="mean"),
-                                       fl.PlotSeries(value="/iteration/summary.evaluation.successes",
-                                                     label="successes")], **per_iteration)))
+    panels.append(fl.PlotPanel(title="evaluation episodes (fig. 3.8): final distance per iteration",
+                               config=fl.PlotConfig(paths=[
+                                   fl.PlotSeries(value="/iteration/summary.evaluation.final_distance_mean",
+                                                 label="mean"),
+                                   fl.PlotSeries(value="/iteration/summary.evaluation.successes",
+                                                 label="successes")], **per_iteration)))
     topic, name = (("/ilqr/iteration", "iLQR") if view.optimiser == "ilqr"
                    else ("/policy_search/iteration", "L-BFGS"))
     panels.append(fl.PlotPanel(title=f"{name} cost per optimiser iteration", config=fl.PlotConfig(
