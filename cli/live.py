@@ -39,7 +39,8 @@ def live_session(live: bool, port: int, host: str, console: Console, input_error
     try:
         view = LiveView(host=host, port=port)
     except RuntimeError as e:   # the SDK could not bind host:port
-        raise input_error([f"--live: cannot serve on {host}:{port}: {e} (choose another --port or --live-host)"]) from None
+        raise input_error([f"--live: cannot serve on {host}:{port}: {e} (choose another --port or --live-host)"]
+                          ) from None
     if not is_loopback(host):
         console.print(f"warning: the live view listens on {host}:{view.port} (--live-host): other machines that reach "
                       "this address can watch the run; the default 127.0.0.1 serves this machine only")

@@ -123,7 +123,8 @@ def layout_of(view: RunView) -> dict:
                                  panels=[fl.StackItem(panel=p, size=0.25) for p in _learning_panels(view)])
     columns = ([fl.SplitItem(proportion=1.2, content=_scene_panel(view))] if view.scene else [])
     columns += [fl.SplitItem(proportion=1, content=states), fl.SplitItem(proportion=1, content=learning)]
-    scripts = {"prediction_band": fl.UserScript(name="prediction ±2σ", source_code=_BAND_SCRIPT)} if view.learns else None
+    band = fl.UserScript(name="prediction ±2σ", source_code=_BAND_SCRIPT)
+    scripts = {"prediction_band": band} if view.learns else None
     layout = fl.Layout(content=fl.SplitContainer(direction="row", items=columns), user_scripts=scripts)
     return json.loads(layout.to_json())
 
