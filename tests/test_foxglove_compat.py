@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import socket
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +49,14 @@ def test_folder_written_before_the_live_view_replays_reports_and_resumes(tmp_pat
     frames = {m.data["child_frame_id"] for m in reader.messages("/tf", iteration=1)}
     assert "plate" in frames and sum(f.startswith("lbr_iiwa_link_") for f in frames) == 8
     assert {m.data["child_frame_id"] for m in reader.messages("/tf", iteration=0)} == {"plate"}
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    res = pirem("rollout", run, "--live", "--port", port)   # the old run's policy, served live
+    assert res.exit_code == 0, res.stderr
+    assert f"live view: open ws://127.0.0.1:{port}" in res.stderr
+    assert len({m.data["child_frame_id"] for m in RunReader(run / "rollouts_000.mcap").messages("/tf")}) == 9
 
     res = pirem("report", runs)   # the old iteration and the new one, reported together
     assert res.exit_code == 0, res.stderr
