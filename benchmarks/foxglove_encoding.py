@@ -3,7 +3,7 @@
 Builds ``--steps`` ``foxglove.SceneUpdate`` messages of a ball-and-plate scene (plate,
 fence, ball; random poses) and encodes them twice: as the store does (strict JSON,
 ``pirem.store.schemas.encode``) and as the SDK's typed message (protobuf,
-``pirem.store.foxglove.typed_scene_update(...).encode()``).  Prints the time of each
+``pirem.store.live.typed_scene_update(...).encode()``).  Prints the time of each
 (best of ``--repeats``), the bytes and the bytes after zstd (the store's chunk compressor).
 Run: ``python benchmarks/foxglove_encoding.py [--steps 161] [--repeats 5]``.
 """
@@ -19,7 +19,8 @@ import zstandard
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pirem.store.foxglove import BallPlateScene, scene_update, typed_scene_update  # noqa: E402
+from pirem.store.foxglove import BallPlateScene, scene_update  # noqa: E402
+from pirem.store.live import typed_scene_update  # noqa: E402
 from pirem.store.schemas import encode  # noqa: E402
 
 

@@ -11,9 +11,8 @@ own frame, a child of the world frame published on /tf with the link's measured 
 and an entity ``arm/<link>`` locked to that frame (a cylinder along the link).
 
 The messages are built as JSON-ready dicts (what the store writes, validated by
-Foxglove's published JSON schemas ``schemas/foxglove.*.json``) and turned into the
-official SDK's typed messages by :func:`typed_scene_update` / :func:`typed_frame_transform`
-for the live view.
+Foxglove's published JSON schemas ``schemas/foxglove.*.json``); the live view turns them
+into the official SDK's typed messages (:func:`pirem.store.live.typed_scene_update`).
 """
 from __future__ import annotations
 
@@ -21,7 +20,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from foxglove import messages as fm
 
 #: Name of the child frame published on /tf.
 PLATE_FRAME = "plate"
@@ -195,55 +193,3 @@ def frame_transforms(scene: BallPlateScene, step: int, timestamp: int) -> list[d
                                          "w": float(quat[3])}})
     return out
 
-
-def _typed_time(d: dict) -> fm.Timestamp:
-    return fm.Timestamp(int(d["sec"]), int(d["nsec"]))
-
-
-def _typed_pose(d: dict) -> fm.Pose:
-    return fm.Pose(position=fm.Vector3(**d["position"]), orientation=fm.Quaternion(**d["orientation"]))
-
-
-def _typed_cube(d: dict) -> fm.CubePrimitive:
-    return fm.CubePrimitive(pose=_typed_pose(d["pose"]), size=fm.Vector3(**d["size"]), color=fm.Color(**d["color"]))
-
-
-def _typed_sphere(d: dict) -> fm.SpherePrimitive:
-    return fm.SpherePrimitive(pose=_typed_pose(d["pose"]), size=fm.Vector3(**d["size"]), color=fm.Color(**d["color"]))
-
-
-def _typed_cylinder(d: dict) -> fm.CylinderPrimitive:
-    return fm.CylinderPrimitive(pose=_typed_pose(d["pose"]), size=fm.Vector3(**d["size"]),
-                                bottom_scale=d["bottom_scale"], top_scale=d["top_scale"],
-                                color=fm.Color(**d["color"]))
-
-
-_DELETION_TYPES = {0: fm.SceneEntityDeletionType.MatchingId, 1: fm.SceneEntityDeletionType.All}
-
-
-def _typed_entity(d: dict) -> fm.SceneEntity:
-    other = [k for k in ("arrows", "lines", "triangles", "texts", "models") if d.get(k)]
-    if other:
-        raise ValueError(f"scene entity {d['id']!r} holds {', '.join(other)}, which pirem does not draw")
-    return fm.SceneEntity(timestamp=_typed_time(d["timestamp"]), frame_id=d["frame_id"], id=d["id"],
-                          lifetime=fm.Duration(int(d["lifetime"]["sec"]), int(d["lifetime"]["nsec"])),
-                          frame_locked=d["frame_locked"],
-                          metadata=[fm.KeyValuePair(key=kv["key"], value=kv["value"]) for kv in d["metadata"]],
-                          cubes=[_typed_cube(c) for c in d["cubes"]],
-                          spheres=[_typed_sphere(c) for c in d["spheres"]],
-                          cylinders=[_typed_cylinder(c) for c in d["cylinders"]])
-
-
-def typed_scene_update(d: dict) -> fm.SceneUpdate:
-    """The SDK's ``foxglove.SceneUpdate`` of a scene dict as :func:`scene_update` builds it."""
-    deletions = [fm.SceneEntityDeletion(timestamp=_typed_time(x["timestamp"]),
-                                        type=_DELETION_TYPES[int(x["type"])], id=x["id"])
-                 for x in d["deletions"]]
-    return fm.SceneUpdate(deletions=deletions, entities=[_typed_entity(e) for e in d["entities"]])
-
-
-def typed_frame_transform(d: dict) -> fm.FrameTransform:
-    """The SDK's ``foxglove.FrameTransform`` of a transform dict as :func:`frame_transforms` builds it."""
-    return fm.FrameTransform(timestamp=_typed_time(d["timestamp"]), parent_frame_id=d["parent_frame_id"],
-                             child_frame_id=d["child_frame_id"], translation=fm.Vector3(**d["translation"]),
-                             rotation=fm.Quaternion(**d["rotation"]))

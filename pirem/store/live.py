@@ -28,7 +28,6 @@ from foxglove import channels as fc
 from foxglove import messages as fm
 
 from . import schemas as S
-from .foxglove import typed_frame_transform, typed_scene_update
 from .writer import FILE_SPAN_NS
 
 #: Default port of the Foxglove WebSocket protocol.
@@ -99,6 +98,61 @@ def progress_line(event: dict[str, Any]) -> str:
         return (f"iteration {k} done: success {summary['success']}, {summary['real_rollouts']} rollouts, "
                 f"final cost {summary['final_cost']:.4g}, policy search {summary['policy_search_s']:.2f} s")
     return f"iteration {k}: {stage}"
+
+
+def _typed_time(d: dict) -> fm.Timestamp:
+    return fm.Timestamp(int(d["sec"]), int(d["nsec"]))
+
+
+def _typed_pose(d: dict) -> fm.Pose:
+    return fm.Pose(position=fm.Vector3(**d["position"]), orientation=fm.Quaternion(**d["orientation"]))
+
+
+def _typed_cube(d: dict) -> fm.CubePrimitive:
+    return fm.CubePrimitive(pose=_typed_pose(d["pose"]), size=fm.Vector3(**d["size"]), color=fm.Color(**d["color"]))
+
+
+def _typed_sphere(d: dict) -> fm.SpherePrimitive:
+    return fm.SpherePrimitive(pose=_typed_pose(d["pose"]), size=fm.Vector3(**d["size"]), color=fm.Color(**d["color"]))
+
+
+def _typed_cylinder(d: dict) -> fm.CylinderPrimitive:
+    return fm.CylinderPrimitive(pose=_typed_pose(d["pose"]), size=fm.Vector3(**d["size"]),
+                                bottom_scale=d["bottom_scale"], top_scale=d["top_scale"],
+                                color=fm.Color(**d["color"]))
+
+
+_DELETION_TYPES = {0: fm.SceneEntityDeletionType.MatchingId, 1: fm.SceneEntityDeletionType.All}
+
+
+def _typed_entity(d: dict) -> fm.SceneEntity:
+    other = [k for k in ("arrows", "lines", "triangles", "texts", "models") if d.get(k)]
+    if other:
+        raise ValueError(f"scene entity {d['id']!r} holds {', '.join(other)}, which pirem does not draw")
+    return fm.SceneEntity(timestamp=_typed_time(d["timestamp"]), frame_id=d["frame_id"], id=d["id"],
+                          lifetime=fm.Duration(int(d["lifetime"]["sec"]), int(d["lifetime"]["nsec"])),
+                          frame_locked=d["frame_locked"],
+                          metadata=[fm.KeyValuePair(key=kv["key"], value=kv["value"]) for kv in d["metadata"]],
+                          cubes=[_typed_cube(c) for c in d["cubes"]],
+                          spheres=[_typed_sphere(c) for c in d["spheres"]],
+                          cylinders=[_typed_cylinder(c) for c in d["cylinders"]])
+
+
+def typed_scene_update(d: dict) -> fm.SceneUpdate:
+    """The SDK's ``foxglove.SceneUpdate`` of a scene dict as :func:`pirem.store.foxglove.scene_update`
+    builds it (the primitives pirem draws: cubes, spheres, cylinders)."""
+    deletions = [fm.SceneEntityDeletion(timestamp=_typed_time(x["timestamp"]),
+                                        type=_DELETION_TYPES[int(x["type"])], id=x["id"])
+                 for x in d["deletions"]]
+    return fm.SceneUpdate(deletions=deletions, entities=[_typed_entity(e) for e in d["entities"]])
+
+
+def typed_frame_transform(d: dict) -> fm.FrameTransform:
+    """The SDK's ``foxglove.FrameTransform`` of a transform dict as
+    :func:`pirem.store.foxglove.frame_transforms` builds it."""
+    return fm.FrameTransform(timestamp=_typed_time(d["timestamp"]), parent_frame_id=d["parent_frame_id"],
+                             child_frame_id=d["child_frame_id"], translation=fm.Vector3(**d["translation"]),
+                             rotation=fm.Quaternion(**d["rotation"]))
 
 
 class LiveView:
