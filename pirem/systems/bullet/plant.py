@@ -59,6 +59,8 @@ from .balls import SOFT_BALLS, create_lumpy_ball, create_rigid_ball, create_soft
 
 #: World position of the plate's top centre on the KUKA mount [m].
 KUKA_PIVOT = (0.45, 0.0, 0.95)
+#: Revolute joints of the KUKA iiwa.
+KUKA_JOINTS = 7
 #: Joint torque limits of the KUKA iiwa used by POSITION_CONTROL [N m].
 KUKA_FORCES = (320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0)
 #: Joint targets are refreshed every this many physics steps (200 Hz at 1 kHz physics).
@@ -169,7 +171,8 @@ class BulletBallPlate:
     ball end the episode with ``info["status"]`` and ``info["message"]``.  Other info
     keys: ``fence_contact`` (bool), ``true_state`` (n,), ``tilt`` (2,) measured,
     ``command`` (2,) commanded tilt, ``ball_position`` (3,) world axes with the origin at
-    the plate's top centre, ``plate_position`` (3,) world position of that centre.
+    the plate's top centre, ``plate_position`` (3,) world position of that centre, and on
+    the KUKA mount ``joint_angles`` (7,) the arm's measured joint angles (rad).
     """
 
     def __init__(self, config: BulletConfig):
@@ -305,7 +308,7 @@ class BulletBallPlate:
         c = self.client
         self.plate = p.loadURDF(str(self._kuka_urdf()), basePosition=[0, 0, 0], useFixedBase=True,
                                 physicsClientId=c)
-        self.n_arm = 7
+        self.n_arm = KUKA_JOINTS
         self.plate_link, self.fence_link = 7, 8
         info = [p.getJointInfo(self.plate, j, physicsClientId=c) for j in range(self.n_arm)]
         self._lower = [i[8] for i in info]
@@ -352,6 +355,13 @@ class BulletBallPlate:
             return verts.mean(axis=0), verts
         pos, _ = p.getBasePositionAndOrientation(self.ball, physicsClientId=self.client)
         return np.asarray(pos, dtype=float), None
+
+    def _arm_info(self) -> dict[str, Any]:
+        """On the KUKA mount ``{"joint_angles": (7,)}``, the arm's measured joint angles (rad); else ``{}``."""
+        if self.cfg.mount != "kuka":
+            return {}
+        states = p.getJointStates(self.plate, list(range(self.n_arm)), physicsClientId=self.client)
+        return {"joint_angles": np.array([s[0] for s in states], dtype=float)}
 
     def _observe(self) -> dict[str, Any]:
         """True ball position (world and plate frame), vertices, plate pose and measured tilt."""
@@ -523,7 +533,7 @@ class BulletBallPlate:
     def _finish(self, obs: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:
         cfg = self.cfg
         local = obs["local"]
-        info: dict[str, Any] = {}
+        info: dict[str, Any] = self._arm_info()
         status, message = self._check(obs)
         if status != STATUS_OK:
             return self._end(status, message, obs)
@@ -560,7 +570,8 @@ class BulletBallPlate:
         info: dict[str, Any] = dict(status=status, message=message, fence_contact=False,
                                     true_state=self._fail_state(), tilt=self.tilt.copy() if self.cfg.mount == "plate"
                                     else np.full(2, np.nan), command=self.command.copy(),
-                                    ball_position=np.full(3, np.nan), plate_position=np.full(3, np.nan))
+                                    ball_position=np.full(3, np.nan), plate_position=np.full(3, np.nan),
+                                    **self._arm_info())
         x = self._fail_state()
         if obs is not None and np.all(np.isfinite(obs["local"])):
             local = obs["local"]
