@@ -6,7 +6,7 @@ x by ``theta_x`` followed by the rotation about world y by ``theta_y``
 (``R = R_y(theta_y) R_x(theta_x)``, PyBullet's Euler convention).  Plate and fence are
 drawn in the plate frame and follow it; the ball is drawn at its world position.
 
-On the KUKA mount the scene also holds the arm (:class:`ArmPoses`): every link has its
+On the KUKA mount the scene also holds the arm (:class:`pirem.systems.poses.ArmPoses`): every link has its
 own frame, a child of the world frame published on /tf with the link's measured pose,
 and an entity ``arm/<link>`` locked to that frame (a cylinder along the link).
 
@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from ..systems.poses import ArmPoses, tilt_quaternion
+
 #: Name of the child frame published on /tf.
 PLATE_FRAME = "plate"
 
@@ -30,23 +32,6 @@ _FENCE_COLOR = {"r": 0.3, "g": 0.32, "b": 0.36, "a": 1.0}
 _BALL_COLOR = {"r": 0.95, "g": 0.5, "b": 0.1, "a": 1.0}
 _ARM_COLOR = {"r": 0.93, "g": 0.47, "b": 0.15, "a": 1.0}
 _FLANGE_COLOR = {"r": 0.25, "g": 0.25, "b": 0.27, "a": 1.0}
-
-
-@dataclass
-class ArmPoses:
-    """Link frames of the arm holding the plate, per step.
-
-    ``links`` names the L frames; ``position (T+1, L, 3)`` and ``orientation (T+1, L, 4)``
-    (quaternions ``[x, y, z, w]``) place them in the scene's world frame (NaN: unknown);
-    ``tube_end (L, 3)`` is the end of the cylinder of radius ``radius[l]`` drawn from each
-    link's origin, in the link's frame.
-    """
-
-    links: tuple[str, ...]
-    position: np.ndarray
-    orientation: np.ndarray
-    tube_end: np.ndarray
-    radius: np.ndarray
 
 
 @dataclass
@@ -77,18 +62,6 @@ def stamp(timestamp_ns: int) -> dict[str, int]:
     """Foxglove ``time`` ``{sec, nsec}`` of a non-negative time in nanoseconds."""
     sec, nsec = divmod(int(timestamp_ns), 1_000_000_000)
     return {"sec": sec, "nsec": nsec}
-
-
-def tilt_quaternion(theta_x: float, theta_y: float) -> dict[str, float]:
-    """Quaternion ``{x, y, z, w}`` of the plate orientation ``R_y(theta_x) R_x(-theta_y)``.
-
-    The convention of the PyBullet plant (``pirem.systems.bullet.plant.tilt_rotation``):
-    a positive ``theta_x`` lowers the +x edge, so the ball accelerates along +x; the
-    same for ``theta_y`` and +y.
-    """
-    sa, ca = np.sin(theta_x / 2.0), np.cos(theta_x / 2.0)
-    sb, cb = np.sin(-theta_y / 2.0), np.cos(-theta_y / 2.0)
-    return {"x": float(ca * sb), "y": float(sa * cb), "z": float(-sa * sb), "w": float(ca * cb)}
 
 
 def _vec(x: float, y: float, z: float) -> dict[str, float]:

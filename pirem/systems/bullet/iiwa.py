@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pybullet_data
 
-from ...store.foxglove import ArmPoses
+from ..poses import ArmPoses
 
 #: Radius of the tube drawn for each arm link [m].
 LINK_RADIUS = 0.065

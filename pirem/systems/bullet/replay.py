@@ -16,7 +16,7 @@ from typing import Iterator
 import numpy as np
 import pybullet as p
 
-from ...store.foxglove import tilt_quaternion
+from ..poses import tilt_quaternion
 from .iiwa import urdf_path
 from .plant import PLATE_THICKNESS
 
