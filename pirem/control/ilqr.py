@@ -23,7 +23,7 @@ Derivatives not supplied analytically are taken by batched central finite differ
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -32,6 +32,7 @@ from scipy.linalg import LinAlgError, cho_solve, cholesky
 from .boxqp import box_qp
 
 __all__ = [
+    "ILQROptions",
     "ILQRResult",
     "NonFiniteRolloutError",
     "ilqr",
@@ -303,58 +304,68 @@ def _backward_pass(fx, fu, lx, lu, lxx, luu, lux, Vx_N, Vxx_N, lam, u, u_min, u_
 
 
 # ----------------------------------------------------------------------------------
+# options and the regularisation schedule
+# ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ILQROptions:
+    """Options of :func:`ilqr` (the defaults follow Tassa's ``iLQG.m`` where it has them).
+
+    ============  ===========  =====================================================
+    option        default      meaning
+    ============  ===========  =====================================================
+    max_iter      100          iterations (backward pass + line search)
+    tol           1e-7         stop when the accepted relative reduction dJ/|J| < tol
+    grad_tol      1e-4         stop when mean_i max_j |k_ij| / (|u_ij| + 1) < grad_tol
+                               and the regularisation is below 1e-5
+    reg_init      1.0          initial Levenberg-Marquardt lambda on Q_uu
+    reg_factor    1.6          factor f of the multiplicative lambda schedule
+    reg_min       1e-6         lambda below it is set to 0 (on success), floor on failure
+    reg_max       1e10         stop when lambda exceeds it
+    alphas        1 .. 1e-3    line-search parameters, 11 log-spaced, one batch (eq. 2.80)
+    fd_eps        1e-6         finite-difference step for derivatives not given
+    ============  ===========  =====================================================
+    """
+
+    max_iter: int = 100
+    tol: float = 1e-7
+    grad_tol: float = 1e-4
+    reg_init: float = 1.0
+    reg_factor: float = 1.6
+    reg_min: float = 1e-6
+    reg_max: float = 1e10
+    alphas: tuple[float, ...] = tuple(DEFAULT_ALPHAS)
+    fd_eps: float = 1e-6
+
+
+@dataclass
+class _Regularisation:
+    """Tassa's schedule: on success ``dl = min(dl / f, 1 / f)``, ``lambda *= dl`` (0 below
+    ``reg_min``); on failure ``dl = max(dl f, f)``, ``lambda = max(lambda dl, reg_min)``."""
+
+    lam: float
+    options: ILQROptions
+    dlam: float = 1.0
+
+    def decrease(self) -> None:
+        f = self.options.reg_factor
+        self.dlam = min(self.dlam / f, 1.0 / f)
+        self.lam = self.lam * self.dlam * (self.lam > self.options.reg_min)
+
+    def increase(self) -> None:
+        f = self.options.reg_factor
+        self.dlam = max(self.dlam * f, f)
+        self.lam = max(self.lam * self.dlam, self.options.reg_min)
+
+    @property
+    def exceeded(self) -> bool:
+        return self.lam > self.options.reg_max
+
+
+# ----------------------------------------------------------------------------------
 # main
 # ----------------------------------------------------------------------------------
-def ilqr(
-    dynamics: Callable,
-    running_cost: Callable,
-    final_cost: Callable,
-    x0,
-    u_init,
-    u_min=None,
-    u_max=None,
-    max_iter: int = 100,
-    tol: float = 1e-7,
-    grad_tol: float = 1e-4,
-    reg_init: float = 1.0,
-    reg_factor: float = 1.6,
-    reg_min: float = 1e-6,
-    reg_max: float = 1e10,
-    alphas=DEFAULT_ALPHAS,
-    dynamics_derivatives: Callable | None = None,
-    running_cost_derivatives: Callable | None = None,
-    final_cost_derivatives: Callable | None = None,
-    fd_eps: float = 1e-6,
-    callback: Callable | None = None,
-    time_varying: bool = False,
-) -> ILQRResult:
-    """Control-limited iLQR minimising ``J(x0, U)`` (eqs. 2.69-2.70) from ``u_init (T,m)``.
-
-    Parameters
-    ----------
-    dynamics, running_cost, final_cost : batched callables (see module docstring).
-    x0 : (n,) start state; u_init : (T,m) initial controls (clamped into the box).
-    u_min, u_max : scalars or (m,) control limits (``None`` = unbounded).
-    max_iter : maximum number of iterations (backward + forward pass).
-    tol : stop when the accepted relative cost reduction ``dJ / |J|`` is below ``tol``.
-    grad_tol : stop when ``mean_i max_j |k_ij| / (|u_ij| + 1) < grad_tol`` and the
-        regularisation is below 1e-5 (``iLQG.m``).
-    reg_init, reg_factor, reg_min, reg_max : Levenberg-Marquardt ``lambda`` on ``Q_uu``:
-        on success ``dl = min(dl / f, 1 / f)``, ``lambda *= dl`` (set to 0 below
-        ``reg_min``); on failure ``dl = max(dl f, f)``, ``lambda = max(lambda dl,
-        reg_min)``; stop when ``lambda > reg_max``.
-    alphas : line-search parameters, all rolled out in one batch (eq. 2.80).
-    dynamics_derivatives : ``(x (T,n), u (T,m)) -> (fx (T,n,n), fu (T,n,m))``.
-    running_cost_derivatives : ``(x, u, t) -> (lx, lu, lxx, luu, lux)``.
-    final_cost_derivatives : ``x (n,) -> (lx (n,), lxx (n,n))``.
-    fd_eps : finite-difference step for those not given.
-    callback : called with each trace dict after every iteration; returning ``True``
-        stops the optimisation.
-    time_varying : the dynamics depend on the time index: ``dynamics(x, u, t (B,) int)``
-        and ``dynamics_derivatives(x (T,n), u (T,m), t (T,))``.
-
-    Raises ``ValueError`` on NaN/inf inputs or a non-finite initial rollout.
-    """
+def _checked_start(x0, u_init, u_min, u_max):
+    """``x0 (n,)``, the clamped controls ``u (T,m)``, the box and whether it limits anything."""
     x0 = np.asarray(x0, dtype=np.float64)
     if x0.ndim != 1:
         raise ValueError(f"ilqr: x0 must have shape (n,), got {x0.shape}")
@@ -367,17 +378,110 @@ def ilqr(
         raise ValueError("ilqr: x0 contains NaN or inf")
     if not np.all(np.isfinite(u)):
         raise ValueError("ilqr: u_init contains NaN or inf")
-    T, m = u.shape
-    n = x0.shape[0]
+    m = u.shape[1]
     u_lo = _bounds(u_min, m, -np.inf)
     u_hi = _bounds(u_max, m, np.inf)
     if np.any(u_lo > u_hi):
         raise ValueError("ilqr: u_min exceeds u_max")
     limited = bool(np.any(np.isfinite(u_lo)) or np.any(np.isfinite(u_hi)))
-    u = np.minimum(np.maximum(u, u_lo), u_hi)
-    alphas = np.asarray(alphas, dtype=np.float64).reshape(-1)
-    tgrid = np.arange(T)
+    return x0, np.minimum(np.maximum(u, u_lo), u_hi), u_lo, u_hi, limited
 
+
+@dataclass
+class _Derivatives:
+    """Dynamics and cost derivatives along a trajectory (eq. 2.76), analytic where given,
+    else by batched central finite differences."""
+
+    dynamics: Callable
+    running_cost: Callable
+    final_cost: Callable
+    dynamics_derivatives: Callable | None
+    running_cost_derivatives: Callable | None
+    final_cost_derivatives: Callable | None
+    fd_eps: float
+    time_varying: bool
+
+    def along(self, x, u, tgrid):
+        xs, xN = x[:-1], x[-1]
+        if self.dynamics_derivatives is not None:
+            fx, fu = (self.dynamics_derivatives(xs, u, tgrid) if self.time_varying
+                      else self.dynamics_derivatives(xs, u))
+        else:
+            fx, fu = finite_difference_derivatives(self.dynamics, xs, u, self.fd_eps, self.time_varying)
+        if self.running_cost_derivatives is not None:
+            lx, lu, lxx, luu, lux = self.running_cost_derivatives(xs, u, tgrid)
+        else:
+            lx, lu, lxx, luu, lux = finite_difference_cost_derivatives(self.running_cost, xs, u, tgrid, self.fd_eps)
+        if self.final_cost_derivatives is not None:
+            Vx_N, Vxx_N = self.final_cost_derivatives(xN)
+        else:
+            Vx_N, Vxx_N = finite_difference_final_cost_derivatives(self.final_cost, xN, self.fd_eps)
+        d = tuple(np.asarray(a, dtype=np.float64) for a in (fx, fu, lx, lu, lxx, luu, lux, Vx_N, Vxx_N))
+        return d[:-1] + (0.5 * (d[-1] + d[-1].T),)
+
+
+def _regularised_backward_pass(derivs, reg: _Regularisation, u, u_lo, u_hi, k, limited):
+    """The backward pass, raising ``lambda`` until ``Q_uu + lambda I`` is positive definite
+    (or ``reg_max`` is exceeded: ``ok`` False)."""
+    while True:
+        ok, k_new, K_new, free_new, dV = _backward_pass(*derivs, reg.lam, u, u_lo, u_hi, k, limited)
+        if ok:
+            return True, k_new, K_new, free_new, dV
+        reg.increase()
+        if reg.exceeded:
+            return False, None, None, None, None
+
+
+def _line_search(dynamics, running_cost, final_cost, x, u, k, K, alphas, u_lo, u_hi, time_varying, cost, dV):
+    """The batched forward pass (eq. 2.80) and its best candidate: ``(accepted, x, u, cost,
+    alpha, expected reduction, actual reduction)``; accepted when actual / expected > 0."""
+    xs_c, us_c, costs = _forward_pass(dynamics, running_cost, final_cost, x, u, k, K, alphas, u_lo, u_hi,
+                                      time_varying)
+    finite = np.isfinite(costs) & np.all(np.isfinite(xs_c), axis=(1, 2))
+    dcosts = np.where(finite, cost - costs, -np.inf)
+    w = int(np.argmax(dcosts))
+    dcost = float(dcosts[w])
+    alpha = float(alphas[w])
+    expected = -alpha * (dV[0] + alpha * dV[1])
+    if not np.isfinite(dcost):
+        z = -1.0
+    elif expected > 0:
+        z = dcost / expected
+    else:
+        z = float(np.sign(dcost))
+    return z > 0.0, xs_c[w], us_c[w], float(costs[w]), alpha, float(expected), dcost
+
+
+def _trace_entry(it, cost, alpha, reg, expected, actual, grad_norm, accepted, t_start) -> dict:
+    return dict(iteration=it, cost=cost, alpha=alpha, reg=reg, expected_reduction=expected,
+                actual_reduction=actual, grad_norm=grad_norm, accepted=accepted,
+                time_s=time.perf_counter() - t_start)
+
+
+def ilqr(dynamics: Callable, running_cost: Callable, final_cost: Callable, x0, u_init, u_min=None, u_max=None,
+         options: ILQROptions | None = None, *, dynamics_derivatives: Callable | None = None,
+         running_cost_derivatives: Callable | None = None, final_cost_derivatives: Callable | None = None,
+         callback: Callable | None = None, time_varying: bool = False, **overrides) -> ILQRResult:
+    """Control-limited iLQR minimising ``J(x0, U)`` (eqs. 2.69-2.70) from ``u_init (T,m)``.
+
+    ``dynamics``, ``running_cost``, ``final_cost``: batched callables (module docstring);
+    ``x0 (n,)``; ``u_init (T,m)`` (clamped into the box); ``u_min``, ``u_max``: scalars or
+    ``(m,)`` limits (``None``: unbounded).  ``options`` (:class:`ILQROptions`), with any of its
+    fields overridden by keyword (``max_iter=...``, ``tol=...``).  Analytic derivatives, where
+    given: ``dynamics_derivatives (x (T,n), u (T,m)[, t]) -> (fx, fu)``,
+    ``running_cost_derivatives (x, u, t) -> (lx, lu, lxx, luu, lux)``,
+    ``final_cost_derivatives x (n,) -> (lx, lxx)``.  ``callback`` gets each trace dict and
+    stops the optimisation by returning ``True``.  ``time_varying``: ``dynamics(x, u, t (B,))``.
+
+    Raises ``ValueError`` on NaN/inf inputs and :class:`NonFiniteRolloutError` on a non-finite
+    initial rollout.
+    """
+    opt = replace(options or ILQROptions(), **overrides)
+    x0, u, u_lo, u_hi, limited = _checked_start(x0, u_init, u_min, u_max)
+    T, m = u.shape
+    n = x0.shape[0]
+    alphas = np.asarray(opt.alphas, dtype=np.float64).reshape(-1)
+    tgrid = np.arange(T)
     with np.errstate(all="ignore"):
         x, c, cf = rollout(dynamics, running_cost, final_cost, x0, u, time_varying)
     if x.shape != (T + 1, n):
@@ -389,133 +493,62 @@ def ilqr(
     cost = float(c.sum() + cf)
     if not np.isfinite(cost):
         raise NonFiniteRolloutError("ilqr: the cost of the initial rollout is not finite")
-
-    def _derivatives(x, u, tgrid):
-        """Dynamics and cost derivatives along ``(x, u)`` (eq. 2.76), analytic where given."""
-        xs, xN = x[:-1], x[-1]
-        if dynamics_derivatives is not None:
-            fx, fu = (dynamics_derivatives(xs, u, tgrid) if time_varying
-                      else dynamics_derivatives(xs, u))
-        else:
-            fx, fu = finite_difference_derivatives(dynamics, xs, u, fd_eps, time_varying)
-        if running_cost_derivatives is not None:
-            lx, lu, lxx, luu, lux = running_cost_derivatives(xs, u, tgrid)
-        else:
-            lx, lu, lxx, luu, lux = finite_difference_cost_derivatives(
-                running_cost, xs, u, tgrid, fd_eps)
-        if final_cost_derivatives is not None:
-            Vx_N, Vxx_N = final_cost_derivatives(xN)
-        else:
-            Vx_N, Vxx_N = finite_difference_final_cost_derivatives(final_cost, xN, fd_eps)
-        d = tuple(np.asarray(a, dtype=np.float64) for a in (fx, fu, lx, lu, lxx, luu, lux, Vx_N, Vxx_N))
-        return d[:-1] + (0.5 * (d[-1] + d[-1].T),)
-
-    lam = float(reg_init)
-    dlam = 1.0
-    k = np.zeros((T, m))
-    K = np.zeros((T, m, n))
-    free = np.ones((T, m), dtype=bool)
+    source = _Derivatives(dynamics, running_cost, final_cost, dynamics_derivatives, running_cost_derivatives,
+                          final_cost_derivatives, opt.fd_eps, time_varying)
+    reg = _Regularisation(float(opt.reg_init), opt)
+    k, K, free = np.zeros((T, m)), np.zeros((T, m, n)), np.ones((T, m), dtype=bool)
     trace: list[dict] = []
-    converged = False
-    message = "maximum number of iterations reached"
-    derivs = None
-    it = 0
-
-    for it in range(1, max_iter + 1):
+    converged, message, derivs, it = False, "maximum number of iterations reached", None, 0
+    for it in range(1, opt.max_iter + 1):
         t_start = time.perf_counter()
-        # ---- derivatives along the current trajectory (only when it changed)
-        if derivs is None:
-            derivs = _derivatives(x, u, tgrid)
-
-        # ---- backward pass, increasing lambda until it succeeds
-        ok = False
-        while True:
-            ok, k_new, K_new, free_new, dV = _backward_pass(
-                *derivs, lam, u, u_lo, u_hi, k, limited)
-            if ok:
-                break
-            dlam = max(dlam * reg_factor, reg_factor)
-            lam = max(lam * dlam, reg_min)
-            if lam > reg_max:
-                break
+        if derivs is None:                                 # only when the trajectory changed
+            derivs = source.along(x, u, tgrid)
+        ok, k_new, K_new, free_new, dV = _regularised_backward_pass(derivs, reg, u, u_lo, u_hi, k, limited)
         if not ok:
             message = "regularisation exceeded reg_max in the backward pass"
-            trace.append(dict(iteration=it, cost=cost, alpha=float("nan"), reg=lam,
-                              expected_reduction=float("nan"), actual_reduction=float("nan"),
-                              grad_norm=float("nan"), accepted=False,
-                              time_s=time.perf_counter() - t_start))
+            nan = float("nan")
+            trace.append(_trace_entry(it, cost, nan, reg.lam, nan, nan, nan, False, t_start))
             break
         k, K, free = k_new, K_new, free_new
-        reg_used = lam
+        reg_used = reg.lam
         g_norm = float(np.mean(np.max(np.abs(k) / (np.abs(u) + 1.0), axis=1)))
-
-        if g_norm < grad_tol and lam < 1e-5:
-            dlam = min(dlam / reg_factor, 1.0 / reg_factor)
-            lam = lam * dlam * (lam > reg_min)
-            trace.append(dict(iteration=it, cost=cost, alpha=0.0, reg=reg_used,
-                              expected_reduction=0.0, actual_reduction=0.0, grad_norm=g_norm,
-                              accepted=False, time_s=time.perf_counter() - t_start))
-            converged = True
-            message = "gradient norm below grad_tol"
+        if g_norm < opt.grad_tol and reg.lam < 1e-5:
+            reg.decrease()
+            trace.append(_trace_entry(it, cost, 0.0, reg_used, 0.0, 0.0, g_norm, False, t_start))
+            converged, message = True, "gradient norm below grad_tol"
             if callback is not None:
                 callback(trace[-1])
             break
-
-        # ---- forward pass: all alphas in one batch
-        xs_c, us_c, costs = _forward_pass(dynamics, running_cost, final_cost, x, u, k, K,
-                                          alphas, u_lo, u_hi, time_varying)
-        finite = np.isfinite(costs) & np.all(np.isfinite(xs_c), axis=(1, 2))
-        dcosts = np.where(finite, cost - costs, -np.inf)
-        w = int(np.argmax(dcosts))
-        dcost = float(dcosts[w])
-        alpha = float(alphas[w])
-        expected = -alpha * (dV[0] + alpha * dV[1])
-        if not np.isfinite(dcost):
-            z = -1.0
-        elif expected > 0:
-            z = dcost / expected
-        else:
-            z = float(np.sign(dcost))
-        accepted = z > 0.0
-
+        accepted, x_c, u_c, cost_c, alpha, expected, dcost = _line_search(
+            dynamics, running_cost, final_cost, x, u, k, K, alphas, u_lo, u_hi, time_varying, cost, dV)
         if accepted:
-            dlam = min(dlam / reg_factor, 1.0 / reg_factor)
-            lam = lam * dlam * (lam > reg_min)
+            reg.decrease()
             old_cost = cost
-            x, u, cost = xs_c[w], us_c[w], float(costs[w])
+            x, u, cost = x_c, u_c, cost_c
             derivs = None
         else:
-            dlam = max(dlam * reg_factor, reg_factor)
-            lam = max(lam * dlam, reg_min)
-
-        trace.append(dict(iteration=it, cost=cost, alpha=alpha if accepted else 0.0,
-                          reg=reg_used, expected_reduction=float(expected),
-                          actual_reduction=dcost if np.isfinite(dcost) else float("nan"),
-                          grad_norm=g_norm, accepted=bool(accepted),
-                          time_s=time.perf_counter() - t_start))
+            reg.increase()
+        trace.append(_trace_entry(it, cost, alpha if accepted else 0.0, reg_used, expected,
+                                  dcost if np.isfinite(dcost) else float("nan"), g_norm, bool(accepted), t_start))
         stop = callback(trace[-1]) if callback is not None else False
-
-        if accepted and dcost < tol * abs(old_cost):
-            converged = True
-            message = "relative cost change below tol"
+        if accepted and dcost < opt.tol * abs(old_cost):
+            converged, message = True, "relative cost change below tol"
             break
-        if not accepted and lam > reg_max:
+        if not accepted and reg.exceeded:
             message = "regularisation exceeded reg_max in the line search"
             break
         if stop is True:
             message = "stopped by callback"
             break
-
     if converged:
         # the gains of a regularised pass differ from the Riccati gains; the executed policy
         # gets those of one pass about the returned trajectory at lambda = 0 (else reg_min)
         if derivs is None:
-            derivs = _derivatives(x, u, tgrid)
-        for lam_final in (0.0, reg_min):
+            derivs = source.along(x, u, tgrid)
+        for lam_final in (0.0, opt.reg_min):
             ok, k_new, K_new, free_new, _ = _backward_pass(*derivs, lam_final, u, u_lo, u_hi, k, limited)
             if ok:
                 k, K, free = k_new, K_new, free_new
                 break
-
     return ILQRResult(x=x, u=u, k=k, K=K, cost=cost, iterations=it, converged=converged,
-                      message=message, trace=trace, free=free, reg=lam)
+                      message=message, trace=trace, free=free, reg=reg.lam)
