@@ -504,6 +504,10 @@ from cli.sweep import sweep  # noqa: E402  (cli.sweep imports cli.main lazily)
 
 app.command()(sweep)
 
+from cli.plant import plant_app  # noqa: E402
+
+app.add_typer(plant_app, name="plant")
+
 
 def main() -> None:  # pragma: no cover - console entry point
     app()

@@ -68,6 +68,19 @@ class PendulumParams(Strict):
     substeps: int = Field(10, ge=1, description="RK4 substeps per control step (zero-order hold)")
 
 
+class RemoteSpec(Strict):
+    """A plant served over the network (``pirem plant serve``, docs/plant-protocol.md) instead of
+    the embedded one; the approximate model stays local."""
+
+    address: str = Field(pattern=r"^(tcp|udp|tls|quic)/[^\s\"]+:[0-9]{1,5}$",
+                         description="Zenoh endpoint of the served plant, e.g. tcp/127.0.0.1:7447")
+    token: str = Field("", description="shared token the plant requires off loopback (default: the "
+                       "PIREM_PLANT_TOKEN environment variable; a token written here is stored with the run)")
+    connect_timeout_s: float = Field(5.0, gt=0.0, description="how long to wait for the plant's first answer")
+    reply_timeout_s: float = Field(2.0, gt=0.0, description="a step not answered within this ends the episode")
+    reset_timeout_s: float = Field(60.0, gt=0.0, description="how long a reset (rebuilding the scene) may take")
+
+
 class PendulumSystem(Strict):
     kind: Literal["pendulum"] = "pendulum"
     real: PendulumParams = PendulumParams(friction=0.7)
@@ -75,6 +88,7 @@ class PendulumSystem(Strict):
     measurement_noise_std: float | list[float] = Field(
         0.0, description="std of Gaussian noise on the measured states: a scalar, or one value per "
         "state [dtheta, theta]")
+    remote: RemoteSpec | None = Field(None, description="serve the plant over the network (default: embedded)")
 
     @field_validator("measurement_noise_std")
     @classmethod
@@ -132,6 +146,7 @@ class BallPlateSystem(Strict):
         1.0, gt=0.0, allow_inf_nan=False, description="std of the white-noise jerk of the kalman_ca "
         "filter's constant-acceleration model [m/s^3] (the rolling ball's jerk at the 6 deg/s tilt "
         "rate limit is 0.73 m/s^3)")
+    remote: RemoteSpec | None = Field(None, description="serve the plant over the network (default: embedded)")
 
     @model_validator(mode="after")
     def _kalman_needs_noise(self) -> "BallPlateSystem":

@@ -21,7 +21,7 @@ from typing import Any, Callable, Iterator, Protocol
 import numpy as np
 
 from ..spec import ExperimentSpec
-from ..systems import Model, Plant, Rollout, angle_dims, control_limit, run_episode
+from ..systems import Model, Plant, RemotePlant, Rollout, angle_dims, control_limit, run_episode
 
 #: Progress callback: receives small dicts such as ``{"stage": "plan", "iteration": 2}``.
 Progress = Callable[[dict[str, Any]], None]
@@ -254,8 +254,11 @@ def rollout_cost(exp: Experiment, rollout: Rollout) -> np.ndarray:
 
 
 def execute(exp: Experiment, policy: Any, rng: np.random.Generator) -> Rollout:
-    """Run ``policy`` once on the real plant with the experiment's limits."""
+    """Run ``policy`` once on the real plant with the experiment's limits; a served plant first
+    times the policy and refuses one that cannot keep its period (``RemotePlant.admit``)."""
     u_max = exp.u_max
+    if isinstance(exp.plant, RemotePlant):
+        exp.plant.admit(policy, np.asarray(exp.spec.start.mean, dtype=float), exp.spec.horizon)
     return run_episode(exp.plant, policy, exp.spec.horizon, rng, -u_max, u_max)
 
 

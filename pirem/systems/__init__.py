@@ -4,11 +4,14 @@ from __future__ import annotations
 import numpy as np
 
 from ..spec import BallPlateSystem, ExperimentSpec, PendulumSystem
+from ..remote import RemotePlant
+from ..remote.protocol import served_system
+from .ball_plate import model_from_spec
 from .base import Model, Plant, Rollout, run_episode
 from .pendulum import Pendulum, PendulumPlant
 from .velocity import kalman_model, settling_steps
 
-__all__ = ["Model", "Plant", "Rollout", "run_episode", "make_system", "control_limit", "angle_dims", "state_names",
+__all__ = ["Model", "Plant", "RemotePlant", "Rollout", "run_episode", "make_system", "control_limit", "angle_dims", "state_names",
            "contact_margin"]
 
 
@@ -60,8 +63,16 @@ def state_names(spec: ExperimentSpec) -> list[str]:
 
 
 def make_system(spec: ExperimentSpec) -> tuple[Plant, Model]:
-    """The real plant and the approximate model of ``spec``."""
+    """The real plant and the approximate model of ``spec`` (``system.remote``: a served plant)."""
     system = spec.system
+    if system.remote is not None:
+        r = system.remote
+        plant = RemotePlant(r.address, r.token, r.connect_timeout_s, r.reply_timeout_s, r.reset_timeout_s,
+                            expect={"system": served_system(spec), "state_dim": len(spec.target),
+                                    "control_dim": control_limit(spec).size, "dt": spec.dt})
+        approx = (Pendulum(**system.approx.model_dump(), dt=spec.dt) if isinstance(system, PendulumSystem)
+                  else model_from_spec(spec))
+        return plant, approx
     if isinstance(system, PendulumSystem):
         real = Pendulum(**system.real.model_dump(), dt=spec.dt)
         approx = Pendulum(**system.approx.model_dump(), dt=spec.dt)

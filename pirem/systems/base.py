@@ -90,7 +90,9 @@ def run_episode(plant: Plant, policy: Policy, horizon: int, rng: np.random.Gener
                 u_min: np.ndarray | None = None, u_max: np.ndarray | None = None) -> Rollout:
     """Reset ``plant`` with ``rng`` and apply ``policy`` for ``horizon`` steps.
 
-    Controls are clipped to the limits before they are applied.  The episode stops
+    Controls are clipped to the limits before they are applied; the rollout records the
+    control the plant reports as ``info["applied_control"]`` where it has one (a served plant
+    holds a late command and clips to its own limits).  The episode stops
     early when the plant reports a status other than ``"ok"``; nothing is raised, the
     rollout carries the status and message instead.
     """
@@ -101,7 +103,7 @@ def run_episode(plant: Plant, policy: Policy, horizon: int, rng: np.random.Gener
         u = clip_control(np.asarray(policy(x, t), dtype=float).reshape(plant.control_dim), u_min, u_max)
         x, info = plant.step(u)
         x = np.asarray(x, dtype=float)
-        us.append(u)
+        us.append(np.asarray(info.get("applied_control", u), dtype=float).reshape(plant.control_dim))
         infos.append(info)
         status = info.get("status", STATUS_OK)
         if status != STATUS_OK or not np.all(np.isfinite(x)):
@@ -118,7 +120,7 @@ def run_episode(plant: Plant, policy: Policy, horizon: int, rng: np.random.Gener
     n_steps = len(us)
     extras: dict[str, np.ndarray] = {}
     for key in (infos[0].keys() if infos else ()):
-        if key in ("status", "message"):
+        if key in ("status", "message", "applied_control"):
             continue
         try:
             extras[key] = np.asarray([info[key] for info in infos[:n_steps]])

@@ -1,0 +1,92 @@
+"""``pirem plant serve``: one of pirem's plants served over the plant protocol (docs/plant-protocol.md).
+
+Helpers of :mod:`cli.main` (error handling, consoles) are imported inside the function:
+``cli.main`` registers the sub-app defined here.
+"""
+from __future__ import annotations
+
+import re
+import signal
+import socket
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+plant_app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
+                        help="Serve a plant over the network (docs/plant-protocol.md).")
+
+#: A Zenoh endpoint the server can listen on.
+ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/[^\s\"]+:[0-9]{1,5}$")
+
+
+def free_endpoint() -> str:
+    """``tcp/127.0.0.1:PORT`` with a port that is free now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def _stop_on_sigterm(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
+@plant_app.command()
+def serve(
+    spec_path: Path = typer.Argument(..., metavar="SPEC", help="Experiment YAML whose plant is served."),
+    listen: Optional[str] = typer.Option(None, "--listen", metavar="ADDRESS",
+                                         help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447 (default: the spec's "
+                                              "system.remote.address, else a free localhost port)."),
+    realtime: bool = typer.Option(True, "--realtime/--no-realtime", help="Pace the steps at the control period."),
+    token: Optional[str] = typer.Option(None, "--token", metavar="T", envvar="PIREM_PLANT_TOKEN",
+                                        help="Shared token every request must carry (required off loopback)."),
+    tilt_max_deg: float = typer.Option(20.0, "--max-tilt-deg", metavar="DEG", min=0.0,
+                                       help="Ball and plate: the commanded tilt is kept within +-DEG."),
+    silence_timeout_s: float = typer.Option(1.0, "--silence-timeout", metavar="S", min=0.0,
+                                            help="Paced: a command later than S seconds ends the episode."),
+) -> None:
+    """Serve SPEC's plant; the first line printed is ``serving on ADDRESS``; Ctrl-C stops."""
+    import zenoh
+
+    from cli.main import InputError, err, exit_codes, out
+    from pirem.remote.protocol import served_system
+    from pirem.remote.server import PlantServer, PlantService, is_loopback, limits_for
+    from pirem.spec import load_spec
+    from pirem.systems import make_system
+
+    with exit_codes():
+        spec = load_spec(spec_path)
+        remote = spec.system.remote
+        address = listen or (remote.address if remote is not None else free_endpoint())
+        if not ENDPOINT.match(address):
+            raise InputError([f"--listen {address}: expected a Zenoh endpoint such as tcp/127.0.0.1:7447"])
+        token = token or (remote.token if remote is not None else "")
+        if not is_loopback(address) and not token:
+            raise InputError([f"--listen {address} is not a loopback address: give a shared --token "
+                              "(or set PIREM_PLANT_TOKEN)"])
+        embedded = spec.model_copy(update={"system": spec.system.model_copy(update={"remote": None})})
+        plant, _ = make_system(embedded)
+
+        def episode_ended(e: dict) -> None:
+            out.print(f"episode {e['episode']}: {e['steps']} steps, {e['late']} late, {e['clipped']} clipped "
+                      f"({e['ended']})")
+
+        service = PlantService(plant, served_system(spec), limits_for(spec, tilt_max_deg), realtime, token,
+                               silence_timeout_s, episode_ended)
+        server = PlantServer(service, address)
+        try:
+            server.start()
+        except zenoh.ZError as e:  # the endpoint cannot be bound (in use, no such address)
+            service.close()
+            raise InputError([f"--listen {address}: cannot listen there ({e})"]) from None
+        out.print(f"serving on {address}")
+        signal.signal(signal.SIGTERM, _stop_on_sigterm)
+        try:
+            server.wait()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            server.stop()
+            c = service.counts
+            err.print(f"served {c.episodes} episodes, {c.steps} steps: {c.late} late commands, {c.clipped} clipped, "
+                      f"{c.rejected} rejected requests, {c.overruns} plant overruns")
