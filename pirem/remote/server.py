@@ -117,7 +117,8 @@ class Reply:
 @dataclass
 class Episode:
     """The running episode: its index, the next step, the release time of the last observation,
-    the commanded tilt (rate commands) and the last applied control."""
+    the commanded tilt (rate commands: from the measured tilt at the reset, integrated, or the
+    plant's ``info["command"]`` where it reports one) and the last applied control."""
 
     index: int
     step: int
@@ -247,8 +248,10 @@ class PlantService:
         x, info = self.plant.step(applied)
         ep.step += 1
         ep.previous = applied
-        if ep.command is not None:
-            ep.command = ep.command + applied
+        if ep.command is not None:       # the plant's own commanded tilt where it reports one
+            reported = info.get("command")
+            ep.command = (ep.command + applied if reported is None
+                          else np.asarray(reported, dtype=float)[: self.plant.control_dim].copy())
         self.counts.steps += 1
         return np.asarray(x, dtype=float), info
 
