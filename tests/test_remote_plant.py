@@ -386,3 +386,33 @@ def test_a_run_whose_plant_dies_fails_clearly_and_resumes_on_a_new_server(tmp_pa
         res = run_cli("train", "--resume", run, timeout=300)
     assert res.returncode == 0, res.stderr
     assert RunReader(run).iterations() == [0, 1, 2]
+
+
+SPONGE = ROOT / "experiments/robot/sponge-pirem-ilqr-closed.yaml"
+
+
+@pytest.mark.slow
+def test_paced_kuka_sponge_run_learns_on_a_served_plant(tmp_path, capsys):
+    """The issue's run: closed-loop PIREM-iLQR (up to 10 rollouts, 7 evaluations each) on the KUKA
+    sponge served in real time; the stored late marks are the server's count."""
+    address = free_endpoint()
+    data = yaml.safe_load(SPONGE.read_text())
+    data["system"]["remote"] = {"address": address}
+    spec_path = tmp_path / "sponge-remote.yaml"
+    spec_path.write_text(yaml.safe_dump(data))
+    with serve_process(SPONGE, "--listen", address) as (proc, _):
+        start = time.monotonic()
+        res = run_cli("train", spec_path, "--out", tmp_path / "runs", timeout=3600)
+        wall = time.monotonic() - start
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+        totals = proc.stderr.read().strip().splitlines()[-1]
+    assert res.returncode == 0, res.stderr
+    run = next((tmp_path / "runs").iterdir())
+    rollouts = RunReader(run).rollouts()
+    late = int(sum(np.asarray(r["extras"]["late"]).sum() for r in rollouts))
+    steps = sum(len(r["u"]) for r in rollouts)
+    assert f"{late} late commands" in totals, totals
+    with capsys.disabled():
+        print(f"\nsponge served in real time: {len(rollouts)} episodes, {steps} steps, {late} late commands, "
+              f"{wall:.0f} s wall; server: {totals}\n{res.stdout}")
