@@ -193,7 +193,7 @@ class PlantService:
             rng = generator_from(request)
         except (ValueError, TypeError, KeyError) as err:
             return self.reject("range", f"reset: {err}")
-        self._end_episode("reset")
+        self._end_episode("ran until the next reset")
         x = np.asarray(self.plant.reset(rng), dtype=float)
         now = self.clock()
         lim = self.limits
