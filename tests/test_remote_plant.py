@@ -333,7 +333,7 @@ def test_stop_levels_the_plate_at_the_rate_limit():
             x, after = plant.step(np.array([lim]))
         finally:
             plant.close()
-    assert obs.status == "stopped" and "levelling in 6 steps" in obs.message
+    assert obs.status == "stopped" and "levelled in 6 steps" in obs.message
     assert obs.info["command"][0] == pytest.approx(0.0, abs=1e-15)
     assert elapsed >= 6 * spec.dt * 0.95                       # at the rate limit, paced
     assert after["status"] == "plant_rejected" and "ended" in after["message"]

@@ -276,7 +276,8 @@ class PlantService:
             if info.get("status", "ok") != "ok":
                 break
         ep.released = released
-        ep.ended = f"stopped by request after levelling in {len(controls)} steps"
+        ep.ended = (f"stopped by request: levelled in {len(controls)} steps at the rate limit"
+                    if ep.command is not None else "stopped by request: one step of zero torque")
         extras = {k: pr.plain(v) for k, v in info.items() if k not in ("status", "message")}
         obs = self._observation(ep, x, released, status="stopped", message=ep.ended,
                                 applied=None if not len(controls) else controls[-1].tolist(), info=extras)
