@@ -44,6 +44,8 @@ def serve(
                                        help="Ball and plate: the commanded tilt is kept within +-DEG."),
     silence_timeout_s: float = typer.Option(1.0, "--silence-timeout", metavar="S", min=0.0,
                                             help="Paced: a command later than S seconds ends the episode."),
+    record: Optional[Path] = typer.Option(None, "--record", metavar="FILE",
+                                          help="Log every request and reply to this MCAP file."),
 ) -> None:
     """Serve SPEC's plant; the first line printed is ``serving on ADDRESS``; Ctrl-C stops."""
     import zenoh
@@ -52,6 +54,7 @@ def serve(
     from pirem.remote.protocol import served_system
     from pirem.remote.server import PlantServer, PlantService, is_loopback, limits_for
     from pirem.spec import load_spec
+    from pirem.store.plant_log import PlantLog
     from pirem.systems import make_system
 
     with exit_codes():
@@ -64,6 +67,8 @@ def serve(
         if not is_loopback(address) and not token:
             raise InputError([f"--listen {address} is not a loopback address: give a shared --token "
                               "(or set PIREM_PLANT_TOKEN)"])
+        if record is not None and (record.suffix != ".mcap" or not record.parent.is_dir()):
+            raise InputError([f"--record {record}: expected a .mcap file in an existing folder"])
         embedded = spec.model_copy(update={"system": spec.system.model_copy(update={"remote": None})})
         plant, _ = make_system(embedded)
 
@@ -73,11 +78,14 @@ def serve(
 
         service = PlantService(plant, served_system(spec), limits_for(spec, tilt_max_deg), realtime, token,
                                silence_timeout_s, episode_ended)
-        server = PlantServer(service, address)
+        log = PlantLog(record) if record is not None else None
+        server = PlantServer(service, address, log.record if log is not None else None)
         try:
             server.start()
         except zenoh.ZError as e:  # the endpoint cannot be bound (in use, no such address)
             service.close()
+            if log is not None:
+                log.close()
             raise InputError([f"--listen {address}: cannot listen there ({e})"]) from None
         out.print(f"serving on {address}")
         signal.signal(signal.SIGTERM, _stop_on_sigterm)
@@ -87,6 +95,11 @@ def serve(
             pass
         finally:
             server.stop()
+            if log is not None:
+                log.close()
+                out.print(f"wrote {record}")
             c = service.counts
             err.print(f"served {c.episodes} episodes, {c.steps} steps: {c.late} late commands, {c.clipped} clipped, "
                       f"{c.rejected} rejected requests, {c.overruns} plant overruns")
+        if server.failure is not None:
+            raise RuntimeError(f"serving stopped: {server.failure}")

@@ -28,6 +28,7 @@ from pirem.remote import protocol as pr
 from pirem.remote.server import PlantServer, PlantService, levelling_controls, limits_for
 from pirem.spec import load_spec
 from pirem.store import RunReader
+from pirem.store.plant_log import PlantLog
 from pirem.store.schemas import SCHEMA_DIR
 from pirem.systems import control_limit, make_system, run_episode
 
@@ -102,6 +103,38 @@ def test_served_unpaced_equals_embedded(path):
         np.testing.assert_array_equal(remote.extras[name], values, err_msg=name)
     assert not remote.extras["late"].any() and not remote.extras["clipped"].any()
     assert service.counts.steps == 60 and service.counts.rejected == 0
+
+
+def test_a_plant_log_holds_the_protocol_messages_under_their_schemas(tmp_path):
+    """``--record``: every valid request (token left out) and every reply, readable by the store,
+    each validating against its stored schema; the step replies are the client's rollout."""
+    spec = _spec(PENDULUM, horizon=15)
+    u_max = control_limit(spec)
+    plant, _ = make_system(spec)
+    service = PlantService(plant, pr.served_system(spec), limits_for(spec, 20.0), token="tk")
+    log = PlantLog(tmp_path / "plant.mcap")
+    address = free_endpoint()
+    with PlantServer(service, address, log.record):
+        client = RemotePlant(address, token="tk")
+        rollout = run_episode(client, _wave(u_max), spec.horizon, np.random.default_rng(4), -u_max, u_max)
+        client.close()
+        with raw_session(address) as session:
+            _query(session, "step", b"garbage")
+    log.close()
+    reader = RunReader(tmp_path / "plant.mcap")
+    messages = list(reader.messages())
+    topics = [m.topic for m in messages]
+    assert topics.count("/plant/step") == topics.count("/plant/step/reply") == 15
+    assert topics.count("/plant/step/error") == 1                            # the garbage: its reply only
+    assert topics.count("/plant/reset") == topics.count("/plant/reset/reply") == 1
+    for m in messages:
+        jsonschema.validate(m.data, json.loads((SCHEMA_DIR / f"{m.schema_name}.json").read_text()))
+        assert "token" not in m.data
+    replies = [m.data for m in messages if m.topic == "/plant/step/reply"]
+    np.testing.assert_array_equal([r["x"] for r in replies], rollout.x[1:])
+    assert [m.data["code"] for m in messages if m.topic == "/plant/step/error"] == ["malformed"]
+    sent = [m.data["u"] for m in messages if m.topic == "/plant/step"]
+    np.testing.assert_array_equal(sent, rollout.u)
 
 
 def _pendulum_remote_spec(tmp_path: Path, address: str, **changes) -> Path:

@@ -154,6 +154,9 @@ SCHEMAS: dict[str, type[Message]] = {
     "pirem.PlantError": ErrorReply,
 }
 
+#: Schema name of each message model.
+SCHEMA_OF: dict[type[Message], str] = {model: name for name, model in SCHEMAS.items()}
+
 #: Request model of each verb.
 REQUESTS: dict[str, type[Message]] = {"info": InfoRequest, "reset": ResetRequest, "step": StepRequest,
                                       "stop": StopRequest}

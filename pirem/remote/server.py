@@ -28,6 +28,7 @@ import numpy as np
 import zenoh
 
 from ..spec import BallPlateSystem, ExperimentSpec
+from ..store.schemas import StoreError
 from ..systems import Plant, control_limit
 from . import protocol as pr
 
@@ -296,15 +297,20 @@ class PlantService:
 class PlantServer:
     """``service`` served over Zenoh at ``listen`` (``tcp/HOST:PORT``), answered in order by one thread.
 
-    A bind other than loopback needs the service to have a token.  ``start()`` opens the session
+    ``record(verb, request, reply, error)`` is called with every handled request and its reply
+    (``pirem.store.plant_log.PlantLog.record``).  A bind other than loopback needs the service to have a token.  ``start()`` opens the session
     and returns; ``stop()`` (or leaving the ``with`` block) closes it and the service.
     """
 
-    def __init__(self, service: PlantService, listen: str):
+    def __init__(self, service: PlantService, listen: str,
+                 record: Callable[[str, bytes, bytes, bool], None] | None = None):
         if not is_loopback(listen) and not service.token:
             raise ValueError(f"listening on {listen} (not loopback) needs a token (--token)")
         self.service = service
         self.listen = listen
+        self.record = record
+        #: why the serving thread ended early (a log that could not be written), else None
+        self.failure: Exception | None = None
         self._queue: queue.Queue = queue.Queue()
         self._session = None
         self._thread: threading.Thread | None = None
@@ -337,6 +343,12 @@ class PlantServer:
             else:
                 query.reply(query.key_expr, reply.payload)
             query.drop()
+            if self.record is not None:
+                try:
+                    self.record(verb, payload, reply.payload, reply.error)
+                except (StoreError, OSError) as err:  # the log cannot be written: stop serving, say why
+                    self.failure = err
+                    return
 
     def wait(self) -> None:
         """Block until the serving thread ends (``stop`` from another thread, or Ctrl-C)."""
