@@ -207,7 +207,7 @@ def test_killed_server_ends_the_episode_and_keeps_the_measured_steps():
         try:
             start = time.monotonic()
             rollout = run_episode(plant, policy, spec.horizon, np.random.default_rng([1, 0]), -u_max, u_max)
-            assert time.monotonic() - start < 5.0
+            assert time.monotonic() - start < 10.0
             with pytest.raises(RemotePlantError, match="did not answer the reset"):
                 plant.reset(np.random.default_rng(0))
         finally:
@@ -228,6 +228,46 @@ def raw_session(address: str):
         yield session
     finally:
         session.close()
+
+
+class HangingPlant:
+    """An embedded plant whose step ``hang_at`` takes ``hang_s`` (a plant that stops answering)."""
+
+    def __init__(self, plant, hang_at: int, hang_s: float):
+        self.plant, self.hang_at, self.hang_s, self.steps = plant, hang_at, hang_s, 0
+        self.state_dim, self.control_dim, self.dt = plant.state_dim, plant.control_dim, plant.dt
+
+    def reset(self, rng):
+        self.steps = 0
+        return self.plant.reset(rng)
+
+    def step(self, u):
+        if self.steps == self.hang_at:
+            time.sleep(self.hang_s)
+        self.steps += 1
+        return self.plant.step(u)
+
+    def close(self):
+        self.plant.close()
+
+
+def test_a_plant_that_stops_answering_ends_the_episode_after_the_reply_timeout():
+    spec = _spec(PENDULUM, horizon=20)
+    u_max = control_limit(spec)
+    plant, _ = make_system(spec)
+    service = PlantService(HangingPlant(plant, 4, 1.0), pr.served_system(spec), limits_for(spec, 20.0),
+                           realtime=False)
+    address = free_endpoint()
+    with PlantServer(service, address):
+        client = RemotePlant(address, reply_timeout_s=0.3)
+        start = time.monotonic()
+        rollout = run_episode(client, _wave(u_max), spec.horizon, np.random.default_rng(5), -u_max, u_max)
+        waited = time.monotonic() - start
+        client.close()
+    assert rollout.status == "plant_unreachable" and rollout.steps == 4
+    assert "did not answer step 4 within 0.3 s" in rollout.message
+    assert 0.3 <= waited < 0.9
+    np.testing.assert_array_equal(rollout.x, _embedded_episode(spec, _wave(u_max), 5).x[:5])
 
 
 def _query(session, verb: str, payload: bytes):

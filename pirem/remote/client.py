@@ -81,11 +81,15 @@ class RemotePlant:
             time.sleep(0.05)
 
     def _request(self, verb: str, message: pr.Message, timeout_s: float) -> bytes | pr.ErrorReply | None:
-        """The reply payload, the plant's error reply, or None when nothing answered in time."""
+        """The reply payload, the plant's error reply, or None when nothing answered in time
+        (Zenoh's own error reply on a timeout is no plant error: None too)."""
         for reply in self._session.get(pr.key(verb), payload=pr.encode(message), timeout=timeout_s):
             if reply.ok is not None:
                 return reply.ok.payload.to_bytes()
-            return pr.decode(pr.ErrorReply, reply.err.payload.to_bytes())
+            try:
+                return pr.decode(pr.ErrorReply, reply.err.payload.to_bytes())
+            except pr.MalformedMessage:
+                return None
         return None
 
     # ------------------------------------------------------------ Plant protocol
