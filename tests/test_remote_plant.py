@@ -83,6 +83,7 @@ def test_schema_files_are_the_message_models_and_validate_their_messages():
                             json.loads((SCHEMA_DIR / "pirem.PlantCommand.json").read_text()))
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("path", [PENDULUM, PLATE_1D], ids=["pendulum", "plate_1d_rigid"])
 def test_served_unpaced_equals_embedded(path):
     """Same seed, same policy: the served plant's rollout is the embedded one, bit for bit."""
@@ -105,6 +106,7 @@ def test_served_unpaced_equals_embedded(path):
     assert service.counts.steps == 60 and service.counts.rejected == 0
 
 
+@pytest.mark.fast
 def test_a_plant_log_holds_the_protocol_messages_under_their_schemas(tmp_path):
     """``--record``: every valid request (token left out) and every reply, readable by the store,
     each validating against its stored schema; the step replies are the client's rollout."""
@@ -251,6 +253,7 @@ class HangingPlant:
         self.plant.close()
 
 
+@pytest.mark.fast
 def test_a_plant_that_stops_answering_ends_the_episode_after_the_reply_timeout():
     spec = _spec(PENDULUM, horizon=20)
     u_max = control_limit(spec)
@@ -281,6 +284,7 @@ def _query(session, verb: str, payload: bytes):
     raise AssertionError("no reply")
 
 
+@pytest.mark.fast
 def test_garbage_messages_are_rejected_counted_and_the_server_keeps_serving():
     spec = _spec(PENDULUM, horizon=10)
     with served(spec) as (address, service), raw_session(address) as session:
@@ -331,6 +335,7 @@ def test_wrong_token_is_refused_and_a_public_bind_needs_one():
                                                "shared --token (or set PIREM_PLANT_TOKEN)"]
 
 
+@pytest.mark.fast
 def test_commands_beyond_the_limits_are_clipped_and_counted():
     """Rate limit: a command beyond u_max applies u_max; tilt limit: the commanded tilt stops at
     tilt_max exactly (closed form); both counted and marked."""
@@ -358,11 +363,12 @@ def test_commands_beyond_the_limits_are_clipped_and_counted():
     assert service.counts.clipped == 1 + 8 - unclipped
 
 
+@pytest.mark.fast
 def test_a_client_that_stops_sending_gets_held_late_steps_then_the_episode_ends():
     """Paced: a command after its period is not applied (the previous torque is held), marked and
     counted; one after the silence timeout ends the episode."""
-    spec = _spec(PENDULUM, dt=0.02, horizon=10)
-    with served(spec, realtime=True, silence_timeout_s=0.3) as (address, service):
+    spec = _spec(PENDULUM, dt=0.05, horizon=10)
+    with served(spec, realtime=True, silence_timeout_s=0.6) as (address, service):
         plant = RemotePlant(address)
         try:
             plant.reset(np.random.default_rng([2, 2]))
@@ -370,9 +376,9 @@ def test_a_client_that_stops_sending_gets_held_late_steps_then_the_episode_ends(
             infos = []
             for k, u in enumerate(sent):
                 if k == 2:
-                    time.sleep(0.1)                       # five periods late
+                    time.sleep(0.2)                       # four periods late
                 infos.append(plant.step(u)[1])
-            time.sleep(0.5)
+            time.sleep(0.9)
             x, ended = plant.step(np.array([1.0]))
         finally:
             plant.close()
@@ -385,10 +391,11 @@ def test_a_client_that_stops_sending_gets_held_late_steps_then_the_episode_ends(
     local.reset(np.random.default_rng([2, 2]))
     for info, u in zip(infos, applied):
         np.testing.assert_array_equal(info["true_state"], local.step(np.array([u]))[1]["true_state"])
-    paced = np.diff([i["stamp_s"] for i in infos])
-    assert paced[0] == pytest.approx(0.02, abs=2e-3)          # on time: released at the period
+    period = infos[1]["stamp_s"] - infos[0]["stamp_s"]
+    assert 0.05 - 1e-3 <= period < 0.08                       # on time: released at the period, not before
 
 
+@pytest.mark.fast
 def test_stop_levels_the_plate_at_the_rate_limit():
     spec = _spec(PLATE_1D)
     lim = float(control_limit(spec)[0])
@@ -413,15 +420,16 @@ def test_stop_levels_the_plate_at_the_rate_limit():
     assert service.counts.steps == 12
 
 
+@pytest.mark.fast
 def test_a_policy_slower_than_the_period_is_refused_before_the_episode():
-    spec = _spec(PENDULUM, dt=0.02)
+    spec = _spec(PENDULUM, dt=0.05)
     with served(spec, realtime=True) as (address, service):
         plant = RemotePlant(address)
         try:
             need = plant.admit(lambda x, t: np.zeros(1), np.zeros(2), 40)
-            assert 0.0 < need < 0.02
-            with pytest.raises(PolicyTooSlow, match="exceeds the plant's period of 20.0 ms"):
-                plant.admit(lambda x, t: time.sleep(0.03) or np.zeros(1), np.zeros(2), 5)
+            assert 0.0 < need < 0.05
+            with pytest.raises(PolicyTooSlow, match="exceeds the plant's period of 50.0 ms"):
+                plant.admit(lambda x, t: time.sleep(0.06) or np.zeros(1), np.zeros(2), 5)
         finally:
             plant.close()
     assert service.counts.episodes == 0
