@@ -356,11 +356,21 @@ def test_commands_beyond_the_limits_are_clipped_and_counted():
                 command += info["applied_control"][0]
         finally:
             plant.close()
+        client = RemotePlant(address)
+        try:
+            rollout = run_episode(client, lambda x, t: np.array([lim]), 12, np.random.default_rng(1),
+                                  -control_limit(spec), control_limit(spec))
+        finally:
+            client.close()
+    # the stored controls are the applied ones (their sum stops at the tilt limit), the sent ones extras
+    assert np.sum(rollout.u) == pytest.approx(tilt_max, abs=1e-15)
+    np.testing.assert_array_equal(rollout.extras["sent_control"], np.full((12, 1), lim))
+    assert rollout.extras["clipped"].sum() == 12 - int(np.floor(tilt_max / lim))
     unclipped = int(np.floor(tilt_max / lim)) - 1            # steps after the first that still fit
     assert marks == [False] * unclipped + [True] * (8 - unclipped)
     assert command == pytest.approx(tilt_max, abs=1e-15)
     assert info["command"][0] == pytest.approx(tilt_max, abs=1e-12)      # the plant's own commanded tilt
-    assert service.counts.clipped == 1 + 8 - unclipped
+    assert service.counts.clipped == 1 + 8 - unclipped + 12 - int(np.floor(tilt_max / lim))
 
 
 @pytest.mark.fast

@@ -11,8 +11,8 @@ from .base import Model, Plant, Rollout, run_episode
 from .pendulum import Pendulum, PendulumPlant
 from .velocity import kalman_model, settling_steps
 
-__all__ = ["Model", "Plant", "RemotePlant", "Rollout", "run_episode", "make_system", "control_limit", "angle_dims", "state_names",
-           "contact_margin"]
+__all__ = ["Model", "Plant", "Rollout", "run_episode", "make_system", "control_limit", "angle_dims", "state_names",
+           "contact_margin", "RemotePlant"]
 
 
 def control_limit(spec: ExperimentSpec) -> np.ndarray:
