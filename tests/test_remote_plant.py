@@ -333,6 +333,9 @@ def test_wrong_token_is_refused_and_a_public_bind_needs_one():
     assert res.returncode == 2 and res.stdout == ""
     assert res.stderr.strip().splitlines() == ["error: --listen tcp/0.0.0.0:7447 is not a loopback address: give a "
                                                "shared --token (or set PIREM_PLANT_TOKEN)"]
+    res = run_cli("plant", "serve", PENDULUM, "--listen", "localhost", timeout=60)
+    assert res.returncode == 2 and res.stderr.strip().splitlines() == [
+        "error: --listen localhost: expected a Zenoh endpoint such as tcp/127.0.0.1:7447"]
 
 
 @pytest.mark.fast
