@@ -27,7 +27,11 @@ def free_endpoint() -> str:
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
-def _stop_on_sigterm(signum, frame) -> None:
+def _stop_on_signal(signum, frame) -> None:
+    """The first SIGTERM or Ctrl-C stops serving; later ones are ignored, so the shutdown (the
+    log's closing) runs whole."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     raise KeyboardInterrupt
 
 
@@ -88,7 +92,8 @@ def serve(
                 log.close()
             raise InputError([f"--listen {address}: cannot listen there ({e})"]) from None
         out.print(f"serving on {address}")
-        signal.signal(signal.SIGTERM, _stop_on_sigterm)
+        signal.signal(signal.SIGTERM, _stop_on_signal)
+        signal.signal(signal.SIGINT, _stop_on_signal)
         try:
             server.wait()
         except KeyboardInterrupt:
