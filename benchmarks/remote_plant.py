@@ -1,8 +1,9 @@
 """Round-trip latency of one served plant step on loopback, against the embedded step.
 
 Serves a spec's plant unpaced on a free 127.0.0.1 port (``pirem plant serve --no-realtime``
-in a subprocess, so that server and client do not share one interpreter), connects a ``RemotePlant`` and times ``step`` over ``--steps`` steps (episodes of the spec's
-horizon, a zero command), and the embedded plant's ``step`` the same way; prints the median,
+in a subprocess, so that server and client do not share one interpreter), connects a
+``RemotePlant`` and times ``step`` over ``--steps`` steps (episodes of the spec's horizon, a
+zero command), and the embedded plant's ``step`` the same way; prints the median,
 90th and 99th percentiles and the protocol's share (served minus embedded median).
 Run: ``python benchmarks/remote_plant.py [--spec experiments/pendulum/pilco.yaml] [--steps 1000]``.
 """

@@ -298,7 +298,8 @@ class PlantServer:
     """``service`` served over Zenoh at ``listen`` (``tcp/HOST:PORT``), answered in order by one thread.
 
     ``record(verb, request, reply, error)`` is called with every handled request and its reply
-    (``pirem.store.plant_log.PlantLog.record``).  A bind other than loopback needs the service to have a token.  ``start()`` opens the session
+    (``pirem.store.plant_log.PlantLog.record``).  A bind other than loopback needs the service
+    to have a token.  ``start()`` opens the session
     and returns; ``stop()`` (or leaving the ``with`` block) closes it and the service.
     """
 
