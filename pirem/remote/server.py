@@ -299,8 +299,8 @@ class PlantServer:
 
     ``record(verb, request, reply, error)`` is called with every handled request and its reply
     (``pirem.store.plant_log.PlantLog.record``).  A bind other than loopback needs the service
-    to have a token.  ``start()`` opens the session
-    and returns; ``stop()`` (or leaving the ``with`` block) closes it and the service.
+    to have a token.  ``start()`` opens the session and returns; ``stop()`` (or leaving the
+    ``with`` block) closes it and the service.
     """
 
     def __init__(self, service: PlantService, listen: str,

@@ -2,7 +2,8 @@
 
 Topic ``/plant/<verb>`` carries each request that is a valid message of its kind (without its
 token), ``/plant/<verb>/reply`` every reply and ``/plant/<verb>/error`` every error reply, under
-the protocol's schemas (``pirem.Plant*``, docs/plant-protocol.md).  The file is written under a temporary name and renamed when closed.
+the protocol's schemas (``pirem.Plant*``, docs/plant-protocol.md).  The file is written under a
+temporary name and renamed when closed.
 """
 from __future__ import annotations
 
