@@ -148,28 +148,43 @@ def _pendulum_remote_spec(tmp_path: Path, address: str, **changes) -> Path:
     return path
 
 
-def test_train_on_a_served_plant_stores_the_embedded_rollouts(tmp_path):
-    """``pirem train`` with ``system.remote`` stores the rollouts ``pirem train`` stores embedded."""
-    changes = dict(algorithm="ilqr", horizon=30, stop={"max_rollouts": 1, "evaluation_episodes": 1},
-                   cost={"kind": "quadratic", "Q": [0.1, 1.0], "R": [0.01], "Qf": [1.0, 10.0]},
-                   ilqr={"max_iter": 20})
-    spec = _spec(PENDULUM)
-    with served(spec) as (address, service):
-        res = run_cli("train", _pendulum_remote_spec(tmp_path, address, **changes), "--out", tmp_path / "remote",
-                      timeout=120)
-    assert res.returncode == 0, res.stderr
-    data = yaml.safe_load(PENDULUM.read_text())
+PLATE_ILQR = ROOT / "experiments/ball_plate_1d_sponge/ilqr.yaml"
+#: Short iLQR runs (one plan, a train rollout and an evaluation): the pendulum, the 1D rigid plate.
+TRAIN_CASES = {
+    "pendulum": (PENDULUM, {}, dict(
+        algorithm="ilqr", horizon=30, stop={"max_rollouts": 1, "evaluation_episodes": 1},
+        cost={"kind": "quadratic", "Q": [0.1, 1.0], "R": [0.01], "Qf": [1.0, 10.0]}, ilqr={"max_iter": 20})),
+    "plate_1d_rigid": (PLATE_ILQR, {"ball": "rigid"}, dict(
+        horizon=60, stop={"max_rollouts": 1, "evaluation_episodes": 1}, ilqr={"max_iter": 20})),
+}
+
+
+@pytest.mark.parametrize("case", ["pendulum", pytest.param("plate_1d_rigid", marks=pytest.mark.slow)])
+def test_train_on_a_served_plant_stores_the_embedded_rollouts(tmp_path, case):
+    """``pirem train`` with ``system.remote`` (served unpaced) stores the rollouts ``pirem train``
+    stores embedded for the same seed."""
+    path, system, changes = TRAIN_CASES[case]
+    data = yaml.safe_load(path.read_text())
+    data["system"].update(system)
     data.update(changes)
     (tmp_path / "embedded.yaml").write_text(yaml.safe_dump(data))
+    spec = load_spec(tmp_path / "embedded.yaml")
+    with served(spec) as (address, service):
+        remote_data = {**data, "system": {**data["system"], "remote": {"address": address}}}
+        (tmp_path / "remote.yaml").write_text(yaml.safe_dump(remote_data))
+        res = run_cli("train", tmp_path / "remote.yaml", "--out", tmp_path / "remote", timeout=120)
+    assert res.returncode == 0, res.stderr
     res = run_cli("train", tmp_path / "embedded.yaml", "--out", tmp_path / "embedded", timeout=120)
     assert res.returncode == 0, res.stderr
     remote = RunReader(next((tmp_path / "remote").iterdir())).rollouts()
     local = RunReader(next((tmp_path / "embedded").iterdir())).rollouts()
     assert [r["kind"] for r in remote] == [r["kind"] for r in local] == ["train", "eval"]
     for a, b in zip(remote, local):
+        assert a["status"] == b["status"] and len(a["u"]) == len(b["u"]) == spec.horizon
         np.testing.assert_array_equal(np.asarray(a["x"], float), np.asarray(b["x"], float))
         np.testing.assert_array_equal(np.asarray(a["u"], float), np.asarray(b["u"], float))
-        np.testing.assert_array_equal(a["extras"]["true_state"], b["extras"]["true_state"])
+        for name, values in b["extras"].items():
+            np.testing.assert_array_equal(a["extras"][name], values, err_msg=name)
         assert not np.asarray(a["extras"]["late"]).any()
     assert service.counts.episodes == 2
 
