@@ -19,9 +19,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pirem.remote import RemotePlant  # noqa: E402
 from pirem.spec import load_spec  # noqa: E402
-from pirem.systems import make_system  # noqa: E402
+from pirem.systems import RemotePlant, make_system  # noqa: E402
 
 
 def step_times(plant, steps: int, horizon: int) -> np.ndarray:

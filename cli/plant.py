@@ -55,7 +55,7 @@ def serve(
     import zenoh
 
     from cli.main import InputError, err, exit_codes, out
-    from pirem.remote.protocol import served_system
+    from pirem.systems.plant_protocol import served_system
     from pirem.remote.server import PlantServer, PlantService, is_loopback, limits_for
     from pirem.spec import load_spec
     from pirem.store.plant_log import PlantLog

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -23,14 +22,14 @@ import yaml
 import zenoh
 
 from cli.plant import free_endpoint
-from pirem.remote import PolicyTooSlow, RemotePlant, RemotePlantError
-from pirem.remote import protocol as pr
 from pirem.remote.server import PlantServer, PlantService, levelling_controls, limits_for
 from pirem.spec import load_spec
 from pirem.store import RunReader
 from pirem.store.plant_log import PlantLog
 from pirem.store.schemas import SCHEMA_DIR
-from pirem.systems import control_limit, make_system, run_episode
+from pirem.systems import RemotePlant, control_limit, make_system, run_episode
+from pirem.systems import plant_protocol as pr
+from pirem.systems.remote_plant import PolicyTooSlow, RemotePlantError
 
 from .cli_runner import ROOT, run_cli
 

@@ -1,5 +1,3 @@
-"""A plant over the network (docs/plant-protocol.md): protocol messages, the Zenoh client
-(:class:`~pirem.remote.client.RemotePlant`) and, in :mod:`pirem.remote.server`, the served plant."""
-from .client import PolicyTooSlow, RemotePlant, RemotePlantError
-
-__all__ = ["RemotePlant", "RemotePlantError", "PolicyTooSlow"]
+"""The served plant (docs/plant-protocol.md): any of pirem's plants behind the plant protocol
+(:mod:`pirem.remote.server`).  Its messages (:mod:`pirem.systems.plant_protocol`) and the client
+(:class:`pirem.systems.RemotePlant`) sit with the plants, where ``make_system`` reaches them."""

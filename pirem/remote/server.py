@@ -30,7 +30,7 @@ import zenoh
 from ..spec import BallPlateSystem, ExperimentSpec
 from ..store.schemas import StoreError
 from ..systems import Plant, control_limit
-from . import protocol as pr
+from ..systems import plant_protocol as pr
 
 #: Bit generators a reset may name (numpy's).
 BIT_GENERATORS = ("PCG64", "PCG64DXSM", "Philox", "SFC64", "MT19937")

@@ -11,7 +11,7 @@ import json
 import time
 from pathlib import Path
 
-from ..remote import protocol as pr
+from ..systems import plant_protocol as pr
 from .writer import IterationWriter, _commit
 from .schemas import StoreError
 

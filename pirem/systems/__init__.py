@@ -4,11 +4,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..spec import BallPlateSystem, ExperimentSpec, PendulumSystem
-from ..remote import RemotePlant
-from ..remote.protocol import served_system
 from .ball_plate import model_from_spec
 from .base import Model, Plant, Rollout, run_episode
 from .pendulum import Pendulum, PendulumPlant
+from .plant_protocol import served_system
+from .remote_plant import RemotePlant
 from .velocity import kalman_model, settling_steps
 
 __all__ = ["Model", "Plant", "Rollout", "run_episode", "make_system", "control_limit", "angle_dims", "state_names",

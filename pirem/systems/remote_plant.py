@@ -18,7 +18,7 @@ from typing import Any, Callable
 import numpy as np
 import zenoh
 
-from . import protocol as pr
+from . import plant_protocol as pr
 
 #: Environment variable holding the token when the spec gives none.
 TOKEN_ENV = "PIREM_PLANT_TOKEN"
