@@ -54,6 +54,11 @@ cost:
   width: 0.25
   weights: [1.0, 1.0, 10.0]
   variance_weight: 0.0
+  # the objective is the hold test: the last 20 states (0.5 s) weigh 10, so that the plan brings the
+  # ball to rest at the centre with margin instead of arriving at the last step (1D closed-loop,
+  # seed 0: the first residual plan holds 6 of 7; with the plain sum it never held in 10 rollouts)
+  final_weight: 10.0
+  final_steps: 20
   control_weight: 0.01
 ilqr:
   max_iter: 200                  # approximate-model plan
