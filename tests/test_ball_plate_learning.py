@@ -6,7 +6,7 @@ trained on) end at rest at the centre on the simulator's true state (last 5 step
 last step within 5 cm/s).
 
 * In the default suite: on the rigid ball, which the rolling model describes exactly, the
-  closed-loop model plan holds with no learning (and the report says "model exact").
+  closed-loop model plan holds with no learning (and the report says so).
 * ``slow``: the thesis' Bullet study on the sponge ball, 1D and 2D, asserting success counts
   over seeds 0-4 (the seeds the specs were tuned on; ``pirem sweep experiments/thesis.yaml
   --profile full`` runs them all).
@@ -46,7 +46,7 @@ def test_the_model_plan_holds_on_the_rigid_ball(tmp_path):
     assert len(evals) == 7 and sum(at_rest_at_the_centre(r, 1) for r in evals) >= 6
     assert summaries[0]["evaluation"]["successes"] == sum(at_rest_at_the_centre(r, 1) for r in evals)
     report = run_cli("report", tmp_path)
-    assert report.returncode == 0 and "pirem-ilqr-closed (model exact: no learning)" in report.stdout
+    assert report.returncode == 0 and "pirem-ilqr-closed (no learning: the model plan holds)" in report.stdout
 
 
 # thesis tables 3.3 (2D) and 3.5 (1D): real rollouts of each algorithm

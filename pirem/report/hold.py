@@ -7,7 +7,7 @@ count the section gives the thesis' own criterion (the training rollout alone), 
 hold count (iteration 0 of the PIREM variants: the approximate model's plan before any learning)
 against the run's incumbent policy (:func:`pirem.algorithms.loop.incumbent`), and the incumbent's
 evaluation final distance and speed.  A PIREM variant that succeeds with its model-only plan
-learned nothing: the row says "model exact: no learning".
+learned nothing: the row says "no learning: the model plan holds" (on the rigid ball the model is exact).
 """
 from __future__ import annotations
 
@@ -63,12 +63,13 @@ def hold_run(run_dir: Path) -> HoldRun | None:
                    speed_std=float(ev.get("final_speed_std", nan) if ev.get("final_speed_std") is not None else nan))
 
 
-def _cm(values: list[float]) -> str:
-    a = 100.0 * np.asarray(values, float)
+def _mean_std(values: list[float], scale: float, unit: str) -> str:
+    """``mean ± std`` (ddof 1) of the finite values times ``scale``, with ``unit``; ``–`` without any."""
+    a = scale * np.asarray(values, float)
     a = a[np.isfinite(a)]
     if not a.size:
         return "–"
-    return f"{a.mean():.2g}" if a.size == 1 else f"{a.mean():.2g} ± {a.std(ddof=1):.2g}"
+    return f"{a.mean():.2g} {unit}" if a.size == 1 else f"{a.mean():.2g} ± {a.std(ddof=1):.2g} {unit}"
 
 
 def hold_markdown(groups: dict[tuple[str, str], list[str]]) -> list[str]:
@@ -84,20 +85,24 @@ def hold_markdown(groups: dict[tuple[str, str], list[str]]) -> list[str]:
         thesis = ", ".join(str(r.rollout_success.index(True) + 1) if any(r.rollout_success) else "✗" for r in runs)
         model = algorithm in MODEL_FIRST
         model_vs = ", ".join(f"{r.successes[0]}→{r.successes[r.incumbent_iteration]}" for r in runs) if model else "–"
-        flag = " (model exact: no learning)" if model and any(r.hold_iteration == 0 for r in runs) else ""
+        flag = " (no learning: the model plan holds)" if model and any(r.hold_iteration == 0 for r in runs) else ""
+        plate = system.startswith("ball_plate")           # positions in m (shown in cm), else the states' units
+        scale, dist_unit, speed_unit = (100.0, "cm", "cm/s") if plate else (1.0, "", "")
         rows.append([system, algorithm + flag, ", ".join(str(r.seed) for r in runs),
                      f"{sum(r.hold_iteration is not None for r in runs)}/{len(runs)}", to_hold, thesis,
                      " / ".join(",".join(map(str, r.successes)) for r in runs), model_vs,
-                     _cm([r.distance_mean for r in runs]), _cm([r.speed_mean for r in runs])])
+                     _mean_std([r.distance_mean for r in runs], scale, dist_unit),
+                     _mean_std([r.speed_mean for r in runs], scale, speed_unit)])
     if not rows:
         return []
     header = ["system", "algorithm", "seeds", "hold", "rollouts to hold", "rollouts to the thesis' success",
-              f"at rest of {n} per iteration", "model plan → incumbent", "incumbent distance [cm]",
-              "incumbent speed [cm/s]"]
+              f"at the target of {n} per iteration", "model plan → incumbent", "incumbent final distance",
+              "incumbent final speed"]
     lines = ["", "## Policies that hold (evaluation episodes, true state)", "",
              "Hold: at least `stop.success.hold_successes` of the evaluation episodes (fresh start draws, never "
              "trained on) end at rest at the centre. The thesis' success is the training rollout's own test. "
-             "Distance and speed: the incumbent policy's evaluation means, mean ± std over seeds.", "",
+             "Distance and speed: the incumbent policy's evaluation means (over stop.success.dims and "
+             "final_dims), mean ± std over seeds.", "",
              "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
     return lines + [""]
