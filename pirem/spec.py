@@ -8,11 +8,17 @@ back to a default.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union, get_args
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, ValidationError, field_validator, model_validator
+
+#: A run's name starts its folder name: letters, digits, ``._-``, starting with a letter or digit.
+SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
+#: Largest seed (seeds are non-negative: numpy's SeedSequence takes no negative entropy).
+MAX_SEED = 2**32 - 1
 
 ALGORITHMS = ("ilqr", "pilco", "pirem", "pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-closed")
 
@@ -32,28 +38,70 @@ def _admits_bool(annotation: Any) -> bool:
     return annotation is bool or any(_admits_bool(a) for a in get_args(annotation))
 
 
+def _admits_text(annotation: Any) -> bool:
+    """Whether a field's type annotation takes text: ``str``, ``Any``, or a ``Literal`` with a text value."""
+    if annotation is str or annotation is Any:
+        return True
+    if get_origin(annotation) is Literal:
+        return any(isinstance(a, str) for a in get_args(annotation))
+    return any(_admits_text(a) for a in get_args(annotation))
+
+
+def _is_number_text(value: Any) -> bool:
+    """Whether ``value`` is text that reads as a number (``"0.1"``, ``"1e3"``, ``"nan"``)."""
+    if not isinstance(value, str):
+        return False
+    try:
+        float(value)
+    except ValueError:
+        return False
+    return True
+
+
+class QuotedNumber:
+    """A number written in quotes (``dt: "0.1"``) where the field takes no text: no
+    validator accepts it, and the error shows the quoted value."""
+
+    def __init__(self, text: str):
+        self.text = text
+
+    def __repr__(self) -> str:
+        return f"the text {self.text!r}; write numbers without quotes"
+
+
 class Strict(BaseModel):
     """Base model: unknown keys are errors, values are validated on assignment, and
-    ``true``/``false`` is no number (Pydantic would read ``horizon: true`` as 1)."""
+    ``true``/``false`` or a quoted ``"0.1"`` is no number (Pydantic would read
+    ``horizon: true`` as 1 and ``dt: "0.1"`` as 0.1)."""
 
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
     @model_validator(mode="before")
     @classmethod
-    def _no_bool_numbers(cls, data: Any) -> Any:
+    def _no_bool_or_text_numbers(cls, data: Any) -> Any:
         """``true``/``false`` where no bool is allowed becomes the text ``'true'``/``'false'``,
-        which the field's own validation then rejects, naming the key and the value."""
+        and a number in quotes where no text is allowed a :class:`QuotedNumber`; the field's
+        own validation then rejects either, naming the key and the value."""
         if not isinstance(data, dict):
             return data
 
-        def as_text(v: Any) -> Any:
-            return str(v).lower() if isinstance(v, bool) else v
+        def checked(v: Any, bools: bool, texts: bool) -> Any:
+            if isinstance(v, bool) and not bools:
+                return str(v).lower()
+            if not texts and _is_number_text(v):
+                return QuotedNumber(v)
+            return v
 
         out = dict(data)
         for key, value in data.items():
             field = cls.model_fields.get(key)
-            if field is not None and not _admits_bool(field.annotation):
-                out[key] = [as_text(v) for v in value] if isinstance(value, list) else as_text(value)
+            if field is None:
+                continue
+            bools, texts = _admits_bool(field.annotation), _admits_text(field.annotation)
+            if bools and texts:
+                continue
+            out[key] = ([checked(v, bools, texts) for v in value] if isinstance(value, list)
+                        else checked(value, bools, texts))
         return out
 
 
@@ -371,7 +419,7 @@ class ExperimentSpec(Strict):
     """One experiment: system, task, algorithm and its settings."""
 
     name: str = "experiment"
-    seed: int = 0
+    seed: int = Field(0, ge=0, le=MAX_SEED, description="seed of every random draw of the run (numpy SeedSequence)")
     algorithm: Literal[ALGORITHMS] = "ilqr"  # type: ignore[valid-type]
     system: SystemSpec
     dt: float = Field(gt=0.0)
@@ -384,6 +432,14 @@ class ExperimentSpec(Strict):
     gp: GPSpec = GPSpec()
     policy: PolicySpec = PolicySpec()
     stop: StopSpec = StopSpec()
+
+    @field_validator("name")
+    @classmethod
+    def _safe_name(cls, v: str) -> str:
+        if not SAFE_NAME.fullmatch(v):
+            raise ValueError("must be a plain folder name: 1-100 letters, digits, '.', '_' or '-', "
+                             "starting with a letter or digit")
+        return v
 
     @field_validator("target", "u_max")
     @classmethod
