@@ -50,6 +50,20 @@ def indexed_files(run_dir: Path, pattern: re.Pattern) -> dict[int, Path]:
     return dict(sorted(found.items()))
 
 
+def has_unfinished_meta(run_dir: Path) -> bool:
+    """Whether ``run_dir`` holds a ``meta.mcap.tmp`` and no ``meta.mcap``: a run folder whose
+    creation never finished (killed, or the disk filled, while ``meta.mcap`` was written)."""
+    return (run_dir / (META_FILE + TMP_SUFFIX)).is_file() and not (run_dir / META_FILE).is_file()
+
+
+def unfinished_meta_message(run_dir: Path) -> str:
+    """What a folder of :func:`has_unfinished_meta` is and how to recover."""
+    data = sorted(p.name for p in run_dir.iterdir() if ITER_RE.match(p.name) or ROLLOUTS_RE.match(p.name))
+    held = f"it holds {', '.join(data[:3])}{' ...' if len(data) > 3 else ''}" if data else "it holds no iteration"
+    return (f"{run_dir}: {META_FILE} was never finished (only {META_FILE}{TMP_SUFFIX}: the run was killed or the disk "
+            f"filled while it was created); {held}; delete the folder and train the run anew")
+
+
 #: What decoding a damaged MCAP file can raise (record framing, CRC, zstd, JSON of a cut record).
 DECODE_ERRORS = (McapError, zstandard.ZstdError, struct.error, EOFError, ValueError)
 
@@ -98,11 +112,16 @@ class RunReader:
         self.path = Path(path)
         if self.path.is_dir():
             if not (self.path / META_FILE).is_file():
-                raise StoreError(f"{self.path} is not a pirem run folder (no {META_FILE})")
+                raise StoreError(unfinished_meta_message(self.path) if has_unfinished_meta(self.path)
+                                 else f"{self.path} is not a pirem run folder (no {META_FILE})")
         elif not self.path.is_file():
             raise StoreError(f"{self.path}: no such run folder or MCAP file")
         elif self.path.suffix != ".mcap":
             raise StoreError(f"{self.path} is not an MCAP file (expected a .mcap suffix)")
+        else:
+            with open(self.path, "rb") as stream:
+                if (problem := _magic_problem(stream)) is not None:
+                    raise StoreError(f"{self.path}: {problem}")
 
     def files(self) -> list[Path]:
         """The data files, intact or damaged: meta first, then ``iter_*`` and ``rollouts_*`` by index."""
@@ -113,11 +132,11 @@ class RunReader:
 
     @cached_property
     def _damage(self) -> dict[Path, str]:
-        return {path: reason for path in self.files() if (reason := _damage_of(path)) is not None}
+        return {path: reason for path in self.files() if (reason := damage_of(path)) is not None}
 
     def damaged_files(self) -> dict[Path, str]:
         """Damaged data files and what is wrong with them (empty for an intact run)."""
-        return {path: f"{reason}; {sum(1 for _ in _read(path, None))} messages before the damage were read"
+        return {path: f"{reason}; {sum(1 for _ in read_records(path, None))} messages before the damage were read"
                 for path, reason in self._damage.items()}
 
     def iterations(self) -> list[int]:
@@ -151,7 +170,7 @@ class RunReader:
         with ``damaged``, also those read from damaged files up to the damage."""
         for path in self._selected_files(iteration, damaged):
             file_iteration = _iteration_of(path)
-            for schema, channel, message in _read(path, topic):
+            for schema, channel, message in read_records(path, topic):
                 try:
                     data = json.loads(message.data)
                 except ValueError as exc:
@@ -171,7 +190,7 @@ class RunReader:
             if summary is None:
                 counts: Counter = Counter()
                 channels = {}
-                for schema, channel, _ in _read(path, None):
+                for schema, channel, _ in read_records(path, None):
                     counts[channel.id] += 1
                     channels[channel.id] = (channel, schema)
             else:
@@ -248,17 +267,21 @@ def _open_mcap(path: Path) -> Iterator[McapReader]:
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
-def _check_magic(path: Path, stream) -> None:
-    if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-        raise StoreError(f"{path} is not an MCAP file")
+def _magic_problem(stream) -> str | None:
+    """Why the stream does not start as an MCAP file (``"empty file"``, ``"not an MCAP file"``), or None."""
+    head = stream.read(len(MCAP_MAGIC))
     stream.seek(0)
+    if not head:
+        return "empty file (0 bytes)"
+    return None if head == MCAP_MAGIC else "not an MCAP file"
 
 
-def _damage_of(path: Path) -> str | None:
+def damage_of(path: Path) -> str | None:
     """Why ``path`` is not a complete MCAP file with an index, or None if it is."""
     try:
         with open(path, "rb") as stream:
-            _check_magic(path, stream)
+            if (problem := _magic_problem(stream)) is not None:
+                return problem
             if make_reader(stream).get_summary() is None:
                 return "truncated or corrupt MCAP file (no summary section)"
     except OSError as exc:
@@ -268,7 +291,7 @@ def _damage_of(path: Path) -> str | None:
     return None
 
 
-def _read(path: Path, topic: str | None) -> list[tuple]:
+def read_records(path: Path, topic: str | None) -> list[tuple]:
     """``(schema, channel, message)`` of ``path`` by log time; a damaged file is read record
     by record (chunk CRCs checked) up to the first record that cannot be decoded."""
     try:
@@ -279,7 +302,8 @@ def _read(path: Path, topic: str | None) -> list[tuple]:
             raise
     records = []
     with open(path, "rb") as stream:
-        _check_magic(path, stream)
+        if _magic_problem(stream) is not None:
+            return []
         try:
             reader = NonSeekingReader(stream, validate_crcs=True)
             for record in reader.iter_messages(topics=topic, log_time_order=False):

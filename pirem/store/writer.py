@@ -1,8 +1,10 @@
 """Writing run folders: ``meta.mcap`` and crash-safe ``iter_XXX.mcap`` / ``rollouts_XXX.mcap``.
 
-Every data file is written as ``<name>.tmp`` and renamed into place with ``os.replace``
-only after its ``with`` block ends without an exception, so a run killed at any moment
-keeps every finished iteration readable.
+Every iteration file and ``meta.mcap`` is written as ``<name>.tmp`` and renamed into
+place with ``os.replace`` only after its ``with`` block ends without an exception, so a
+run killed at any moment keeps every finished iteration readable.  A ``rollouts_XXX.mcap``
+is written in place and flushed after every rollout, so a killed ``pirem rollout`` keeps
+every finished episode.
 
 Log times: file ``k`` starts at ``k * FILE_SPAN_NS``; a rollout's steps are logged at
 their time since the rollout start, rollouts follow each other with a one-second gap,
@@ -15,13 +17,14 @@ Non-finite values are stored as ``null``; every writer counts them per topic
 """
 from __future__ import annotations
 
+import fcntl
 import os
 import platform
 import signal
 import subprocess
 import threading
 from collections import Counter
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from datetime import datetime
 from importlib import metadata as importlib_metadata
 from pathlib import Path
@@ -33,8 +36,8 @@ from mcap.writer import CompressionType, Writer
 import pirem
 from . import schemas as S
 from .foxglove import BallPlateScene, frame_transform, scene_update
-from .reader import (ITER_RE, META_FILE, ROLLOUTS_RE, TMP_SUFFIX, RunReader, indexed_files, iter_file_name,
-                     rollouts_file_name)
+from .reader import (ITER_RE, META_FILE, ROLLOUTS_RE, TMP_SUFFIX, RunReader, damage_of, indexed_files,
+                     iter_file_name, read_records, rollouts_file_name)
 from .schemas import StoreError, encode, schema_bytes
 
 #: Log-time offset between consecutive files (1000 s).
@@ -96,23 +99,34 @@ def _start_writer(stream: IO[bytes]) -> Writer:
 
 
 def _commit(stream: IO[bytes], tmp: Path, path: Path) -> None:
-    stream.flush()
-    os.fsync(stream.fileno())
-    stream.close()
-    os.replace(tmp, path)
+    """Flush ``tmp`` to disk and rename it to ``path``; on failure (a full disk) ``tmp`` is removed."""
+    try:
+        stream.flush()
+        os.fsync(stream.fileno())
+        stream.close()
+        os.replace(tmp, path)
+    except OSError:
+        stream.close()
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+#: The signals :func:`interrupts_held` holds: Ctrl-C and SIGTERM (sent by CI, Slurm and ``timeout``).
+HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 @contextmanager
 def interrupts_held() -> Iterator[None]:
-    """Hold a Ctrl-C (SIGINT) that arrives inside the block and raise it as
-    ``KeyboardInterrupt`` when the block has finished, so that a record is written whole
-    (main thread only; elsewhere, with SIGINT ignored, or inside an outer such block, which
-    then holds it, the block runs unchanged)."""
+    """Hold a Ctrl-C (SIGINT) or SIGTERM that arrives inside the block and hand it to its
+    handler when the block has finished (``KeyboardInterrupt`` for Ctrl-C), so that a record
+    is written whole.  Only signals with a Python handler are held (main thread only;
+    elsewhere, or inside an outer such block, which then holds them, the block runs unchanged)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.getsignal(signal.SIGINT)
-    if previous in (signal.SIG_IGN, None) or getattr(previous, "holds_interrupts", False):
+    previous = {s: signal.getsignal(s) for s in HELD_SIGNALS}
+    taken = {s: h for s, h in previous.items() if callable(h) and not getattr(h, "holds_interrupts", False)}
+    if not taken:
         yield
         return
     held: list[int] = []
@@ -121,30 +135,24 @@ def interrupts_held() -> Iterator[None]:
         held.append(signum)
 
     hold.holds_interrupts = True
-    signal.signal(signal.SIGINT, hold)
+    for s in taken:
+        signal.signal(s, hold)
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for s, h in taken.items():
+            signal.signal(s, h)
     if held:
-        raise KeyboardInterrupt
+        taken[held[0]](held[0], None)
 
 
 @contextmanager
-def _atomic_file(path: Path, keep_on_interrupt: bool = False) -> Iterator[IO[bytes]]:
-    """A binary stream on ``path.tmp`` renamed to ``path`` on clean exit, deleted otherwise
-    (``keep_on_interrupt``: renamed also when the block ends by Ctrl-C)."""
+def _atomic_file(path: Path) -> Iterator[IO[bytes]]:
+    """A binary stream on ``path.tmp`` renamed to ``path`` on clean exit, deleted otherwise."""
     tmp = path.with_name(path.name + TMP_SUFFIX)
     stream = open(tmp, "wb")
     try:
         yield stream
-    except KeyboardInterrupt:
-        if keep_on_interrupt:
-            _commit(stream, tmp, path)
-        else:
-            stream.close()
-            tmp.unlink(missing_ok=True)
-        raise
     except BaseException:
         stream.close()
         tmp.unlink(missing_ok=True)
@@ -166,8 +174,11 @@ def _flat(prefix: str, values: np.ndarray) -> dict[str, Any]:
 class IterationWriter:
     """Writes the messages of one MCAP data file (one iteration, or extra rollouts)."""
 
-    def __init__(self, stream: IO[bytes], iteration: int | None, time_offset_ns: int):
+    def __init__(self, stream: IO[bytes], iteration: int | None, time_offset_ns: int,
+                 flush_each_rollout: bool = False):
         self.iteration = iteration
+        #: end the chunk and flush the stream after every rollout (a killed process keeps them all)
+        self.flush_each_rollout = flush_each_rollout
         self._writer = _start_writer(stream)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, tuple[int, str]] = {}
@@ -281,6 +292,8 @@ class IterationWriter:
                        "policy_iteration": policy_iteration}
             self.write("/rollout/summary", S.ROLLOUT_SUMMARY, summary, int(times[-1]))
             self._next_time = int(times[-1]) + ROLLOUT_GAP_NS
+            if self.flush_each_rollout:
+                self._writer.flush()
 
     def write_prediction(self, mean: np.ndarray, cov: np.ndarray, episode: int = 0,
                          t: np.ndarray | None = None, overlay: bool = False) -> None:
@@ -350,6 +363,8 @@ class RunWriter:
         self.run_dir = run_dir
         self.spec = spec
         self.seed = seed
+        #: ``(file, rollouts kept)`` of the killed rollout files :meth:`open` finished
+        self.finished_rollout_files: list[tuple[Path, int]] = []
 
     @classmethod
     def create(cls, runs_dir: Path, spec: dict, seed: int, name: str | None = None) -> RunWriter:
@@ -368,25 +383,32 @@ class RunWriter:
             except FileExistsError:
                 suffix += 1
                 run_dir = runs_dir / f"{base}-{suffix}"
-        with _atomic_file(run_dir / META_FILE) as stream:
-            writer = _start_writer(stream)
-            writer.add_metadata("spec", {"json": encode(spec).decode()})
-            writer.add_metadata("run", run_info(seed, run_dir.name, created))
-            writer.finish()
+        try:
+            with _atomic_file(run_dir / META_FILE) as stream:
+                writer = _start_writer(stream)
+                writer.add_metadata("spec", {"json": encode(spec).decode()})
+                writer.add_metadata("run", run_info(seed, run_dir.name, created))
+                writer.finish()
+        except BaseException:
+            with suppress(OSError):
+                run_dir.rmdir()   # empty again: _atomic_file removed the unfinished meta.mcap.tmp
+            raise
         return cls.open(run_dir)
 
     @classmethod
     def open(cls, run_dir: Path) -> RunWriter:
-        """Reopen an existing run (for ``--resume``); removes leftover ``*.tmp`` files."""
+        """Reopen an existing run (for ``--resume``): removes leftover ``*.tmp`` files and
+        finishes the ``rollouts_XXX.mcap`` files of killed ``pirem rollout`` processes
+        (:func:`finish_killed_rollouts`)."""
         run_dir = Path(run_dir)
-        if not (run_dir / META_FILE).is_file():
-            raise StoreError(f"{run_dir} is not a pirem run folder (no {META_FILE})")
         meta = RunReader(run_dir).metadata()
         if "spec" not in meta or "seed" not in meta.get("run", {}):
             raise StoreError(f"{run_dir / META_FILE} lacks the spec or run metadata")
         for tmp in run_dir.glob("*" + TMP_SUFFIX):
             tmp.unlink(missing_ok=True)
-        return cls(run_dir, meta["spec"], meta["run"]["seed"])
+        writer = cls(run_dir, meta["spec"], meta["run"]["seed"])
+        writer.finished_rollout_files = finish_killed_rollouts(run_dir)
+        return writer
 
     def finished_iterations(self) -> list[int]:
         """Sorted indices of the intact iteration files."""
@@ -412,15 +434,11 @@ class RunWriter:
         return moved
 
     @contextmanager
-    def _data_file(self, path: Path, iteration: int | None, index: int,
-                   keep_on_interrupt: bool = False) -> Iterator[IterationWriter]:
-        with _atomic_file(path, keep_on_interrupt) as stream:
+    def _data_file(self, path: Path, iteration: int | None, index: int) -> Iterator[IterationWriter]:
+        with _atomic_file(path) as stream:
             writer = IterationWriter(stream, iteration, index * FILE_SPAN_NS)
             try:
                 yield writer
-            except KeyboardInterrupt:
-                writer.close(finish=keep_on_interrupt)
-                raise
             except BaseException:
                 writer.close(finish=False)
                 raise
@@ -447,10 +465,66 @@ class RunWriter:
     @contextmanager
     def extra_rollouts(self, index: int | None = None) -> Iterator[IterationWriter]:
         """Writer of ``rollouts_<index>.mcap`` (default: the next free one), the re-executions
-        of a stored policy.  Ctrl-C inside the block keeps the rollouts written so far."""
+        of a stored policy.  The file is written in place under an exclusive ``flock`` and
+        flushed after every rollout, so a process killed even by SIGKILL leaves every finished
+        rollout readable (:func:`finish_killed_rollouts` completes the file); Ctrl-C, SIGTERM
+        or an error inside the block finishes the file with the rollouts written so far."""
         index = self.next_rollouts_index() if index is None else index
         path = self.run_dir / rollouts_file_name(index)
-        if path.exists():
-            raise StoreError(f"{path} already exists")
-        with self._data_file(path, None, index, keep_on_interrupt=True) as writer:
-            yield writer
+        try:
+            stream = open(path, "xb")
+        except FileExistsError:
+            raise StoreError(f"{path} already exists") from None
+        with stream:
+            fcntl.flock(stream.fileno(), fcntl.LOCK_EX)
+            writer = IterationWriter(stream, None, index * FILE_SPAN_NS, flush_each_rollout=True)
+            try:
+                yield writer
+            finally:
+                writer.close()
+                stream.flush()
+                os.fsync(stream.fileno())
+
+
+def finish_killed_rollouts(run_dir: Path) -> list[tuple[Path, int]]:
+    """Complete every ``rollouts_XXX.mcap`` left unfinished by a killed writer (no summary
+    section, no writer holding its ``flock``): its whole rollouts are written again into a
+    finished file of the same name, the steps of a rollout cut off by the kill are dropped;
+    a file without a whole rollout is removed.  Returns ``(file, rollouts kept)``."""
+    done = []
+    for path in indexed_files(Path(run_dir), ROLLOUTS_RE).values():
+        if damage_of(path) is None:
+            continue
+        with open(path, "rb") as held:
+            try:
+                fcntl.flock(held.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                continue          # a live `pirem rollout` is writing it
+            records = read_records(path, None)
+            summaries = [m.log_time for _, ch, m in records if ch.topic == "/rollout/summary"]
+            if not summaries:
+                path.unlink()
+                done.append((path, 0))
+                continue
+            kept = [r for r in records if r[2].log_time <= max(summaries)]
+            with _atomic_file(path) as stream:
+                _copy_records(stream, kept)
+        done.append((path, len(summaries)))
+    return done
+
+
+def _copy_records(stream: IO[bytes], records: list[tuple]) -> None:
+    """Write ``(schema, channel, message)`` records as a finished MCAP file (same topics,
+    schemas, times and sequence numbers)."""
+    writer = _start_writer(stream)
+    schema_ids: dict[int, int] = {}
+    channel_ids: dict[int, int] = {}
+    for schema, channel, message in records:
+        if channel.id not in channel_ids:
+            if schema.id not in schema_ids:
+                schema_ids[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+            channel_ids[channel.id] = writer.register_channel(channel.topic, channel.message_encoding,
+                                                              schema_ids[schema.id], channel.metadata)
+        writer.add_message(channel_ids[channel.id], log_time=message.log_time, data=message.data,
+                           publish_time=message.publish_time, sequence=message.sequence)
+    writer.finish()
