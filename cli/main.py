@@ -6,8 +6,10 @@ terminal, or their content when the output is piped.
 """
 from __future__ import annotations
 
+import errno
 import json
 import sys
+import tempfile
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -301,10 +303,25 @@ def rollout(
                   f"{sum(e.success for e in result.episodes)} met the success criterion")
 
 
+#: Why a folder cannot be written, by errno.
+_WRITE_PROBLEMS = {errno.ENOTDIR: "a part of the path is a file, not a folder",
+                   errno.EROFS: "the file system is read-only", errno.EACCES: "permission denied",
+                   errno.EPERM: "permission denied", errno.ENOENT: "the path cannot be created",
+                   errno.ENOSPC: "the disk is full"}
+
+
 def _writable_folder(option: str, path: Path) -> None:
-    """``path`` must be a folder or not exist yet (it is created)."""
+    """``path`` must be a folder we can write into, or one we can create (it is created now,
+    before any work starts)."""
     if path.exists() and not path.is_dir():
         raise InputError([f"{option} {path}: exists and is not a folder; give a folder to write into"])
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as e:
+        reason = _WRITE_PROBLEMS.get(e.errno, (e.strerror or type(e).__name__).lower())
+        raise InputError([f"{option} {path}: cannot write there ({reason}); give a writable folder"]) from None
 
 
 @app.command()
@@ -472,9 +489,6 @@ def report(
     KUKA (robot) runs also get the robot-study table and, with --out, figs. 3.7-3.10 and 3.12 where their data is
     stored.
     """
-    from pirem.report.figures import write_figures
-    from pirem.report.tables import collect, render
-
     with exit_codes():
         if fmt not in ("md", "csv", "json"):
             raise InputError([f"--format: expected md, csv or json (got {fmt!r})"])
@@ -484,20 +498,41 @@ def report(
             raise InputError([f"runs folder not found: {runs_dir} (expected a folder holding run folders)"])
         if out_dir is not None:
             _writable_folder("--out", out_dir)
-        records = collect(runs_dir)
-        for r in records:
-            for name, reason in r.damaged_files.items():
-                err.print(f"damaged: {Path(r.path) / name}: {reason}")
-        text = render(records, fmt)
-        if out_dir is None:
-            sys.stdout.write(text)
-            return
-        out_dir.mkdir(parents=True, exist_ok=True)
-        path = out_dir / f"report.{fmt}"
-        path.write_text(text)
-        out.print(f"wrote {path}")
-        for fig in write_figures(records, out_dir) if records else []:
-            out.print(f"wrote {fig}")
+        write_report(runs_dir, out_dir, fmt, require_usable=True)
+
+
+def write_report(runs_dir: Path, out_dir: Optional[Path], fmt: str, require_usable: bool = False) -> None:
+    """The report over ``runs_dir`` to stdout or ``out_dir``; the runs it cannot count are listed
+    on stderr (and below the Markdown tables) with a warning count.  ``require_usable``:
+    InputError when no run can be counted."""
+    from pirem.report.figures import write_figures
+    from pirem.report.tables import collect_runs, not_counted_lines, render
+
+    found = collect_runs(runs_dir)
+    records = found.records
+    for r in records:
+        for name, reason in r.damaged_files.items():
+            err.print(f"damaged: {Path(r.path) / name}: {reason}")
+    left_out = not_counted_lines(found)
+    for line in left_out:
+        err.print(f"not counted: {line}")
+    if require_usable and all(r.not_counted for r in records):
+        raise InputError([f"no usable run in {runs_dir}: {len(left_out)} run folder{'s' * (len(left_out) != 1)} "
+                          "could not be counted (listed above)" if left_out
+                          else f"no run folder in {runs_dir} (expected folders written by pirem train)"])
+    text = render(records, fmt, left_out)
+    if left_out:
+        err.print(f"warning: {len(left_out)} run{'s' * (len(left_out) != 1)} not counted (listed above"
+                  f"{' and below the tables' if fmt == 'md' else ''})")
+    if out_dir is None:
+        sys.stdout.write(text)
+        return
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"report.{fmt}"
+    path.write_text(text)
+    out.print(f"wrote {path}")
+    for fig in write_figures(records, out_dir) if records else []:
+        out.print(f"wrote {fig}")
 
 
 from cli.sweep import sweep  # noqa: E402  (cli.sweep imports cli.main lazily)

@@ -168,7 +168,7 @@ def sweep(
     Each run gets the folder OUT/<spec name>-s<seed>/. Running the same command again
     reuses finished runs and resumes interrupted ones. Exit code 1 if any run failed.
     """
-    from cli.main import InputError, exit_codes, out, report
+    from cli.main import InputError, exit_codes, out, write_report
     from pirem.store import StoreError
     from pirem.spec import parse_spec
     from pirem.sweep import ManifestError, Task, finished, load_manifest, plan_runs, stored_run
@@ -207,7 +207,7 @@ def sweep(
             raise _interrupted() from None
         _print_outcome(view)
         report_dir = out_dir / "report"
-        report(runs_dir=out_dir, out_dir=report_dir, fmt="md")
+        write_report(out_dir, report_dir, "md")
         (report_dir / "sweep.json").write_text(json.dumps(view.records(), indent=2) + "\n")
         out.print(f"wrote {report_dir / 'sweep.json'}", highlight=False)
         if view.count("failed"):

@@ -7,6 +7,8 @@ back to a default.
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import re
 from pathlib import Path
@@ -546,6 +548,29 @@ def parse_spec(data: Any, source: str | None = None) -> ExperimentSpec:
         return ExperimentSpec.model_validate(data)
     except ValidationError as err:
         raise SpecError(_format_errors(err), source) from None
+
+
+def settings_of(spec: ExperimentSpec) -> dict[str, Any]:
+    """The validated settings of ``spec`` (every default filled in) without the seed: two runs
+    with equal settings differ only by their seed."""
+    return spec.model_dump(mode="json", exclude={"seed"})
+
+
+def flat_settings(settings: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested settings as dotted keys: ``{"stop": {"max_rollouts": 3}}`` -> ``{"stop.max_rollouts": 3}``."""
+    flat: dict[str, Any] = {}
+    for key, value in settings.items():
+        if isinstance(value, dict) and value:
+            flat.update(flat_settings(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def settings_hash(flat: dict[str, Any]) -> str:
+    """A short hash of flat settings (:func:`flat_settings`), the same on every machine."""
+    text = json.dumps(flat, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
 def load_spec(path: str | Path, overrides: dict[str, Any] | None = None) -> ExperimentSpec:

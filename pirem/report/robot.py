@@ -421,7 +421,7 @@ def robot_rows(records: list[RunRecord]) -> list[RobotRow]:
     rows = []
     for ball, runs in robot_records(records).items():
         for algorithm, every in _by_algorithm(runs).items():
-            rs = [r for r in every if r.complete]
+            rs = [r for r in every if not r.not_counted]
             if not rs:
                 continue
             medians = [m for m, _ in per_iteration_medians([r.policy_search_s_per_iteration for r in rs])]

@@ -17,7 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..store import RunReader
+from ..spec import SpecError, flat_settings, parse_spec, settings_hash, settings_of
+from ..store import RunReader, StoreError
+from ..store.reader import ITER_RE, META_FILE, TMP_SUFFIX, has_unfinished_meta, iter_file_name
+from ..systems import angle_dims
 from .calibration import calibration_2sigma, final_true_state, read_iteration
 
 #: Thesis table 3.1 (pendulum): real rollouts and policy-search time [s].
@@ -76,11 +79,64 @@ class RunRecord:
     dt: float | None = None
     #: ``stop.success.judged_by`` of the spec: ``rollout`` (also specs without the key) or ``evaluation_mean``
     success_judged_by: str = "rollout"
+    #: state indices that are angles, ``final_state`` with them wrapped to within pi of the target,
+    #: and their distance to the target on the circle [rad] (``final_state`` keeps the unwrapped value)
+    angle_dims: list[int] = field(default_factory=list)
+    final_state_wrapped: list[float] = field(default_factory=list)
+    final_angle_distance: list[float] = field(default_factory=list)
+    #: hash of the validated settings without the seed (:func:`pirem.spec.settings_hash`), the
+    #: settings that set this run's row apart from the others of its algorithm ("" when alone)
+    #: and when the run was created
+    settings_hash: str = ""
+    variant: str = ""
+    created: str = ""
+    #: why the tables leave the run out ("" when it is counted) and the command that repairs it
+    not_counted: str = ""
+    repair: str = ""
+
+
+@dataclass
+class UnreadableRun:
+    """A run folder whose metadata cannot be read: where, why, and how to recover."""
+
+    path: str
+    reason: str
+    repair: str = ""
+
+
+@dataclass
+class Collection:
+    """What :func:`collect_runs` found: the records of the readable runs (counted or not) and the
+    unreadable run folders."""
+
+    records: list[RunRecord]
+    unreadable: list[UnreadableRun] = field(default_factory=list)
+
+    def not_counted(self) -> list[tuple[str, str, str]]:
+        """``(path, reason, repair command)`` of every run the tables leave out."""
+        return ([(r.path, r.not_counted, r.repair) for r in self.records if r.not_counted]
+                + [(u.path, u.reason, u.repair) for u in self.unreadable])
 
 
 def find_runs(runs_dir: Path) -> list[Path]:
-    """Run folders (those holding a ``meta.mcap``) below ``runs_dir``, sorted."""
-    return sorted(p.parent for p in Path(runs_dir).rglob("meta.mcap"))
+    """Run folders below ``runs_dir``, sorted: those holding a ``meta.mcap``, or only an
+    unfinished ``meta.mcap.tmp``."""
+    return sorted({p.parent for pattern in (META_FILE, META_FILE + TMP_SUFFIX) for p in Path(runs_dir).rglob(pattern)})
+
+
+def wrap_angles(x, target, dims) -> tuple[list[float], list[float]]:
+    """``x`` with the angles ``dims`` wrapped to within pi of ``target``, and their distances to
+    the target on the circle (the success test's angle error, :func:`pirem.algorithms.loop.is_success`)."""
+    wrapped = [float(v) for v in x]
+    distance = []
+    for d in dims:
+        if d < len(wrapped) and d < len(target) and np.isfinite(wrapped[d]):
+            error = float(np.angle(np.exp(1j * (wrapped[d] - target[d]))))
+            wrapped[d] = float(target[d]) + error
+            distance.append(abs(error))
+        else:
+            distance.append(float("nan"))
+    return wrapped, distance
 
 
 def system_label(spec: dict) -> str:
@@ -120,8 +176,27 @@ def _complete(spec: dict, summaries: list[dict]) -> bool:
     return bool(last.get("success")) or len(summaries) >= allowed
 
 
+def _settings(spec: dict) -> tuple[str, dict, list[int]]:
+    """Settings hash, flat settings (no seed) and angle indices of a stored spec, validated by
+    today's :mod:`pirem.spec` (a spec that no longer validates: its stored keys as they are)."""
+    try:
+        parsed = parse_spec(spec)
+    except SpecError:
+        flat = flat_settings({k: v for k, v in spec.items() if k != "seed"})
+        return settings_hash(flat), flat, []
+    flat = flat_settings(settings_of(parsed))
+    return settings_hash(flat), flat, list(angle_dims(parsed))
+
+
+def _missing_iterations(summaries: list[dict], damaged: set[int]) -> list[int]:
+    """Iteration indices below the last stored one with neither an intact nor a damaged file."""
+    stored = {int(s["iteration"]) for s in summaries}
+    return sorted(set(range(max(stored) + 1)) - stored - damaged)
+
+
 def read_run(run_dir: Path) -> RunRecord | None:
-    """The record of one run, or ``None`` if it holds no finished iteration."""
+    """The record of one run, or ``None`` if it holds no finished iteration.  Runs with a
+    damaged or missing iteration file, or that are unfinished, get ``not_counted``."""
     reader = RunReader(run_dir)
     meta = reader.metadata()
     spec = meta.get("spec", {})
@@ -132,24 +207,103 @@ def read_run(run_dir: Path) -> RunRecord | None:
     last = summaries[-1]
     truths = [read_iteration(reader, int(s["iteration"])) for s in summaries]
     per_iteration = [_float(s.get("policy_search_s", 0.0)) for s in summaries]
+    final_state = [_float(v) for v in last.get("final_state", [])]
+    digest, _, angles = _settings(spec)
+    wrapped, distance = wrap_angles(final_state, spec.get("target", []), angles)
+    complete = _complete(spec, summaries) and not damaged
+    damaged_iterations = {int(m.group(1)) for name in damaged if (m := ITER_RE.match(name))}
+    missing = _missing_iterations(summaries, damaged_iterations)
+    resume = f"pirem train --resume {run_dir}"
+    if damaged_iterations:
+        names = ", ".join(n for n in damaged if ITER_RE.match(n))
+        not_counted, repair = f"damaged file {names}", resume
+    elif missing:
+        not_counted = f"missing iteration {', '.join(map(str, missing))} ({', '.join(map(iter_file_name, missing))})"
+        repair = ""
+    elif not _complete(spec, summaries):
+        not_counted = f"unfinished: {len(summaries)} finished iteration{'s' * (len(summaries) != 1)}"
+        repair = resume
+    else:
+        not_counted, repair = "", ""
     return RunRecord(
         name=Path(run_dir).name, path=str(run_dir), system=system_label(spec),
         algorithm=str(spec.get("algorithm", "?")), seed=int(meta.get("run", {}).get("seed", spec.get("seed", 0))),
-        success=bool(last.get("success", False)), complete=_complete(spec, summaries) and not damaged,
+        success=bool(last.get("success", False)), complete=complete and not missing,
         iterations=len(summaries), real_rollouts=int(last.get("real_rollouts", len(summaries))),
         policy_search_s=float(sum(per_iteration)),
-        final_state=[_float(v) for v in last.get("final_state", [])],
+        final_state=final_state,
         final_cost=_float(last.get("final_cost")), total_cost=_float(last.get("total_cost")),
         status=str(last.get("status", "")), policy_search_s_per_iteration=per_iteration,
         final_true_state=final_true_state(truths[-1]), calibration_2sigma=[calibration_2sigma(t) for t in truths],
         warnings=[w for s in summaries for w in s.get("warnings", [])],
         damaged_files=damaged, horizon=spec.get("horizon"), dt=spec.get("dt"),
-        success_judged_by=str(spec.get("stop", {}).get("success", {}).get("judged_by", "rollout")))
+        success_judged_by=str(spec.get("stop", {}).get("success", {}).get("judged_by", "rollout")),
+        angle_dims=angles, final_state_wrapped=wrapped, final_angle_distance=distance,
+        settings_hash=digest, created=str(meta.get("run", {}).get("created", "")),
+        not_counted=not_counted, repair=repair)
+
+
+def _read_or_unreadable(run_dir: Path) -> RunRecord | UnreadableRun | None:
+    """:func:`read_run`, or what keeps the run from being read."""
+    if has_unfinished_meta(run_dir):
+        return UnreadableRun(str(run_dir), f"{META_FILE} was never finished (only {META_FILE}{TMP_SUFFIX})",
+                             f"delete {run_dir} and train the run anew")
+    try:
+        record = read_run(run_dir)
+    except StoreError as e:
+        return UnreadableRun(str(run_dir), str(e).replace(f"{run_dir}/", "").replace(str(run_dir), "the run"))
+    if record is None:
+        damaged = [p.name for p in RunReader(run_dir).damaged_files() if ITER_RE.match(p.name)]
+        reason = f"damaged file {', '.join(damaged)}" if damaged else "no finished iteration"
+        return UnreadableRun(str(run_dir), reason, f"pirem train --resume {run_dir}")
+    return record
+
+
+def _label_variants(records: list[RunRecord], settings: dict[str, dict]) -> None:
+    """Set ``variant`` where one system and algorithm has runs of several settings: the keys
+    whose values differ between them, with this run's values."""
+    by_algorithm: dict[tuple[str, str], set[str]] = {}
+    for r in records:
+        by_algorithm.setdefault((r.system, r.algorithm), set()).add(r.settings_hash)
+    for r in records:
+        hashes = sorted(by_algorithm[(r.system, r.algorithm)])
+        if len(hashes) < 2:
+            continue
+        keys = sorted({k for h in hashes for k in settings[h]})
+        differ = [k for k in keys if len({json.dumps(settings[h].get(k), sort_keys=True) for h in hashes}) > 1]
+        mine = settings[r.settings_hash]
+        r.variant = ", ".join(f"{k}={json.dumps(mine[k]) if k in mine else 'unset'}" for k in differ)
+
+
+def _count_seeds_once(records: list[RunRecord]) -> None:
+    """Among the counted runs of one settings hash and seed, count the newest only."""
+    seen: dict[tuple[str, int], RunRecord] = {}
+    for r in sorted((r for r in records if not r.not_counted), key=lambda r: (r.created, r.name), reverse=True):
+        newer = seen.setdefault((r.settings_hash, r.seed), r)
+        if newer is not r:
+            r.not_counted = f"same settings and seed {r.seed} as {newer.name}: counted once (the newer)"
+
+
+def collect_runs(runs_dir: Path) -> Collection:
+    """Every run folder below ``runs_dir``: the records of the readable ones (rows grouped by
+    settings, a seed counted once per settings) and the unreadable ones with the reason."""
+    records, unreadable, settings = [], [], {}
+    for path in find_runs(runs_dir):
+        found = _read_or_unreadable(path)
+        if isinstance(found, UnreadableRun):
+            unreadable.append(found)
+            continue
+        records.append(found)
+        digest, flat, _ = _settings(RunReader(path).metadata().get("spec", {}))
+        settings[digest] = flat
+    _label_variants(records, settings)
+    _count_seeds_once(records)
+    return Collection(records, unreadable)
 
 
 def collect(runs_dir: Path) -> list[RunRecord]:
-    """The records of every run below ``runs_dir`` that holds a finished iteration."""
-    return [r for r in (read_run(p) for p in find_runs(runs_dir)) if r is not None]
+    """The records of every readable run below ``runs_dir`` that holds a finished iteration."""
+    return collect_runs(runs_dir).records
 
 
 def _mean_std(values: list[float]) -> str:
@@ -165,30 +319,37 @@ def _std(values) -> float:
 
 
 def group_rows(records: list[RunRecord]) -> list[dict]:
-    """One row per (system, algorithm) over its complete runs: counts, mean and std as
-    numbers, medians, thesis values; ``unfinished`` counts the runs left out.  Robot runs
-    also get the columns of :func:`pirem.report.robot.robot_csv_columns`."""
+    """One row per system, algorithm and settings (:func:`pirem.spec.settings_hash`) over its
+    counted runs: counts, mean and std as numbers, medians, thesis values, angles wrapped to
+    the target and their distance to it; ``unfinished`` counts the runs left out, ``variant``
+    names the settings that set the row apart.  Robot runs also get the columns of
+    :func:`pirem.report.robot.robot_csv_columns`."""
     from .robot import robot_csv_columns   # robot builds on this module
 
     robot = robot_csv_columns(records)
     rows = []
-    for (system, algorithm), every in _groups(records).items():
-        rs = [r for r in every if r.complete]
+    for (system, algorithm, _), every in _groups(records).items():
+        rs = [r for r in every if not r.not_counted]
         if not rs:
             continue
         rollouts = [r.real_rollouts for r in rs]
         search = [r.policy_search_s for r in rs]
         row = {
-            "system": system, "algorithm": algorithm, "runs": len(rs), "unfinished": len(every) - len(rs),
+            "system": system, "algorithm": algorithm, "variant": rs[0].variant, "settings_hash": rs[0].settings_hash,
+            "runs": len(rs), "unfinished": len(every) - len(rs),
             "successes": sum(r.success for r in rs),
             "real_rollouts_mean": float(np.mean(rollouts)), "real_rollouts_std": _std(rollouts),
             "median_real_rollouts": float(np.median(rollouts)),
             "policy_search_s_mean": float(np.mean(search)), "policy_search_s_std": _std(search),
             "median_policy_search_s": float(np.median(search)),
         }
-        for i, col in enumerate(zip(*[r.final_state for r in rs])):
+        for i, col in enumerate(zip(*[r.final_state_wrapped for r in rs])):
             row[f"final_state_{i}_mean"] = float(np.mean(col))
             row[f"final_state_{i}_std"] = _std(col)
+        for j, d in enumerate(rs[0].angle_dims):
+            distances = [r.final_angle_distance[j] for r in rs]
+            row[f"final_state_{d}_distance_to_target_mean"] = float(np.mean(distances))
+            row[f"final_state_{d}_distance_to_target_std"] = _std(distances)
         row.update(_thesis_columns(system, algorithm))
         if plate_layout(system):
             row.update(_ball_plate_columns(system, algorithm, rs))
@@ -271,21 +432,11 @@ THESIS_FINAL = {
     "ball_plate_1d": {"pilco": [-1.28, 0.0], "pirem": [0.5, 0.3], "pilco-ilqr": [1.0, 0.8],
                       "pirem-ilqr-open": [-1.0, 0.1], "pirem-ilqr-closed": [0.4, 0.02]},
 }
-#: Angles shown as the equivalent angle nearest to this value (upright from either side is 180 deg).
-WRAP_AROUND = {("pendulum", 1): np.pi}
 THESIS_TABLES = {"pendulum": ("3.1", "3.2"), "ball_plate_2d": ("3.3", "3.4"), "ball_plate_1d": ("3.5", "3.6")}
 #: Ball-and-plate systems (:func:`plate_layout`) show the true final state (``true_state``
 #: extra), not the noisy measured one, and get the per-iteration tables.  The thesis text
 #: captions table 3.6 like table 3.5 (rollouts and time); its columns are the final
 #: velocity and position of the 1D case, the counterpart of table 3.4.
-
-
-def display_value(system: str, index: int, value: float) -> float:
-    """A final-state value as the report shows it: angles wrapped next to :data:`WRAP_AROUND`."""
-    centre = WRAP_AROUND.get((system, index))
-    if centre is None:
-        return value
-    return centre + float(np.angle(np.exp(1j * (value - centre))))
 
 
 def _markdown(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -319,18 +470,19 @@ def system_tables(system: str, records: list[RunRecord]) -> list[str]:
     if plate_layout(system) and robot_ball(system) is None:   # the robot study starts at 0.30 m
         out += [_horizon_note(records, system), ""]
     body = []
-    complete = [r for r in records if r.complete]
+    counted = [r for r in records if not r.not_counted]
     for row in rows:
-        rs = [r for r in complete if (r.system, r.algorithm) == (system, row["algorithm"])]
+        rs = [r for r in counted if (r.system, r.algorithm, r.settings_hash) == (system, row["algorithm"],
+                                                                                 row["settings_hash"])]
         thesis_s = row["thesis_policy_search_s"]
         ratio = "" if thesis_s == "" or row["median_policy_search_s"] == 0 else f"{thesis_s / row['median_policy_search_s']:.1f}x"
-        body.append([row["algorithm"], row["runs"], row["successes"], f"{row['median_real_rollouts']:g}",
+        body.append([_label(row["algorithm"], row["variant"]), row["runs"], row["successes"], f"{row['median_real_rollouts']:g}",
                      _mean_std([r.real_rollouts for r in rs]), _thesis_num(row["thesis_real_rollouts"]),
                      f"{row['median_policy_search_s']:.2f}", _mean_std([r.policy_search_s for r in rs]),
                      _thesis_num(thesis_s), ratio])
     out += _markdown(["algorithm", "runs", "successes", "median rollouts", "rollouts (mean ± std)", "thesis rollouts",
                       "median policy search [s]", "policy search [s] (mean ± std)", "thesis [s]", "speed-up"], body)
-    groups = {a: rs for (sys_name, a), rs in _groups(complete).items() if sys_name == system}
+    groups = {_label(a, rs[0].variant): rs for (sys_name, a, _), rs in _groups(counted).items() if sys_name == system}
     true_final = plate_layout(system) is not None
     if true_final:
         out += ["", f"### {system}: policy-search time per iteration [s]", "",
@@ -343,17 +495,20 @@ def system_tables(system: str, records: list[RunRecord]) -> list[str]:
         which = "true final state" if true_final else "final state"
         out += ["", f"### {system}: {which} of the last real rollout{title}", ""]
         body = []
-        for algorithm, rs in groups.items():
+        angles = [(label, i, f) for label, i, f in cols if not true_final and i in _angle_dims(records, system)]
+        for label, rs in groups.items():
             if true_final:
                 rs = [r for r in rs if r.final_true_state is not None]
                 ours = [_mean_std([r.final_true_state[i] * f for r in rs]) if rs else "" for _, i, f in cols]
                 ours = [str(len(rs)), *ours]
             else:
-                ours = [_mean_std([display_value(system, i, r.final_state[i]) * f for r in rs]) for _, i, f in cols]
-            thesis = THESIS_FINAL.get(system, {}).get(algorithm)
-            body.append([algorithm, *ours, *([f"{v:g}" for v in thesis] if thesis else [""] * len(cols))])
+                ours = [_mean_std([r.final_state_wrapped[i] * f for r in rs]) for _, i, f in cols]
+                ours += [_mean_std([r.final_angle_distance[r.angle_dims.index(i)] * f for r in rs])
+                         for _, i, f in angles]
+            thesis = THESIS_FINAL.get(system, {}).get(rs[0].algorithm if rs else label)
+            body.append([label, *ours, *([f"{v:g}" for v in thesis] if thesis else [""] * len(cols))])
         header = ["algorithm", *(["runs with true state"] if true_final else []), *(c[0] for c in cols),
-                  *(f"thesis {c[0]}" for c in cols)]
+                  *(f"distance to target of {c[0]}" for c in angles), *(f"thesis {c[0]}" for c in cols)]
         out += _markdown(header, body)
     if true_final:
         out += ["", f"### {system}: calibration of the predicted mean ± 2σ per iteration", "",
@@ -380,14 +535,11 @@ def _per_iteration_table(groups: dict[str, list[RunRecord]], values, fmt: str = 
 
 
 def _notes(records: list[RunRecord], true_final: bool = False) -> list[str]:
-    """Markdown lines on the runs the tables leave out, damaged files and warnings
-    (``true_final``: also the complete runs that stored no true state)."""
+    """Markdown lines on damaged files and warnings (``true_final``: also the counted runs
+    that stored no true state); the runs left out are listed by :func:`not_counted_lines`."""
     lines = []
     for r in records:
-        if not r.complete:
-            lines.append(f"- unfinished (not counted): {r.name}, {r.algorithm} seed {r.seed}, "
-                         f"{r.iterations} finished iteration{'s' * (r.iterations != 1)}")
-        elif true_final and r.final_true_state is None:
+        if true_final and not r.not_counted and r.final_true_state is None:
             lines.append(f"- no true state stored (left out of the final-state table, not replaced by the "
                          f"measured state): {r.name}, {r.algorithm} seed {r.seed}")
         lines += [f"- damaged file: {r.name}/{name}: {reason}" for name, reason in r.damaged_files.items()]
@@ -395,18 +547,35 @@ def _notes(records: list[RunRecord], true_final: bool = False) -> list[str]:
     return lines + [""] if lines else []
 
 
-def _groups(records: list[RunRecord]) -> dict[tuple[str, str], list[RunRecord]]:
-    groups: dict[tuple[str, str], list[RunRecord]] = {}
-    for r in sorted(records, key=lambda r: (r.system, r.algorithm, r.seed)):
-        groups.setdefault((r.system, r.algorithm), []).append(r)
+def _groups(records: list[RunRecord]) -> dict[tuple[str, str, str], list[RunRecord]]:
+    """Records by system, algorithm and settings hash."""
+    groups: dict[tuple[str, str, str], list[RunRecord]] = {}
+    for r in sorted(records, key=lambda r: (r.system, r.algorithm, r.variant, r.seed)):
+        groups.setdefault((r.system, r.algorithm, r.settings_hash), []).append(r)
     return groups
 
 
-def render(records: list[RunRecord], fmt: str) -> str:
+def _label(algorithm: str, variant: str) -> str:
+    """A row's name: the algorithm, with the settings that set it apart."""
+    return f"{algorithm} ({variant})" if variant else algorithm
+
+
+def _angle_dims(records: list[RunRecord], system: str) -> set[int]:
+    return {d for r in records if r.system == system for d in r.angle_dims}
+
+
+def not_counted_lines(collection: Collection) -> list[str]:
+    """One line per run the tables leave out: its folder, why, and the command that repairs it."""
+    return [f"{path}: {reason}" + (f"; repair: {repair}" if repair else "")
+            for path, reason, repair in collection.not_counted()]
+
+
+def render(records: list[RunRecord], fmt: str, not_counted: list[str] | None = None) -> str:
     """The report as ``md`` (thesis tables per system, then the robot study's section,
-    :func:`pirem.report.robot.robot_markdown`), ``csv`` (one row per system and
-    algorithm; the union of the systems' columns, blank where a system has none) or
-    ``json`` (one object per run: the fields of :class:`RunRecord`)."""
+    :func:`pirem.report.robot.robot_markdown`, then ``not_counted``: the runs left out,
+    :func:`not_counted_lines`), ``csv`` (one row per system, algorithm and settings; the union
+    of the systems' columns, blank where a system has none) or ``json`` (one object per run:
+    the fields of :class:`RunRecord`)."""
     if fmt == "json":
         return json.dumps([_finite(asdict(r)) for r in records], indent=2, allow_nan=False)
     if fmt == "csv":
@@ -419,11 +588,12 @@ def render(records: list[RunRecord], fmt: str) -> str:
         return buf.getvalue()
     if fmt != "md":
         raise ValueError(f"unknown format {fmt!r} (md, csv or json)")
+    left_out = ["", "### Runs not counted", "", *(f"- {line}" for line in not_counted), ""] if not_counted else []
     if not records:
-        return "_no finished runs_\n"
+        return "\n".join(["_no finished runs_", *left_out]) + "\n"
     from .robot import robot_markdown   # robot builds on this module
 
     lines: list[str] = []
     for system in sorted({r.system for r in records}):
         lines += system_tables(system, records)
-    return "\n".join(lines + robot_markdown(records))
+    return "\n".join(lines + robot_markdown(records) + left_out)
