@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import errno
 import json
+import signal
 import sys
 import tempfile
+import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,6 +51,37 @@ def _console(stderr: bool = False) -> Console:
 
 out = _console()
 err = _console(stderr=True)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (sent by CI, Slurm and ``timeout``), handled like Ctrl-C; exit code 143 (128 + 15)."""
+
+
+#: Exit code after SIGTERM.
+EXIT_TERMINATED = 128 + signal.SIGTERM
+
+
+@dataclass
+class Received:
+    """Whether a SIGTERM arrived (:func:`sigterm_as_interrupt`)."""
+
+    terminated: bool = False
+
+
+@contextmanager
+def sigterm_as_interrupt() -> Iterator[Received]:
+    """Raise :class:`Terminated` in the main thread on SIGTERM inside the block."""
+    received = Received()
+
+    def terminate(signum, frame):
+        received.terminated = True
+        raise Terminated
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        yield received
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 class InputError(Exception):
@@ -91,12 +124,13 @@ def exit_codes(context: Optional[RunContext] = None) -> Iterator[None]:
         for line in str(e).splitlines():
             err.print(f"error: {line}")
         raise typer.Exit(2)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
+        what = "terminated (SIGTERM)" if isinstance(e, Terminated) else "interrupted"
         if context.run_dir is None:
-            err.print("interrupted")
+            err.print(what)
         else:
-            err.print(f"interrupted: finished iterations are kept in {context.run_dir}{_resume_hint(context)}")
-        raise typer.Exit(1)
+            err.print(f"{what}: finished iterations are kept in {context.run_dir}{_resume_hint(context)}")
+        raise typer.Exit(EXIT_TERMINATED if isinstance(e, Terminated) else 1)
     except (typer.Exit, typer.Abort):
         raise
     except RunFailure as e:
@@ -127,7 +161,7 @@ def main_options(
 
 
 def parse_seeds(text: str) -> list[int]:
-    """``"0-4"`` -> [0..4], ``"1,3,5"`` -> [1, 3, 5]."""
+    """``"0-4"`` -> [0..4], ``"1,3,5"`` -> [1, 3, 5]; at most :data:`MAX_SEEDS`, each checked by :func:`check_seeds`."""
     seeds: list[int] = []
     try:
         for part in text.split(","):
@@ -136,18 +170,64 @@ def parse_seeds(text: str) -> list[int]:
                 lo, hi = (int(v) for v in part.split("-", 1))
                 if hi < lo:
                     raise ValueError
+                if len(seeds) + hi - lo + 1 > MAX_SEEDS:
+                    raise InputError([f"--seeds {text}: more than {MAX_SEEDS} seeds in one command"])
                 seeds.extend(range(lo, hi + 1))
             else:
                 seeds.append(int(part))
     except ValueError:
         raise InputError([f"--seeds: expected a range like 0-4 or a list like 0,2,5 (got {text!r})"]) from None
+    check_seeds("--seeds", seeds)
     return seeds
 
 
+#: Most seeds one ``--seeds`` may name.
+MAX_SEEDS = 10_000
+
+
+def check_seeds(option: str, seeds: list[int]) -> None:
+    """Seeds are whole numbers in ``[0, pirem.spec.MAX_SEED]``."""
+    from pirem.spec import MAX_SEED
+
+    bad = [s for s in seeds if not 0 <= s <= MAX_SEED]
+    if bad:
+        raise InputError([f"{option}: a seed is a whole number from 0 to {MAX_SEED} (got {bad[0]})"])
+
+
 def _progress_bar() -> Progress:
-    # redrawn on progress events only: a refresh thread would steal CPU from policy search
+    """The bar on a terminal, its clock ticking once a second (a 1 Hz refresh thread); off
+    when stderr is not a terminal, where :class:`ProgressLines` prints plain lines instead."""
     return Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                    TimeElapsedColumn(), console=err, transient=False, auto_refresh=False)
+                    TimeElapsedColumn(), console=err, transient=False, auto_refresh=err.is_terminal,
+                    refresh_per_second=1, disable=not err.is_terminal)
+
+
+@dataclass
+class ProgressLines:
+    """One plain line per stage and per finished iteration, with the elapsed time and, after an
+    iteration, an estimate of the time left for the iterations still allowed (CI logs)."""
+
+    label: str
+    start: float
+    finished: int = 0
+
+    def line(self, event: dict, now: float) -> str:
+        k, total = event["iteration"], event["max_iterations"]
+        elapsed = now - self.start
+        text = f"[{_clock(elapsed)}] {self.label}: iteration {k} {event['stage']}"
+        if event["stage"] != "done":
+            return text
+        self.finished += 1
+        left = total - k - 1
+        if event["summary"]["success"] or left <= 0:
+            return text + f" ({k + 1} iteration{'s' * (k != 0)}, run complete)"
+        return text + f" ({k + 1} of at most {total}; at most {_clock(elapsed / self.finished * left)} left)"
+
+
+def _clock(seconds: float) -> str:
+    """``h:mm:ss``."""
+    seconds = int(round(seconds))
+    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
 
 
 def _state_names(spec_data: Optional[dict], n: int) -> list[str]:
@@ -176,19 +256,49 @@ def _table(title: str, columns: list[str]) -> Table:
     return table
 
 
+#: Horizons up to this many steps start without a word (the thesis' longest is 160).
+LONG_HORIZON = 10_000
+
+
+def horizon_warnings(exp) -> list[str]:
+    """A warning for a horizon beyond :data:`LONG_HORIZON`: the steps of every allowed rollout
+    and the time the approximate model alone needs for them, measured on 100 steps."""
+    from pirem.algorithms.loop import max_iterations
+
+    spec = exp.spec
+    if spec.horizon <= LONG_HORIZON:
+        return []
+    steps = spec.horizon * max_iterations(exp) * (1 + spec.stop.evaluation_episodes)
+    x = np.asarray(spec.start.mean, float)[None]
+    u = np.zeros((1, exp.u_max.size))
+    start = time.perf_counter()
+    for _ in range(100):
+        x = exp.model.step(x, u)
+    per_step = (time.perf_counter() - start) / 100
+    return [f"horizon of {spec.horizon} steps ({spec.horizon * spec.dt:g} s at dt {spec.dt:g}): up to {steps} "
+            f"plant steps; the approximate model alone needs {_clock(per_step * steps)} for them "
+            f"({per_step * 1e6:.0f} µs per step), before any planning, which grows with the horizon"]
+
+
 def _train_one(spec, writer, context: RunContext) -> bool:
     from pirem.algorithms import build_experiment, train
     from pirem.algorithms.build import scene_function
     from pirem.algorithms.loop import max_iterations
-    from pirem.systems import state_names
+    from pirem.report.tables import wrap_angles
+    from pirem.systems import angle_dims, state_names
 
     context.run_dir = writer.run_dir
     exp = build_experiment(spec)
     try:
+        for line in horizon_warnings(exp):
+            err.print(f"warning: {line}")
+        lines = None if err.is_terminal else ProgressLines(f"{spec.name} seed {spec.seed}", time.monotonic())
         with _progress_bar() as bar:
             task = bar.add_task(f"{spec.name} seed {spec.seed}", total=max_iterations(exp))
 
             def progress(event: dict) -> None:
+                if lines is not None:
+                    err.print(lines.line(event, time.monotonic()))
                 k = event["iteration"]
                 bar.update(task, total=event["max_iterations"],
                            description=f"{spec.name} seed {spec.seed}: iteration {k} {event['stage']}")
@@ -202,6 +312,7 @@ def _train_one(spec, writer, context: RunContext) -> bool:
     finally:
         exp.plant.close()
     names = state_names(spec)
+    angles = angle_dims(spec)
     evaluated = spec.stop.evaluation_episodes > 0
     table = _table(f"{spec.name} ({spec.algorithm}, seed {spec.seed})",
                    ["iteration", "rollouts", "policy search [s]", *(f"final {n}" for n in names), "final cost",
@@ -210,7 +321,8 @@ def _train_one(spec, writer, context: RunContext) -> bool:
         ev = s.evaluation or {}
         cells = ([f"{_num(ev.get('final_distance_mean'))} ± {_num(ev.get('final_distance_std'))}",
                   f"{ev.get('successes', 0)}/{ev.get('episodes', 0)}"] if evaluated else [])
-        table.add_row(str(s.iteration), str(s.real_rollouts), f"{s.policy_search_s:.3f}", *_state_cells(s.final_state),
+        final = wrap_angles(s.final_state, spec.target, angles)[0]
+        table.add_row(str(s.iteration), str(s.real_rollouts), f"{s.policy_search_s:.3f}", *_state_cells(final),
                       f"{s.final_cost:.4g}", s.status, *cells, "yes" if s.success else "no")
     out.print(table)
     for s in summaries:
@@ -229,34 +341,37 @@ def train(
     seed: Optional[int] = typer.Option(None, "--seed", metavar="N", help="Override the spec's seed."),
     seeds: Optional[str] = typer.Option(None, "--seeds", metavar="RANGE", help="Several seeds, e.g. 0-4 or 0,2,5."),
     resume: Optional[Path] = typer.Option(None, "--resume", metavar="RUN", help="Continue a stopped run folder."),
+    resume_existing: bool = typer.Option(False, "--resume-existing",
+                                         help="Continue an unfinished run of the same settings and seed found in "
+                                              "--out instead of starting a new one."),
     strict: bool = typer.Option(False, "--strict", help="Exit 1 when a run misses its success criterion."),
     workers: Optional[int] = typer.Option(None, "--workers", metavar="N", min=1,
                                           help="Train the runs in a pool of N processes."),
 ) -> None:
     """Run experiments: learn (or plan) and execute on the real plant, storing everything."""
-    from pirem.spec import load_spec, parse_spec
-    from pirem.store import RunWriter
+    from pirem.spec import load_spec
 
     context = RunContext()
-    with exit_codes(context):
+    with exit_codes(context), sigterm_as_interrupt():
         results = []
         if resume is not None:
             if specs:
                 raise InputError(["--resume takes a run folder and no spec files"])
             if workers is not None:
                 raise InputError(["--workers trains new runs in parallel; --resume continues one run"])
-            writer = RunWriter.open(resume)
-            spec = parse_spec(writer.spec, f"stored in {resume}")
-            for old, new, reason in writer.set_aside_damaged():
-                err.print(f"{old.name} is {reason}: kept as {new.name}; its iteration is redone")
-            results.append(_train_one(spec, writer, context))
+            results.append(_resume(resume, context))
         else:
             if not specs:
                 raise InputError(["give at least one spec file (or --resume RUN)"])
             if seed is not None and seeds is not None:
                 raise InputError(["use either --seed or --seeds, not both"])
+            if workers is not None and resume_existing:
+                raise InputError(["--resume-existing continues runs one at a time; leave out --workers"])
+            if seed is not None:
+                check_seeds("--seed", [seed])
             seed_list = parse_seeds(seeds) if seeds is not None else [seed] if seed is not None else [None]
             loaded = [load_spec(p) for p in specs]  # validate every spec before running any
+            _writable_folder("--out", out_dir)
             run_specs = [spec if s is None else spec.model_copy(update={"seed": s}) for spec in loaded for s in seed_list]
             if workers is not None:
                 from cli.sweep import train_in_pool
@@ -264,10 +379,43 @@ def train(
                 results = train_in_pool(run_specs, out_dir, workers)
             else:
                 for run_spec in run_specs:
-                    writer = RunWriter.create(out_dir, run_spec.model_dump(mode="json"), run_spec.seed)
-                    results.append(_train_one(run_spec, writer, context))
+                    results.append(_train_new(run_spec, out_dir, resume_existing, context))
         if strict and not all(results):
             raise typer.Exit(1)
+
+
+def _resume(run: Path, context: RunContext) -> bool:
+    """``train --resume RUN`` under the run folder's lock (a second one exits 2 naming the holder)."""
+    from pirem.spec import parse_spec
+    from pirem.store import RunReader, RunWriter
+    from pirem.store.claim import run_lock
+
+    RunReader(run)                       # a run folder, or its one-line error before anything is locked
+    folder = run.resolve()
+    with run_lock(folder.parent, folder.name, wait_s=0.0):
+        writer = RunWriter.open(run)
+        spec = parse_spec(writer.spec, f"stored in {run}")
+        for old, new, reason in writer.set_aside_damaged():
+            err.print(f"{old.name} is {reason}: kept as {new.name}; its iteration is redone")
+        return _train_one(spec, writer, context)
+
+
+def _train_new(spec, out_dir: Path, resume_existing: bool, context: RunContext) -> bool:
+    """A new run of ``spec`` in ``out_dir``; an unfinished run of the same settings and seed found
+    there is named with the command that continues it (``resume_existing``: continued instead)."""
+    from pirem.report.tables import unfinished_runs
+    from pirem.store import RunWriter
+
+    data = spec.model_dump(mode="json")
+    found = unfinished_runs(out_dir, data)
+    if found and resume_existing:
+        err.print(f"continuing {found[-1]}: an unfinished run of these settings and seed {spec.seed}")
+        return _resume(found[-1], context)
+    if found:
+        err.print(f"note: {found[-1]} is an unfinished run of these settings and seed {spec.seed}; continue it with: "
+                  f"pirem train --resume {found[-1]} (or add --resume-existing); starting a new run")
+    writer = RunWriter.create(out_dir, data, spec.seed)
+    return _train_one(spec, writer, context)
 
 
 @app.command()
@@ -280,9 +428,13 @@ def rollout(
     """Execute a stored policy again from fresh start states and store those rollouts in the run."""
     from pirem.algorithms import rerun
     from pirem.store import RunReader
+    from pirem.store.claim import run_lock
 
-    with exit_codes():
-        result = rerun(run, iteration, episodes)
+    with exit_codes(), sigterm_as_interrupt() as received:
+        RunReader(run)                   # a run folder, or its one-line error before anything is locked
+        folder = run.resolve()
+        with run_lock(folder.parent, folder.name, wait_s=0.0):
+            result = rerun(run, iteration, episodes)
         n = len(result.episodes[0].final_state) if result.episodes else 0
         names = _state_names(RunReader(run).metadata().get("spec"), n)
         table = _table(f"policy of iteration {result.policy_iteration}",
@@ -297,8 +449,9 @@ def rollout(
         done = len(result.episodes)
         if result.interrupted:
             where = f"kept in {result.file}" if done else "nothing was stored"
-            err.print(f"interrupted after {done} of {episodes} episodes: {where}")
-            raise typer.Exit(1)
+            what = "terminated (SIGTERM)" if received.terminated else "interrupted"
+            err.print(f"{what} after {done} of {episodes} episodes: {where}")
+            raise typer.Exit(EXIT_TERMINATED if received.terminated else 1)
         out.print(f"wrote {result.file}: {done} episode{'s' * (done != 1)}, "
                   f"{sum(e.success for e in result.episodes)} met the success criterion")
 

@@ -301,6 +301,29 @@ def collect_runs(runs_dir: Path) -> Collection:
     return Collection(records, unreadable)
 
 
+def unfinished_runs(runs_dir: Path, spec: dict) -> list[Path]:
+    """The run folders directly in ``runs_dir`` that hold an unfinished run (no finished
+    iteration, or not ended by itself) of ``spec``'s settings and seed, oldest first;
+    unreadable folders are left to :func:`collect_runs`."""
+    runs_dir = Path(runs_dir)
+    if not runs_dir.is_dir():
+        return []
+    digest = _settings(spec)[0]
+    found = []
+    for path in sorted(p for p in runs_dir.iterdir() if (p / META_FILE).is_file()):
+        try:
+            reader = RunReader(path)
+            meta = reader.metadata()
+            if meta.get("run", {}).get("seed") != spec.get("seed") or _settings(meta.get("spec", {}))[0] != digest:
+                continue
+            summaries = reader.summaries()
+        except StoreError:
+            continue
+        if not summaries or not _complete(meta["spec"], summaries):
+            found.append((str(meta["run"].get("created", "")), path))
+    return [path for _, path in sorted(found)]
+
+
 def collect(runs_dir: Path) -> list[RunRecord]:
     """The records of every readable run below ``runs_dir`` that holds a finished iteration."""
     return collect_runs(runs_dir).records
