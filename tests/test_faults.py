@@ -380,10 +380,14 @@ def _start(*args) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True)
 
 
-def _wait_for(ready, proc, timeout=60.0) -> None:
+def _wait_for(ready, proc, timeout=30.0) -> None:
+    """Wait until ``ready()``; the process ending first or the timeout fails the test (and ends the process)."""
     deadline = time.monotonic() + timeout
     while not ready():
-        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            _, stderr = proc.communicate()
+            pytest.fail(f"not ready after {timeout} s (exit code {proc.returncode}): {stderr}")
         time.sleep(0.05)
 
 
