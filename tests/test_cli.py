@@ -317,7 +317,10 @@ def test_report_survives_nan_unfinished_and_damaged_runs(trained, tmp_path):
     assert f"damaged: {cut / 'iter_001.mcap'}: truncated or corrupt MCAP file" in res.stderr
     md = pirem("report", runs)
     assert md.returncode == 0, md.stderr
-    assert f"- unfinished (not counted): {cut.name}, pilco seed 0, 2 finished iterations" in md.stdout
+    assert f"- {cut}: damaged file iter_001.mcap; repair: pirem train --resume {cut}" in md.stdout
+    unfinished = runs / "unfinished" / cut.name
+    assert f"- {unfinished}: unfinished: 2 finished iterations; repair: pirem train --resume {unfinished}" in md.stdout
+    assert "warning: 2 runs not counted" in md.stderr
     assert f"- damaged file: {cut.name}/iter_001.mcap: truncated or corrupt MCAP file" in md.stdout
     assert "| pilco |" not in md.stdout                         # no 'successes 0' row for unfinished runs
     csv = pirem("report", runs, "--format", "csv")
