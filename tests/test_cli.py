@@ -374,8 +374,9 @@ def test_ctrl_c_names_the_run_and_keeps_finished_rollout_episodes(trained, tmp_p
 
     _, good, _ = trained
     before = len(RunReader(good).rollouts(kind="eval"))
+    files = set(good.glob("rollouts_*.mcap"))
     code, stderr = _interrupt_once(["rollout", str(good), "--episodes", "100000"],
-                                   lambda: bool(list(good.glob("rollouts_*.mcap"))), settle_s=1.0)
+                                   lambda: bool(set(good.glob("rollouts_*.mcap")) - files), settle_s=1.0)
     assert code == 1 and "--resume" not in stderr
     kept = len(RunReader(good).rollouts(kind="eval")) - before
     assert kept >= 1
