@@ -320,15 +320,16 @@ def test_a_locked_run_is_refused_at_once_naming_the_holder(stored, tmp_path, com
     assert not list(run.glob("rollouts_*"))
 
 
-def test_resume_after_damage_redoes_only_the_damaged_iteration(stored, tmp_path):
+@pytest.mark.parametrize("damage,first", [(_truncated_last, 2), (_zero_byte, 1), (_not_mcap, 1)])
+def test_resume_after_damage_redoes_the_damaged_iteration_and_later(stored, tmp_path, damage, first):
     run = copy_run(stored, tmp_path)
-    _truncated_last(run)
-    before = {k: v for k, v in finished_files(tmp_path).items() if "iter_002" not in k}
+    damage(run)
+    before = {k: v for k, v in finished_files(tmp_path).items() if int(k.split("_")[-1][:3]) < first}
     code, stdout, stderr = pirem("train", "--resume", run)
     assert_clean(code, stdout, stderr, 0)
-    assert "iter_002.mcap is damaged: kept as iter_002.mcap.damaged" in stderr
+    assert f"iter_00{first}.mcap is damaged: kept as iter_00{first}.mcap.damaged" in stderr
     assert_kept(before, tmp_path)
-    assert RunReader(run).iterations() == [0, 1, 2]
+    assert RunReader(run).iterations() == [0, 1, 2] and RunReader(run).damaged_files() == {}
 
 
 def test_a_new_run_names_the_unfinished_one_of_its_settings_and_seed(stored, spec_file, tmp_path):
@@ -428,15 +429,30 @@ def test_kill_9_during_rollout_keeps_every_finished_episode(stored, tmp_path):
     assert_kept({k: v for k, v in before.items()}, tmp_path)
 
 
-def test_sigterm_during_train_names_the_run_and_exits_143(tmp_path):
+TRAIN_SIGNALS = {"SIGTERM": (signal.SIGTERM, 143, "terminated (SIGTERM)"),
+                 "Ctrl-C": (signal.SIGINT, 1, "interrupted"),
+                 "kill -9": (signal.SIGKILL, -signal.SIGKILL, None)}
+
+
+@pytest.mark.parametrize("case", list(TRAIN_SIGNALS))
+def test_a_signal_during_train_keeps_the_finished_iterations(tmp_path, case):
+    signum, code, what = TRAIN_SIGNALS[case]
     spec = _spec(tmp_path, stop={"max_rollouts": 50})       # never done before the signal
-    proc = _start("train", spec, "--out", tmp_path / "runs")
+    proc = subprocess.Popen([sys.executable, "-m", "cli.main", "train", str(spec), "--out", str(tmp_path / "runs")],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     _wait_for(lambda: bool(list(tmp_path.glob("runs/*/iter_001.mcap"))), proc)
-    proc.send_signal(signal.SIGTERM)
+    stored = finished_files(tmp_path / "runs")
+    proc.send_signal(signum)
     _, stderr = proc.communicate(timeout=60)
-    (run,) = [p for p in (tmp_path / "runs").iterdir() if p.is_dir()]
-    assert proc.returncode == 143 and "Traceback" not in stderr, stderr
-    assert (f"terminated (SIGTERM): finished iterations are kept in {run}; continue with: "
-            f"pirem train --resume {run}") in stderr
+    (run,) = [p for p in (tmp_path / "runs").iterdir() if p.is_dir() and p.name != ".locks"]
+    assert proc.returncode == code and "Traceback" not in stderr, stderr
+    if what is not None:
+        assert (f"{what}: finished iterations are kept in {run}; continue with: "
+                f"pirem train --resume {run}") in stderr
+    assert_kept(stored, tmp_path / "runs")
     assert RunReader(run).iterations()[:2] == [0, 1]
-    assert "[0:00:" in stderr and "iteration 0 plan" in stderr          # plain progress lines when piped
+    assert "iteration 0 plan" in stderr and "[0:00:" in stderr      # plain progress lines when piped
+    res = CliRunner().invoke(app, ["report", str(tmp_path / "runs")])
+    assert res.exit_code == 2 and f"not counted: {run}: unfinished: " in res.stderr
+    assert f"repair: pirem train --resume {run}" in res.stderr
