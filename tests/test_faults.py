@@ -456,3 +456,32 @@ def test_a_signal_during_train_keeps_the_finished_iterations(tmp_path, case):
     res = CliRunner().invoke(app, ["report", str(tmp_path / "runs")])
     assert res.exit_code == 2 and f"not counted: {run}: unfinished: " in res.stderr
     assert f"repair: pirem train --resume {run}" in res.stderr
+
+
+# ---------------------------------------------------------------- progress and absurd horizons
+def test_an_absurd_horizon_is_announced_with_its_steps(tmp_path):
+    from cli.main import horizon_warnings
+    from pirem.algorithms import build_experiment
+
+    for horizon, expected in ((10, 0), (10_000_000, 1)):
+        exp = build_experiment(parse_spec(short_spec_data(horizon=horizon, stop={"max_rollouts": 4})))
+        try:
+            warnings = horizon_warnings(exp)
+        finally:
+            exp.plant.close()
+        assert len(warnings) == expected
+    (line,) = warnings
+    assert line.startswith("horizon of 10000000 steps (1e+06 s at dt 0.1): up to 40000000 plant steps")
+
+
+def test_progress_lines_estimate_the_time_left_from_the_finished_iterations():
+    from cli.main import ProgressLines
+
+    lines = ProgressLines("short seed 0", start=100.0)
+    assert lines.line({"iteration": 0, "max_iterations": 5, "stage": "plan"}, 101.0) == \
+        "[0:00:01] short seed 0: iteration 0 plan"
+    done = {"iteration": 1, "max_iterations": 5, "stage": "done", "summary": {"success": False}}
+    lines.line({**done, "iteration": 0}, 160.0)
+    # two iterations in 120 s, three still allowed: at most 3 * 60 s
+    assert lines.line(done, 220.0) == "[0:02:00] short seed 0: iteration 1 done (2 of at most 5; at most 0:03:00 left)"
+    assert lines.line({**done, "iteration": 4, "summary": {"success": True}}, 400.0).endswith("run complete)")
