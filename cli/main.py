@@ -245,7 +245,23 @@ def _state_names(spec_data: Optional[dict], n: int) -> list[str]:
     return [f"x{i}" for i in range(n)]
 
 
-def _state_cells(x) -> list[str]:
+def _stored_spec(spec_data: Optional[dict]):
+    """The parsed stored spec, or None (no spec, or one that no longer validates)."""
+    from pirem.spec import SpecError, parse_spec
+
+    try:
+        return parse_spec(spec_data) if spec_data else None
+    except SpecError:
+        return None
+
+
+def _state_cells(x, spec=None) -> list[str]:
+    """A state's table cells; with a spec, angles wrapped to within pi of its target."""
+    from pirem.report.tables import wrap_angles
+    from pirem.systems import angle_dims
+
+    if spec is not None:
+        x = wrap_angles(np.asarray(x, float), spec.target, angle_dims(spec))[0]
     return [f"{v:.3f}" for v in np.asarray(x, float)]
 
 
@@ -284,8 +300,7 @@ def _train_one(spec, writer, context: RunContext) -> bool:
     from pirem.algorithms import build_experiment, train
     from pirem.algorithms.build import scene_function
     from pirem.algorithms.loop import max_iterations
-    from pirem.report.tables import wrap_angles
-    from pirem.systems import angle_dims, state_names
+    from pirem.systems import state_names
 
     context.run_dir = writer.run_dir
     exp = build_experiment(spec)
@@ -312,7 +327,6 @@ def _train_one(spec, writer, context: RunContext) -> bool:
     finally:
         exp.plant.close()
     names = state_names(spec)
-    angles = angle_dims(spec)
     evaluated = spec.stop.evaluation_episodes > 0
     table = _table(f"{spec.name} ({spec.algorithm}, seed {spec.seed})",
                    ["iteration", "rollouts", "policy search [s]", *(f"final {n}" for n in names), "final cost",
@@ -321,8 +335,8 @@ def _train_one(spec, writer, context: RunContext) -> bool:
         ev = s.evaluation or {}
         cells = ([f"{_num(ev.get('final_distance_mean'))} ± {_num(ev.get('final_distance_std'))}",
                   f"{ev.get('successes', 0)}/{ev.get('episodes', 0)}"] if evaluated else [])
-        final = wrap_angles(s.final_state, spec.target, angles)[0]
-        table.add_row(str(s.iteration), str(s.real_rollouts), f"{s.policy_search_s:.3f}", *_state_cells(final),
+        table.add_row(str(s.iteration), str(s.real_rollouts), f"{s.policy_search_s:.3f}",
+                      *_state_cells(s.final_state, spec),
                       f"{s.final_cost:.4g}", s.status, *cells, "yes" if s.success else "no")
     out.print(table)
     for s in summaries:
@@ -436,11 +450,12 @@ def rollout(
         with run_lock(folder.parent, folder.name, wait_s=0.0):
             result = rerun(run, iteration, episodes)
         n = len(result.episodes[0].final_state) if result.episodes else 0
-        names = _state_names(RunReader(run).metadata().get("spec"), n)
+        spec_data = RunReader(run).metadata().get("spec")
+        names, stored = _state_names(spec_data, n), _stored_spec(spec_data)
         table = _table(f"policy of iteration {result.policy_iteration}",
                        ["episode", *(f"final {name}" for name in names), "total cost", "status", "success"])
         for e in result.episodes:
-            table.add_row(str(e.episode), *_state_cells(e.final_state), f"{e.total_cost:.4g}", e.status,
+            table.add_row(str(e.episode), *_state_cells(e.final_state, stored), f"{e.total_cost:.4g}", e.status,
                           "yes" if e.success else "no")
         out.print(table)
         for e in result.episodes:
@@ -531,13 +546,15 @@ def replay(
             table.add_row(f"{path.name} (damaged)", "", "", "0")
         out.print(table)
         n = np.asarray(rollouts[0]["x"]).shape[1] if rollouts else 0
-        names = _state_names(reader.metadata().get("spec"), n)
+        spec_data = reader.metadata().get("spec")
+        names, stored = _state_names(spec_data, n), _stored_spec(spec_data)
         table = _table("rollouts", ["iteration", "episode", "kind", "steps", *(f"final {name}" for name in names),
                                     "total cost", "status"])
         for r in rollouts:
             cost = "" if r["cost"] is None else f"{np.nansum(r['cost']):.4g}"
             table.add_row("" if r["iteration"] is None else str(r["iteration"]), str(r["episode"]), r["kind"],
-                          str(np.asarray(r["u"]).shape[0]), *_state_cells(np.asarray(r["x"])[-1]), cost, r["status"])
+                          str(np.asarray(r["u"]).shape[0]), *_state_cells(np.asarray(r["x"])[-1], stored), cost,
+                          r["status"])
         out.print(table)
         if traces and trace:
             table = _table("iLQR trace", ["iteration", "iLQR iteration", "cost", "alpha", "reg", "grad norm"])

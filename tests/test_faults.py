@@ -236,6 +236,9 @@ def test_final_angles_are_wrapped_to_the_target_and_the_json_keeps_the_unwrapped
     wrapped = np.degrees(np.pi + np.asarray(errors))
     code, stdout, _ = pirem("report", tmp_path)
     assert f"| pilco | {wrapped.mean():.3g} ± {wrapped.std(ddof=1):.2g} |" in stdout      # upright, in degrees
+    code, stdout, stderr = pirem("replay", tmp_path / "up")
+    assert_clean(code, stdout, stderr, 0)
+    assert f"│ {np.pi + errors[0]:.3f} " in stdout and "9.441" not in stdout              # the rollouts table
 
 
 # ---------------------------------------------------------------- bad input: exit 2 before any work
