@@ -13,7 +13,7 @@ import sys
 import tempfile
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator, List, Optional
 
@@ -448,7 +448,7 @@ def rollout(
         RunReader(run)                   # a run folder, or its one-line error before anything is locked
         folder = run.resolve()
         with run_lock(folder.parent, folder.name, wait_s=0.0):
-            result = rerun(run, iteration, episodes)
+            result = rerun(run, iteration, episodes, None if err.is_terminal else EpisodeLines(run, episodes).episode)
         n = len(result.episodes[0].final_state) if result.episodes else 0
         spec_data = RunReader(run).metadata().get("spec")
         names, stored = _state_names(spec_data, n), _stored_spec(spec_data)
@@ -469,6 +469,26 @@ def rollout(
             raise typer.Exit(EXIT_TERMINATED if received.terminated else 1)
         out.print(f"wrote {result.file}: {done} episode{'s' * (done != 1)}, "
                   f"{sum(e.success for e in result.episodes)} met the success criterion")
+
+
+@dataclass
+class EpisodeLines:
+    """``pirem rollout`` when stderr is not a terminal: a plain line per finished episode, at
+    most one a second, with the elapsed time and an estimate of the time left."""
+
+    run: Path
+    episodes: int
+    start: float = field(default_factory=time.monotonic)
+    last: float = -1.0
+
+    def episode(self, e) -> None:
+        now, done = time.monotonic(), e.episode + 1
+        if now - self.last < 1.0 and done < self.episodes:
+            return
+        self.last = now
+        left = (now - self.start) / done * (self.episodes - done)
+        err.print(f"[{_clock(now - self.start)}] rollout {self.run}: {done} of {self.episodes} episodes "
+                  f"(about {_clock(left)} left)")
 
 
 #: Why a folder cannot be written, by errno.

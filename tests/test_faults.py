@@ -412,6 +412,7 @@ def test_sigterm_during_rollout_keeps_the_episodes_and_exits_143(stored, tmp_pat
     assert proc.returncode == 143 and "Traceback" not in stderr, stderr
     kept = _episodes(run)
     assert kept >= 3 and f"terminated (SIGTERM) after {kept} of 100000 episodes: kept in " in stderr
+    assert f"rollout {run}: 1 of 100000 episodes (about " in stderr                  # plain lines when piped
     assert RunReader(run).damaged_files() == {}
     assert_kept(before, tmp_path)
 
