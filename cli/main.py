@@ -673,7 +673,10 @@ def report(
 ) -> None:
     """Thesis tables over stored runs (mean ± std over seeds, beside the thesis' values).
 
-    Unfinished runs (interrupted or failed) are listed but not counted. Ball-and-plate runs also get the
+    One row per algorithm and settings (the row names the settings that differ); a seed trained twice counts once.
+    Runs that cannot be counted (damaged or missing iteration files, unfinished, a damaged meta.mcap) are listed with
+    the command that repairs them; the exit code is 2 only when no run can be counted. Angles are wrapped to the
+    target. Ball-and-plate runs also get the
     policy-search time and the ± 2σ calibration per iteration, and the true (not measured) final state. With
     --out, also the fig. 3.2-style trajectory figures (predicted mean ± 2σ against the real rollout) as PNG files.
     KUKA (robot) runs also get the robot-study table and, with --out, figs. 3.7-3.10 and 3.12 where their data is

@@ -45,8 +45,8 @@ class RunRecord:
     """One stored run, reduced to what the tables show.
 
     ``complete``: the run ended as its spec says (success or its last allowed
-    iteration); an interrupted or failed run is not complete and not counted in the
-    tables.  ``damaged_files`` maps damaged file names to what is wrong with them.
+    iteration) with every iteration file intact; an interrupted or failed run is not
+    complete and not counted in the tables (``not_counted`` says why).  ``damaged_files`` maps damaged file names to what is wrong with them.
     ``final_state`` is the measured last state; ``final_true_state`` the true one
     (``None`` when the rollout stored no ``true_state``).  Per finished iteration, in
     order: ``policy_search_s_per_iteration`` (seconds) and ``calibration_2sigma``, the
@@ -210,9 +210,9 @@ def read_run(run_dir: Path) -> RunRecord | None:
     final_state = [_float(v) for v in last.get("final_state", [])]
     digest, _, angles = _settings(spec)
     wrapped, distance = wrap_angles(final_state, spec.get("target", []), angles)
-    complete = _complete(spec, summaries) and not damaged
     damaged_iterations = {int(m.group(1)) for name in damaged if (m := ITER_RE.match(name))}
     missing = _missing_iterations(summaries, damaged_iterations)
+    complete = _complete(spec, summaries) and not damaged_iterations and not missing
     resume = f"pirem train --resume {run_dir}"
     if damaged_iterations:
         names = ", ".join(n for n in damaged if ITER_RE.match(n))
@@ -228,7 +228,7 @@ def read_run(run_dir: Path) -> RunRecord | None:
     return RunRecord(
         name=Path(run_dir).name, path=str(run_dir), system=system_label(spec),
         algorithm=str(spec.get("algorithm", "?")), seed=int(meta.get("run", {}).get("seed", spec.get("seed", 0))),
-        success=bool(last.get("success", False)), complete=complete and not missing,
+        success=bool(last.get("success", False)), complete=complete,
         iterations=len(summaries), real_rollouts=int(last.get("real_rollouts", len(summaries))),
         policy_search_s=float(sum(per_iteration)),
         final_state=final_state,
@@ -243,7 +243,7 @@ def read_run(run_dir: Path) -> RunRecord | None:
         not_counted=not_counted, repair=repair)
 
 
-def _read_or_unreadable(run_dir: Path) -> RunRecord | UnreadableRun | None:
+def _read_or_unreadable(run_dir: Path) -> RunRecord | UnreadableRun:
     """:func:`read_run`, or what keeps the run from being read."""
     if has_unfinished_meta(run_dir):
         return UnreadableRun(str(run_dir), f"{META_FILE} was never finished (only {META_FILE}{TMP_SUFFIX})",
