@@ -489,3 +489,18 @@ def test_progress_lines_estimate_the_time_left_from_the_finished_iterations():
     # two iterations in 120 s, three still allowed: at most 3 * 60 s
     assert lines.line(done, 220.0) == "[0:02:00] short seed 0: iteration 1 done (2 of at most 5; at most 0:03:00 left)"
     assert lines.line({**done, "iteration": 4, "summary": {"success": True}}, 400.0).endswith("run complete)")
+
+
+def test_the_stage_clock_ticks_between_progress_events(monkeypatch):
+    import io
+
+    from rich.console import Console
+
+    import cli.main as cli
+
+    screen = io.StringIO()
+    monkeypatch.setattr(cli, "err", Console(file=screen, force_terminal=True, width=100))
+    with cli._progress_bar() as bar:
+        bar.add_task("short seed 0: iteration 0 plan", total=3)
+        time.sleep(2.3)                                      # one long stage, no event
+    assert "0:00:01" in screen.getvalue() and "0:00:02" in screen.getvalue()
