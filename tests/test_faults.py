@@ -370,6 +370,17 @@ def test_a_full_disk_while_writing_meta_leaves_no_half_folder(tmp_path, monkeypa
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("command", ["train --resume", "rollout", "replay"])
+def test_a_damaged_meta_is_named_with_what_can_be_done(stored, tmp_path, command):
+    run = copy_run(stored, tmp_path)
+    _truncated_meta(run)
+    before = finished_files(tmp_path)
+    code, stdout, stderr = pirem(*command.split(), run)
+    assert_clean(code, stdout, stderr, 2)
+    assert stderr.startswith(f"error: {run / 'meta.mcap'} is damaged") and "train it anew" in stderr
+    assert_kept(before, tmp_path)
+
+
 def test_replay_shows_a_run_with_a_zero_byte_iteration(stored, tmp_path):
     run = copy_run(stored, tmp_path)
     _zero_byte(run)

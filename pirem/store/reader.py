@@ -152,10 +152,14 @@ class RunReader:
             return {}
         meta_path = self.path if self.path.is_file() else self.path / META_FILE
         out: dict[str, dict] = {}
-        with _open_mcap(meta_path) as reader:
-            for record in reader.iter_metadata():
-                out[record.name] = (json.loads(record.metadata["json"])
-                                    if set(record.metadata) == {"json"} else dict(record.metadata))
+        try:
+            with _open_mcap(meta_path) as reader:
+                for record in reader.iter_metadata():
+                    out[record.name] = (json.loads(record.metadata["json"])
+                                        if set(record.metadata) == {"json"} else dict(record.metadata))
+        except StoreError as exc:
+            raise StoreError(f"{exc}; the run's spec and seed are lost, so it cannot be continued: "
+                             "train it anew") from None
         if "seed" in out.get("run", {}):
             out["run"]["seed"] = int(out["run"]["seed"])
         return out
