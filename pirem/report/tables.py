@@ -46,7 +46,8 @@ class RunRecord:
 
     ``complete``: the run ended as its spec says (success or its last allowed
     iteration) with every iteration file intact; an interrupted or failed run is not
-    complete and not counted in the tables (``not_counted`` says why).  ``damaged_files`` maps damaged file names to what is wrong with them.
+    complete and not counted in the tables (``not_counted`` says why).  ``damaged_files``
+    maps damaged file names to what is wrong with them.
     ``final_state`` is the measured last state; ``final_true_state`` the true one
     (``None`` when the rollout stored no ``true_state``).  Per finished iteration, in
     order: ``policy_search_s_per_iteration`` (seconds) and ``calibration_2sigma``, the
@@ -499,7 +500,8 @@ def system_tables(system: str, records: list[RunRecord]) -> list[str]:
                                                                                  row["settings_hash"])]
         thesis_s = row["thesis_policy_search_s"]
         ratio = "" if thesis_s == "" or row["median_policy_search_s"] == 0 else f"{thesis_s / row['median_policy_search_s']:.1f}x"
-        body.append([_label(row["algorithm"], row["variant"]), row["runs"], row["successes"], f"{row['median_real_rollouts']:g}",
+        body.append([_label(row["algorithm"], row["variant"]), row["runs"], row["successes"],
+                     f"{row['median_real_rollouts']:g}",
                      _mean_std([r.real_rollouts for r in rs]), _thesis_num(row["thesis_real_rollouts"]),
                      f"{row['median_policy_search_s']:.2f}", _mean_std([r.policy_search_s for r in rs]),
                      _thesis_num(thesis_s), ratio])
