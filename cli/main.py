@@ -6,10 +6,14 @@ terminal, or their content when the output is piped.
 """
 from __future__ import annotations
 
+import errno
 import json
+import signal
 import sys
+import tempfile
+import time
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator, List, Optional
 
@@ -47,6 +51,37 @@ def _console(stderr: bool = False) -> Console:
 
 out = _console()
 err = _console(stderr=True)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (sent by CI, Slurm and ``timeout``), handled like Ctrl-C; exit code 143 (128 + 15)."""
+
+
+#: Exit code after SIGTERM.
+EXIT_TERMINATED = 128 + signal.SIGTERM
+
+
+@dataclass
+class Received:
+    """Whether a SIGTERM arrived (:func:`sigterm_as_interrupt`)."""
+
+    terminated: bool = False
+
+
+@contextmanager
+def sigterm_as_interrupt() -> Iterator[Received]:
+    """Raise :class:`Terminated` in the main thread on SIGTERM inside the block."""
+    received = Received()
+
+    def terminate(signum, frame):
+        received.terminated = True
+        raise Terminated
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        yield received
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 class InputError(Exception):
@@ -89,12 +124,13 @@ def exit_codes(context: Optional[RunContext] = None) -> Iterator[None]:
         for line in str(e).splitlines():
             err.print(f"error: {line}")
         raise typer.Exit(2)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
+        what = "terminated (SIGTERM)" if isinstance(e, Terminated) else "interrupted"
         if context.run_dir is None:
-            err.print("interrupted")
+            err.print(what)
         else:
-            err.print(f"interrupted: finished iterations are kept in {context.run_dir}{_resume_hint(context)}")
-        raise typer.Exit(1)
+            err.print(f"{what}: finished iterations are kept in {context.run_dir}{_resume_hint(context)}")
+        raise typer.Exit(EXIT_TERMINATED if isinstance(e, Terminated) else 1)
     except (typer.Exit, typer.Abort):
         raise
     except RunFailure as e:
@@ -125,7 +161,7 @@ def main_options(
 
 
 def parse_seeds(text: str) -> list[int]:
-    """``"0-4"`` -> [0..4], ``"1,3,5"`` -> [1, 3, 5]."""
+    """``"0-4"`` -> [0..4], ``"1,3,5"`` -> [1, 3, 5]; at most :data:`MAX_SEEDS`, each checked by :func:`check_seeds`."""
     seeds: list[int] = []
     try:
         for part in text.split(","):
@@ -134,18 +170,64 @@ def parse_seeds(text: str) -> list[int]:
                 lo, hi = (int(v) for v in part.split("-", 1))
                 if hi < lo:
                     raise ValueError
+                if len(seeds) + hi - lo + 1 > MAX_SEEDS:
+                    raise InputError([f"--seeds {text}: more than {MAX_SEEDS} seeds in one command"])
                 seeds.extend(range(lo, hi + 1))
             else:
                 seeds.append(int(part))
     except ValueError:
         raise InputError([f"--seeds: expected a range like 0-4 or a list like 0,2,5 (got {text!r})"]) from None
+    check_seeds("--seeds", seeds)
     return seeds
 
 
+#: Most seeds one ``--seeds`` may name.
+MAX_SEEDS = 10_000
+
+
+def check_seeds(option: str, seeds: list[int]) -> None:
+    """Seeds are whole numbers in ``[0, pirem.spec.MAX_SEED]``."""
+    from pirem.spec import MAX_SEED
+
+    bad = [s for s in seeds if not 0 <= s <= MAX_SEED]
+    if bad:
+        raise InputError([f"{option}: a seed is a whole number from 0 to {MAX_SEED} (got {bad[0]})"])
+
+
 def _progress_bar() -> Progress:
-    # redrawn on progress events only: a refresh thread would steal CPU from policy search
+    """The bar on a terminal, its clock ticking once a second (a 1 Hz refresh thread); off
+    when stderr is not a terminal, where :class:`ProgressLines` prints plain lines instead."""
     return Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                    TimeElapsedColumn(), console=err, transient=False, auto_refresh=False)
+                    TimeElapsedColumn(), console=err, transient=False, auto_refresh=err.is_terminal,
+                    refresh_per_second=1, disable=not err.is_terminal)
+
+
+@dataclass
+class ProgressLines:
+    """One plain line per stage and per finished iteration, with the elapsed time and, after an
+    iteration, an estimate of the time left for the iterations still allowed (CI logs)."""
+
+    label: str
+    start: float
+    finished: int = 0
+
+    def line(self, event: dict, now: float) -> str:
+        k, total = event["iteration"], event["max_iterations"]
+        elapsed = now - self.start
+        text = f"[{_clock(elapsed)}] {self.label}: iteration {k} {event['stage']}"
+        if event["stage"] != "done":
+            return text
+        self.finished += 1
+        left = total - k - 1
+        if event["summary"]["success"] or left <= 0:
+            return text + f" ({k + 1} iteration{'s' * (k != 0)}, run complete)"
+        return text + f" ({k + 1} of at most {total}; at most {_clock(elapsed / self.finished * left)} left)"
+
+
+def _clock(seconds: float) -> str:
+    """``h:mm:ss``."""
+    seconds = int(round(seconds))
+    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
 
 
 def _state_names(spec_data: Optional[dict], n: int) -> list[str]:
@@ -163,7 +245,23 @@ def _state_names(spec_data: Optional[dict], n: int) -> list[str]:
     return [f"x{i}" for i in range(n)]
 
 
-def _state_cells(x) -> list[str]:
+def _stored_spec(spec_data: Optional[dict]):
+    """The parsed stored spec, or None (no spec, or one that no longer validates)."""
+    from pirem.spec import SpecError, parse_spec
+
+    try:
+        return parse_spec(spec_data) if spec_data else None
+    except SpecError:
+        return None
+
+
+def _state_cells(x, spec=None) -> list[str]:
+    """A state's table cells; with a spec, angles wrapped to within pi of its target."""
+    from pirem.report.tables import wrap_angles
+    from pirem.systems import angle_dims
+
+    if spec is not None:
+        x = wrap_angles(np.asarray(x, float), spec.target, angle_dims(spec))[0]
     return [f"{v:.3f}" for v in np.asarray(x, float)]
 
 
@@ -172,6 +270,30 @@ def _table(title: str, columns: list[str]) -> Table:
     for col in columns:
         table.add_column(col)
     return table
+
+
+#: Horizons up to this many steps start without a word (the thesis' longest is 160).
+LONG_HORIZON = 10_000
+
+
+def horizon_warnings(exp) -> list[str]:
+    """A warning for a horizon beyond :data:`LONG_HORIZON`: the steps of every allowed rollout
+    and the time the approximate model alone needs for them, measured on 100 steps."""
+    from pirem.algorithms.loop import max_iterations
+
+    spec = exp.spec
+    if spec.horizon <= LONG_HORIZON:
+        return []
+    steps = spec.horizon * max_iterations(exp) * (1 + spec.stop.evaluation_episodes)
+    x = np.asarray(spec.start.mean, float)[None]
+    u = np.zeros((1, exp.u_max.size))
+    start = time.perf_counter()
+    for _ in range(100):
+        x = exp.model.step(x, u)
+    per_step = (time.perf_counter() - start) / 100
+    return [f"horizon of {spec.horizon} steps ({spec.horizon * spec.dt:g} s at dt {spec.dt:g}): up to {steps} "
+            f"plant steps; the approximate model alone needs {_clock(per_step * steps)} for them "
+            f"({per_step * 1e6:.0f} µs per step), before any planning, which grows with the horizon"]
 
 
 def _train_one(spec, writer, context: RunContext, live=None) -> bool:
@@ -183,10 +305,15 @@ def _train_one(spec, writer, context: RunContext, live=None) -> bool:
     context.run_dir = writer.run_dir
     exp = build_experiment(spec)
     try:
+        for line in horizon_warnings(exp):
+            err.print(f"warning: {line}")
+        lines = None if err.is_terminal else ProgressLines(f"{spec.name} seed {spec.seed}", time.monotonic())
         with _progress_bar() as bar:
             task = bar.add_task(f"{spec.name} seed {spec.seed}", total=max_iterations(exp))
 
             def progress(event: dict) -> None:
+                if lines is not None:
+                    err.print(lines.line(event, time.monotonic()))
                 k = event["iteration"]
                 bar.update(task, total=event["max_iterations"],
                            description=f"{spec.name} seed {spec.seed}: iteration {k} {event['stage']}")
@@ -210,7 +337,8 @@ def _train_one(spec, writer, context: RunContext, live=None) -> bool:
         ev = s.evaluation or {}
         cells = ([f"{_num(ev.get('final_distance_mean'))} ± {_num(ev.get('final_distance_std'))}",
                   f"{ev.get('successes', 0)}/{ev.get('episodes', 0)}"] if evaluated else [])
-        table.add_row(str(s.iteration), str(s.real_rollouts), f"{s.policy_search_s:.3f}", *_state_cells(s.final_state),
+        table.add_row(str(s.iteration), str(s.real_rollouts), f"{s.policy_search_s:.3f}",
+                      *_state_cells(s.final_state, spec),
                       f"{s.final_cost:.4g}", s.status, *cells, "yes" if s.success else "no")
     out.print(table)
     for s in summaries:
@@ -229,6 +357,9 @@ def train(
     seed: Optional[int] = typer.Option(None, "--seed", metavar="N", help="Override the spec's seed."),
     seeds: Optional[str] = typer.Option(None, "--seeds", metavar="RANGE", help="Several seeds, e.g. 0-4 or 0,2,5."),
     resume: Optional[Path] = typer.Option(None, "--resume", metavar="RUN", help="Continue a stopped run folder."),
+    resume_existing: bool = typer.Option(False, "--resume-existing",
+                                         help="Continue an unfinished run of the same settings and seed found in "
+                                              "--out instead of starting a new one."),
     strict: bool = typer.Option(False, "--strict", help="Exit 1 when a run misses its success criterion."),
     workers: Optional[int] = typer.Option(None, "--workers", metavar="N", min=1,
                                           help="Train the runs in a pool of N processes."),
@@ -238,30 +369,31 @@ def train(
                                   help="Address the --live server binds (other than 127.0.0.1: open to the network)."),
 ) -> None:
     """Run experiments: learn (or plan) and execute on the real plant, storing everything."""
-    from cli.live import live_session, observer_of
-    from pirem.spec import load_spec, parse_spec
-    from pirem.store import RunWriter
+    from cli.live import live_session
+    from pirem.spec import load_spec
 
     context = RunContext()
-    with exit_codes(context), live_session(live, port, live_host, err, InputError, workers is not None) as view:
+    with exit_codes(context), sigterm_as_interrupt(), \
+            live_session(live, port, live_host, err, InputError, workers is not None) as view:
         results = []
         if resume is not None:
             if specs:
                 raise InputError(["--resume takes a run folder and no spec files"])
             if workers is not None:
                 raise InputError(["--workers trains new runs in parallel; --resume continues one run"])
-            writer = RunWriter.open(resume, observer_of(view))
-            spec = parse_spec(writer.spec, f"stored in {resume}")
-            for old, new, reason in writer.set_aside_damaged():
-                err.print(f"{old.name} is {reason}: kept as {new.name}; its iteration is redone")
-            results.append(_train_one(spec, writer, context, view))
+            results.append(_resume(resume, context, view))
         else:
             if not specs:
                 raise InputError(["give at least one spec file (or --resume RUN)"])
             if seed is not None and seeds is not None:
                 raise InputError(["use either --seed or --seeds, not both"])
+            if workers is not None and resume_existing:
+                raise InputError(["--resume-existing continues runs one at a time; leave out --workers"])
+            if seed is not None:
+                check_seeds("--seed", [seed])
             seed_list = parse_seeds(seeds) if seeds is not None else [seed] if seed is not None else [None]
             loaded = [load_spec(p) for p in specs]  # validate every spec before running any
+            _writable_folder("--out", out_dir)
             run_specs = [spec if s is None else spec.model_copy(update={"seed": s}) for spec in loaded for s in seed_list]
             if workers is not None:
                 from cli.sweep import train_in_pool
@@ -269,11 +401,46 @@ def train(
                 results = train_in_pool(run_specs, out_dir, workers)
             else:
                 for run_spec in run_specs:
-                    writer = RunWriter.create(out_dir, run_spec.model_dump(mode="json"), run_spec.seed,
-                                              observer=observer_of(view))
-                    results.append(_train_one(run_spec, writer, context, view))
+                    results.append(_train_new(run_spec, out_dir, resume_existing, context, view))
         if strict and not all(results):
             raise typer.Exit(1)
+
+
+def _resume(run: Path, context: RunContext, view=None) -> bool:
+    """``train --resume RUN`` under the run folder's lock (a second one exits 2 naming the holder);
+    ``view``: the live view (``--live``) or None."""
+    from cli.live import observer_of
+    from pirem.spec import parse_spec
+    from pirem.store import RunReader, RunWriter
+    from pirem.store.claim import run_lock
+
+    RunReader(run)                       # a run folder, or its one-line error before anything is locked
+    folder = run.resolve()
+    with run_lock(folder.parent, folder.name, wait_s=0.0):
+        writer = RunWriter.open(run, observer_of(view))
+        spec = parse_spec(writer.spec, f"stored in {run}")
+        for old, new, reason in writer.set_aside_damaged():
+            err.print(f"{old.name} is {reason}: kept as {new.name}; its iteration is redone")
+        return _train_one(spec, writer, context, view)
+
+
+def _train_new(spec, out_dir: Path, resume_existing: bool, context: RunContext, view=None) -> bool:
+    """A new run of ``spec`` in ``out_dir``; an unfinished run of the same settings and seed found
+    there is named with the command that continues it (``resume_existing``: continued instead)."""
+    from cli.live import observer_of
+    from pirem.report.tables import unfinished_runs
+    from pirem.store import RunWriter
+
+    data = spec.model_dump(mode="json")
+    found = unfinished_runs(out_dir, data)
+    if found and resume_existing:
+        err.print(f"continuing {found[-1]}: an unfinished run of these settings and seed {spec.seed}")
+        return _resume(found[-1], context, view)
+    if found:
+        err.print(f"note: {found[-1]} is an unfinished run of these settings and seed {spec.seed}; continue it with: "
+                  f"pirem train --resume {found[-1]} (or add --resume-existing); starting a new run")
+    writer = RunWriter.create(out_dir, data, spec.seed, observer=observer_of(view))
+    return _train_one(spec, writer, context, view)
 
 
 @app.command()
@@ -291,15 +458,21 @@ def rollout(
     from cli.live import live_session, observer_of
     from pirem.algorithms import rerun
     from pirem.store import RunReader
+    from pirem.store.claim import run_lock
 
-    with exit_codes(), live_session(live, port, live_host, err, InputError) as view:
-        result = rerun(run, iteration, episodes, observer=observer_of(view))
+    with exit_codes(), sigterm_as_interrupt() as received, live_session(live, port, live_host, err, InputError) as view:
+        RunReader(run)                   # a run folder, or its one-line error before anything is locked
+        folder = run.resolve()
+        with run_lock(folder.parent, folder.name, wait_s=0.0):
+            result = rerun(run, iteration, episodes, None if err.is_terminal else EpisodeLines(run, episodes).episode,
+                           observer=observer_of(view))
         n = len(result.episodes[0].final_state) if result.episodes else 0
-        names = _state_names(RunReader(run).metadata().get("spec"), n)
+        spec_data = RunReader(run).metadata().get("spec")
+        names, stored = _state_names(spec_data, n), _stored_spec(spec_data)
         table = _table(f"policy of iteration {result.policy_iteration}",
                        ["episode", *(f"final {name}" for name in names), "total cost", "status", "success"])
         for e in result.episodes:
-            table.add_row(str(e.episode), *_state_cells(e.final_state), f"{e.total_cost:.4g}", e.status,
+            table.add_row(str(e.episode), *_state_cells(e.final_state, stored), f"{e.total_cost:.4g}", e.status,
                           "yes" if e.success else "no")
         out.print(table)
         for e in result.episodes:
@@ -308,16 +481,52 @@ def rollout(
         done = len(result.episodes)
         if result.interrupted:
             where = f"kept in {result.file}" if done else "nothing was stored"
-            err.print(f"interrupted after {done} of {episodes} episodes: {where}")
-            raise typer.Exit(1)
+            what = "terminated (SIGTERM)" if received.terminated else "interrupted"
+            err.print(f"{what} after {done} of {episodes} episodes: {where}")
+            raise typer.Exit(EXIT_TERMINATED if received.terminated else 1)
         out.print(f"wrote {result.file}: {done} episode{'s' * (done != 1)}, "
                   f"{sum(e.success for e in result.episodes)} met the success criterion")
 
 
+@dataclass
+class EpisodeLines:
+    """``pirem rollout`` when stderr is not a terminal: a plain line per finished episode, at
+    most one a second, with the elapsed time and an estimate of the time left."""
+
+    run: Path
+    episodes: int
+    start: float = field(default_factory=time.monotonic)
+    last: float = -1.0
+
+    def episode(self, e) -> None:
+        now, done = time.monotonic(), e.episode + 1
+        if now - self.last < 1.0 and done < self.episodes:
+            return
+        self.last = now
+        left = (now - self.start) / done * (self.episodes - done)
+        err.print(f"[{_clock(now - self.start)}] rollout {self.run}: {done} of {self.episodes} episodes "
+                  f"(about {_clock(left)} left)")
+
+
+#: Why a folder cannot be written, by errno.
+_WRITE_PROBLEMS = {errno.ENOTDIR: "a part of the path is a file, not a folder",
+                   errno.EROFS: "the file system is read-only", errno.EACCES: "permission denied",
+                   errno.EPERM: "permission denied", errno.ENOENT: "the path cannot be created",
+                   errno.ENOSPC: "the disk is full"}
+
+
 def _writable_folder(option: str, path: Path) -> None:
-    """``path`` must be a folder or not exist yet (it is created)."""
+    """``path`` must be a folder we can write into, or one we can create (it is created now,
+    before any work starts)."""
     if path.exists() and not path.is_dir():
         raise InputError([f"{option} {path}: exists and is not a folder; give a folder to write into"])
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as e:
+        reason = _WRITE_PROBLEMS.get(e.errno, (e.strerror or type(e).__name__).lower())
+        raise InputError([f"{option} {path}: cannot write there ({reason}); give a writable folder"]) from None
 
 
 @app.command()
@@ -382,13 +591,15 @@ def replay(
             table.add_row(f"{path.name} (damaged)", "", "", "0")
         out.print(table)
         n = np.asarray(rollouts[0]["x"]).shape[1] if rollouts else 0
-        names = _state_names(reader.metadata().get("spec"), n)
+        spec_data = reader.metadata().get("spec")
+        names, stored = _state_names(spec_data, n), _stored_spec(spec_data)
         table = _table("rollouts", ["iteration", "episode", "kind", "steps", *(f"final {name}" for name in names),
                                     "total cost", "status"])
         for r in rollouts:
             cost = "" if r["cost"] is None else f"{np.nansum(r['cost']):.4g}"
             table.add_row("" if r["iteration"] is None else str(r["iteration"]), str(r["episode"]), r["kind"],
-                          str(np.asarray(r["u"]).shape[0]), *_state_cells(np.asarray(r["x"])[-1]), cost, r["status"])
+                          str(np.asarray(r["u"]).shape[0]), *_state_cells(np.asarray(r["x"])[-1], stored), cost,
+                          r["status"])
         out.print(table)
         if traces and trace:
             table = _table("iLQR trace", ["iteration", "iLQR iteration", "cost", "alpha", "reg", "grad norm"])
@@ -488,15 +699,15 @@ def report(
 ) -> None:
     """Thesis tables over stored runs (mean ± std over seeds, beside the thesis' values).
 
-    Unfinished runs (interrupted or failed) are listed but not counted. Ball-and-plate runs also get the
+    One row per algorithm and settings (the row names the settings that differ); a seed trained twice counts once.
+    Runs that cannot be counted (damaged or missing iteration files, unfinished, a damaged meta.mcap) are listed with
+    the command that repairs them; the exit code is 2 only when no run can be counted. Angles are wrapped to the
+    target. Ball-and-plate runs also get the
     policy-search time and the ± 2σ calibration per iteration, and the true (not measured) final state. With
     --out, also the fig. 3.2-style trajectory figures (predicted mean ± 2σ against the real rollout) as PNG files.
     KUKA (robot) runs also get the robot-study table and, with --out, figs. 3.7-3.10 and 3.12 where their data is
     stored.
     """
-    from pirem.report.figures import write_figures
-    from pirem.report.tables import collect, render
-
     with exit_codes():
         if fmt not in ("md", "csv", "json"):
             raise InputError([f"--format: expected md, csv or json (got {fmt!r})"])
@@ -506,20 +717,42 @@ def report(
             raise InputError([f"runs folder not found: {runs_dir} (expected a folder holding run folders)"])
         if out_dir is not None:
             _writable_folder("--out", out_dir)
-        records = collect(runs_dir)
-        for r in records:
-            for name, reason in r.damaged_files.items():
-                err.print(f"damaged: {Path(r.path) / name}: {reason}")
-        text = render(records, fmt)
-        if out_dir is None:
-            sys.stdout.write(text)
-            return
-        out_dir.mkdir(parents=True, exist_ok=True)
-        path = out_dir / f"report.{fmt}"
-        path.write_text(text)
-        out.print(f"wrote {path}")
-        for fig in write_figures(records, out_dir) if records else []:
-            out.print(f"wrote {fig}")
+        write_report(runs_dir, out_dir, fmt, require_usable=True)
+
+
+def write_report(runs_dir: Path, out_dir: Optional[Path], fmt: str, require_usable: bool = False) -> None:
+    """The report over ``runs_dir`` to stdout or ``out_dir``; the runs it cannot count are listed
+    on stderr (and below the Markdown tables) with a warning count.  ``require_usable``:
+    InputError when no run can be counted."""
+    from pirem.report.figures import write_figures
+    from pirem.report.render import render
+    from pirem.report.tables import collect_runs, not_counted_lines
+
+    found = collect_runs(runs_dir)
+    records = found.records
+    for r in records:
+        for name, reason in r.damaged_files.items():
+            err.print(f"damaged: {Path(r.path) / name}: {reason}")
+    left_out = not_counted_lines(found)
+    for line in left_out:
+        err.print(f"not counted: {line}")
+    if require_usable and all(r.not_counted for r in records):
+        raise InputError([f"no usable run in {runs_dir}: {len(left_out)} run folder{'s' * (len(left_out) != 1)} "
+                          "could not be counted (listed above)" if left_out
+                          else f"no run folder in {runs_dir} (expected folders written by pirem train)"])
+    text = render(records, fmt, left_out)
+    if left_out:
+        err.print(f"warning: {len(left_out)} run{'s' * (len(left_out) != 1)} not counted (listed above"
+                  f"{' and below the tables' if fmt == 'md' else ''})")
+    if out_dir is None:
+        sys.stdout.write(text)
+        return
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"report.{fmt}"
+    path.write_text(text)
+    out.print(f"wrote {path}")
+    for fig in write_figures(records, out_dir) if records else []:
+        out.print(f"wrote {fig}")
 
 
 from cli.sweep import sweep  # noqa: E402  (cli.sweep imports cli.main lazily)

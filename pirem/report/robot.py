@@ -14,7 +14,6 @@ absent is not written (no file, no error).
 """
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,7 +26,7 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from ..store import RunReader  # noqa: E402
 from .calibration import read_iteration  # noqa: E402
-from .tables import RunRecord, _markdown, _mean_std, per_iteration_medians  # noqa: E402
+from .tables import RunRecord, _markdown, _mean_std, per_iteration_medians, robot_ball  # noqa: E402
 
 #: The robot study's algorithms in display order (fig. 3.10: PILCO-iLQR left, PIREM-iLQR right).
 ALGORITHMS = ("pilco", "pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-closed")
@@ -47,14 +46,7 @@ THESIS_OUTCOME = {
 }
 THESIS_TIME = ("Thesis: 8.5 h of policy search in 10 iterations on average over the robot runs, "
                "2 h for the 11th iteration alone (growth with the number of GP data points).")
-_ROBOT_LABEL = re.compile(r"^ball_plate_1d(?:_(?P<ball>[a-z]+))?_kuka$")
 _RAD_TO_DEG = 180.0 / np.pi
-
-
-def robot_ball(system: str) -> str | None:
-    """The ball of a 1D KUKA-mount system label, ``None`` for any other system."""
-    match = _ROBOT_LABEL.match(system)
-    return None if match is None else (match.group("ball") or "rigid")
 
 
 def robot_records(records: list[RunRecord]) -> dict[str, list[RunRecord]]:
@@ -421,7 +413,7 @@ def robot_rows(records: list[RunRecord]) -> list[RobotRow]:
     rows = []
     for ball, runs in robot_records(records).items():
         for algorithm, every in _by_algorithm(runs).items():
-            rs = [r for r in every if r.complete]
+            rs = [r for r in every if not r.not_counted]
             if not rs:
                 continue
             medians = [m for m, _ in per_iteration_medians([r.policy_search_s_per_iteration for r in rs])]
