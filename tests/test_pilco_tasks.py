@@ -175,20 +175,43 @@ def test_policy_restarts_keep_the_lowest_expected_cost():
     assert costs[3] <= costs[0] + 1e-12
 
 
+#: Seeds the shipped specs were not tuned on: tuned on seeds 0-4, frozen before these were run
+#: (docs/pilco-tasks.md).
+UNSEEN_SEEDS = "5-9"
+
+
+def upright_to_the_end(true_states: np.ndarray, last_steps: int, tolerance: float) -> bool:
+    """Oracle of a swing-up, from the plant's true states ``(T, 2)`` alone: the last
+    ``last_steps`` angles lie within ``tolerance`` of upright, any odd multiple of pi."""
+    theta = np.asarray(true_states, float)[-last_steps:, 1]
+    return bool(np.all(np.abs(np.angle(np.exp(1j * (theta - np.pi)))) < tolerance))
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("task,seed", [("reference", 0), ("gym", 2)])
-def test_pilco_swings_up_the_public_tasks(tmp_path, task, seed):
-    """The whole run through the CLI (reference seed 0: 3 real rollouts; gym seed 2: 3 rollouts;
-    every seed 0-4 of both succeeds, see the README's benchmark section)."""
+@pytest.mark.parametrize("task,median_rollouts", [("reference", 2), ("gym", 5), ("thesis", 3)])
+def test_pilco_tasks_swing_up_on_unseen_seeds(tmp_path, task, median_rollouts):
+    """The study of issue 30 through the CLI, on the seeds the specs were not tuned on: every
+    run ends with a rollout whose true states stay upright (judged here from the stored states,
+    not from the run's own success flag) within the spec's 10 rollouts, and the median of the
+    real rollouts meets the issue's target (reference 2, gym 5, thesis 3)."""
     from pirem.store import RunReader
 
     from .cli_runner import run_cli
 
-    proc = run_cli("train", TASKS / f"pilco-{task}.yaml", "--out", tmp_path / "runs", "--seeds", seed)
+    path = TASKS / ("pilco.yaml" if task == "thesis" else f"pilco-{task}.yaml")
+    spec = load_spec(path)
+    proc = run_cli("train", path, "--out", tmp_path / "runs", "--seeds", UNSEEN_SEEDS, timeout=3600)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    run = next((tmp_path / "runs").iterdir())
-    summaries = RunReader(run).summaries()
-    assert summaries[-1]["success"] and len(summaries) <= 10
+    rollouts = []
+    for run in sorted((tmp_path / "runs").iterdir()):
+        reader = RunReader(run)
+        last = reader.summaries()[-1]
+        final = reader.rollouts(last["iteration"], kind="train")[0]
+        assert upright_to_the_end(final["extras"]["true_state"], spec.stop.success.last_steps,
+                                  spec.stop.success.tolerance), run.name
+        rollouts.append(last["real_rollouts"])
+    assert len(rollouts) == 5 and max(rollouts) <= spec.stop.max_rollouts == 10
+    assert np.median(rollouts) <= median_rollouts, rollouts
 
 
 def test_degenerate_policy_kernel_is_detected():
