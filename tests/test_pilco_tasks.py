@@ -191,8 +191,8 @@ def upright_to_the_end(true_states: np.ndarray, last_steps: int, tolerance: floa
 @pytest.mark.parametrize("task,median_rollouts", [
     ("reference", 2),
     pytest.param("gym", 5, marks=pytest.mark.xfail(strict=True, reason=(
-        "issue 30's gym target is missed on seeds 5-9: seeds 5, 8 and 9 spin through upright "
-        "without success after 7-8 rollouts (docs/pilco-tasks.md)"))),
+        "issue 30's gym target is missed on seeds 5-9: seeds 5, 8 and 9 do not swing up within "
+        "10 rollouts (docs/pilco-tasks.md)"))),
     ("thesis", 3),
 ])
 def test_pilco_tasks_swing_up_on_unseen_seeds(tmp_path, task, median_rollouts):
