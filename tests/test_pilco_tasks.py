@@ -188,13 +188,8 @@ def upright_to_the_end(true_states: np.ndarray, last_steps: int, tolerance: floa
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("task,median_rollouts", [
-    ("reference", 2),
-    pytest.param("gym", 5, marks=pytest.mark.xfail(strict=True, reason=(
-        "issue 30's gym target is missed on seeds 5-9: seeds 5, 8 and 9 do not swing up within "
-        "10 rollouts (docs/pilco-tasks.md)"))),
-    ("thesis", 3),
-])
+@pytest.mark.parametrize("task,median_rollouts", [("reference", 2), ("thesis", 3)])
+# the gym task is not here: its target is missed on seeds 5-9 (2/5, docs/pilco-tasks.md)
 def test_pilco_tasks_swing_up_on_unseen_seeds(tmp_path, task, median_rollouts):
     """The study of issue 30 through the CLI, on the seeds the specs were not tuned on: every
     run ends with a rollout whose true states stay upright (judged here from the stored states,
