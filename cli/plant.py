@@ -56,7 +56,7 @@ def serve(
 
     from cli.main import InputError, err, exit_codes, out
     from pirem.systems.plant_protocol import served_system
-    from pirem.remote.server import PlantServer, PlantService, is_loopback, limits_for
+    from pirem.remote.server import PlantServer, PlantService, endpoint_is_loopback, limits_for
     from pirem.spec import load_spec
     from pirem.store.plant_log import PlantLog
     from pirem.systems import make_system
@@ -68,7 +68,7 @@ def serve(
         if not ENDPOINT.match(address):
             raise InputError([f"--listen {address}: expected a Zenoh endpoint such as tcp/127.0.0.1:7447"])
         token = token or (remote.token if remote is not None else "")
-        if not is_loopback(address) and not token:
+        if not endpoint_is_loopback(address) and not token:
             raise InputError([f"--listen {address} is not a loopback address: give a shared --token "
                               "(or set PIREM_PLANT_TOKEN)"])
         if record is not None and (record.suffix != ".mcap" or not record.parent.is_dir()):

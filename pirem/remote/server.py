@@ -17,7 +17,6 @@ for a late command (a real plant's would not).  A command later than
 from __future__ import annotations
 
 import hmac
-import ipaddress
 import queue
 import threading
 import time
@@ -27,6 +26,7 @@ from typing import Any, Callable
 import numpy as np
 import zenoh
 
+from ..network import is_loopback
 from ..spec import BallPlateSystem, ExperimentSpec
 from ..store.schemas import StoreError
 from ..systems import Plant, control_limit
@@ -83,15 +83,9 @@ def levelling_controls(command: np.ndarray, u_max: np.ndarray) -> np.ndarray:
     return np.asarray(out, dtype=float).reshape(steps, command.size)
 
 
-def is_loopback(endpoint: str) -> bool:
+def endpoint_is_loopback(endpoint: str) -> bool:
     """Whether a Zenoh endpoint ``proto/host:port`` binds a loopback address only."""
-    host = endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
+    return is_loopback(endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]"))
 
 
 def generator_from(request: pr.ResetRequest) -> np.random.Generator:
@@ -305,7 +299,7 @@ class PlantServer:
 
     def __init__(self, service: PlantService, listen: str,
                  record: Callable[[str, bytes, bytes, bool], None] | None = None):
-        if not is_loopback(listen) and not service.token:
+        if not endpoint_is_loopback(listen) and not service.token:
             raise ValueError(f"listening on {listen} (not loopback) needs a token (--token)")
         self.service = service
         self.listen = listen

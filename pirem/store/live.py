@@ -15,7 +15,6 @@ Nothing here prints: failures to publish are counted per topic (:attr:`LiveView.
 """
 from __future__ import annotations
 
-import ipaddress
 import json
 import queue
 import threading
@@ -27,6 +26,7 @@ import foxglove
 from foxglove import channels as fc
 from foxglove import messages as fm
 
+from ..network import is_loopback
 from . import schemas as S
 from .writer import FILE_SPAN_NS
 
@@ -69,16 +69,6 @@ LIVE_TOPICS = {
 }
 
 _STOP = object()
-
-
-def is_loopback(host: str) -> bool:
-    """Whether binding to ``host`` serves this machine only."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 def progress_message(event: dict[str, Any]) -> dict[str, Any]:
