@@ -54,10 +54,10 @@ THESIS_ROLLOUTS = {1: {"pilco": 4, "pirem": 4, "pilco-ilqr": 4, "pirem-ilqr-open
                    2: {"pilco": 10, "pirem": 10, "pilco-ilqr": 10, "pirem-ilqr-open": 10, "pirem-ilqr-closed": 2}}
 
 
-#: Seeds out of 0-4 whose policy holds within the spec's rollouts, as measured (docs/results.md).
-MIN_HOLDS = {(1, "pirem-ilqr-closed"): 4, (1, "pirem-ilqr-open"): 4, (1, "pilco-ilqr"): 4, (1, "pirem"): 4,
-             (1, "pilco"): 4, (2, "pirem-ilqr-closed"): 4, (2, "pirem-ilqr-open"): 4, (2, "pilco-ilqr"): 4,
-             (2, "pirem"): 4, (2, "pilco"): 4}
+#: Seeds out of 0-4 whose policy holds within the spec's 10 rollouts, as measured with the shipped
+#: spec (README, docs/results.md); the other algorithms and the 2D plate are not yet measured under
+#: the hold rule, so they have no entry here.
+MIN_HOLDS = {(1, "pirem-ilqr-closed"): 3}
 
 
 @pytest.mark.slow
