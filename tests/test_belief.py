@@ -64,6 +64,8 @@ from pirem.control.policies import RBFPolicy  # noqa: E402
 from .reference import LinearPolicy, random_rbf_policy  # noqa: E402
 from pirem.gp import ExactGP  # noqa: E402
 
+pytestmark = pytest.mark.fast   # unit and oracle tests: the fast tier
+
 
 def _gp(rng, D, E=2, N=30):
     X = rng.normal(size=(N, D))

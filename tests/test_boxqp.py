@@ -7,6 +7,8 @@ import pytest
 
 from pirem.control.boxqp import box_qp
 
+pytestmark = pytest.mark.fast   # unit and oracle tests: the fast tier
+
 
 def random_spd(rng, n):
     M = rng.standard_normal((n, n))

@@ -11,6 +11,8 @@ from pirem.control.ilqr import (
 )
 from pirem.systems.pendulum import Pendulum
 
+pytestmark = pytest.mark.fast   # unit and oracle tests: the fast tier
+
 
 # ----------------------------------------------------------------------------- LQ
 def make_lq(seed=0, n=4, m=2, T=15):

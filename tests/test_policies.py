@@ -167,6 +167,8 @@ def test_rbf_policy_derivatives_and_roundtrip():
 
 from pirem.control.policies import TrigInputPolicy  # noqa: E402
 
+pytestmark = pytest.mark.fast   # unit and oracle tests: the fast tier
+
 
 def _trig_policy(rng, N=6):
     """A pendulum-like state [dtheta, theta] read as [dtheta, sin theta, cos theta]."""

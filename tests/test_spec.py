@@ -5,6 +5,8 @@ import pytest
 
 from pirem.spec import SpecError, load_spec
 
+pytestmark = pytest.mark.fast   # unit and oracle tests: the fast tier
+
 ROOT = Path(__file__).resolve().parents[1]
 GOOD = (ROOT / "experiments" / "pendulum" / "ilqr.yaml").read_text()
 

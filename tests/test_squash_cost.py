@@ -14,6 +14,8 @@ from pirem.spec import SpecError, parse_spec
 
 from .oracles import N_MC, fd_m, fd_s, mc_check, random_cov, rel_err  # noqa: F401
 
+pytestmark = pytest.mark.fast   # unit and oracle tests: the fast tier
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
