@@ -1,7 +1,7 @@
 """``pirem plant serve``: one of pirem's plants served over the plant protocol (docs/plant-protocol.md).
 
-Helpers of :mod:`cli.main` (error handling, consoles) are imported inside the function:
-``cli.main`` registers the sub-app defined here.
+``cli.main`` registers the sub-app defined here; the consoles and exit codes come from
+:mod:`cli.common`.
 """
 from __future__ import annotations
 
@@ -12,6 +12,8 @@ from pathlib import Path
 from typing import Optional
 
 import typer
+
+from cli.common import InputError, err, exit_codes, out
 
 plant_app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
                         help="Serve a plant over the network (docs/plant-protocol.md).")
@@ -54,7 +56,6 @@ def serve(
     """Serve SPEC's plant; the first line printed is ``serving on ADDRESS``; Ctrl-C stops."""
     import zenoh
 
-    from cli.main import InputError, err, exit_codes, out
     from pirem.systems.plant_protocol import served_system
     from pirem.remote.server import PlantServer, PlantService, endpoint_is_loopback, limits_for
     from pirem.spec import load_spec

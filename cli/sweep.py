@@ -1,7 +1,7 @@
 """``pirem sweep`` and ``pirem train --workers``: many runs in parallel with a live view.
 
-Helpers of :mod:`cli.main` (error handling, consoles) are imported inside the functions:
-``cli.main`` registers the command defined here.
+``cli.main`` registers the command defined here; the consoles and exit codes come from
+:mod:`cli.common`.
 """
 from __future__ import annotations
 
@@ -17,6 +17,8 @@ from rich.console import Group
 from rich.live import Live
 from rich.table import Table
 from rich.text import Text
+
+from cli.common import EXIT_TERMINATED, InputError, Terminated, err, exit_codes, out, sigterm_as_interrupt, write_report
 
 #: The live view is redrawn at most this often [s] (the parent should leave the cores to the runs).
 REDRAW_S = 0.5
@@ -105,7 +107,6 @@ class SweepView:
 
 def run_with_view(view: SweepView, events: Iterator[dict]) -> None:
     """Consume executor events into ``view`` while showing it live on stderr."""
-    from cli.main import err
 
     last_draw = 0.0
     with Live(view.render(), console=err, auto_refresh=False, transient=False) as live:
@@ -122,7 +123,6 @@ def run_with_view(view: SweepView, events: Iterator[dict]) -> None:
 
 def _executor(executor: str, address: Optional[str], workers: int):
     """The event stream factory of ``--executor`` (checked before any run starts)."""
-    from cli.main import InputError
     from pirem.sweep import executors
 
     if executor == "local":
@@ -139,19 +139,18 @@ def _executor(executor: str, address: Optional[str], workers: int):
 
 
 def _print_outcome(view: SweepView) -> None:
-    from cli.main import err, out
 
     out.print(view.summary())
     for line in view.notes + view.failures():
         err.print(line, markup=False, highlight=False)
 
 
-def _interrupted() -> typer.Exit:
-    from cli.main import err
-
-    err.print("interrupted: finished runs and iterations are kept; run the same command again to finish",
+def _interrupted(signal_: KeyboardInterrupt) -> typer.Exit:
+    """The message and exit code of Ctrl-C (1) or SIGTERM (143): finished work is kept."""
+    what = "terminated (SIGTERM)" if isinstance(signal_, Terminated) else "interrupted"
+    err.print(f"{what}: finished runs and iterations are kept; run the same command again to finish",
               highlight=False)
-    return typer.Exit(1)
+    return typer.Exit(EXIT_TERMINATED if isinstance(signal_, Terminated) else 1)
 
 
 def sweep(
@@ -168,13 +167,12 @@ def sweep(
     Each run gets the folder OUT/<spec name>-s<seed>/. Running the same command again
     reuses finished runs and resumes interrupted ones. Exit code 1 if any run failed.
     """
-    from cli.main import InputError, exit_codes, out, write_report
     from pirem.store import StoreError
     from pirem.spec import parse_spec
     from pirem.sweep import ManifestError, Task, finished, load_manifest, plan_runs, stored_run
     from pirem.sweep.task import expected_length
 
-    with exit_codes():
+    with exit_codes(), sigterm_as_interrupt():
         try:
             planned = plan_runs(load_manifest(manifest), manifest.parent, profile, str(manifest))
         except ManifestError as exc:
@@ -203,8 +201,8 @@ def sweep(
         try:
             if tasks:
                 run_with_view(view, start(tasks))
-        except KeyboardInterrupt:
-            raise _interrupted() from None
+        except KeyboardInterrupt as signal_:
+            raise _interrupted(signal_) from None
         _print_outcome(view)
         report_dir = out_dir / "report"
         write_report(out_dir, report_dir, "md")
@@ -219,7 +217,6 @@ def train_in_pool(run_specs: list, out_dir: Path, workers: int) -> list[bool]:
 
     Returns each run's success; exits 1 after all runs if any failed.
     """
-    from cli.main import out
     from pirem.store import RunWriter
     from pirem.sweep import Task
     from pirem.sweep.executors import run_local
@@ -231,8 +228,8 @@ def train_in_pool(run_specs: list, out_dir: Path, workers: int) -> list[bool]:
     view = SweepView(f"train ({workers} workers)", [t.name for t in tasks], {t.name: t.spec["name"] for t in tasks})
     try:
         run_with_view(view, run_local(tasks, workers))
-    except KeyboardInterrupt:
-        raise _interrupted() from None
+    except KeyboardInterrupt as signal_:
+        raise _interrupted(signal_) from None
     _print_outcome(view)
     for t in tasks:
         out.print(f"run folder: {out_dir / t.name}", highlight=False)

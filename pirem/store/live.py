@@ -26,7 +26,7 @@ import foxglove
 from foxglove import channels as fc
 from foxglove import messages as fm
 
-from ..network import is_loopback
+from ..network import is_loopback  # noqa: F401  (cli.live reads it here)
 from . import schemas as S
 from .writer import FILE_SPAN_NS
 
