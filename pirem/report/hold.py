@@ -32,6 +32,7 @@ class HoldRun:
     rollout_success: list[bool]          # per iteration: the training rollout's own test (the thesis')
     hold_iteration: int | None           # first iteration that holds (judged_by: hold), else None
     incumbent_iteration: int
+    incumbent_successes: int
     distance_mean: float                 # the incumbent's evaluation episodes [m], [m/s]
     distance_std: float
     speed_mean: float
@@ -57,6 +58,7 @@ def hold_run(run_dir: Path) -> HoldRun | None:
                    episodes=int(ev["episodes"]), successes=counts,
                    rollout_success=[bool(s.get("rollout_success", s.get("success"))) for s in summaries],
                    hold_iteration=holds[0] if holds else None, incumbent_iteration=int(summaries[best]["iteration"]),
+                   incumbent_successes=top,
                    distance_mean=float(ev.get("final_distance_mean", nan)),
                    distance_std=float(ev.get("final_distance_std", nan)),
                    speed_mean=float(ev.get("final_speed_mean", nan) if ev.get("final_speed_mean") is not None else nan),
@@ -72,11 +74,11 @@ def _mean_std(values: list[float], scale: float, unit: str) -> str:
     return f"{a.mean():.2g} {unit}" if a.size == 1 else f"{a.mean():.2g} ± {a.std(ddof=1):.2g} {unit}"
 
 
-def hold_markdown(groups: dict[tuple[str, str], list[str]]) -> list[str]:
-    """The section "Policies that hold" for ``{(system, algorithm): [run folder, ...]}``; empty
-    when no run has evaluation episodes."""
+def hold_markdown(groups: dict[tuple[str, str, str], list[str]]) -> list[str]:
+    """The section "Policies that hold" for ``{(system, algorithm, row label): [run folder, ...]}``;
+    empty when no run has evaluation episodes."""
     rows = []
-    for (system, algorithm), paths in sorted(groups.items()):
+    for (system, algorithm, label), paths in sorted(groups.items()):
         runs = sorted((r for r in (hold_run(Path(p)) for p in paths) if r is not None), key=lambda r: r.seed)
         if not runs:
             continue
@@ -84,11 +86,11 @@ def hold_markdown(groups: dict[tuple[str, str], list[str]]) -> list[str]:
         to_hold = ", ".join(str(r.hold_iteration + 1) if r.hold_iteration is not None else "✗" for r in runs)
         thesis = ", ".join(str(r.rollout_success.index(True) + 1) if any(r.rollout_success) else "✗" for r in runs)
         model = algorithm in MODEL_FIRST
-        model_vs = ", ".join(f"{r.successes[0]}→{r.successes[r.incumbent_iteration]}" for r in runs) if model else "–"
+        model_vs = ", ".join(f"{r.successes[0]}→{r.incumbent_successes}" for r in runs) if model else "–"
         flag = " (no learning: the model plan holds)" if model and any(r.hold_iteration == 0 for r in runs) else ""
         plate = system.startswith("ball_plate")           # positions in m (shown in cm), else the states' units
         scale, dist_unit, speed_unit = (100.0, "cm", "cm/s") if plate else (1.0, "", "")
-        rows.append([system, algorithm + flag, ", ".join(str(r.seed) for r in runs),
+        rows.append([system, label + flag, ", ".join(str(r.seed) for r in runs),
                      f"{sum(r.hold_iteration is not None for r in runs)}/{len(runs)}", to_hold, thesis,
                      " / ".join(",".join(map(str, r.successes)) for r in runs), model_vs,
                      _mean_std([r.distance_mean for r in runs], scale, dist_unit),

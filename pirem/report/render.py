@@ -44,6 +44,7 @@ def render(records: list[RunRecord], fmt: str, not_counted: list[str] | None = N
     lines: list[str] = []
     for system in sorted({r.system for r in records}):
         lines += system_tables(system, records)
-    lines += hold_markdown({(system, _label(algorithm, rs[0].variant)): [r.path for r in rs if not r.not_counted]
-                            for (system, algorithm, _), rs in _groups(records).items()})
+    counted = {(system, algorithm, _label(algorithm, rs[0].variant)): [r.path for r in rs if not r.not_counted]
+               for (system, algorithm, _), rs in _groups(records).items()}
+    lines += hold_markdown(counted)
     return "\n".join(lines + robot_markdown(records) + left_out)
