@@ -91,10 +91,11 @@ def test_mean_success_judges_the_mean_distance_over_the_episodes():
 
 
 def test_the_mean_rule_needs_evaluation_episodes():
-    text = PLATE_1D.read_text().replace(
-        "stop:\n", "stop:\n  evaluation_episodes: 0\n").replace("success: {", "success: {judged_by: evaluation_mean, ")
+    data = yaml.safe_load(PLATE_1D.read_text())
+    data["stop"]["evaluation_episodes"] = 0
+    data["stop"]["success"]["judged_by"] = "evaluation_mean"
     with pytest.raises(SpecError, match="evaluation_mean needs evaluation_episodes >= 1"):
-        parse_spec(yaml.safe_load(text), "test")
+        parse_spec(data, "test")
 
 
 def test_train_prints_the_evaluation_episodes(tmp_path):
