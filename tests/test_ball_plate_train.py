@@ -16,14 +16,7 @@ FOXGLOVE = Path(__file__).resolve().parent / "data" / "foxglove"  # Foxglove's p
 def test_ilqr_experiment_runs_and_publishes_valid_scenes(tmp_path, dims):
     from pirem.store import RunReader
 
-    import yaml
-
-    data = yaml.safe_load((ROOT / "experiments" / f"ball_plate_{dims}" / "ilqr.yaml").read_text())
-    data["stop"].update(evaluation_episodes=0)               # the training rollout's scene alone
-    data["stop"]["success"]["judged_by"] = "rollout"
-    spec = tmp_path / "ilqr.yaml"
-    spec.write_text(yaml.safe_dump(data))
-    res = pirem("train", spec, "--out", tmp_path / "runs")
+    res = pirem("train", training_rollout_only(dims, tmp_path), "--out", tmp_path / "runs")
     assert res.returncode == 0, res.stderr
     (run,) = [p for p in (tmp_path / "runs").iterdir() if p.is_dir()]
     reader = RunReader(run)
@@ -45,10 +38,22 @@ def test_ilqr_experiment_runs_and_publishes_valid_scenes(tmp_path, dims):
     np.testing.assert_allclose([centre["x"], centre["y"], centre["z"]], rollout["extras"]["ball_position"][-1], atol=1e-9)
 
 
+def training_rollout_only(dims: str, tmp_path: Path) -> Path:
+    """The study's iLQR spec of ``dims`` without its evaluation episodes (the training rollout alone)."""
+    import yaml
+
+    data = yaml.safe_load((ROOT / "experiments" / f"ball_plate_{dims}" / "ilqr.yaml").read_text())
+    data["stop"].update(evaluation_episodes=0)
+    data["stop"]["success"]["judged_by"] = "rollout"
+    spec = tmp_path / "ilqr.yaml"
+    spec.write_text(yaml.safe_dump(data))
+    return spec
+
+
 def test_replay_renders_frames_offscreen(tmp_path):
-    res = pirem("train", ROOT / "experiments" / "ball_plate_1d" / "ilqr.yaml", "--out", tmp_path)
+    res = pirem("train", training_rollout_only("1d", tmp_path), "--out", tmp_path / "runs")
     assert res.returncode == 0, res.stderr
-    (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    (run,) = [p for p in (tmp_path / "runs").iterdir() if p.is_dir()]
     res = pirem("replay", run, "--frames", tmp_path / "frames")
     assert res.returncode == 0, res.stderr
     frames = sorted((tmp_path / "frames").glob("frame_*.png"))
