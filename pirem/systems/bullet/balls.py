@@ -37,6 +37,7 @@ parameter of ours; the learning has to cope.
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -118,7 +119,8 @@ def create_soft_ball(client: int, kind: str, radius: float, position: np.ndarray
     """Load a soft ball of ``kind`` (a geodesic-sphere shell) centred at ``position``."""
     params = SOFT_BALLS[kind]
     v, f = geodesic_sphere(params.frequency, radius)
-    path = write_obj(Path(workdir) / f"{kind}_ball.obj", v, f)
+    # one file per process: forked evaluation workers share the plant's folder and load at once
+    path = write_obj(Path(workdir) / f"{kind}_ball_{os.getpid()}.obj", v, f)
     pos = np.asarray(position, dtype=float).copy()
     pos[2] += -v[:, 2].min() - radius      # the lowest vertex where a sphere's lowest point would be
     body = p.loadSoftBody(
