@@ -10,8 +10,7 @@ from pirem.algorithms.loop import policy_from_message
 from pirem.algorithms.policy_search import predict_trajectory
 from pirem.gp import ExactGP, SparseGP
 from pirem.spec import parse_spec
-from pirem.algorithms.stored_gp import gp_snapshot_of, load_gp
-from pirem.store import RunReader, RunWriter, StoreError
+from pirem.store import RunReader, RunWriter, StoreError, gp_snapshot_of, load_gp
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -23,6 +23,7 @@ import numpy as np
 from ..control.policies import policy_from_dict
 from ..spec import ExperimentSpec
 from ..store import RunReader, StoreError
+from ..store.reader import rollout_from_record
 from ..systems import Model, Plant, RemotePlant, Rollout, angle_dims, control_limit, run_episode
 from .parallel_searches import run_searches
 
@@ -447,13 +448,6 @@ def policy_message(policy: Any) -> dict:
 def policy_from_message(data: dict) -> Any:
     """Rebuild a policy from its ``/policy`` message (inverse of :func:`policy_message`)."""
     return policy_from_dict({"kind": data["kind"], **data["params"]})
-
-
-def rollout_from_record(rec: dict) -> Rollout:
-    """The :class:`~pirem.systems.Rollout` of a stored rollout record (``RunReader.rollouts``)."""
-    return Rollout(x=np.asarray(rec["x"], float), u=np.asarray(rec["u"], float).reshape(len(rec["x"]) - 1, -1),
-                   t=np.asarray(rec["t"], float), status=rec.get("status", "ok"), message=rec.get("message", ""),
-                   extras={k: np.asarray(v) for k, v in (rec.get("extras") or {}).items()})
 
 
 def _summary_from_dict(d: dict) -> IterationSummary:

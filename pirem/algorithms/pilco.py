@@ -27,7 +27,7 @@ from ..gp.exact import pin_inactive
 from ..spec import ExperimentSpec
 from ..systems import Model, Rollout, angle_dims, contact_margin
 from .costs import saturating_cost
-from .dataset import active_inputs, gp_snapshot, training_set
+from ..dataset import active_inputs, gp_snapshot, training_set
 from .loop import Plan, PlanRecord, stage
 from .parallel_searches import run_searches
 from .policy_search import expected_cost, minimize_policy, predict_trajectory, prepare_gp

@@ -25,7 +25,7 @@ import numpy as np
 from ..control.policies import TimeVaryingAffinePolicy
 from ..spec import ExperimentSpec
 from ..systems import Model, Rollout, angle_dims, contact_margin
-from .dataset import gp_snapshot, training_set
+from ..dataset import gp_snapshot, training_set
 from .belief_ilqr import GPBeliefDynamics, belief_cost_from_spec, belief_ilqr_restarts, start_belief
 from .ilqr_plan import belief_record
 from .loop import Plan, is_success

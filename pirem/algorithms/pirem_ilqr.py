@@ -39,7 +39,7 @@ from ..spec import ExperimentSpec
 from ..systems import Model, Rollout, contact_margin
 from .belief_ilqr import ResidualBeliefDynamics, belief_cost_from_spec, belief_ilqr_restarts, start_belief
 from .costs import DeterministicCost, deterministic_cost
-from .dataset import gp_snapshot, training_set
+from ..dataset import gp_snapshot, training_set
 from .ilqr_plan import belief_record, ilqr_record, plan_on_model
 from .loop import Plan, is_success
 from .pilco import fit_dynamics_gp

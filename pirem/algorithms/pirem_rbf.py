@@ -41,7 +41,7 @@ from ..gp.exact import pin_inactive
 from ..spec import ExperimentSpec, SaturatingCostSpec
 from ..systems import Model, Rollout, angle_dims, contact_margin
 from .costs import DeterministicCost, deterministic_cost, saturating_cost
-from .dataset import gp_snapshot, training_set
+from ..dataset import gp_snapshot, training_set
 from .ilqr_plan import plan_on_model
 from .loop import Plan
 from .pilco import (fit_dynamics_gp, init_rbf_policy, optimise_policy, policy_input_mask, search_from_previous,

@@ -22,6 +22,7 @@ import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import McapReader, NonSeekingReader, make_reader
 
+from ..systems import Rollout
 from .schemas import StoreError
 
 META_FILE = "meta.mcap"
@@ -315,3 +316,10 @@ def read_records(path: Path, topic: str | None) -> list[tuple]:
         except DECODE_ERRORS:
             pass
     return sorted(records, key=lambda r: r[2].log_time)
+
+
+def rollout_from_record(rec: dict) -> Rollout:
+    """The :class:`~pirem.systems.Rollout` of a stored rollout record (``RunReader.rollouts``)."""
+    return Rollout(x=np.asarray(rec["x"], float), u=np.asarray(rec["u"], float).reshape(len(rec["x"]) - 1, -1),
+                   t=np.asarray(rec["t"], float), status=rec.get("status", "ok"), message=rec.get("message", ""),
+                   extras={k: np.asarray(v) for k, v in (rec.get("extras") or {}).items()})

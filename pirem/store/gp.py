@@ -1,7 +1,7 @@
 """Rebuild the GP of a stored iteration from its ``/gp`` snapshot and the stored rollouts.
 
 The snapshot holds the hyperparameters, the pseudo-inputs of a sparse GP and the
-training set's composition (:func:`pirem.algorithms.dataset.training_record`: which train
+training set's composition (:func:`pirem.dataset.training_record`: which train
 rollouts and steps, how the rows were formed, the prior mean); the rollouts are in the
 run's iteration files.  JSON keeps every float exactly, so the rebuilt predictor is the
 one the run used.
@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..dataset import dataset_from_record
 from ..gp import ExactGP, SparseGP
-from ..store import RunReader, StoreError
-from .dataset import dataset_from_record
-from .loop import rollout_from_record
+from .reader import RunReader, rollout_from_record
+from .schemas import StoreError
 
 __all__ = ["load_gp", "gp_snapshot_of"]
 
