@@ -22,8 +22,7 @@ sys.path.insert(0, str(ROOT))
 
 from cli.main import parse_seeds  # noqa: E402
 from pirem.algorithms import build_experiment, train  # noqa: E402
-from pirem.report.render import render  # noqa: E402
-from pirem.report.tables import THESIS_PENDULUM, collect  # noqa: E402
+from pirem.report.tables import THESIS_PENDULUM, collect, render  # noqa: E402
 from pirem.spec import load_spec  # noqa: E402
 from pirem.store import RunWriter  # noqa: E402
 

@@ -125,8 +125,7 @@ def write_report(runs_dir: Path, out_dir: Optional[Path], fmt: str, require_usab
     on stderr (and below the Markdown tables) with a warning count.  ``require_usable``:
     InputError when no run can be counted."""
     from pirem.report.figures import write_figures
-    from pirem.report.render import render
-    from pirem.report.tables import collect_runs, not_counted_lines
+    from pirem.report.tables import collect_runs, not_counted_lines, render
 
     found = collect_runs(runs_dir)
     records = found.records

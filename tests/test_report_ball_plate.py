@@ -17,8 +17,7 @@ import numpy as np
 import pytest
 
 from pirem.report.calibration import within_band_fraction
-from pirem.report.render import render
-from pirem.report.tables import collect, read_run
+from pirem.report.tables import collect, read_run, render
 from pirem.spec import load_spec
 from pirem.store import RunWriter
 from pirem.systems import Rollout
@@ -198,8 +197,7 @@ def test_system_labels_keep_other_balls_and_mounts_apart_from_the_thesis_study()
 
 
 def test_plate_tables_state_the_horizon(tmp_path):
-    from pirem.report.render import render
-    from pirem.report.tables import collect
+    from pirem.report.tables import collect, render
 
     write_run(tmp_path, 1, "pilco", 0, [Iteration(settling([0.01, 0.0, 0.0]))])
     text = render(collect(tmp_path), "md")

@@ -20,8 +20,7 @@ import yaml
 
 from pirem.algorithms.loop import policy_from_message
 from pirem.report import robot
-from pirem.report.render import render
-from pirem.report.tables import collect
+from pirem.report.tables import collect, render
 from pirem.spec import parse_spec
 from pirem.store import RunReader
 from tests.cli_runner import ROOT, run_cli

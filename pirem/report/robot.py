@@ -26,7 +26,7 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from ..store import RunReader  # noqa: E402
 from .calibration import read_iteration  # noqa: E402
-from .tables import RunRecord, _markdown, _mean_std, per_iteration_medians, robot_ball  # noqa: E402
+from .records import RunRecord, _markdown, _mean_std, per_iteration_medians, robot_ball  # noqa: E402
 
 #: The robot study's algorithms in display order (fig. 3.10: PILCO-iLQR left, PIREM-iLQR right).
 ALGORITHMS = ("pilco", "pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-closed")

@@ -8,9 +8,11 @@ text goes.
 """
 from __future__ import annotations
 
+import csv
+import io
 import json
 import re
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +22,9 @@ from ..store import RunReader, StoreError
 from ..store.reader import ITER_RE, META_FILE, TMP_SUFFIX, has_unfinished_meta, iter_file_name
 from ..systems import angle_dims
 from .calibration import calibration_2sigma, final_true_state, read_iteration
+from .hold import hold_markdown
+from .records import RunRecord, _markdown, _mean_std, per_iteration_medians, robot_ball  # noqa: F401
+from .robot import robot_csv_columns, robot_markdown
 
 #: Thesis table 3.1 (pendulum): real rollouts and policy-search time [s].
 THESIS_PENDULUM = {
@@ -36,62 +41,6 @@ THESIS_BALL_PLATE = {
     1: {"pilco": (4, 11 * 60.0), "pirem": (4, 45 * 60.0), "pilco-ilqr": (4, 21 * 60.0),
         "pirem-ilqr-open": (5, 26 * 60.0), "pirem-ilqr-closed": (2, 3 * 60.0)},
 }
-
-
-@dataclass
-class RunRecord:
-    """One stored run, reduced to what the tables show.
-
-    ``complete``: the run ended as its spec says (success or its last allowed
-    iteration) with every iteration file intact; an interrupted or failed run is not
-    complete and not counted in the tables (``not_counted`` says why).  ``damaged_files``
-    maps damaged file names to what is wrong with them.
-    ``final_state`` is the measured last state; ``final_true_state`` the true one
-    (``None`` when the rollout stored no ``true_state``).  Per finished iteration, in
-    order: ``policy_search_s_per_iteration`` (seconds) and ``calibration_2sigma``, the
-    fraction of (step, dimension) pairs of the true trajectory inside the predicted
-    mean ± 2σ (:func:`pirem.report.calibration.within_band_fraction`; ``None`` without a
-    prediction or a true state).
-    """
-
-    name: str
-    path: str
-    system: str
-    algorithm: str
-    seed: int
-    success: bool
-    complete: bool
-    iterations: int
-    real_rollouts: int
-    policy_search_s: float
-    final_state: list[float]
-    final_cost: float
-    total_cost: float
-    status: str
-    policy_search_s_per_iteration: list[float] = field(default_factory=list)
-    final_true_state: list[float] | None = None
-    calibration_2sigma: list[float | None] = field(default_factory=list)
-    warnings: list[str] = field(default_factory=list)
-    damaged_files: dict[str, str] = field(default_factory=dict)
-    #: the spec's horizon in steps and its control step [s]
-    horizon: int | None = None
-    dt: float | None = None
-    #: ``stop.success.judged_by`` of the spec: ``rollout`` (also specs without the key) or ``evaluation_mean``
-    success_judged_by: str = "rollout"
-    #: state indices that are angles, ``final_state`` with them wrapped to within pi of the target,
-    #: and their distance to the target on the circle [rad] (``final_state`` keeps the unwrapped value)
-    angle_dims: list[int] = field(default_factory=list)
-    final_state_wrapped: list[float] = field(default_factory=list)
-    final_angle_distance: list[float] = field(default_factory=list)
-    #: hash of the validated settings without the seed (:func:`pirem.spec.settings_hash`), the
-    #: settings that set this run's row apart from the others of its algorithm ("" when alone)
-    #: and when the run was created
-    settings_hash: str = ""
-    variant: str = ""
-    created: str = ""
-    #: why the tables leave the run out ("" when it is counted) and the command that repairs it
-    not_counted: str = ""
-    repair: str = ""
 
 
 @dataclass
@@ -160,16 +109,6 @@ def plate_layout(system: str) -> str | None:
     mount: the state layout), else None."""
     match = re.match(r"ball_plate_([12])d", system)
     return f"ball_plate_{match.group(1)}d" if match else None
-
-
-#: System labels of the robot study: the 1D plate on the KUKA mount, with its ball.
-_ROBOT_LABEL = re.compile(r"^ball_plate_1d(?:_(?P<ball>[a-z]+))?_kuka$")
-
-
-def robot_ball(system: str) -> str | None:
-    """The ball of a 1D KUKA-mount system label, ``None`` for any other system."""
-    match = _ROBOT_LABEL.match(system)
-    return None if match is None else (match.group("ball") or "rigid")
 
 
 def _float(value) -> float:
@@ -340,13 +279,6 @@ def collect(runs_dir: Path) -> list[RunRecord]:
     return collect_runs(runs_dir).records
 
 
-def _mean_std(values: list[float]) -> str:
-    a = np.asarray(values, float)
-    if a.size == 1:
-        return f"{a[0]:.3g}"
-    return f"{a.mean():.3g} ± {a.std(ddof=1):.2g}"
-
-
 def _std(values) -> float:
     a = np.asarray(values, float)
     return float(a.std(ddof=1)) if a.size > 1 else float("nan")
@@ -357,7 +289,7 @@ def group_rows(records: list[RunRecord]) -> list[dict]:
     counted runs: counts, mean and std as numbers, medians, thesis values, angles wrapped to
     the target and their distance to it; ``unfinished`` counts the runs left out, ``variant``
     names the settings that set the row apart (the robot study's columns are added by
-    :func:`pirem.report.render.csv_rows`)."""
+    :func:`csv_rows`)."""
     rows = []
     for (system, algorithm, _), every in _groups(records).items():
         rs = [r for r in every if not r.not_counted]
@@ -413,15 +345,6 @@ def _ball_plate_columns(system: str, algorithm: str, rs: list[RunRecord]) -> dic
     return row
 
 
-def per_iteration_medians(per_run: list[list[float | None]]) -> list[tuple[float | None, int]]:
-    """Per iteration index: the median over the runs that reached it and gave a value
-    (``None`` values are left out), and how many did; ``(None, 0)`` when none did."""
-    out = []
-    for k in range(max((len(v) for v in per_run), default=0)):
-        values = [v[k] for v in per_run if k < len(v) and v[k] is not None]
-        out.append((float(np.median(values)) if values else None, len(values)))
-    return out
-
 
 def _thesis_columns(system: str, algorithm: str) -> dict:
     if system == "pendulum" and algorithm in THESIS_PENDULUM:
@@ -467,12 +390,6 @@ THESIS_TABLES = {"pendulum": ("3.1", "3.2"), "ball_plate_2d": ("3.3", "3.4"), "b
 #: extra), not the noisy measured one, and get the per-iteration tables.  The thesis text
 #: captions table 3.6 like table 3.5 (rollouts and time); its columns are the final
 #: velocity and position of the 1D case, the counterpart of table 3.4.
-
-
-def _markdown(header: list[str], rows: list[list[str]]) -> list[str]:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(map(str, row)) + " |" for row in rows]
-    return lines
 
 
 def _thesis_num(v) -> str:
@@ -597,3 +514,40 @@ def not_counted_lines(collection: Collection) -> list[str]:
     """One line per run the tables leave out: its folder, why, and the command that repairs it."""
     return [f"{path}: {reason}" + (f"; repair: {repair}" if repair else "")
             for path, reason, repair in collection.not_counted()]
+
+
+def csv_rows(records: list[RunRecord]) -> list[dict]:
+    """:func:`group_rows` with the robot study's columns
+    (:func:`pirem.report.robot.robot_csv_columns`) on the robot runs' rows."""
+    robot = robot_csv_columns(records)
+    return [{**row, **robot.get((row["system"], row["algorithm"]), {})} for row in group_rows(records)]
+
+
+def render(records: list[RunRecord], fmt: str, not_counted: list[str] | None = None) -> str:
+    """The report as ``md`` (thesis tables per system, then the robot study's section,
+    :func:`pirem.report.robot.robot_markdown`, then ``not_counted``: the runs left out,
+    :func:`not_counted_lines`), ``csv`` (one row per system, algorithm and settings; the union
+    of the systems' columns, blank where a system has none) or ``json`` (one object per run:
+    the fields of :class:`RunRecord`)."""
+    if fmt == "json":
+        return json.dumps([_finite(asdict(r)) for r in records], indent=2, allow_nan=False)
+    if fmt == "csv":
+        rows = csv_rows(records)
+        buf = io.StringIO()
+        if rows:
+            writer = csv.DictWriter(buf, fieldnames=list(dict.fromkeys(k for row in rows for k in row)), restval="")
+            writer.writeheader()
+            writer.writerows(rows)
+        return buf.getvalue()
+    if fmt != "md":
+        raise ValueError(f"unknown format {fmt!r} (md, csv or json)")
+    left_out = ["", "### Runs not counted", "", *(f"- {line}" for line in not_counted), ""] if not_counted else []
+    if not records:
+        return "\n".join(["_no finished runs_", *left_out]) + "\n"
+    lines: list[str] = []
+    for system in sorted({r.system for r in records}):
+        lines += system_tables(system, records)
+    counted = {(system, algorithm, _label(algorithm, rs[0].variant)): [r.path for r in rs if not r.not_counted]
+               for (system, algorithm, _), rs in _groups(records).items()}
+    lines += hold_markdown(counted)
+    return "\n".join(lines + robot_markdown(records) + left_out)
