@@ -527,6 +527,13 @@ class ExperimentSpec(Strict):
                                  ("policy.inputs: trig", p.inputs == "trig", "pilco")):
             if used and self.algorithm != owner:
                 raise ValueError(f"{key} is {owner.upper()}'s (algorithm: {owner}), not {self.algorithm}'s")
+        if isinstance(self.cost, SaturatingCostSpec) and self.cost.final_steps > 1:
+            if self.algorithm not in ("pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-closed"):
+                raise ValueError(f"cost.final_steps weighs the states of belief-space iLQR, not {self.algorithm}'s")
+            if self.cost.final_steps > self.horizon:
+                raise ValueError(f"cost.final_steps ({self.cost.final_steps}) exceeds the horizon ({self.horizon})")
+        if self.ilqr.model_feedback == "deviation" and self.algorithm != "pirem-ilqr-closed":
+            raise ValueError(f"ilqr.model_feedback: deviation is closed-loop PIREM-iLQR's, not {self.algorithm}'s")
         if p.input_groups:
             if self.algorithm not in ("pilco", "pirem"):
                 raise ValueError("policy.input_groups shapes the RBF policy of pilco and pirem, "

@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from pirem.algorithms import build_experiment
-from pirem.algorithms.loop import IterationSummary, evaluate, evaluation_summary, incumbent, is_success
+from pirem.algorithms.loop import evaluate, evaluation_summary, incumbent, is_success
 from pirem.spec import SpecError, load_spec, parse_spec
 from pirem.systems import Rollout
 
@@ -61,22 +61,16 @@ def test_hold_needs_enough_evaluation_episodes():
     assert parse_spec(data, "test").stop.success.hold_successes == 5
 
 
-def summary(k: int, successes: int | None) -> IterationSummary:
-    ev = None if successes is None else {"successes": successes}
-    return IterationSummary(iteration=k, success=False, real_rollouts=k + 1, policy_search_s=0.0, final_state=[],
-                            final_cost=0.0, total_cost=0.0, status="ok", evaluation=ev)
-
-
 @pytest.mark.fast
 def test_the_incumbent_is_replaced_only_by_a_policy_that_holds_as_often():
     rng = np.random.default_rng(0)
     for _ in range(200):
         counts = rng.integers(0, 8, size=rng.integers(1, 10)).tolist()
-        best = incumbent([summary(k, c) for k, c in enumerate(counts)])
+        best = incumbent(enumerate(counts))
         # brute force: the latest iteration among those with the most successes
         top = max(counts)
         assert best == (max(k for k, c in enumerate(counts) if c == top), top)
-    assert incumbent([summary(0, None), summary(1, None)]) == (None, None)
+    assert incumbent([]) == (None, None)
 
 
 def test_evaluation_workers_give_the_episodes_run_in_turn():
@@ -110,3 +104,18 @@ def test_evaluation_workers_give_the_episodes_run_in_turn():
             np.testing.assert_array_equal(np.asarray(a.extras[key]), np.asarray(b.extras[key]))
     # the episodes differ from each other (own random streams, a spread start)
     assert not np.array_equal(in_turn[0].x, in_turn[1].x)
+
+
+@pytest.mark.fast
+@pytest.mark.parametrize("key,value,algorithm,message", [
+    ("cost.final_steps", 20, "pilco", "cost.final_steps weighs the states of belief-space iLQR"),
+    ("cost.final_steps", 500, "pirem-ilqr-closed", "exceeds the horizon"),
+    ("ilqr.model_feedback", "deviation", "pirem-ilqr-open", "model_feedback: deviation is closed-loop"),
+])
+def test_settings_that_an_algorithm_would_ignore_are_errors(key, value, algorithm, message):
+    data = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d" / "pirem-ilqr-closed.yaml").read_text())
+    section, name = key.split(".")
+    data[section][name] = value
+    data["algorithm"] = algorithm
+    with pytest.raises(SpecError, match=message):
+        parse_spec(data, "test")

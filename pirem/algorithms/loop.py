@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterator, Protocol
+from typing import Any, Callable, Iterable, Iterator, Protocol
 
 import numpy as np
 
@@ -217,26 +217,26 @@ def _mean_errors_succeed(errs: list[np.ndarray | None], spec: ExperimentSpec) ->
     return errors_succeed(np.mean(np.abs(errs), axis=0), spec)
 
 
-def final_distance(rollout: Rollout, spec: ExperimentSpec) -> float:
-    """Euclidean distance of the last judged state from the target over ``stop.success.dims``
-    (all states if empty): the final distance to the centre of thesis fig. 3.8."""
+def _final_error_norm(rollout: Rollout, spec: ExperimentSpec, dims: list[int]) -> float:
+    """Euclidean norm over ``dims`` of the last judged state's error from the target (``nan``
+    for an empty rollout or no dims)."""
     xs = judged_states(rollout, spec)
-    if not len(xs):
-        return float("nan")
-    err = state_error(xs[-1], np.asarray(spec.target, float), angle_dims(spec))
-    dims = spec.stop.success.dims or list(range(len(err)))
-    return float(np.linalg.norm(err[dims]))
-
-
-def final_speed(rollout: Rollout, spec: ExperimentSpec) -> float:
-    """Euclidean norm of the last judged state's error over ``stop.success.final_dims`` (the
-    ball's final speed when those are its velocities); ``nan`` without final dims."""
-    xs = judged_states(rollout, spec)
-    dims = spec.stop.success.final_dims
     if not len(xs) or not dims:
         return float("nan")
     err = state_error(xs[-1], np.asarray(spec.target, float), angle_dims(spec))
     return float(np.linalg.norm(err[dims]))
+
+
+def final_distance(rollout: Rollout, spec: ExperimentSpec) -> float:
+    """Distance of the last judged state from the target over ``stop.success.dims`` (all states
+    if empty): the final distance to the centre of thesis fig. 3.8."""
+    return _final_error_norm(rollout, spec, spec.stop.success.dims or list(range(len(spec.target))))
+
+
+def final_speed(rollout: Rollout, spec: ExperimentSpec) -> float:
+    """Norm of the last judged state's error over ``stop.success.final_dims`` (the ball's final
+    speed when those are its velocities); ``nan`` without final dims."""
+    return _final_error_norm(rollout, spec, spec.stop.success.final_dims)
 
 
 def evaluation_summary(rollouts: list[Rollout], spec: ExperimentSpec) -> dict[str, Any]:
@@ -256,16 +256,15 @@ def evaluation_summary(rollouts: list[Rollout], spec: ExperimentSpec) -> dict[st
             "hold": successes >= spec.stop.success.hold_successes}
 
 
-def incumbent(summaries: list[IterationSummary]) -> tuple[int | None, int | None]:
-    """The run's policy after these iterations: a new policy replaces the incumbent only when
-    its evaluation episodes succeed at least as often, so learning never hands back a policy
-    that holds less often than one it had (``(None, None)`` without evaluation episodes)."""
+def incumbent(evaluated: Iterable[tuple[int, int]]) -> tuple[int | None, int | None]:
+    """The run's policy after the iterations ``(iteration, evaluation successes)``, in order: a
+    new policy replaces the incumbent only when its evaluation episodes succeed at least as
+    often, so learning never hands back a policy that holds less often than one it had
+    (``(None, None)`` without evaluated iterations)."""
     best: tuple[int | None, int | None] = (None, None)
-    for s in summaries:
-        if s.evaluation is None:
-            continue
-        if best[1] is None or s.evaluation["successes"] >= best[1]:
-            best = (s.iteration, s.evaluation["successes"])
+    for k, successes in evaluated:
+        if best[1] is None or successes >= best[1]:
+            best = (k, successes)
     return best
 
 
@@ -415,7 +414,8 @@ def _iteration(exp: Experiment, writer: Any, k: int, max_iter: int, history: lis
         message=rollout.message, plan_converged=plan.record.converged, run_complete=success or k == max_iter - 1,
         warnings=plan_warnings(plan),
         evaluation=evaluation, rollout_success=rollout_success)
-    summary.incumbent_iteration, summary.incumbent_successes = incumbent([*previous, summary])
+    summary.incumbent_iteration, summary.incumbent_successes = incumbent(
+        (s.iteration, s.evaluation["successes"]) for s in (*previous, summary) if s.evaluation is not None)
     with stage("storing"), writer.iteration(k) as it:
         if plan.trajectory is not None:
             it.write_ilqr_trajectory(**plan.trajectory)

@@ -16,7 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..algorithms.loop import incumbent
 from ..store import RunReader
+from .records import _float, _mean_std
 
 #: Algorithms whose iteration 0 is the approximate model's plan, before any learning.
 MODEL_FIRST = ("pirem", "pirem-ilqr-open", "pirem-ilqr-closed")
@@ -49,29 +51,23 @@ def hold_run(run_dir: Path) -> HoldRun | None:
     spec = meta.get("spec", {})
     need = int(spec.get("stop", {}).get("success", {}).get("hold_successes", 6))
     counts = [int(s["evaluation"]["successes"]) for s in summaries]
-    top = max(counts)
-    best = max(i for i, c in enumerate(counts) if c == top)       # the newest of the best (loop.incumbent)
-    ev = summaries[best]["evaluation"]
+    best, top = incumbent((int(s["iteration"]), c) for s, c in zip(summaries, counts))
+    ev = next(s["evaluation"] for s in summaries if int(s["iteration"]) == best)
     holds = [int(s["iteration"]) for s, c in zip(summaries, counts) if c >= need]
-    nan = float("nan")
     return HoldRun(seed=int(meta.get("run", {}).get("seed", spec.get("seed", 0))),
                    episodes=int(ev["episodes"]), successes=counts,
                    rollout_success=[bool(s.get("rollout_success", s.get("success"))) for s in summaries],
-                   hold_iteration=holds[0] if holds else None, incumbent_iteration=int(summaries[best]["iteration"]),
-                   incumbent_successes=top,
-                   distance_mean=float(ev.get("final_distance_mean", nan)),
-                   distance_std=float(ev.get("final_distance_std", nan)),
-                   speed_mean=float(ev.get("final_speed_mean", nan) if ev.get("final_speed_mean") is not None else nan),
-                   speed_std=float(ev.get("final_speed_std", nan) if ev.get("final_speed_std") is not None else nan))
+                   hold_iteration=holds[0] if holds else None, incumbent_iteration=best, incumbent_successes=top,
+                   distance_mean=_float(ev.get("final_distance_mean")), distance_std=_float(ev.get("final_distance_std")),
+                   speed_mean=_float(ev.get("final_speed_mean")), speed_std=_float(ev.get("final_speed_std")))
 
 
-def _mean_std(values: list[float], scale: float, unit: str) -> str:
-    """``mean ± std`` (ddof 1) of the finite values times ``scale``, with ``unit``; ``–`` without any."""
+def _scaled_mean_std(values: list[float], scale: float, unit: str) -> str:
+    """:func:`~pirem.report.records._mean_std` of the finite values times ``scale``, with ``unit``;
+    ``–`` without any."""
     a = scale * np.asarray(values, float)
     a = a[np.isfinite(a)]
-    if not a.size:
-        return "–"
-    return f"{a.mean():.2g} {unit}" if a.size == 1 else f"{a.mean():.2g} ± {a.std(ddof=1):.2g} {unit}"
+    return f"{_mean_std(list(a))} {unit}".rstrip() if a.size else "–"
 
 
 def hold_markdown(groups: dict[tuple[str, str, str], list[str]]) -> list[str]:
@@ -93,8 +89,8 @@ def hold_markdown(groups: dict[tuple[str, str, str], list[str]]) -> list[str]:
         rows.append([system, label + flag, ", ".join(str(r.seed) for r in runs),
                      f"{sum(r.hold_iteration is not None for r in runs)}/{len(runs)}", to_hold, thesis,
                      " / ".join(",".join(map(str, r.successes)) for r in runs), model_vs,
-                     _mean_std([r.distance_mean for r in runs], scale, dist_unit),
-                     _mean_std([r.speed_mean for r in runs], scale, speed_unit)])
+                     _scaled_mean_std([r.distance_mean for r in runs], scale, dist_unit),
+                     _scaled_mean_std([r.speed_mean for r in runs], scale, speed_unit)])
     if not rows:
         return []
     header = ["system", "algorithm", "seeds", "hold", "rollouts to hold", "rollouts to the thesis' success",

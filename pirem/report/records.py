@@ -74,6 +74,11 @@ def robot_ball(system: str) -> str | None:
     return None if match is None else (match.group("ball") or "rigid")
 
 
+def _float(value) -> float:
+    """A stored number; ``null`` (a NaN or inf the store could not keep) reads as NaN."""
+    return float("nan") if value is None else float(value)
+
+
 def _mean_std(values: list[float]) -> str:
     a = np.asarray(values, float)
     if a.size == 1:

@@ -23,7 +23,7 @@ from ..store.reader import ITER_RE, META_FILE, TMP_SUFFIX, has_unfinished_meta, 
 from ..systems import angle_dims
 from .calibration import calibration_2sigma, final_true_state, read_iteration
 from .hold import hold_markdown
-from .records import RunRecord, _markdown, _mean_std, per_iteration_medians, robot_ball  # noqa: F401
+from .records import RunRecord, _float, _markdown, _mean_std, per_iteration_medians, robot_ball  # noqa: F401
 from .robot import robot_csv_columns, robot_markdown
 
 #: Thesis table 3.1 (pendulum): real rollouts and policy-search time [s].
@@ -109,11 +109,6 @@ def plate_layout(system: str) -> str | None:
     mount: the state layout), else None."""
     match = re.match(r"ball_plate_([12])d", system)
     return f"ball_plate_{match.group(1)}d" if match else None
-
-
-def _float(value) -> float:
-    """A stored number; ``null`` (a NaN or inf the store could not keep) reads as NaN."""
-    return float("nan") if value is None else float(value)
 
 
 def _complete(spec: dict, summaries: list[dict]) -> bool:

@@ -263,10 +263,9 @@ class BulletBallPlate:
         boxes = self._fence_boxes()
         fence_shape = p.createCollisionShapeArray([p.GEOM_BOX] * 4, halfExtents=[b[0] for b in boxes],
                                                   collisionFramePositions=[b[1] for b in boxes], physicsClientId=c)
-        scale = PLATE_MASS_SCALE
         self.plate = p.createMultiBody(
             baseMass=0.0, basePosition=[0, 0, 0], physicsClientId=c,
-            linkMasses=[scale * m for m in PLATE_LINK_MASSES], linkCollisionShapeIndices=[-1, plate_shape, fence_shape],
+            linkMasses=[PLATE_MASS_SCALE * m for m in PLATE_LINK_MASSES], linkCollisionShapeIndices=[-1, plate_shape, fence_shape],
             linkVisualShapeIndices=[-1, plate_vis, -1], linkPositions=[[0, 0, 0]] * 3,
             linkOrientations=[[0, 0, 0, 1]] * 3, linkInertialFramePositions=[[0, 0, 0]] * 3,
             linkInertialFrameOrientations=[[0, 0, 0, 1]] * 3, linkParentIndices=[0, 1, 2],
