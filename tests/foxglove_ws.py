@@ -60,24 +60,21 @@ class FoxgloveClient:
         out, self._buffer = self._buffer[:n], self._buffer[n:]
         return out
 
-    def _frame(self) -> tuple[int, bytes]:
+    def _frame_part(self) -> tuple[bool, int, bytes]:
+        """One frame as sent: ``(fin, opcode, payload)`` (server frames are not masked)."""
         b0, b1 = self._read(2)
         n = b1 & 0x7F
         if n == 126:
             n = struct.unpack(">H", self._read(2))[0]
         elif n == 127:
             n = struct.unpack(">Q", self._read(8))[0]
-        payload = self._read(n)
-        opcode, fin = b0 & 0x0F, b0 & 0x80
+        return bool(b0 & 0x80), b0 & 0x0F, self._read(n)
+
+    def _frame(self) -> tuple[int, bytes]:
+        fin, opcode, payload = self._frame_part()
         while not fin:   # continuation frames
-            c0, c1 = self._read(2)
-            m = c1 & 0x7F
-            if m == 126:
-                m = struct.unpack(">H", self._read(2))[0]
-            elif m == 127:
-                m = struct.unpack(">Q", self._read(8))[0]
-            payload += self._read(m)
-            fin = c0 & 0x80
+            fin, _, more = self._frame_part()
+            payload += more
         return opcode, payload
 
     def _send(self, opcode: int, payload: bytes) -> None:
