@@ -28,6 +28,13 @@ out = _console()
 err = _console(stderr=True)
 
 
+
+def clock_text(seconds: float) -> str:
+    """``h:mm:ss``."""
+    seconds = int(round(seconds))
+    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
+
+
 class Terminated(KeyboardInterrupt):
     """SIGTERM (sent by CI, Slurm and ``timeout``), handled like Ctrl-C; exit code 143 (128 + 15)."""
 

@@ -22,7 +22,8 @@ import typer.main
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from cli.common import EXIT_TERMINATED, InputError, RunContext, err, exit_codes, out, sigterm_as_interrupt, write_report
+from cli.common import (EXIT_TERMINATED, InputError, RunContext, clock_text, err, exit_codes, out, sigterm_as_interrupt,
+                        write_report)
 from cli.plant import plant_app
 from cli.sweep import sweep, train_in_pool
 
@@ -109,20 +110,14 @@ class ProgressLines:
     def line(self, event: dict, now: float) -> str:
         k, total = event["iteration"], event["max_iterations"]
         elapsed = now - self.start
-        text = f"[{_clock(elapsed)}] {self.label}: iteration {k} {event['stage']}"
+        text = f"[{clock_text(elapsed)}] {self.label}: iteration {k} {event['stage']}"
         if event["stage"] != "done":
             return text
         self.finished += 1
         left = total - k - 1
         if event["summary"]["success"] or left <= 0:
             return text + f" ({k + 1} iteration{'s' * (k != 0)}, run complete)"
-        return text + f" ({k + 1} of at most {total}; at most {_clock(elapsed / self.finished * left)} left)"
-
-
-def _clock(seconds: float) -> str:
-    """``h:mm:ss``."""
-    seconds = int(round(seconds))
-    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
+        return text + f" ({k + 1} of at most {total}; at most {clock_text(elapsed / self.finished * left)} left)"
 
 
 def _state_names(spec_data: Optional[dict], n: int) -> list[str]:
@@ -187,7 +182,7 @@ def horizon_warnings(exp) -> list[str]:
         x = exp.model.step(x, u)
     per_step = (time.perf_counter() - start) / 100
     return [f"horizon of {spec.horizon} steps ({spec.horizon * spec.dt:g} s at dt {spec.dt:g}): up to {steps} "
-            f"plant steps; the approximate model alone needs {_clock(per_step * steps)} for them "
+            f"plant steps; the approximate model alone needs {clock_text(per_step * steps)} for them "
             f"({per_step * 1e6:.0f} µs per step), before any planning, which grows with the horizon"]
 
 
@@ -397,8 +392,8 @@ class EpisodeLines:
             return
         self.last = now
         left = (now - self.start) / done * (self.episodes - done)
-        err.print(f"[{_clock(now - self.start)}] rollout {self.run}: {done} of {self.episodes} episodes "
-                  f"(about {_clock(left)} left)")
+        err.print(f"[{clock_text(now - self.start)}] rollout {self.run}: {done} of {self.episodes} episodes "
+                  f"(about {clock_text(left)} left)")
 
 
 #: Why a folder cannot be written, by errno.

@@ -18,15 +18,11 @@ from rich.live import Live
 from rich.table import Table
 from rich.text import Text
 
-from cli.common import EXIT_TERMINATED, InputError, Terminated, err, exit_codes, out, sigterm_as_interrupt, write_report
+from cli.common import (EXIT_TERMINATED, InputError, Terminated, clock_text, err, exit_codes, out, sigterm_as_interrupt,
+                        write_report)
 
 #: The live view is redrawn at most this often [s] (the parent should leave the cores to the runs).
 REDRAW_S = 0.5
-
-
-def _clock(seconds: float) -> str:
-    s = int(round(seconds))
-    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
 
 
 class SweepView:
@@ -76,10 +72,10 @@ class SweepView:
     def render(self) -> Group:
         elapsed = time.monotonic() - self.t0
         left = self.count("pending") + self.count("running")
-        eta = "?" if not self.completed_now else _clock(left * elapsed / self.completed_now)
+        eta = "?" if not self.completed_now else clock_text(left * elapsed / self.completed_now)
         head = Text(f"{self.title}: done {self.count('done')}, reused {self.count('reused')}, running "
                     f"{self.count('running')}, failed {self.count('failed')}, pending {self.count('pending')}"
-                    f" | elapsed {_clock(elapsed)}, remaining ~{eta}")
+                    f" | elapsed {clock_text(elapsed)}, remaining ~{eta}")
         grid = Table.grid(padding=(0, 2))
         for name, status in self.status.items():
             if status == "running":
