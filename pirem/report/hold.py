@@ -18,7 +18,7 @@ import numpy as np
 
 from ..algorithms.loop import incumbent
 from ..store import RunReader
-from .records import _float, _mean_std
+from .records import _float, _markdown, _mean_std
 
 #: Algorithms whose iteration 0 is the approximate model's plan, before any learning.
 MODEL_FIRST = ("pirem", "pirem-ilqr-open", "pirem-ilqr-closed")
@@ -31,8 +31,9 @@ class HoldRun:
     seed: int
     episodes: int
     successes: list[int]                 # per iteration: evaluation episodes at rest
-    rollout_success: list[bool]          # per iteration: the training rollout's own test (the thesis')
     hold_iteration: int | None           # first iteration that holds (judged_by: hold), else None
+    hold_rollouts: int | None            # real rollouts up to it
+    thesis_rollouts: int | None          # real rollouts up to the first training rollout that succeeds (the thesis' test)
     incumbent_iteration: int
     incumbent_successes: int
     distance_mean: float                 # the incumbent's evaluation episodes [m], [m/s]
@@ -53,11 +54,14 @@ def hold_run(run_dir: Path) -> HoldRun | None:
     counts = [int(s["evaluation"]["successes"]) for s in summaries]
     best, top = incumbent((int(s["iteration"]), c) for s, c in zip(summaries, counts))
     ev = next(s["evaluation"] for s in summaries if int(s["iteration"]) == best)
-    holds = [int(s["iteration"]) for s, c in zip(summaries, counts) if c >= need]
+    holds = [s for s, c in zip(summaries, counts) if c >= need]
+    thesis = [s for s in summaries if s.get("rollout_success", s.get("success"))]
     return HoldRun(seed=int(meta.get("run", {}).get("seed", spec.get("seed", 0))),
                    episodes=int(ev["episodes"]), successes=counts,
-                   rollout_success=[bool(s.get("rollout_success", s.get("success"))) for s in summaries],
-                   hold_iteration=holds[0] if holds else None, incumbent_iteration=best, incumbent_successes=top,
+                   hold_iteration=int(holds[0]["iteration"]) if holds else None,
+                   hold_rollouts=int(holds[0]["real_rollouts"]) if holds else None,
+                   thesis_rollouts=int(thesis[0]["real_rollouts"]) if thesis else None,
+                   incumbent_iteration=best, incumbent_successes=top,
                    distance_mean=_float(ev.get("final_distance_mean")), distance_std=_float(ev.get("final_distance_std")),
                    speed_mean=_float(ev.get("final_speed_mean")), speed_std=_float(ev.get("final_speed_std")))
 
@@ -79,8 +83,8 @@ def hold_markdown(groups: dict[tuple[str, str, str], list[str]]) -> list[str]:
         if not runs:
             continue
         n = runs[0].episodes
-        to_hold = ", ".join(str(r.hold_iteration + 1) if r.hold_iteration is not None else "✗" for r in runs)
-        thesis = ", ".join(str(r.rollout_success.index(True) + 1) if any(r.rollout_success) else "✗" for r in runs)
+        to_hold = ", ".join("✗" if r.hold_rollouts is None else str(r.hold_rollouts) for r in runs)
+        thesis = ", ".join("✗" if r.thesis_rollouts is None else str(r.thesis_rollouts) for r in runs)
         model = algorithm in MODEL_FIRST
         model_vs = ", ".join(f"{r.successes[0]}→{r.incumbent_successes}" for r in runs) if model else "–"
         flag = " (no learning: the model plan holds)" if model and any(r.hold_iteration == 0 for r in runs) else ""
@@ -100,7 +104,5 @@ def hold_markdown(groups: dict[tuple[str, str, str], list[str]]) -> list[str]:
              "Hold: at least `stop.success.hold_successes` of the evaluation episodes (fresh start draws, never "
              "trained on) end at rest at the centre. The thesis' success is the training rollout's own test. "
              "Distance and speed: the incumbent policy's evaluation means (over stop.success.dims and "
-             "final_dims), mean ± std over seeds.", "",
-             "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(row) + " |" for row in rows]
-    return lines + [""]
+             "final_dims), mean ± std over seeds.", ""]
+    return lines + _markdown(header, rows) + [""]
