@@ -12,10 +12,10 @@
 # dynamics from the rollouts.
 # After each iteration the policy runs 7 more times (stop.evaluation_episodes, fig. 3.8), stored
 # as kind eval and never training data.
-# Success: the true state at rest at the centre (last 5 steps within 5 cm, last step within
-# 5 cm/s),
-# judged on the mean final distance over the 7 evaluation episodes (stop.success.judged_by: evaluation_mean;
-# the thesis' fig. 3.8), as one rice rollout says little about the policy.
+# Start: placed by hand, N(0.30 m, 1 cm).  Success: the policy holds -- at least 6 of 7
+# evaluation episodes from fresh start draws (never trained on) end with the true state at rest
+# at the centre (last 5 steps within 5 cm, last step within 5 cm/s; stop.success.judged_by:
+# hold); the training rollout's own test (the thesis' criterion) is reported beside it.
 name: robot-rice-pilco
 seed: 0
 algorithm: pilco
@@ -37,7 +37,7 @@ system:
   physics_hz: 1000
 dt: 0.025                        # 40 Hz control
 horizon: 160                     # 4.0 s
-start: {mean: [0.30, 0.0, 0.0], std: 0.0}
+start: {mean: [0.30, 0.0, 0.0], std: [0.01, 0.0, 0.0]}   # a ball placed by hand: 1 cm
 target: [0.0, 0.0, 0.0]   # centre, at rest, plate level
 cost:
   kind: saturating
@@ -61,5 +61,6 @@ policy: {kind: rbf, n_basis: 20, max_iter: 50}
 stop:
   max_rollouts: 10
   evaluation_episodes: 7         # fig. 3.8: 7 executions per iteration
+  evaluation_workers: 2          # run at once, bit for bit the episodes run in turn
   initial_random_rollouts: 1
-  success: {last_steps: 5, dims: [0], tolerance: 0.05, final_dims: [1], final_tolerance: 0.05, judged_by: evaluation_mean}
+  success: {judged_by: hold, last_steps: 5, dims: [0], tolerance: 0.05, final_dims: [1], final_tolerance: 0.05}

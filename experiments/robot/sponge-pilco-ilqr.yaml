@@ -12,8 +12,10 @@
 # dynamics from the rollouts.
 # After each iteration the policy runs 7 more times (stop.evaluation_episodes, fig. 3.8), stored
 # as kind eval and never training data.
-# Success: the true state at rest at the centre (last 5 steps within 5 cm, last step within
-# 5 cm/s).
+# Start: placed by hand, N(0.30 m, 1 cm).  Success: the policy holds -- at least 6 of 7
+# evaluation episodes from fresh start draws (never trained on) end with the true state at rest
+# at the centre (last 5 steps within 5 cm, last step within 5 cm/s; stop.success.judged_by:
+# hold); the training rollout's own test (the thesis' criterion) is reported beside it.
 name: robot-sponge-pilco-ilqr
 seed: 0
 algorithm: pilco-ilqr
@@ -35,13 +37,16 @@ system:
   physics_hz: 1000
 dt: 0.025                        # 40 Hz control
 horizon: 160                     # 4.0 s
-start: {mean: [0.30, 0.0, 0.0], std: 0.0}
+start: {mean: [0.30, 0.0, 0.0], std: [0.01, 0.0, 0.0]}   # a ball placed by hand: 1 cm
 target: [0.0, 0.0, 0.0]   # centre, at rest, plate level
 cost:
   kind: saturating
   width: 0.25
   weights: [1.0, 1.0, 10.0]
   variance_weight: 0.0
+  # the objective is the hold test: the last 20 states (0.5 s) weigh 10 (as on the plate)
+  final_weight: 10.0
+  final_steps: 20
   control_weight: 0.01
 ilqr:
   max_iter: 40
@@ -66,5 +71,6 @@ gp:
 stop:
   max_rollouts: 10
   evaluation_episodes: 7         # fig. 3.8: 7 executions per iteration
+  evaluation_workers: 2          # run at once, bit for bit the episodes run in turn
   initial_random_rollouts: 1
-  success: {last_steps: 5, dims: [0], tolerance: 0.05, final_dims: [1], final_tolerance: 0.05}
+  success: {judged_by: hold, last_steps: 5, dims: [0], tolerance: 0.05, final_dims: [1], final_tolerance: 0.05}
