@@ -35,7 +35,8 @@ pytestmark = pytest.mark.fast
 PILCO = ROOT / "experiments" / "pendulum" / "pilco.yaml"
 #: Three iterations of a 10-step pendulum, never a success (tolerance 1e-9): a complete run of 3.
 SHORT = dict(name="short", horizon=10, policy={"n_basis": 4, "max_iter": 3}, gp={"restarts": 0, "max_iter": 20},
-             stop={"max_rollouts": 3, "success": {"last_steps": 5, "dims": [1], "tolerance": 1e-9}})
+             stop={"max_rollouts": 3, "evaluation_episodes": 0, "evaluation_workers": 1,
+                   "success": {"last_steps": 5, "dims": [1], "tolerance": 1e-9}})
 
 
 def short_spec_data(**over) -> dict:
@@ -480,14 +481,14 @@ def test_an_absurd_horizon_is_announced_with_its_steps(tmp_path):
     from pirem.algorithms import build_experiment
 
     for horizon, expected in ((10, 0), (10_000_000, 1)):
-        exp = build_experiment(parse_spec(short_spec_data(horizon=horizon, stop={"max_rollouts": 4})))
+        exp = build_experiment(parse_spec(short_spec_data(horizon=horizon, stop={"max_rollouts": 4, "evaluation_episodes": 7})))
         try:
             warnings = horizon_warnings(exp)
         finally:
             exp.plant.close()
         assert len(warnings) == expected
     (line,) = warnings
-    assert line.startswith("horizon of 10000000 steps (1e+06 s at dt 0.1): up to 40000000 plant steps")
+    assert line.startswith("horizon of 10000000 steps (1e+06 s at dt 0.1): up to 320000000 plant steps")  # 4 rollouts, 7 evaluations each
 
 
 def test_progress_lines_estimate_the_time_left_from_the_finished_iterations():

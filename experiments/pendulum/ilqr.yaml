@@ -22,5 +22,7 @@ cost:                        # 0.5 (x-z)^T Q (x-z) + 0.5 u^T R u per step, 0.5 (
   Qf: [100.0, 1000.0]
 ilqr: {max_iter: 200, tol: 1.0e-7}
 stop:
+  evaluation_episodes: 7        # fresh episodes from the start distribution, never trained on
+  evaluation_workers: 2         # run at once, bit for bit the episodes run in turn
   max_rollouts: 1
-  success: {last_steps: 5, dims: [1], tolerance: 0.2}   # last 0.5 s within 0.2 rad of upright
+  success: {judged_by: hold, last_steps: 5, dims: [1], tolerance: 0.2}   # the policy holds: 6 of 7 evaluation episodes upright for the last 0.5 s (true state)

@@ -26,6 +26,8 @@ gp: {restarts: 1, max_iter: 100, sparse_above: 400, n_inducing: 100}
 # 0-9 all succeed in 2-4 rollouts.
 policy: {kind: rbf, n_basis: 20, max_iter: 50}
 stop:
+  evaluation_episodes: 7        # fresh episodes from the start distribution, never trained on
+  evaluation_workers: 2         # run at once, bit for bit the episodes run in turn
   max_rollouts: 10
   initial_random_rollouts: 1
-  success: {last_steps: 5, dims: [1], tolerance: 0.2}   # last 0.5 s within 0.2 rad of upright
+  success: {judged_by: hold, last_steps: 5, dims: [1], tolerance: 0.2}   # the policy holds: 6 of 7 evaluation episodes upright for the last 0.5 s (true state)

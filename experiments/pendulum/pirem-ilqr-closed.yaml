@@ -34,5 +34,7 @@ ilqr:
   belief_feedback: true
 gp: {restarts: 0, max_iter: 200, sparse_above: 400, n_inducing: 100}   # warm-started hyperparameters
 stop:
+  evaluation_episodes: 7        # fresh episodes from the start distribution, never trained on
+  evaluation_workers: 2         # run at once, bit for bit the episodes run in turn
   max_rollouts: 10
-  success: {last_steps: 5, dims: [1], tolerance: 0.2}
+  success: {judged_by: hold, last_steps: 5, dims: [1], tolerance: 0.2}   # the policy holds: 6 of 7 evaluation episodes upright for the last 0.5 s (true state)

@@ -25,6 +25,8 @@ ilqr: {max_iter: 30, tol: 1.0e-4}     # iLQR seed of the approximate-model polic
 gp: {restarts: 1, max_iter: 100, sparse_above: 400, n_inducing: 100}
 policy: {kind: rbf, n_basis: 15, max_iter: 30, approx_max_iter: 40}
 stop:
+  evaluation_episodes: 7        # fresh episodes from the start distribution, never trained on
+  evaluation_workers: 2         # run at once, bit for bit the episodes run in turn
   max_rollouts: 10
   initial_random_rollouts: 1
-  success: {last_steps: 5, dims: [1], tolerance: 0.2}   # last 0.5 s within 0.2 rad of upright
+  success: {judged_by: hold, last_steps: 5, dims: [1], tolerance: 0.2}   # the policy holds: 6 of 7 evaluation episodes upright for the last 0.5 s (true state)
