@@ -458,6 +458,53 @@ def _trace_entry(it, cost, alpha, reg, expected, actual, grad_norm, accepted, t_
                 time_s=time.perf_counter() - t_start)
 
 
+def _initial_rollout(dynamics, running_cost, final_cost, x0, u, time_varying):
+    """The rollout of the start controls ``(x (T+1,n), cost)``; :class:`NonFiniteRolloutError`
+    where a state or the cost is not finite."""
+    T, n = u.shape[0], x0.shape[0]
+    with np.errstate(all="ignore"):
+        x, c, cf = rollout(dynamics, running_cost, final_cost, x0, u, time_varying)
+    if x.shape != (T + 1, n):
+        raise ValueError(f"ilqr: dynamics must return shape (B, {n})")
+    bad = np.flatnonzero(~np.all(np.isfinite(x), axis=1))
+    if bad.size:
+        raise NonFiniteRolloutError(f"ilqr: dynamics returned a non-finite state at step {bad[0]} "
+                                    "of the initial rollout")
+    cost = float(c.sum() + cf)
+    if not np.isfinite(cost):
+        raise NonFiniteRolloutError("ilqr: the cost of the initial rollout is not finite")
+    return x, cost
+
+
+def _unregularised_gains(derivs, reg_min, u, u_lo, u_hi, k, K, free, limited):
+    """``(k, K, free)`` of one backward pass at ``lambda = 0`` (else ``reg_min``; else the
+    given ones): a regularised pass's gains differ from the Riccati gains (eq. 2.78)."""
+    for lam_final in (0.0, reg_min):
+        ok, k_new, K_new, free_new, _ = _backward_pass(*derivs, lam_final, u, u_lo, u_hi, k, limited)
+        if ok:
+            return k_new, K_new, free_new
+    return k, K, free
+
+
+def _end_after_line_search(accepted: bool, dcost: float, old_cost: float, reg: _Regularisation,
+                           stop, tol: float) -> tuple[bool, str] | None:
+    """``(converged, message)`` when the iterations end after a line search, else ``None``:
+    the relative reduction below ``tol``, ``lambda`` beyond ``reg_max`` after a rejected
+    step, or the callback's ``True``."""
+    if accepted and dcost < tol * abs(old_cost):
+        return True, "relative cost change below tol"
+    if not accepted and reg.exceeded:
+        return False, "regularisation exceeded reg_max in the line search"
+    if stop is True:
+        return False, "stopped by callback"
+    return None
+
+
+def _gradient_norm(k: np.ndarray, u: np.ndarray) -> float:
+    """``mean_i max_j |k_ij| / (|u_ij| + 1)``, the stopping measure of ``iLQG.m``."""
+    return float(np.mean(np.max(np.abs(k) / (np.abs(u) + 1.0), axis=1)))
+
+
 def ilqr(dynamics: Callable, running_cost: Callable, final_cost: Callable, x0, u_init, u_min=None, u_max=None,
          options: ILQROptions | None = None, *, dynamics_derivatives: Callable | None = None,
          running_cost_derivatives: Callable | None = None, final_cost_derivatives: Callable | None = None,
@@ -482,17 +529,7 @@ def ilqr(dynamics: Callable, running_cost: Callable, final_cost: Callable, x0, u
     n = x0.shape[0]
     alphas = np.asarray(opt.alphas, dtype=np.float64).reshape(-1)
     tgrid = np.arange(T)
-    with np.errstate(all="ignore"):
-        x, c, cf = rollout(dynamics, running_cost, final_cost, x0, u, time_varying)
-    if x.shape != (T + 1, n):
-        raise ValueError(f"ilqr: dynamics must return shape (B, {n})")
-    bad = np.flatnonzero(~np.all(np.isfinite(x), axis=1))
-    if bad.size:
-        raise NonFiniteRolloutError(f"ilqr: dynamics returned a non-finite state at step {bad[0]} "
-                                    "of the initial rollout")
-    cost = float(c.sum() + cf)
-    if not np.isfinite(cost):
-        raise NonFiniteRolloutError("ilqr: the cost of the initial rollout is not finite")
+    x, cost = _initial_rollout(dynamics, running_cost, final_cost, x0, u, time_varying)
     source = _Derivatives(dynamics, running_cost, final_cost, dynamics_derivatives, running_cost_derivatives,
                           final_cost_derivatives, opt.fd_eps, time_varying)
     reg = _Regularisation(float(opt.reg_init), opt)
@@ -511,7 +548,7 @@ def ilqr(dynamics: Callable, running_cost: Callable, final_cost: Callable, x0, u
             break
         k, K, free = k_new, K_new, free_new
         reg_used = reg.lam
-        g_norm = float(np.mean(np.max(np.abs(k) / (np.abs(u) + 1.0), axis=1)))
+        g_norm = _gradient_norm(k, u)
         if g_norm < opt.grad_tol and reg.lam < 1e-5:
             reg.decrease()
             trace.append(_trace_entry(it, cost, 0.0, reg_used, 0.0, 0.0, g_norm, False, t_start))
@@ -521,9 +558,9 @@ def ilqr(dynamics: Callable, running_cost: Callable, final_cost: Callable, x0, u
             break
         accepted, x_c, u_c, cost_c, alpha, expected, dcost = _line_search(
             dynamics, running_cost, final_cost, x, u, k, K, alphas, u_lo, u_hi, time_varying, cost, dV)
+        old_cost = cost
         if accepted:
             reg.decrease()
-            old_cost = cost
             x, u, cost = x_c, u_c, cost_c
             derivs = None
         else:
@@ -531,24 +568,12 @@ def ilqr(dynamics: Callable, running_cost: Callable, final_cost: Callable, x0, u
         trace.append(_trace_entry(it, cost, alpha if accepted else 0.0, reg_used, expected,
                                   dcost if np.isfinite(dcost) else float("nan"), g_norm, bool(accepted), t_start))
         stop = callback(trace[-1]) if callback is not None else False
-        if accepted and dcost < opt.tol * abs(old_cost):
-            converged, message = True, "relative cost change below tol"
+        end = _end_after_line_search(accepted, dcost, old_cost, reg, stop, opt.tol)
+        if end is not None:
+            converged, message = end
             break
-        if not accepted and reg.exceeded:
-            message = "regularisation exceeded reg_max in the line search"
-            break
-        if stop is True:
-            message = "stopped by callback"
-            break
-    if converged:
-        # the gains of a regularised pass differ from the Riccati gains; the executed policy
-        # gets those of one pass about the returned trajectory at lambda = 0 (else reg_min)
-        if derivs is None:
-            derivs = source.along(x, u, tgrid)
-        for lam_final in (0.0, opt.reg_min):
-            ok, k_new, K_new, free_new, _ = _backward_pass(*derivs, lam_final, u, u_lo, u_hi, k, limited)
-            if ok:
-                k, K, free = k_new, K_new, free_new
-                break
+    if converged:                                          # the executed policy's gains
+        derivs = source.along(x, u, tgrid) if derivs is None else derivs
+        k, K, free = _unregularised_gains(derivs, opt.reg_min, u, u_lo, u_hi, k, K, free, limited)
     return ILQRResult(x=x, u=u, k=k, K=K, cost=cost, iterations=it, converged=converged,
                       message=message, trace=trace, free=free, reg=reg.lam)
