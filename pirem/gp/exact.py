@@ -25,6 +25,7 @@ Degenerate-solution guards used by :meth:`ExactGP.fit` (and by the sparse fit):
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -34,7 +35,7 @@ from scipy.optimize import minimize
 
 from .kernel import se_kernel, split_log_hyp
 
-__all__ = ["ExactGP", "GPError", "exact_nlml", "hyp_penalty", "hyp_bounds", "validate_active", "fix_inactive",
+__all__ = ["ExactGP", "GPError", "GPFitOptions", "exact_nlml", "hyp_penalty", "hyp_bounds", "validate_active", "fix_inactive",
            "pin_inactive"]
 
 LOG_2PI = float(np.log(2.0 * np.pi))
@@ -281,6 +282,58 @@ def _run_lbfgs(fun, x0, lo, hi, max_iter):
     return res
 
 
+def guarded_objective(objective):
+    """``objective(x) -> (value, gradient)`` with a :class:`GPError` (a kernel matrix that
+    cannot be factorised) turned into the value ``_FAIL_VALUE`` and a zero gradient, from
+    which L-BFGS-B backs off."""
+
+    def fun(x):
+        try:
+            return objective(x)
+        except GPError:
+            return _FAIL_VALUE, np.zeros_like(x)
+
+    return fun
+
+
+def run_record(objective: float, res) -> dict:
+    """One L-BFGS-B start as ``fit_info["runs"]`` stores it."""
+    return {"objective": float(objective), "iterations": int(res.nit), "evaluations": int(res.nfev),
+            "message": str(res.message)}
+
+
+def fit_record(options: "GPFitOptions", runs: list[dict], penalised, active: np.ndarray | None, **extra) -> dict:
+    """``fit_info`` of a fit: its restarts, iterations, runs, best penalised objective, the
+    ``extra`` items and the active-input mask where there is one."""
+    info = {"restarts": int(options.restarts), "max_iter": int(options.max_iter), "runs": runs,
+            "penalised_objective": penalised, **extra}
+    if active is not None:
+        info["active"] = active.astype(int).tolist()
+    return info
+
+
+@dataclass(frozen=True)
+class GPFitOptions:
+    """Options of :meth:`ExactGP.fit` (the sparse fit extends them: ``SparseFitOptions``).
+
+    ========  =======  ================================================================
+    option    default  meaning
+    ========  =======  ================================================================
+    restarts  2        further L-BFGS-B starts after start 0
+    max_iter  300      L-BFGS-B iterations per start
+    ls_max    100      ``hypCurb`` length-scale scale (in input standard deviations)
+    snr_max   500      ``hypCurb`` signal-to-noise scale
+    perturb   0.7      std of the log-space perturbation of start 0 for the restarts
+    ========  =======  ================================================================
+    """
+
+    restarts: int = 2
+    max_iter: int = 300
+    ls_max: float = 100.0
+    snr_max: float = 500.0
+    perturb: float = 0.7
+
+
 # --------------------------------------------------------------------------- NLML
 
 
@@ -421,19 +474,8 @@ class ExactGP(GPBase):
         return cls(X, Y, log_hyp)
 
     @classmethod
-    def fit(
-        cls,
-        X,
-        Y,
-        rng: np.random.Generator,
-        restarts: int = 2,
-        max_iter: int = 300,
-        init_log_hyp=None,
-        ls_max: float = 100.0,
-        snr_max: float = 500.0,
-        perturb: float = 0.7,
-        active=None,
-    ) -> "ExactGP":
+    def fit(cls, X, Y, rng: np.random.Generator, options: GPFitOptions | None = None, *, init_log_hyp=None,
+            active=None, **overrides) -> "ExactGP":
         """Evidence maximisation (eq. 2.17) with L-BFGS-B and analytic gradients.
 
         All outputs are optimised jointly as a sum of their independent
@@ -442,7 +484,9 @@ class ExactGP(GPBase):
         the ``restarts`` further starts perturbs it by ``N(0, perturb^2)`` in log
         space, drawn from ``rng``.  The best start is kept per output.  ``active (E, D)``
         restricts each output to a subset of the inputs (see the module docstring).
+        ``options`` (:class:`GPFitOptions`), with any of its fields overridden by keyword.
         """
+        opt = replace(options or GPFitOptions(), **overrides)
         X, Y = validate_data(X, Y)
         N, D = X.shape
         E = Y.shape[1]
@@ -458,22 +502,20 @@ class ExactGP(GPBase):
 
         def per_output(h):
             f, g, _ = exact_nlml(X, Y, h)
-            pf, pg = hyp_penalty(h, log_sx, ls_max, snr_max, active)
+            pf, pg = hyp_penalty(h, log_sx, opt.ls_max, opt.snr_max, active)
             return f + pf, g + pg
 
-        def fun(x):
-            try:
-                f, g = per_output(x.reshape(shape))
-            except GPError:
-                return _FAIL_VALUE, np.zeros_like(x)
+        def objective(x):
+            f, g = per_output(x.reshape(shape))
             return float(np.sum(f)), g.ravel()
 
+        fun = guarded_objective(objective)
         best_h = np.array(h0)
         best_f = np.full(E, np.inf)
         runs = []
-        for r in range(int(restarts) + 1):
-            start = h0 if r == 0 else h0 + perturb * rng.standard_normal(shape)
-            res = _run_lbfgs(fun, start.ravel(), lo.ravel(), hi.ravel(), max_iter)
+        for r in range(int(opt.restarts) + 1):
+            start = h0 if r == 0 else h0 + opt.perturb * rng.standard_normal(shape)
+            res = _run_lbfgs(fun, start.ravel(), lo.ravel(), hi.ravel(), opt.max_iter)
             h = res.x.reshape(shape)
             try:
                 f, _ = per_output(h)
@@ -482,18 +524,11 @@ class ExactGP(GPBase):
             better = f < best_f
             best_h[better] = h[better]
             best_f[better] = f[better]
-            runs.append(
-                {"objective": float(np.sum(f)), "iterations": int(res.nit), "evaluations": int(res.nfev),
-                 "message": str(res.message)}
-            )
+            runs.append(run_record(np.sum(f), res))
         if not np.all(np.isfinite(best_f)):
             e = int(np.flatnonzero(~np.isfinite(best_f))[0])
             raise GPError(f"output dimension {e}: no restart gave a factorisable kernel matrix")
-        info = {"restarts": int(restarts), "max_iter": int(max_iter), "runs": runs,
-                "penalised_objective": best_f.tolist()}
-        if active is not None:
-            info["active"] = active.astype(int).tolist()
-        return cls(X, Y, best_h, _fit_info=info)
+        return cls(X, Y, best_h, _fit_info=fit_record(opt, runs, best_f.tolist(), active))
 
     # ---------------------------------------------------------------- contract
     @property

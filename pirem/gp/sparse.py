@@ -13,6 +13,8 @@ clipped at 0 against round-off.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, replace
+
 import numpy as np
 from scipy.linalg import cho_solve, solve_triangular
 
@@ -21,23 +23,27 @@ from .exact import (
     ExactGP,
     GPBase,
     GPError,
+    GPFitOptions,
     _FAIL_VALUE,
     _check_query,
     _readonly,
     _run_lbfgs,
     cholesky_jitter,
     data_scales,
+    fit_record,
     fix_inactive,
+    guarded_objective,
     hyp_bounds,
     hyp_penalty,
     init_log_hyp_from_data,
+    run_record,
     validate_active,
     validate_data,
     validate_log_hyp,
 )
 from .kernel import se_kernel, split_log_hyp
 
-__all__ = ["SparseGP", "fitc_nlml"]
+__all__ = ["SparseFitOptions", "SparseGP", "fitc_nlml"]
 
 KM_MIN_PIVOT = 1e-10  # relative squared-pivot threshold for K_M (see module doc)
 
@@ -137,6 +143,111 @@ def fitc_nlml(X, Y, log_hyp, U):
     return F["nlml"], np.column_stack([g_ell, g_sf, g_sn]), g_U, F["jitter"]
 
 
+@dataclass(frozen=True)
+class SparseFitOptions(GPFitOptions):
+    """Options of :meth:`SparseGP.fit`: those of :class:`~pirem.gp.exact.GPFitOptions` with
+    other defaults for three of them, and the pseudo-inputs' and data subsets'.
+
+    ===============  =======  =============================================================
+    option           default  meaning
+    ===============  =======  =============================================================
+    restarts         1        further starts (new pseudo-inputs, perturbed hyperparameters)
+    max_iter         500      L-BFGS-B iterations per start
+    ls_max, snr_max  100, 500 ``hypCurb`` scales, as for the exact GP
+    perturb          0.3      std of the log-space perturbation of the hyperparameters
+    shared_inducing  True     one set of pseudo-inputs ``(M, D)`` for all outputs, else ``(E, M, D)``
+    n_subset         256      the start's exact GP is fitted on at most this many points
+    fit_points       None     the optimisation sees at most this many points (None: all)
+    ===============  =======  =============================================================
+    """
+
+    restarts: int = 1
+    max_iter: int = 500
+    perturb: float = 0.3
+    shared_inducing: bool = True
+    n_subset: int = 256
+    fit_points: int | None = None
+
+
+def _fit_subset(X: np.ndarray, Y: np.ndarray, fit_points: int | None, rng: np.random.Generator):
+    """The data the optimisation sees: at most ``fit_points`` rows drawn at random, in order."""
+    if fit_points is not None and fit_points < 1:
+        raise GPError(f"fit_points must be >= 1, got {fit_points}")
+    if fit_points is not None and X.shape[0] > fit_points:
+        keep = np.sort(rng.choice(X.shape[0], size=int(fit_points), replace=False))
+        return X[keep], Y[keep]
+    return X, Y
+
+
+def _start_log_hyp(X, Y, rng, opt: SparseFitOptions, init_log_hyp, active):
+    """Start 0 of the hyperparameters and their bounds ``(h0, lo, hi)``, each ``(E, D+2)``:
+    ``init_log_hyp``, else an :class:`ExactGP` fit on at most ``n_subset`` points (the data
+    initialisation where that subset's fit fails)."""
+    N, D = X.shape
+    lo_h, hi_h = hyp_bounds(X, Y)
+    exact = GPFitOptions(restarts=0, max_iter=150, ls_max=opt.ls_max, snr_max=opt.snr_max)
+    if init_log_hyp is not None:
+        h0 = validate_log_hyp(init_log_hyp, D, Y.shape[1])
+    elif N > opt.n_subset:
+        sub = rng.choice(N, size=opt.n_subset, replace=False)
+        try:
+            h0 = np.array(ExactGP.fit(X[sub], Y[sub], rng, exact, active=active).log_hyp)
+        except GPError:
+            h0 = init_log_hyp_from_data(X, Y)
+    else:
+        h0 = np.array(ExactGP.fit(X, Y, rng, exact, active=active).log_hyp)
+    h0, lo_h, hi_h = fix_inactive(h0, lo_h, hi_h, X, Y, active)
+    return np.clip(h0, lo_h, hi_h), lo_h, hi_h
+
+
+def _random_inducing(X: np.ndarray, M: int, E: int, shared: bool, rng: np.random.Generator) -> np.ndarray:
+    """Pseudo-inputs drawn from the data rows: ``(M, D)`` shared, else ``(E, M, D)``."""
+    N = X.shape[0]
+    if shared:
+        return X[rng.choice(N, size=M, replace=False)]
+    return np.stack([X[rng.choice(N, size=M, replace=False)] for _ in range(E)])
+
+
+@dataclass(frozen=True)
+class _FITCObjective:
+    """The penalised FITC NLML (eq. 2.57 plus ``hypCurb``) and its gradient over one vector:
+    the log-hyperparameters ``(E, D+2)``, then the pseudo-inputs standardised by the input
+    mean ``mx`` and std ``sx``."""
+
+    X: np.ndarray
+    Y: np.ndarray
+    ushape: tuple[int, ...]
+    sx: np.ndarray
+    mx: np.ndarray
+    opt: SparseFitOptions
+    active: np.ndarray | None
+
+    @property
+    def n_hyp(self) -> int:
+        return self.Y.shape[1] * (self.X.shape[1] + 2)
+
+    def pack(self, log_hyp: np.ndarray, inducing: np.ndarray) -> np.ndarray:
+        return np.concatenate([log_hyp.ravel(), ((inducing - self.mx) / self.sx).ravel()])
+
+    def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        nh = self.n_hyp
+        return x[:nh].reshape(self.Y.shape[1], self.X.shape[1] + 2), x[nh:].reshape(self.ushape) * self.sx + self.mx
+
+    def bounds(self, lo_h: np.ndarray, hi_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """L-BFGS-B bounds: the hyperparameters' boxes, the pseudo-inputs unbounded."""
+        free = int(np.prod(self.ushape))
+        return (np.concatenate([lo_h.ravel(), np.full(free, -np.inf)]),
+                np.concatenate([hi_h.ravel(), np.full(free, np.inf)]))
+
+    def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        h, U = self.unpack(x)
+        f, gh, gU, _ = fitc_nlml(self.X, self.Y, h, U)
+        pf, pg = hyp_penalty(h, np.log(self.sx), self.opt.ls_max, self.opt.snr_max, self.active)
+        if self.opt.shared_inducing:
+            gU = np.sum(gU, axis=0)
+        return float(np.sum(f + pf)), np.concatenate([(gh + pg).ravel(), (gU * self.sx).ravel()])
+
+
 class SparseGP(GPBase):
     """FITC GP per output with pseudo-inputs (eqs. 2.51-2.57).
 
@@ -178,24 +289,8 @@ class SparseGP(GPBase):
         return cls(X, Y, log_hyp, inducing)
 
     @classmethod
-    def fit(
-        cls,
-        X,
-        Y,
-        n_inducing: int,
-        rng: np.random.Generator,
-        shared_inducing: bool = True,
-        restarts: int = 1,
-        max_iter: int = 500,
-        init_log_hyp=None,
-        init_inducing=None,
-        n_subset: int = 256,
-        ls_max: float = 100.0,
-        snr_max: float = 500.0,
-        perturb: float = 0.3,
-        active=None,
-        fit_points: int | None = None,
-    ) -> "SparseGP":
+    def fit(cls, X, Y, n_inducing: int, rng: np.random.Generator, options: SparseFitOptions | None = None, *,
+            init_log_hyp=None, init_inducing=None, active=None, **overrides) -> "SparseGP":
         """Joint L-BFGS-B optimisation of log-hyperparameters and pseudo-inputs
         on the penalised FITC NLML (eq. 2.57) with analytic gradients.
 
@@ -208,16 +303,12 @@ class SparseGP(GPBase):
         mean and std.  ``active (E, D)`` restricts each output to a subset of the inputs
         (:func:`pirem.gp.exact.fix_inactive`).  With ``fit_points`` the optimisation sees
         at most that many data points drawn at random (its cost stops growing with N)
-        and the returned predictor conditions on all of them.
+        and the returned predictor conditions on all of them.  ``options``
+        (:class:`SparseFitOptions`), with any of its fields overridden by keyword.
         """
+        opt = replace(options or SparseFitOptions(), **overrides)
         X_all, Y_all = validate_data(X, Y)
-        if fit_points is not None and fit_points < 1:
-            raise GPError(f"fit_points must be >= 1, got {fit_points}")
-        if fit_points is not None and X_all.shape[0] > fit_points:
-            keep = np.sort(rng.choice(X_all.shape[0], size=int(fit_points), replace=False))
-            X, Y = X_all[keep], Y_all[keep]
-        else:
-            X, Y = X_all, Y_all
+        X, Y = _fit_subset(X_all, Y_all, opt.fit_points, rng)
         N, D = X.shape
         E = Y.shape[1]
         active = validate_active(active, D, E)
@@ -225,75 +316,32 @@ class SparseGP(GPBase):
         if M < 1:
             raise GPError(f"n_inducing must be >= 1, got {n_inducing}")
         M = min(M, N)
-        lo_h, hi_h = hyp_bounds(X, Y)
-        sx, _ = data_scales(X, Y)
-        mx = np.mean(X, axis=0)
-        log_sx = np.log(sx)
-        if init_log_hyp is not None:
-            h0 = validate_log_hyp(init_log_hyp, D, E)
-        elif N > n_subset:
-            sub = rng.choice(N, size=n_subset, replace=False)
-            try:
-                h0 = np.array(ExactGP.fit(X[sub], Y[sub], rng, restarts=0, max_iter=150,
-                                          ls_max=ls_max, snr_max=snr_max, active=active).log_hyp)
-            except GPError:
-                h0 = init_log_hyp_from_data(X, Y)
-        else:
-            h0 = np.array(ExactGP.fit(X, Y, rng, restarts=0, max_iter=150,
-                                      ls_max=ls_max, snr_max=snr_max, active=active).log_hyp)
-        h0, lo_h, hi_h = fix_inactive(h0, lo_h, hi_h, X, Y, active)
-        h0 = np.clip(h0, lo_h, hi_h)
-        ushape = (M, D) if shared_inducing else (E, M, D)
+        h0, lo_h, hi_h = _start_log_hyp(X, Y, rng, opt, init_log_hyp, active)
+        objective = _FITCObjective(X, Y, (M, D) if opt.shared_inducing else (E, M, D), data_scales(X, Y)[0],
+                                   np.mean(X, axis=0), opt, active)
         if init_inducing is not None:
             U_init = validate_inducing(init_inducing, D, E)
-            if U_init.shape != ushape:
-                raise GPError(f"init_inducing must have shape {ushape}, got {U_init.shape}")
-        nh = E * (D + 2)
-        lo = np.concatenate([lo_h.ravel(), np.full(int(np.prod(ushape)), -np.inf)])
-        hi = np.concatenate([hi_h.ravel(), np.full(int(np.prod(ushape)), np.inf)])
-
-        def unpack(x):
-            return x[:nh].reshape(E, D + 2), x[nh:].reshape(ushape) * sx + mx
-
-        def objective(x):
-            h, U = unpack(x)
-            f, gh, gU, _ = fitc_nlml(X, Y, h, U)
-            pf, pg = hyp_penalty(h, log_sx, ls_max, snr_max, active)
-            if shared_inducing:
-                gU = np.sum(gU, axis=0)
-            return float(np.sum(f + pf)), np.concatenate([(gh + pg).ravel(), (gU * sx).ravel()])
-
-        def fun(x):
-            try:
-                return objective(x)
-            except GPError:
-                return _FAIL_VALUE, np.zeros_like(x)
-
-        best = None
-        runs = []
-        for r in range(int(restarts) + 1):
+            if U_init.shape != objective.ushape:
+                raise GPError(f"init_inducing must have shape {objective.ushape}, got {U_init.shape}")
+        lo, hi = objective.bounds(lo_h, hi_h)
+        fun = guarded_objective(objective)
+        best, runs = None, []
+        for r in range(int(opt.restarts) + 1):
             if r == 0 and init_inducing is not None:
                 U0 = U_init
-            elif shared_inducing:
-                U0 = X[rng.choice(N, size=M, replace=False)]
             else:
-                U0 = np.stack([X[rng.choice(N, size=M, replace=False)] for _ in range(E)])
-            hs = h0 if r == 0 else h0 + perturb * rng.standard_normal(h0.shape)
-            x0 = np.concatenate([np.clip(hs, lo_h, hi_h).ravel(), ((U0 - mx) / sx).ravel()])
-            res = _run_lbfgs(fun, x0, lo, hi, max_iter)
+                U0 = _random_inducing(X, M, E, opt.shared_inducing, rng)
+            hs = h0 if r == 0 else h0 + opt.perturb * rng.standard_normal(h0.shape)
+            res = _run_lbfgs(fun, objective.pack(np.clip(hs, lo_h, hi_h), U0), lo, hi, opt.max_iter)
             f = fun(res.x)[0]
-            runs.append({"objective": float(f), "iterations": int(res.nit), "evaluations": int(res.nfev),
-                         "message": str(res.message)})
+            runs.append(run_record(f, res))
             if f < _FAIL_VALUE and (best is None or f < best[0]):
                 best = (f, res.x)
         if best is None:
             raise GPError("FITC fit failed: no restart gave a factorisable kernel matrix")
-        h, U = unpack(best[1])
-        info = {"restarts": int(restarts), "max_iter": int(max_iter), "runs": runs,
-                "penalised_objective": float(best[0]), "shared_inducing": bool(shared_inducing),
-                "fit_points": int(N)}
-        if active is not None:
-            info["active"] = active.astype(int).tolist()
+        h, U = objective.unpack(best[1])
+        info = fit_record(opt, runs, float(best[0]), active, shared_inducing=bool(opt.shared_inducing),
+                          fit_points=int(N))
         return cls(X_all, Y_all, h, U, _fit_info=info)
 
     # ---------------------------------------------------------------- contract
