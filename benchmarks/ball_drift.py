@@ -6,7 +6,7 @@ Prints max |y - y0| and the final y - y0 over ``--steps`` control steps for each
 and seed, y read from ``info["ball_position"]`` (world axes; equal to plate y at theta_y = 0),
 and the largest measured |theta_y| of the plate (commanded 0; a ball that swings the plate
 within a physics step shows here: 3e-8 rad for the soft balls before their plate was made
-effectively immovable, ``plant.PLATE_MASS_SCALE``; the drift then was sponge 0.048 m,
+effectively immovable, ``mount.PLATE_MASS_SCALE``; the drift then was sponge 0.048 m,
 water 0.020 m, now ~0.002 m).  The ball reaching the fence ends the symmetric part: with
 ``--sign 1`` it sits against the fence from ~2 s on and the sponge wanders ~3 cm along it.
 Run: ``python benchmarks/ball_drift.py [--kinds rigid,sponge] [--seeds 0,1,2] [--deg 3.5] [--sign -1]``.

@@ -287,7 +287,7 @@ def test_spec_default_is_the_difference_and_kalman_reaches_the_plant():
     try:
         assert (pl.cfg.velocity_estimate, pl.cfg.kalman_jerk_std) == ("kalman_ca", 2.0)
         pl.reset(np.random.default_rng(0))
-        assert pl._filter.order == 3 and pl._filter.process_std == 2.0
+        assert pl.sensor.filter.order == 3 and pl.sensor.filter.process_std == 2.0
     finally:
         pl.close()
 

@@ -15,7 +15,7 @@ the implicit solve expensive, and the cost grows with the vertex count (162 vert
 Breakaway: set down on a tilted plate the sponge rolls at 2 deg, but settled on a level
 plate that then tilts slowly (3 deg/s) it stays put up to ~3.9 deg (water: ~1.9 deg) before
 rolling away (first centimetre), at the centre as at 0.6 m (the plate is effectively
-immovable, ``plant.PLATE_MASS_SCALE``).  This is PyBullet's deformable contact, not a
+immovable, ``mount.PLATE_MASS_SCALE``).  This is PyBullet's deformable contact, not a
 parameter of ours; the learning has to cope.
 
 ``sponge``  0.2 kg, k = 1000, damped: consistent; ~45 % of 5/7 g sin(theta) at 5 deg,
@@ -136,3 +136,38 @@ def soft_vertices(client: int, body: int) -> np.ndarray:
     """World coordinates ``(V, 3)`` of a soft body's simulation-mesh vertices."""
     _, verts = p.getMeshData(body, flags=p.MESH_DATA_SIMULATION_MESH, physicsClientId=client)
     return np.asarray(verts, dtype=float)
+
+
+@dataclass(frozen=True)
+class Ball:
+    """A ball in the world: its body and whether its centre is a soft mesh's centroid."""
+
+    client: int
+    body: int
+    soft: bool
+
+    def centre(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """World position of the centre and, for a soft ball, its vertices ``(V, 3)`` (else ``None``)."""
+        if self.soft:
+            verts = soft_vertices(self.client, self.body)
+            return verts.mean(axis=0), verts
+        pos, _ = p.getBasePositionAndOrientation(self.body, physicsClientId=self.client)
+        return np.asarray(pos, dtype=float), None
+
+
+def place_ball(client: int, kind: str, radius: float, centre: np.ndarray, rot: np.ndarray, velocity: np.ndarray,
+               workdir: Path, rng: np.random.Generator) -> Ball:
+    """A ball of ``kind`` at ``centre`` moving at ``velocity (2,)`` in the coordinates of the
+    plate of rotation ``rot``; a rigid ball rolls (spin ``n x v / r``), a soft one slides."""
+    if kind in SOFT_BALLS:
+        body = create_soft_ball(client, kind, radius, centre, workdir)
+        if np.any(velocity):
+            p.resetBaseVelocity(body, linearVelocity=list(rot @ np.array([velocity[0], velocity[1], 0.0])),
+                                physicsClientId=client)
+        return Ball(client, body, True)
+    body = (create_lumpy_ball(client, radius, centre, rng) if kind == "rice"
+            else create_rigid_ball(client, radius, centre))
+    v_world = rot @ np.array([velocity[0], velocity[1], 0.0])
+    w_world = np.cross(rot[:, 2], v_world) / radius
+    p.resetBaseVelocity(body, list(v_world), list(w_world), physicsClientId=client)
+    return Ball(client, body, False)

@@ -18,7 +18,7 @@ import pybullet as p
 
 from ..poses import tilt_quaternion
 from .iiwa import urdf_path
-from .plant import PLATE_THICKNESS
+from .mount import PLATE_THICKNESS
 
 
 @dataclass
