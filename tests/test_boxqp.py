@@ -5,7 +5,7 @@ import itertools
 import numpy as np
 import pytest
 
-from pirem.control.boxqp import box_qp
+from pirem.control.boxqp import BoxQPOptions, box_qp
 
 pytestmark = pytest.mark.fast   # unit and oracle tests: the fast tier
 
@@ -164,3 +164,31 @@ def test_max_iterations_status_1():
 def test_bad_bounds():
     with pytest.raises(ValueError):
         box_qp(np.eye(1), np.zeros(1), [1.0], [0.0])
+
+
+def test_line_search_backtracks_to_the_armijo_step_of_the_newton_direction():
+    """Unconstrained, the Newton step d = -H^{-1} g from 0 gives f(0) - f(a d) = a L (1 - a/2)
+    with L = -g^T d, so the Armijo ratio is 1 - a/2: with armijo 0.6 the full step fails and
+    a = step_dec = 0.6 (ratio 0.7) is taken; with min_step 0.7 the line search fails."""
+    rng = np.random.default_rng(8)
+    H = random_spd(rng, 4)
+    g = rng.standard_normal(4)
+    newton = -np.linalg.solve(H, g)
+    res = box_qp(H, g, -np.inf, np.inf, x0=np.zeros(4), max_iter=1, armijo=0.6, step_dec=0.6)
+    assert res.status == 1
+    np.testing.assert_allclose(res.x, 0.6 * newton, rtol=1e-10, atol=1e-12)
+    failed = box_qp(H, g, -np.inf, np.inf, x0=np.zeros(4), options=BoxQPOptions(armijo=0.6, min_step=0.7))
+    assert failed.status == 2 and not failed.converged
+    np.testing.assert_array_equal(failed.x, np.zeros(4))
+
+
+def test_options_and_their_keyword_overrides_agree():
+    rng = np.random.default_rng(9)
+    H = random_spd(rng, 5)
+    g = 5.0 * rng.standard_normal(5)
+    a = box_qp(H, g, -0.3, 0.3, options=BoxQPOptions(max_iter=2, step_dec=0.5))
+    b = box_qp(H, g, -0.3, 0.3, options=BoxQPOptions(max_iter=7), max_iter=2, step_dec=0.5)
+    assert a.iterations == b.iterations == 2
+    np.testing.assert_array_equal(a.x, b.x)
+    with pytest.raises(TypeError):
+        box_qp(H, g, -0.3, 0.3, max_iters=2)

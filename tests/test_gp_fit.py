@@ -18,7 +18,7 @@ from scipy.stats import multivariate_normal  # noqa: E402
 from pirem.gp import ExactGP, GPError, SparseGP, fit_gp  # noqa: E402
 from pirem.gp.exact import cholesky_jitter, exact_nlml, hyp_penalty  # noqa: E402
 from pirem.gp.kernel import se_kernel  # noqa: E402
-from pirem.gp.sparse import fitc_nlml  # noqa: E402
+from pirem.gp.sparse import SparseFitOptions, _FITCObjective, fitc_nlml  # noqa: E402
 
 
 # ----------------------------------------------------------------- oracles
@@ -154,6 +154,29 @@ def test_penalty_gradient_matches_finite_differences(problem):
     assert pen[0] > 1.0 and pen[1] > 1.0
     fd = central_fd(lambda x: np.sum(hyp_penalty(x, log_sx)[0]), h, eps=1e-7)
     assert_grad_close(g, fd)
+
+
+@pytest.mark.fast
+@pytest.mark.parametrize("shared", [True, False])
+def test_packed_fitc_objective_gradient_matches_finite_differences(problem, shared):
+    """The optimiser's vector (hyperparameters, standardised pseudo-inputs): its gradient
+    chains the FITC and penalty gradients through the standardisation and, for shared
+    pseudo-inputs, the sum over outputs."""
+    X, Y, log_hyp, U = problem
+    h = log_hyp.copy()
+    h[0, 0] = 5.0                       # the length-scale penalty active
+    Ue = U if shared else np.stack([U, U[::-1] + 0.3])
+    active = np.array([[True, True, False], [True, True, True]])
+    sx, mx = np.std(X, axis=0), np.mean(X, axis=0)
+    obj = _FITCObjective(X, Y, Ue.shape, sx, mx, SparseFitOptions(shared_inducing=shared), active)
+    x = obj.pack(h, Ue)
+    h_back, U_back = obj.unpack(x)
+    np.testing.assert_allclose(h_back, h, rtol=0, atol=0)
+    np.testing.assert_allclose(U_back, Ue, rtol=1e-14, atol=1e-14)
+    value, grad = obj(x)
+    pen = hyp_penalty(h, np.log(sx), active=active)[0]
+    assert value == pytest.approx(np.sum(fitc_nlml(X, Y, h, Ue)[0]) + np.sum(pen), rel=1e-12)
+    assert_grad_close(grad, central_fd(lambda z: obj(z)[0], x))
 
 
 # ----------------------------------------------------------------- predictions
