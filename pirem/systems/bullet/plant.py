@@ -325,6 +325,8 @@ class BulletBallPlate:
         return np.full(self.state_dim, np.nan)
 
     def _end(self, status: str, message: str, obs: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """End the episode with ``status``: NaN state and info, or the last measurement where the
+        observation ``obs`` is finite; every later step hands them back."""
         self._dead = message
         info: dict[str, Any] = dict(status=status, message=message, fence_contact=False,
                                     true_state=self._fail_state(), tilt=self.mount.driven_tilt(self.actuator),
