@@ -86,9 +86,10 @@ def test_rollout_adds_episodes(trained):
     from pirem.store import RunReader
 
     _, run, _ = trained
+    before = len(RunReader(run).rollouts(kind="eval"))     # the training's evaluation episodes
     res = pirem("rollout", run, "--episodes", 2)
     assert res.returncode == 0, res.stderr
-    evals = RunReader(run).rollouts(kind="eval")
+    evals = RunReader(run).rollouts(kind="eval")[before:]
     assert len(evals) == 2
     written = evals[0]["file"]
     assert f"wrote {written}: 2 episodes, 2 met the success criterion" in res.stdout.splitlines()
@@ -218,7 +219,8 @@ def test_every_stored_message_validates_against_its_schema(tmp_path, algorithm):
         predicted = [f for f, topic in times if topic == "/prediction"]
         assert predicted
         for f in predicted:                              # Foxglove overlays prediction and rollout
-            assert times[(f, "/prediction")] == times[(f, "/rollout/step")]
+            predicted_times = times[(f, "/prediction")]      # the training rollout's steps come first
+            assert predicted_times == times[(f, "/rollout/step")][:len(predicted_times)]
         assert ("/policy_search/iteration" if algorithm == "pilco" else "/ilqr/iteration") in topics
 
 

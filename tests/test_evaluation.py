@@ -20,9 +20,10 @@ DT = 0.025
 
 
 def pendulum_spec(episodes: int):
-    """Two never-successful iterations of open-loop PIREM-iLQR on the pendulum."""
+    """Two never-successful iterations of open-loop PIREM-iLQR on the pendulum, judged on the
+    training rollout (the rule that works with any number of evaluation episodes)."""
     spec = load_spec(PENDULUM)
-    success = spec.stop.success.model_copy(update={"tolerance": 1e-12})
+    success = spec.stop.success.model_copy(update={"tolerance": 1e-12, "judged_by": "rollout"})
     return spec.model_copy(update={"stop": spec.stop.model_copy(update={
         "max_rollouts": 2, "evaluation_episodes": episodes, "success": success})})
 
@@ -103,6 +104,7 @@ def test_train_prints_the_evaluation_episodes(tmp_path):
 
     data = yaml.safe_load((ROOT / "experiments" / "pendulum" / "ilqr.yaml").read_text())
     data["stop"] = {**data.get("stop", {}), "evaluation_episodes": 2}
+    data["stop"]["success"] = {**data["stop"]["success"], "judged_by": "rollout"}
     spec = tmp_path / "ilqr-eval.yaml"
     spec.write_text(yaml.safe_dump(data))
     res = run_cli("train", spec, "--out", tmp_path / "runs")
