@@ -302,11 +302,13 @@ class IlqrSpec(Strict):
         "near the data its GP was trained on (not in the thesis)")
     belief_alphas: list[float] | None = Field(
         None, description="line-search parameters of belief-space iLQR (default 11 values 1 .. 1e-3)")
-    model_feedback: Literal["state", "deviation"] = Field(
+    model_feedback: Literal["state", "deviation", "learned"] = Field(
         "state", description="closed-loop PIREM-iLQR: the approximate model's gains K^a act on the whole "
         "residual, u = w + K^a (x - x^a) + K^r (x - x^a - mu) (state, Algorithm 4), or on the deviation from "
         "the predicted mean, u = c + (K^a + K^r) (x - x^a - mu) (deviation: the planned control c is the mean "
-        "total control, so the box |c| <= u_max keeps it executable; not in the thesis)")
+        "total control, so the box |c| <= u_max keeps it executable; not in the thesis), or not at all once a "
+        "residual GP is learned, u = c + K^r (x - x^a - mu) (learned: the gains come from the learned belief "
+        "dynamics alone; the model plan of iteration 0 runs with K^a; not in the thesis)")
 
 
 class InputGroup(Strict):
@@ -532,8 +534,9 @@ class ExperimentSpec(Strict):
                 raise ValueError(f"cost.final_steps weighs the states of belief-space iLQR, not {self.algorithm}'s")
             if self.cost.final_steps > self.horizon:
                 raise ValueError(f"cost.final_steps ({self.cost.final_steps}) exceeds the horizon ({self.horizon})")
-        if self.ilqr.model_feedback == "deviation" and self.algorithm != "pirem-ilqr-closed":
-            raise ValueError(f"ilqr.model_feedback: deviation is closed-loop PIREM-iLQR's, not {self.algorithm}'s")
+        if self.ilqr.model_feedback != "state" and self.algorithm != "pirem-ilqr-closed":
+            raise ValueError(f"ilqr.model_feedback: {self.ilqr.model_feedback} is closed-loop PIREM-iLQR's, "
+                             f"not {self.algorithm}'s")
         if p.input_groups:
             if self.algorithm not in ("pilco", "pirem"):
                 raise ValueError("policy.input_groups shapes the RBF policy of pilco and pirem, "

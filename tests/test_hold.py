@@ -111,6 +111,7 @@ def test_evaluation_workers_give_the_episodes_run_in_turn():
     ("cost.final_steps", 20, "pilco", "cost.final_steps weighs the states of belief-space iLQR"),
     ("cost.final_steps", 500, "pirem-ilqr-closed", "exceeds the horizon"),
     ("ilqr.model_feedback", "deviation", "pirem-ilqr-open", "model_feedback: deviation is closed-loop"),
+    ("ilqr.model_feedback", "learned", "pilco-ilqr", "model_feedback: learned is closed-loop"),
 ])
 def test_settings_that_an_algorithm_would_ignore_are_errors(key, value, algorithm, message):
     data = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d" / "pirem-ilqr-closed.yaml").read_text())

@@ -93,10 +93,10 @@ def test_train_swings_up_within_ten_rollouts(tmp_path, mode):
     assert summaries[-1]["success"] and len(summaries) <= 10
 
 
-def deviation_spec(horizon: int = 10):
+def deviation_spec(horizon: int = 10, mode: str = "deviation"):
     spec = load_spec(SPECS["closed"])
     return spec.model_copy(update={"horizon": horizon, "ilqr": spec.ilqr.model_copy(
-        update={"belief_max_iter": 4, "max_iter": 15, "model_feedback": "deviation", "belief_feedback": True})})
+        update={"belief_max_iter": 4, "max_iter": 15, "model_feedback": mode, "belief_feedback": True})})
 
 
 def test_model_feedback_on_the_deviation_keeps_the_planned_mean_control_in_the_box():
@@ -127,7 +127,40 @@ def test_model_feedback_on_the_deviation_keeps_the_planned_mean_control_in_the_b
             np.testing.assert_allclose(fd, res_a.K[t] + K_r, rtol=1e-5, atol=1e-8)
 
 
-@pytest.mark.parametrize("alg", ["pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-closed", "deviation"])
+def test_learned_feedback_executes_the_belief_gains_alone():
+    """``ilqr.model_feedback: learned``: the model plan runs with ``K^a``; a residual plan's executed
+    control is the plan's control at the predicted mean and its gain is ``K^r`` alone (central
+    differences), and the belief was propagated with the gains executed before (``K^a``)."""
+    from pirem.algorithms.build import build_experiment
+    from pirem.algorithms.loop import execute
+
+    spec = deviation_spec(mode="learned")
+    exp = build_experiment(spec)
+    hist, plans = [], []
+    for k in range(2):
+        rng = np.random.default_rng([0, k])
+        plans.append(exp.algorithm.plan(k, hist, rng))
+        hist.append(execute(exp, plans[-1].policy, rng))
+    res_a = exp.algorithm.nominal()[0]
+    h = 1e-6
+    model_plan, plan = plans
+    fd0 = np.stack([(model_plan.policy(res_a.x[3] + h * e, 3) - model_plan.policy(res_a.x[3] - h * e, 3)) / (2 * h)
+                    for e in np.eye(2)], axis=1)
+    np.testing.assert_allclose(fd0, res_a.K[3], rtol=1e-5, atol=1e-8)
+    c, x_mean, u_max = plan.trajectory["u"], plan.prediction[0], exp.u_max
+    checked = 0
+    for t in range(spec.horizon):
+        np.testing.assert_allclose(plan.policy(x_mean[t], t), np.clip(c[t], -u_max, u_max), atol=1e-12)
+        if np.all(np.abs(c[t]) < 0.9 * u_max):
+            fd = np.stack([(plan.policy(x_mean[t] + h * e, t) - plan.policy(x_mean[t] - h * e, t)) / (2 * h)
+                           for e in np.eye(2)], axis=1)
+            np.testing.assert_allclose(fd, plan.trajectory["K"][t][:, :2], rtol=1e-5, atol=1e-8)
+            checked += 1
+    assert checked > 0
+    assert not np.allclose(plan.trajectory["K"][:, :, :2], res_a.K)   # not the model's gains
+
+
+@pytest.mark.parametrize("alg", ["pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-closed", "deviation", "learned"])
 def test_restore_gives_the_uninterrupted_plan(alg):
     """``restore(policy, gp_snapshot)`` (used by ``--resume``) reproduces the warm starts."""
     import json
@@ -135,8 +168,8 @@ def test_restore_gives_the_uninterrupted_plan(alg):
     from pirem.algorithms.build import build_experiment
     from pirem.algorithms.loop import execute, policy_from_message, policy_message
 
-    if alg == "deviation":
-        spec = deviation_spec()
+    if alg in ("deviation", "learned"):
+        spec = deviation_spec(mode=alg)
     else:
         spec = load_spec(ROOT / "experiments" / "pendulum" / f"{alg}.yaml")
         spec = spec.model_copy(update={"horizon": 10, "ilqr": spec.ilqr.model_copy(

@@ -26,6 +26,13 @@
   limit the plant enforces; with ``K^a Delta x`` on the whole residual the planned mean control
   ``w + K^a Delta mu_bar`` leaves the box wherever the real system lags the model (the sponge
   ball), and the belief predicts tilt changes the plant cannot make.
+* ``ilqr.model_feedback: learned`` (closed-loop, not in the thesis): once a residual GP is learned
+  the executed gains are the belief-space iLQR's alone, ``u = c + K^r (Delta x - Delta mu_bar)``;
+  the belief is propagated with the gains executed last (``K^a`` before the first residual
+  search).  The model's gains come from a model without the real ball's stiction and lag: on the
+  tilt *rate* they act as an integral of the position error, which winds the plate up against a
+  ball that sticks short of the centre until it breaks away and rolls through (stick-slip);
+  the learned belief knows where the ball does not respond.
 """
 from __future__ import annotations
 
@@ -92,6 +99,11 @@ class PiremIlqr:
         """Whether the model's gains act on the deviation from the predicted mean (``ilqr.model_feedback``)."""
         return self.closed_loop and self.spec.ilqr.model_feedback == "deviation"
 
+    @property
+    def learned_gains_only(self) -> bool:
+        """Whether the residual plans execute the learned gains alone (``ilqr.model_feedback: learned``)."""
+        return self.closed_loop and self.spec.ilqr.model_feedback == "learned"
+
     def restore(self, policy, gp_snapshot: dict | None) -> None:
         """Warm starts of a resumed run: the last residual plan and GP hyperparameters."""
         if isinstance(policy, SuperposedPolicy):
@@ -133,6 +145,10 @@ class PiremIlqr:
         K_c = self._Kr_prev if spec.ilqr.belief_feedback else None
         if self.on_deviation:                   # the model's gains on the deviation from the mean only
             K_mean, K_c = None, res_a.K + (0.0 if K_c is None else K_c)
+        elif self.learned_gains_only:           # propagated with the gains executed last
+            K_mean = None
+            if spec.ilqr.belief_feedback and K_c is None:
+                K_c = res_a.K                   # the first residual search: the model plan's gains
         else:
             K_mean = K_a
             if K_c is None and spec.ilqr.belief_feedback and spec.ilqr.belief_feedback_init == "model":
@@ -152,6 +168,8 @@ class PiremIlqr:
         self._log_hyp = np.array(gp.log_hyp)
         if self.on_deviation:
             policy = superposed_policy(x_a, u_a, None, bp.mean, res.u - u_a, K_a + bp.K_mean, self.u_max)
+        elif self.learned_gains_only:
+            policy = superposed_policy(x_a, u_a, None, bp.mean, res.u - u_a, bp.K_mean, self.u_max)
         else:
             policy = superposed_policy(x_a, u_a, K_a, bp.mean, res.u - u_a, bp.K_mean, self.u_max)
         return Plan(policy=policy, policy_search_s=elapsed, ilqr_trace=res.trace,
