@@ -5,8 +5,8 @@ without the covariance neither variant converges (thesis 2.6).  The control is
 deterministic, i.e. the state-control covariance is zero at prediction (thesis 2.6).
 
 * :class:`GPBeliefDynamics` -- PILCO-iLQR: ``b' = F(b, u)`` by moment matching of the
-  transition GP on ``[x, sin/cos(angles), u]`` (eqs. 2.20-2.22); analytic Jacobians
-  (:func:`pirem.gp.propagate` derivatives chained through the trig features).
+  transition GP on ``[x, sin/cos(angles), u]`` (eqs. 2.20-2.22); analytic Jacobians: the
+  tangents of the chained step (:mod:`pirem.belief`) w.r.t. ``[b, u]``.
 * :class:`ResidualBeliefDynamics` -- PIREM-iLQR: belief over ``Delta x = x^r - x^a``,
   residual GP on ``xi = [x^a_t, u^a_t, Delta x, Delta u]`` predicting
   ``Delta x_{t+1} - Delta x_t`` (eqs. 2.58-2.62, 2.66), time-varying through the constant
@@ -29,8 +29,9 @@ covariance otherwise explodes at an unstable target and iLQR lets the mean fall)
 prior mean, ``ilqr.belief_restarts`` restarts a stalled iLQR from perturbed controls
 (:func:`belief_ilqr_restarts`).
 
-Forward passes evaluate all line-search candidates at once through the batched Gaussian
-blocks (:func:`pirem.gp.moments.propagate_batch`, :func:`pirem.features.augment_moments`);
+Both dynamics are one chained step of the blocks of :mod:`pirem.belief` (no moment of their
+own): forward passes evaluate all line-search candidates at once, the Jacobians of a whole
+trajectory come from one batched pass with the unit tangents of ``[b, u]``;
 a candidate whose covariance stops being positive definite is an infinite-cost candidate
 (:func:`rowwise`), counted in the plan's record.
 """
@@ -42,9 +43,10 @@ import numpy as np
 
 from ..control.ilqr import ILQRResult, NonFiniteRolloutError, ilqr
 from ..control.trig_cost import TrigSaturatingCost
-from ..features import augment_moments
+from ..belief import (Belief, gp_moments, gp_transition_input, linear_prior, next_state, packed_jacobian,
+                      superposed_belief, unit_tangents)
 from ..gaussian import belief_dim, pack, unpack, unpack_jacobian
-from ..gp.moments import se_function_of, propagate, propagate_batch
+from ..gp.moments import se_function_of
 from .costs import saturating_cost
 
 __all__ = [
@@ -234,62 +236,45 @@ class BeliefCost:
 
 
 # -------------------------------------------------------------------------- dynamics
-def _gp_belief_jacobian(gp, mt, st, Jm, Js, n: int, x_rows: slice, blk: slice, prior=None):
-    """One GP belief step ``m' = m + M``, ``s' = s + S + C_x + C_x^T + diag(sn^2)`` and its
-    Jacobian w.r.t. a parameter vector ``p = [b, u]`` (``b`` the packed belief).
+class _PackedDynamics:
+    """``b' = F(b, u, t)`` on packed beliefs from one chained step ``_next(x, u, du, t)``
+    (:mod:`pirem.belief`): the batched values and, with the unit tangents of ``[b, u]``,
+    the Jacobians of a whole trajectory in one batched pass."""
 
-    ``mt (D,), st (D,D)`` is the Gaussian GP input, ``Jm (D,P)`` the Jacobian of ``mt`` and
-    ``Js (d,d,P)`` that of the only non-zero block ``st[blk, blk]``; ``x_rows`` are the rows
-    of the GP's ``C = cov[input, f]`` that belong to the belief variable itself.  Returns
-    ``(b' (L,), db'/dp (L,P))`` (analytic: :func:`pirem.gp.propagate` derivatives, eq. 2.22).
-    ``prior = (G (n,q), zs)`` adds a linear prior mean ``G z`` of the inputs ``z = input[zs]``
-    (``zs`` starts at ``blk.start`` and contains ``blk`` and ``x_rows``).
-    """
-    M, S, C, g = propagate(gp, mt, st, derivatives=True)
-    E = M.size
-    D = mt.size
-    P = Jm.shape[1]
-    d = Js.shape[0]
-    Jsf = Js.reshape(d * d, P)
-    L = belief_dim(n)
+    failures: list[str]
 
-    def lin(dXdm, dXds, rows):
-        return (dXdm.reshape(rows, D) @ Jm
-                + dXds[..., blk, blk].reshape(rows, d * d) @ Jsf)
+    def __call__(self, b, u, t=None) -> np.ndarray:
+        """Batched ``b (B,L), u (B,m) [, t (B,)] -> b' (B,L)`` (eqs. 2.21-2.22); rows whose
+        covariance fails to factorise come back as NaN (:func:`rowwise`)."""
+        b = np.atleast_2d(b)
+        u = np.atleast_2d(np.asarray(u, dtype=np.float64))
+        t = np.zeros(b.shape[0], dtype=int) if t is None else np.broadcast_to(np.asarray(t, dtype=int), b.shape[:1])
+        return rowwise(self._step, b, u, t, failures=self.failures)
 
-    dM = lin(g.dMdm, g.dMds, E)                                    # (E,P)
-    dS = lin(g.dSdm, g.dSds, E * E).reshape(E, E, P)
-    dC = lin(g.dCdm[x_rows], g.dCds[x_rows], n * E).reshape(n, E, P)
-    Cx = C[x_rows]
-    if prior is not None:
-        G, zs = prior
-        q = G.shape[1]
-        Jsz = np.zeros((q, q, P))                                     # d st[zs, zs] / dp
-        w = blk.stop - blk.start
-        Jsz[:w, :w] = Js
-        sz = st[zs, zs]
-        Cz = C[zs]
-        dCz = lin(g.dCdm[zs], g.dCds[zs], q * E).reshape(q, E, P)
-        GCz = G @ Cz
-        M = M + G @ mt[zs]
-        S = S + G @ sz @ G.T + GCz + GCz.T
-        xo = x_rows.start - zs.start
-        Cx = Cx + sz[xo:xo + n] @ G.T
-        dM = dM + G @ Jm[zs]
-        dGC = np.einsum("iq,qep->iep", G, dCz)
-        dS = (dS + np.einsum("iq,qrp,jr->ijp", G, Jsz, G) + dGC + np.swapaxes(dGC, 0, 1))
-        dC = dC + np.einsum("irp,jr->ijp", Jsz[xo:xo + n], G)
-    dmdb, dsdb = unpack_jacobian(n)
-    Jb_m = np.zeros((n, P))
-    Jb_m[:, :L] = dmdb
-    Jb_s = np.zeros((n, n, P))
-    Jb_s[:, :, :L] = dsdb
-    dm1 = Jb_m + dM
-    ds1 = Jb_s + dS + dC + np.swapaxes(dC, 0, 1)
-    return (M, S, Cx), pack(dm1.T, np.moveaxis(ds1, -1, 0)).T
+    def _step(self, b, u, t):
+        x = self._next(Belief(*unpack(b)), u, None, t)
+        return pack(x.m, x.s)
+
+    def _jacobians(self, b, u, t):
+        b = np.atleast_2d(np.asarray(b, dtype=np.float64))
+        u = np.atleast_2d(np.asarray(u, dtype=np.float64))
+        x, du = unit_tangents(b, u.shape[1])
+        b1, J = packed_jacobian(self._next(x, u, du, np.asarray(t, dtype=int).reshape(-1)))
+        L = b.shape[1]
+        return b1, J[:, :, :L], J[:, :, L:]
+
+    def step_packed(self, b, u, t: int | None = None):
+        """``(b', db'/db (L,L), db'/du (L,m))`` of one step (analytic, eqs. 2.21-2.22)."""
+        b1, fx, fu = self._jacobians(b, u, [0 if t is None else int(t)])
+        return b1[0], fx[0], fu[0]
+
+    def derivatives(self, b, u, t=None):
+        """Analytic Jacobians along a trajectory: ``fx (T,L,L)``, ``fu (T,L,m)``."""
+        tt = np.arange(np.atleast_2d(b).shape[0]) if t is None else t
+        return self._jacobians(b, u, tt)[1:]
 
 
-class GPBeliefDynamics:
+class GPBeliefDynamics(_PackedDynamics):
     """PILCO-iLQR belief dynamics ``b' = F(b, u)`` with a deterministic control (thesis 2.6).
 
     The GP input is ``[x, sin/cos(x[angle_idx]), u]`` (full state kept, the columns of
@@ -310,134 +295,33 @@ class GPBeliefDynamics:
     def time_varying(self) -> bool:
         return self.K_c is not None
 
-    def _input_batch(self, m, s, u, t):
-        Bn, n = m.shape
-        k = u.shape[1]
-        if self.K_c is None:
-            My, Sy, _ = augment_moments(m, s, self.angle_idx)
-            Dy = My.shape[1]
-            st = np.zeros((Bn, Dy + k, Dy + k))
-            st[:, :Dy, :Dy] = Sy
-            return np.concatenate([My, u], axis=1), st
-        K = self.K_c[np.asarray(t, dtype=int)]                    # (B,m,n)
-        A = np.concatenate([np.broadcast_to(np.eye(n), (Bn, n, n)), K], axis=1)
-        Mz, Sz, _ = augment_moments(np.concatenate([m, u], axis=1), A @ s @ np.swapaxes(A, 1, 2),
-                                    self.angle_idx)
-        perm = self._perm(n, k)
-        return Mz[:, perm], Sz[:, perm][:, :, perm]
-
-    def _perm(self, n, k):
-        J = n + k
-        return np.r_[np.arange(n), np.arange(J, J + 2 * len(self.angle_idx)), np.arange(n, J)]
-
-    def __call__(self, b, u, t=None) -> np.ndarray:
-        """Batched ``b (B,L), u (B,m) [, t (B,)] -> b' (B,L)`` (eqs. 2.21-2.22); rows whose
-        covariance fails to factorise come back as NaN (:func:`rowwise`)."""
-        b = np.atleast_2d(b)
-        u = np.atleast_2d(np.asarray(u, dtype=np.float64))
-        t = np.zeros(b.shape[0], dtype=int) if t is None else np.broadcast_to(np.asarray(t, dtype=int), b.shape[:1])
-        return rowwise(self._step, b, u, t, failures=self.failures)
-
-    def _step(self, b, u, t):
-        m, s = unpack(b)
-        n = m.shape[1]
-        mt, st = self._input_batch(m, s, u, t)
-        MD, SD, CD = propagate_batch(self.gp, mt, st)
-        Cx = CD[:, :n]
-        s1 = s + SD + Cx + np.swapaxes(Cx, 1, 2) + np.diag(self.gp.sn2)
-        return pack(m + MD, s1)
-
-    def step_packed(self, b, u, t: int | None = None):
-        """``(b', db'/db (L,L), db'/du (L,m))`` of one step (analytic, eqs. 2.21-2.22)."""
-        n = self.n
-        L = belief_dim(n)
-        mu, Sig = unpack(b)
-        u = np.asarray(u, dtype=np.float64).reshape(-1)
-        k = u.size
-        dmdb, dsdb = unpack_jacobian(n)
-        if self.K_c is not None:
-            # joint z = [x; u] ~ N([mu; u], A Sig A^T), A = [I; K]; features of the joint
-            A = np.vstack([np.eye(n), self.K_c[int(t)]])
-            J = n + k
-            Jzm = np.zeros((J, L + k))
-            Jzm[:n, :L] = dmdb
-            Jzm[n:, L:] = np.eye(k)
-            Jzs = np.zeros((J, J, L + k))
-            Jzs[:, :, :L] = np.einsum("ik,jl,klp->ijp", A, A, dsdb)
-            Mz, Sz, _, da = augment_moments(np.r_[mu, u], A @ Sig @ A.T, self.angle_idx, derivatives=True)
-            E = Mz.size
-            dM = da.dMdm @ Jzm + da.dMds.reshape(E, J * J) @ Jzs.reshape(J * J, L + k)
-            dS = (da.dSdm.reshape(E * E, J) @ Jzm
-                  + da.dSds.reshape(E * E, J * J) @ Jzs.reshape(J * J, L + k)).reshape(E, E, L + k)
-            perm = self._perm(n, k)
-            mt, st = Mz[perm], Sz[np.ix_(perm, perm)]
-            Jm, Js = dM[perm], dS[np.ix_(perm, perm)]
-            blk = slice(0, E)
-        else:
-            if self.angle_idx:
-                My, Sy, _, da = augment_moments(mu, Sig, self.angle_idx, derivatives=True)
-                Dy = My.size
-                dMy = da.dMdm @ dmdb + da.dMds.reshape(Dy, n * n) @ dsdb.reshape(n * n, L)
-                dSy = (da.dSdm.reshape(Dy * Dy, n) @ dmdb
-                       + da.dSds.reshape(Dy * Dy, n * n) @ dsdb.reshape(n * n, L)).reshape(Dy, Dy, L)
-            else:
-                My, Sy, Dy, dMy, dSy = mu, Sig, n, dmdb, dsdb
-            D = Dy + k
-            mt = np.concatenate([My, u])
-            st = np.zeros((D, D))
-            st[:Dy, :Dy] = Sy
-            Jm = np.zeros((D, L + k))
-            Jm[:Dy, :L] = dMy
-            Jm[Dy:, L:] = np.eye(k)
-            Js = np.zeros((Dy, Dy, L + k))
-            Js[:, :, :L] = dSy
-            blk = slice(0, Dy)
-        (M, S, Cx), Jb = _gp_belief_jacobian(self.gp, mt, st, Jm, Js, n, slice(0, n), blk)
-        s1 = Sig + S + Cx + Cx.T + np.diag(self.gp.sn2)
-        return pack(mu + M, s1), Jb[:, :L], Jb[:, L:]
-
-    def derivatives(self, b, u, t=None):
-        """Analytic Jacobians along a trajectory: ``fx (T,L,L)``, ``fu (T,L,m)``."""
-        b, u = np.atleast_2d(b), np.atleast_2d(u)
-        tt = np.arange(b.shape[0]) if t is None else np.asarray(t).reshape(-1)
-        out = [self.step_packed(bi, ui, int(ti))[1:] for bi, ui, ti in zip(b, u, tt)]
-        return np.stack([o[0] for o in out]), np.stack([o[1] for o in out])
+    def _next(self, x: Belief, u, du, t) -> Belief:
+        K = None if self.K_c is None else self.K_c[t]
+        z = gp_transition_input(x, u, du, self.angle_idx, K)
+        return next_state(x, gp_moments(self.gp, z, np.arange(self.n)), self.gp.sn2)
 
 
 def superposed_input(x_a, u_a, K_a, mu, Sigma, v, K_c=None):
-    """Gaussian of ``xi = [x^a, u^a, Delta x, Delta u]`` with ``Delta x ~ N(mu, Sigma)`` and
-    ``Delta u = K_a Delta x + v`` (closed-loop superposition; ``K_a = None``: open-loop,
-    ``Delta u = v`` deterministic).
-
-    Mean ``(x^a, u^a, mu, K_a mu + v)``, covariance zero except the ``(Delta x, Delta u)``
-    block ``[[Sigma, Sigma K_a^T], [K_a Sigma, K_a Sigma K_a^T]]``.  Batched: ``mu (B,n)``,
-    ``Sigma (B,n,n)``, ``v (B,m)``, ``x_a (B,n)``, ``u_a (B,m)``, ``K_a (B,m,n)``.
-    ``K_c (B,m,n)`` optionally adds feedback on the deviation from the mean,
-    ``K_c (Delta x - mu)`` (zero mean; the covariance block then uses ``K_a + K_c``).
-    """
+    """Gaussian ``(mean (B,D), cov (B,D,D))`` of ``xi = [x^a, u^a, Delta x, Delta u]`` with
+    ``Delta x ~ N(mu, Sigma)`` and ``Delta u = K_a Delta x + v`` (closed-loop superposition;
+    ``K_a = None``: open-loop, ``Delta u = v`` deterministic), plus ``K_c (Delta x - mu)``
+    where given (:func:`pirem.belief.superposed_belief`).  Batched: ``mu (B,n)``,
+    ``Sigma (B,n,n)``, ``v (B,m)``, ``x_a (B,n)``, ``u_a (B,m)``, ``K_a (B,m,n)``."""
     mu = np.atleast_2d(mu)
     Bn, n = mu.shape
     v = np.atleast_2d(v)
     k = v.shape[1]
-    A = np.broadcast_to(np.eye(n), (Bn, n, n)) if K_a is None and K_c is None else None
-    du_mean = v if K_a is None else np.einsum("bij,bj->bi", np.broadcast_to(K_a, (Bn, k, n)), mu) + v
-    if A is None:
-        Ksum = np.zeros((Bn, k, n))
-        for Kx in (K_a, K_c):
-            if Kx is not None:
-                Ksum = Ksum + np.broadcast_to(Kx, (Bn, k, n))
-        A = np.concatenate([np.broadcast_to(np.eye(n), (Bn, n, n)), Ksum], axis=1)  # (B,n+k,n)
-    mean = np.concatenate([np.broadcast_to(x_a, (Bn, n)), np.broadcast_to(u_a, (Bn, k)), mu, du_mean], axis=1)
-    D = 2 * n + 2 * k
-    cov = np.zeros((Bn, D, D))
-    lo = n + k
-    blk = A @ Sigma @ np.swapaxes(A, 1, 2)
-    w = blk.shape[1]
-    cov[:, lo:lo + w, lo:lo + w] = blk
-    return mean, cov
+
+    def rows(K):
+        return None if K is None else np.broadcast_to(K, (Bn, k, n))
+
+    z = superposed_belief(np.broadcast_to(x_a, (Bn, n)), np.broadcast_to(u_a, (Bn, k)),
+                          Belief(mu, np.asarray(Sigma, dtype=np.float64).reshape(Bn, n, n)), v, None, rows(K_a),
+                          rows(K_c))
+    return z.m, z.s
 
 
-class ResidualBeliefDynamics:
+class ResidualBeliefDynamics(_PackedDynamics):
     """PIREM-iLQR belief dynamics over ``Delta x`` (eqs. 2.58-2.62, 2.66), time-varying.
 
     ``b_t = pack(mu_t, Sigma_t)`` of ``Delta x_t``; the iLQR control is the total nominal
@@ -460,76 +344,28 @@ class ResidualBeliefDynamics:
         self.n = self.x_a.shape[1]
         self.m = self.u_a.shape[1]
         self._dx = slice(self.n + self.m, 2 * self.n + self.m)
-        self._du = slice(2 * self.n + self.m, 2 * self.n + 2 * self.m)
         self._z = slice(self.n + self.m, 2 * self.n + 2 * self.m)
         self.failures: list[str] = []
 
-    def _Ka(self, t):
-        return None if self.K_a is None else self.K_a[t]
-
-    def _Kc(self, t):
-        return None if self.K_c is None else self.K_c[t]
+    def _next(self, x: Belief, w, dw, t) -> Belief:
+        Ka = None if self.K_a is None else self.K_a[t]
+        Kc = None if self.K_c is None else self.K_c[t]
+        z = superposed_belief(self.x_a[t], self.u_a[t], x, w - self.u_a[t], dw, Ka, Kc)
+        if self.prior is None:
+            f = gp_moments(self.gp, z, np.arange(self._dx.start, self._dx.stop))
+        else:                                          # linear prior mean G_t [dx; du]
+            f = linear_prior(gp_moments(self.gp, z), z, self.prior[t], self._z, self._dx)
+        return next_state(x, f, self.gp.sn2)
 
     def __call__(self, b, w, t) -> np.ndarray:
         """Batched ``b (B,L), w (B,m), t (B,) -> b' (B,L)``; rows whose covariance fails to
         factorise come back as NaN (:func:`rowwise`)."""
-        b = np.atleast_2d(b)
-        w = np.atleast_2d(np.asarray(w, dtype=np.float64))
-        t = np.broadcast_to(np.asarray(t, dtype=int).reshape(-1), b.shape[:1])
-        return rowwise(self._step, b, w, t, failures=self.failures)
-
-    def _step(self, b, w, t):
-        mu, Sig = unpack(b)
-        v = w - self.u_a[t]
-        mx, sx = superposed_input(self.x_a[t], self.u_a[t], self._Ka(t), mu, Sig, v, self._Kc(t))
-        M, S, C = propagate_batch(self.gp, mx, sx)
-        Cx = C[:, self._dx]
-        if self.prior is not None:                   # linear prior mean G_t [dx; du]
-            G = self.prior[t]                                           # (B,n,q)
-            z = self._z
-            sz = sx[:, z, z]
-            GC = G @ C[:, z]
-            M = M + np.einsum("biq,bq->bi", G, mx[:, z])
-            S = S + G @ sz @ np.swapaxes(G, 1, 2) + GC + np.swapaxes(GC, 1, 2)
-            Cx = Cx + sz[:, :self.n] @ np.swapaxes(G, 1, 2)
-        s1 = Sig + S + Cx + np.swapaxes(Cx, 1, 2) + np.diag(self.gp.sn2)
-        return pack(mu + M, s1)
-
-    def step_packed(self, b, w, t: int):
-        """``(b', db'/db (L,L), db'/dw (L,m))`` of one step; analytic, with the constant
-        ``(x^a_t, u^a_t)`` not differentiated (thesis 2.6)."""
-        n, m = self.n, self.m
-        L = belief_dim(n)
-        mu, Sig = unpack(b)
-        v = np.asarray(w, dtype=np.float64).reshape(m) - self.u_a[t]
-        Ka, Kc = self._Ka(t), self._Kc(t)
-        mx, sx = superposed_input(self.x_a[t], self.u_a[t], None if Ka is None else Ka[None],
-                                  mu[None], Sig[None], v[None], None if Kc is None else Kc[None])
-        dmdb, dsdb = unpack_jacobian(n)
-        D = mx.shape[1]
-        Jm = np.zeros((D, L + m))
-        Jm[self._dx, :L] = dmdb
-        Jm[self._du, L:] = np.eye(m)
-        A = np.eye(n)
-        if Ka is not None:
-            Jm[self._du, :L] = Ka @ dmdb
-        if Ka is not None or Kc is not None:
-            Ksum = (0.0 if Ka is None else Ka) + (0.0 if Kc is None else Kc)
-            A = np.vstack([np.eye(n), np.broadcast_to(Ksum, (m, n))])   # cov block = A Sigma A^T
-        lo = self._dx.start
-        Js = np.zeros((A.shape[0], A.shape[0], L + m))
-        Js[:, :, :L] = np.einsum("ik,jl,klp->ijp", A, A, dsdb)
-        prior = None if self.prior is None else (self.prior[t], self._z)
-        (M, S, Cx), J = _gp_belief_jacobian(self.gp, mx[0], sx[0], Jm, Js, n, self._dx,
-                                            slice(lo, lo + A.shape[0]), prior)
-        s1 = Sig + S + Cx + Cx.T + np.diag(self.gp.sn2)
-        return pack(mu + M, s1), J[:, :L], J[:, L:]
+        return super().__call__(b, w, np.asarray(t, dtype=int).reshape(-1))
 
     def derivatives(self, b, w, t):
-        """Analytic Jacobians along a trajectory: ``fx (T,L,L)``, ``fu (T,L,m)``."""
-        out = [self.step_packed(bi, wi, int(ti))[1:] for bi, wi, ti in
-               zip(np.atleast_2d(b), np.atleast_2d(w), np.asarray(t).reshape(-1))]
-        return np.stack([o[0] for o in out]), np.stack([o[1] for o in out])
+        """Analytic Jacobians along a trajectory: ``fx (T,L,L)``, ``fu (T,L,m)``; the constant
+        ``(x^a_t, u^a_t)`` not differentiated (thesis 2.6)."""
+        return self._jacobians(b, w, t)[1:]
 
 
 # ----------------------------------------------------------------------------- iLQR

@@ -5,11 +5,10 @@ by moment matching (eqs. 2.21-2.35) through the squashed RBF policy (eqs. 2.40-2
 the sin/cos features of the angles and the GP; its gradient ``dJ/dtheta`` follows the
 forward chain rule through the belief steps (eqs. 2.36-2.39).
 
-Implementation: *tangent propagation* (forward mode).  Every Gaussian of a step carries
-its derivative w.r.t. all ``K`` raw policy parameters as a trailing axis (``dm (n,K)``,
-``ds (n,n,K)``); each Gaussian block (policy, trig features, GP, cost) returns its local
-Jacobians (:class:`~pirem.gaussian.Derivatives`) and :meth:`~pirem.gaussian.Derivatives.push`
-contracts them with the incoming tangents.  The gradient w.r.t. the raw parameters
+Implementation: *tangent propagation* (forward mode) through the one belief chain of
+:mod:`pirem.belief`.  Every Gaussian of a step carries its derivative w.r.t. all ``K`` raw
+policy parameters as a trailing axis (``dm (1,n,K)``, ``ds (1,n,n,K)``); each block (policy,
+trig features, GP, cost) pushes them through its local Jacobians.  The gradient w.r.t. the raw parameters
 ``(centres, alpha, log_ell)`` (``alpha = (K + sigma_pi^2 I)^{-1} t``, eq. 2.41) is chained
 once per evaluation to the flat parameters of :class:`~pirem.control.policies.RBFPolicy`.
 """
@@ -23,10 +22,11 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ..control.policies import RBFPolicy, TrigInputPolicy
+from ..belief import Belief, expected_cost as expected_state_cost, gp_moments, next_state, policy_step_input
+from ..belief import residual_input, trig_features
 from ..control.squash import squash, squash_slope
 from ..control.trig_cost import TrigSaturatingCost
-from ..features import augment_moments
-from ..gp.moments import SEFunction, se_function_of, se_moments
+from ..gp.moments import SEFunction, se_function_of
 
 __all__ = [
     "prepare_gp",
@@ -48,55 +48,6 @@ def prepare_gp(gp, process_noise: bool = True) -> SEFunction:
     return se_function_of(gp, pair_matrices=True, process_noise=process_noise)
 
 
-def _joint(m, s, dm, ds, Mu, Su, Cu, dMu, dSu, dCu):
-    """Gaussian of ``[x; u]`` and its tangents."""
-    n, k = m.size, Mu.size
-    mj = np.concatenate([m, Mu])
-    sj = np.empty((n + k, n + k))
-    sj[:n, :n] = s
-    sj[:n, n:] = Cu
-    sj[n:, :n] = Cu.T
-    sj[n:, n:] = Su
-    if dm is None:
-        return mj, sj, None, None
-    dsj = np.empty((n + k, n + k, dm.shape[1]))
-    dsj[:n, :n] = ds
-    dsj[:n, n:] = dCu
-    dsj[n:, :n] = dCu.swapaxes(0, 1)
-    dsj[n:, n:] = dSu
-    return mj, sj, np.concatenate([dm, dMu]), dsj
-
-
-def _trig(m, s, dm, ds, angle_idx):
-    """Trig-feature block (:func:`~pirem.features.augment_moments`) with tangents."""
-    if dm is None:
-        My, Sy, _ = augment_moments(m, s, angle_idx)
-        return My, Sy, None, None
-    My, Sy, _, d = augment_moments(m, s, angle_idx, derivatives=True, cross=False)
-    dMy, dSy, _ = d.push(dm, ds)
-    return My, Sy, dMy, dSy
-
-
-def _gp_step(g: SEFunction, mt, st, dmt, dst, rows):
-    """GP moment matching on the input Gaussian and the change ``(M, S + C + C^T + sn^2)``
-    of the state whose input rows are ``rows`` (eqs. 2.21-2.22), with tangents."""
-    r = se_moments(g, mt[None], st[None], derivatives=dmt is not None, rows=rows)
-    Cx = r.C[0]
-    dS_tot = r.S[0] + Cx + Cx.T + np.diag(g.sn2)
-    if dmt is None:
-        return r.M[0], dS_tot, None, None
-    dM, dS, dC = r.d.at(0).push(dmt, dst)
-    return r.M[0], dS_tot, dM, dS + dC + dC.swapaxes(0, 1)
-
-
-def _cost_tangent(sat, my, sy, dmy, dsy):
-    """``E[c]`` of the saturating cost on (augmented) moments and its tangent."""
-    if dmy is None:
-        return sat.expected(my, sy), None
-    c, gm, gs = sat.expected(my, sy, derivatives=True)
-    return c, gm @ dmy + gs.reshape(-1) @ dsy.reshape(gs.size, -1)
-
-
 @dataclass
 class ResidualTask:
     """PIREM's residual prediction (eqs. 2.61-2.67): the nominal approximate-model
@@ -113,97 +64,61 @@ class ResidualTask:
     proximal_weight: float = 0.0
 
 
+def _start(m0, s0, K: int, gradient: bool) -> Belief:
+    """The start belief with zero tangents w.r.t. the ``K`` raw policy parameters."""
+    n = m0.size
+    tangents = (np.zeros((1, n, K)), np.zeros((1, n, n, K))) if gradient else ()
+    return Belief(np.asarray(m0, float).copy()[None], np.asarray(s0, float).copy()[None], *tangents)
+
+
+def _state_cost(sat, y: Belief):
+    """``E[c]`` of one Gaussian and its tangent row (``None`` without tangents)."""
+    c, dc = expected_state_cost(sat, y)
+    return c[0], None if dc is None else dc[0]
+
+
 def _rollout(policy: RBFPolicy | TrigInputPolicy, gp, m0, s0, horizon, cost: TrigSaturatingCost, angle_idx=(),
              residual: ResidualTask | None = None, gradient=True, keep=False):
-    """Forward pass of the belief (and its tangents); returns ``J``, ``dJ/dtheta_raw``,
-    and optionally the trajectory of the predicted (real-state) Gaussians."""
-    g = prepare_gp(gp)
-    n = m0.size
-    K = policy.n_raw
-    m, s = np.asarray(m0, float).copy(), np.asarray(s0, float).copy()
-    dm = np.zeros((n, K)) if gradient else None
-    ds = np.zeros((n, n, K)) if gradient else None
-    J, dJ = 0.0, np.zeros(K)
-    means, covs = [], []
-
-    def real(t, m):
-        return m if residual is None else residual.x_a[t] + m
-
-    if keep:
-        means.append(real(0, m))
-        covs.append(s.copy())
-    k = policy.control_dim
+    """Forward pass of the belief (and its tangents) through the chain of :mod:`pirem.belief`;
+    returns ``J``, ``dJ/dtheta_raw``, and optionally the trajectory of the predicted
+    (real-state) Gaussians."""
     if isinstance(policy, TrigInputPolicy) and (residual is not None or policy.angle_idx != tuple(angle_idx)):
         raise ValueError("a policy on sin/cos reads the GP's angles (PILCO's transition task), "
                          f"got angles {tuple(angle_idx)} and residual={residual is not None}")
-    if residual is None:  # GP input [x, sin/cos(angles), u] from the features of [x; u]
-        Fd = 2 * len(tuple(angle_idx))
-        Jn = n + k
-        perm = np.r_[np.arange(n), np.arange(Jn, Jn + Fd), np.arange(n, Jn)]
-        pp = np.ix_(perm, perm)
-        xi = perm[: n + Fd]
-        xx = np.ix_(xi, xi)
-        rows = np.arange(n)
-    else:
-        nd = residual.x_a.shape[1] + residual.u_a.shape[1]
-        Dt = nd + n + k
-        st = np.zeros((Dt, Dt))
-        dmt = np.zeros((Dt, K)) if gradient else None
-        dst = np.zeros((Dt, Dt, K)) if gradient else None
-        rows = np.arange(nd, nd + n)
+    g = prepare_gp(gp)
+    n = m0.size
+    x = _start(m0, s0, policy.n_raw, gradient)
+    J, dJ = 0.0, np.zeros(policy.n_raw)
+    offset = np.zeros((horizon + 1, n)) if residual is None else residual.x_a
+    rows = np.arange(n) if residual is None else n + residual.u_a.shape[1] + np.arange(n)
+    means, covs = [offset[0] + x.m[0]], [x.s[0].copy()]
     for t in range(horizon):
-        if isinstance(policy, TrigInputPolicy):  # one trig block: the policy reads y = [x, sin, cos]
-            my, sy, dmy, dsy = _trig(m, s, dm, ds, angle_idx)
-            mt, st, dmt, dst = _joint(my, sy, dmy, dsy, *policy.propagate_features(my, sy, dmy, dsy))
-            if t > 0:
-                c, dc = _cost_tangent(cost.sat, my, sy, dmy, dsy)
-                J += c
-                if gradient:
-                    dJ += dc
-        elif residual is None:
-            my, sy, dmy, dsy = _trig(*_joint(m, s, dm, ds, *policy.propagate(m, s, dm, ds)), angle_idx)
-            mt, st = my[perm], sy[pp]
-            dmt = dmy[perm] if gradient else None
-            dst = dsy[pp] if gradient else None
+        if residual is None:
+            z, y = policy_step_input(policy, x, angle_idx)
             if t > 0:  # cost of x_t from the shared sin/cos moments
-                c, dc = _cost_tangent(cost.sat, my[xi], sy[xx], None if dmy is None else dmy[xi],
-                                      None if dsy is None else dsy[xx])
+                c, dc = _state_cost(cost.sat, y)
                 J += c
                 if gradient:
                     dJ += dc
         else:
-            xa, ua, pa = residual.x_a[t], residual.u_a[t], residual.p_a[t]
-            Mu, Su, Cu, dMu, dSu, dCu = policy.propagate(m, s, dm, ds, offset=pa)
+            z, u = residual_input(policy, x, residual.x_a[t], residual.u_a[t], residual.p_a[t])
             if residual.proximal_weight:
-                du = Mu - ua
+                du = u.M[0] - residual.u_a[t]
                 J += 0.5 * residual.proximal_weight * float(du @ du)
                 if gradient:
-                    dJ += residual.proximal_weight * (du @ dMu)
-            mj, sj, dmj, dsj = _joint(m, s, dm, ds, Mu - ua, Su, Cu, dMu, dSu, dCu)
-            mt = np.concatenate([xa, ua, mj])
-            st[nd:, nd:] = sj
-            if gradient:
-                dmt[nd:] = dmj
-                dst[nd:, nd:] = dsj
-        M, dSig, dM, dSg = _gp_step(g, mt, st, dmt, dst, rows)
-        m = m + M
-        s = s + dSig
-        s = 0.5 * (s + s.T)
-        if gradient:
-            dm = dm + dM
-            ds = ds + dSg
-        mr = real(t + 1, m)
+                    dJ += residual.proximal_weight * (du @ u.dM[0])
+        x = next_state(x, gp_moments(g, z, rows), g.sn2)
+        real = Belief(offset[t + 1] + x.m if residual is not None else x.m, x.s, x.dm, x.ds)
         if residual is not None or t == horizon - 1:
             # the Gaussian of the real state (eq. 2.50)
-            my, sy, dmy, dsy = _trig(mr, s, dm, ds, cost.angle_idx)
-            c, dc = _cost_tangent(cost.sat, my, sy, dmy, dsy)
+            c, dc = _state_cost(cost.sat, trig_features(real, cost.angle_idx))
             w = cost.final_weight if t == horizon - 1 else 1.0
             J += w * c
             if gradient:
                 dJ += w * dc
         if keep:
-            means.append(mr)
-            covs.append(s.copy())
+            means.append(real.m[0])
+            covs.append(x.s[0].copy())
     out = {"J": float(J), "dJ_raw": dJ}
     if keep:
         out["mean"] = np.array(means)

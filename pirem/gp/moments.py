@@ -291,7 +291,7 @@ def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, par
         # + 1/2 sum_p beta q (s t_p)_r t_p t_p^T, only rows r of s that are not zero
         rr = np.flatnonzero(random[rows])
         if rr.size:
-            st = t @ sr[:, rr].mT                            # (B,E,P,Rr)
+            st = t @ sr[:, None, rr].mT                      # (B,E,P,Rr)
             V = ((bq[..., None] * st)[..., :, None] * t[..., None, :]).reshape(B, E, P, rr.size * D)
             T3 = (V.mT @ t).reshape(B, E, rr.size, D, D)
             dCds[:, rr] += 0.5 * T3.swapaxes(1, 2)
