@@ -274,33 +274,42 @@ def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, par
     S[:, ib, ia] = S[:, ia, ib]
     res = SEMoments(M, S, C)
     if derivatives or params:
-        dSdm = np.empty((B, E, E, D))
-        dSdm[:, ia, ib] = pr["dEdm"] - (v[:, ia] * M[:, ib, None] + M[:, ia, None] * v[:, ib])
-        dSdm[:, ib, ia] = dSdm[:, ia, ib]
-        dSds = np.empty((B, E, E, D, D))
-        dSds[:, ia, ib] = pr["dEds"]
-        dSds[:, ib, ia] = pr["dEds"]
-        bqt = bq[..., None] * t
-        dMds = 0.5 * (bqt.mT @ t - M[..., None, None] * iB)
-        dSds -= dMds[:, :, None] * M[:, None, :, None, None] + M[:, :, None, None, None] * dMds[:, None]
-        dCdm = 2.0 * (sr[:, None] @ dMds).swapaxes(1, 2)   # (B,R,E,D)
-        sriB = sr[:, None] @ iB                              # s iB rows, (B,E,R,D)
-        siB = sriB.swapaxes(1, 2)
-        dCds = (eye(D)[rows][None, :, None, :, None] - siB[..., None]) * v[:, None, :, None, :]
-        dCds -= 0.5 * C[..., None, None] * iB[:, None]
-        # + 1/2 sum_p beta q (s t_p)_r t_p t_p^T, only rows r of s that are not zero
-        rr = np.flatnonzero(random[rows])
-        if rr.size:
-            st = t @ sr[:, None, rr].mT                      # (B,E,P,Rr)
-            V = ((bq[..., None] * st)[..., :, None] * t[..., None, :]).reshape(B, E, P, rr.size * D)
-            T3 = (V.mT @ t).reshape(B, E, rr.size, D, D)
-            dCds[:, rr] += 0.5 * T3.swapaxes(1, 2)
-        res.d = Derivatives(v, dMds, dSdm, dSds, dCdm, sym(dCds))
+        res.d, sriB = _input_derivatives(f, pr, M, C, v, t, iB, bq, sr, rows, random)
     if params:
         if W is not None or B != 1:
             raise ValueError("parameter derivatives need one input Gaussian and no variance term")
         res.p = _param_derivatives(f, nu[0], t[0], iB[0], q[0], bq[0], sriB[0], pr)
     return res
+
+
+def _input_derivatives(f: SEFunction, pr: dict, M, C, v, t, iB, bq, sr, rows, random):
+    """Jacobians of ``(M, S, C)`` w.r.t. ``(m, s)`` (eqs. 2.23-2.35 differentiated) from the
+    pair chunks' ``dEdm``, ``dEds`` and the per-output terms of :func:`se_moments`; also the
+    rows ``s[rows] (s + Lambda)^{-1}`` that the parameter derivatives reuse."""
+    B, E, P, D = t.shape
+    ia, ib = f.ia, f.ib
+    dSdm = np.empty((B, E, E, D))
+    dSdm[:, ia, ib] = pr["dEdm"] - (v[:, ia] * M[:, ib, None] + M[:, ia, None] * v[:, ib])
+    dSdm[:, ib, ia] = dSdm[:, ia, ib]
+    dSds = np.empty((B, E, E, D, D))
+    dSds[:, ia, ib] = pr["dEds"]
+    dSds[:, ib, ia] = pr["dEds"]
+    bqt = bq[..., None] * t
+    dMds = 0.5 * (bqt.mT @ t - M[..., None, None] * iB)
+    dSds -= dMds[:, :, None] * M[:, None, :, None, None] + M[:, :, None, None, None] * dMds[:, None]
+    dCdm = 2.0 * (sr[:, None] @ dMds).swapaxes(1, 2)   # (B,R,E,D)
+    sriB = sr[:, None] @ iB                              # s iB rows, (B,E,R,D)
+    siB = sriB.swapaxes(1, 2)
+    dCds = (eye(D)[rows][None, :, None, :, None] - siB[..., None]) * v[:, None, :, None, :]
+    dCds -= 0.5 * C[..., None, None] * iB[:, None]
+    # + 1/2 sum_p beta q (s t_p)_r t_p t_p^T, only rows r of s that are not zero
+    rr = np.flatnonzero(random[rows])
+    if rr.size:
+        st = t @ sr[:, None, rr].mT                      # (B,E,P,Rr)
+        V = ((bq[..., None] * st)[..., :, None] * t[..., None, :]).reshape(B, E, P, rr.size * D)
+        T3 = (V.mT @ t).reshape(B, E, rr.size, D, D)
+        dCds[:, rr] += 0.5 * T3.swapaxes(1, 2)
+    return Derivatives(v, dMds, dSdm, dSds, dCdm, sym(dCds)), sriB
 
 
 def _param_derivatives(f: SEFunction, nu, t, iB, q, bq, siB, pr) -> dict:
