@@ -56,6 +56,8 @@ def push(d: Derivatives, x: Belief) -> tuple:
     (batched :class:`~pirem.gaussian.Derivatives`) and the input's tangents: the chain rule
     ``dY = dY/dm dm + dY/ds : ds`` per batch element."""
     parts = [d.at(b).push(x.dm[b], x.ds[b]) for b in range(x.m.shape[0])]
+    if len(parts) == 1:
+        return tuple(None if a is None else a[None] for a in parts[0])
     return tuple(None if parts[0][i] is None else np.stack([p[i] for p in parts]) for i in range(3))
 
 
