@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from pirem.gaussian import Derivatives
-from pirem.gp.moments import propagate
+from pirem.gp.moments import propagate, se_function_of, se_moments
 
 from .reference import ParamDerivatives, mean_moments
 
@@ -351,6 +351,30 @@ def test_pair_chunking_gives_same_result(monkeypatch):
     for name in ("dSdsupport", "dSdbeta", "dSdlog_ell", "dSdlog_sf"):
         assert np.allclose(getattr(one_p[4], name), getattr(many_p[4], name),
                            rtol=1e-13, atol=1e-15)
+
+
+@pytest.mark.fast
+@pytest.mark.parametrize("n_det", [0, 2])
+def test_batched_derivatives_equal_one_input_at_a_time(n_det):
+    """A batch of inputs with derivatives and a subset of C's rows (the belief-iLQR Jacobians
+    of a trajectory in one pass) against one :func:`propagate` per input."""
+    rng = np.random.default_rng(11)
+    gp = make_exact(rng, 5, 2, 15)
+    inputs = [random_input(rng, 5, n_det) for _ in range(3)]
+    det = inputs[0][2]
+    for _, s, _ in inputs:                           # the same deterministic dimensions in every row
+        s[det, :] = 0.0
+        s[:, det] = 0.0
+    m, s = np.stack([x[0] for x in inputs]), np.stack([x[1] for x in inputs])
+    rows = np.array([0, 3, 4])
+    r = se_moments(se_function_of(gp), m, s, derivatives=True, rows=rows)
+    for i in range(3):
+        M, S, C, d = propagate(gp, m[i], s[i], derivatives=True)
+        np.testing.assert_allclose(r.C[i], C[rows], rtol=1e-12, atol=1e-15)
+        for name in ("dMdm", "dMds", "dSdm", "dSds"):
+            np.testing.assert_allclose(getattr(r.d, name)[i], getattr(d, name), rtol=1e-12, atol=1e-15)
+        for name in ("dCdm", "dCds"):
+            np.testing.assert_allclose(getattr(r.d, name)[i], getattr(d, name)[rows], rtol=1e-12, atol=1e-15)
 
 
 def test_mean_moments_equals_propagate_without_variance():
