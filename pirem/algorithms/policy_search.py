@@ -21,9 +21,9 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import minimize
 
+from ..belief import (Belief, expected_cost as expected_state_cost, gp_moments, next_state, policy_step_input,
+                      residual_input, trig_features)
 from ..control.policies import RBFPolicy, TrigInputPolicy
-from ..belief import Belief, expected_cost as expected_state_cost, gp_moments, next_state, policy_step_input
-from ..belief import residual_input, trig_features
 from ..control.squash import squash, squash_slope
 from ..control.trig_cost import TrigSaturatingCost
 from ..gp.moments import SEFunction, se_function_of
