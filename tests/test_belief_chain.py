@@ -247,22 +247,43 @@ def _beliefs(rng, n, T):
 
 
 def test_belief_dynamics_derivatives_batched_equal_single_steps():
-    """Jacobians of a whole trajectory in one batched pass equal those of each step alone,
-    which tests/test_belief_ilqr.py checks against finite differences."""
+    """Jacobians of a whole trajectory in one batched pass equal, bit for bit, those of each
+    step alone (which tests/test_belief_ilqr.py checks against finite differences), also where
+    a step's feedback is zero and its control deterministic while the others' are not."""
     rng = np.random.default_rng(14)
     n, k, T = 2, 1, 4
-    dyn = GPBeliefDynamics(_gp(rng, n + 2 + k, n), n, (1,), K_c=0.3 * rng.normal(size=(T, k, n)))
+    K_c = 0.3 * rng.normal(size=(T, k, n))
+    K_c[1] = 0.0
+    dyn = GPBeliefDynamics(_gp(rng, n + 2 + k, n), n, (1,), K_c=K_c)
     b, u = _beliefs(rng, n, T), rng.normal(size=(T, k)) * 0.3
     xa, ua = 0.1 * rng.normal(size=(T + 1, n)), 0.2 * rng.normal(size=(T, k))
     res = ResidualBeliefDynamics(_gp(rng, 2 * n + 2 * k, n), xa, ua, K_a=rng.normal(size=(T, k, n)),
                                  prior=0.2 * rng.normal(size=(T, n, n + k)))
     for d in (dyn, res):
         fx, fu = d.derivatives(b, u, np.arange(T))
+        assert fx.flags["C_CONTIGUOUS"] and fu.flags["C_CONTIGUOUS"]
         for t in range(T):
             b1, Fb, Fu = d.step_packed(b[t], u[t], t)
-            np.testing.assert_allclose(fx[t], Fb, rtol=1e-12, atol=1e-14)
-            np.testing.assert_allclose(fu[t], Fu, rtol=1e-12, atol=1e-14)
+            np.testing.assert_array_equal(fx[t], Fb)
+            np.testing.assert_array_equal(fu[t], Fu)
             np.testing.assert_allclose(d(b[t:t + 1], u[t:t + 1], [t])[0], b1, rtol=1e-12, atol=1e-15)
+
+
+def test_gp_moments_with_tangents_match_each_input_as_alone():
+    """A batch whose inputs differ in their deterministic dimensions: with tangents every
+    input's moments and tangents are those it has alone, bit for bit."""
+    rng = np.random.default_rng(16)
+    g = se_function_of(_gp(rng, 4, 2))
+    fam = _Family(rng, 4, scale=0.3)
+    one = [fam.at(rng.normal(size=3) * 0.01, tangents=True) for _ in range(3)]
+    one[1].s[0, 3, :] = one[1].s[0, :, 3] = 0.0          # its last input deterministic
+    one[1].ds[0, 3, :] = one[1].ds[0, :, 3] = 0.0
+    batch = Belief(*(np.concatenate([getattr(x, f) for x in one]) for f in ("m", "s", "dm", "ds")))
+    f = gp_moments(g, batch)
+    for i, x in enumerate(one):
+        fi = gp_moments(g, x)
+        for name in ("M", "S", "C", "dM", "dS", "dC"):
+            np.testing.assert_array_equal(getattr(f, name)[i], getattr(fi, name)[0])
 
 
 def test_superposed_belief_is_the_residual_input_moments():

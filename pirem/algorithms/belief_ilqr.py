@@ -260,8 +260,8 @@ class _PackedDynamics:
         u = np.atleast_2d(np.asarray(u, dtype=np.float64))
         x, du = unit_tangents(b, u.shape[1])
         b1, J = packed_jacobian(self._next(x, u, du, np.asarray(t, dtype=int).reshape(-1)))
-        L = b.shape[1]
-        return b1, J[:, :, :L], J[:, :, L:]
+        L = b.shape[1]   # contiguous blocks: products of strided views round differently downstream
+        return b1, np.ascontiguousarray(J[:, :, :L]), np.ascontiguousarray(J[:, :, L:])
 
     def step_packed(self, b, u, t: int | None = None):
         """``(b', db'/db (L,L), db'/du (L,m))`` of one step (analytic, eqs. 2.21-2.22)."""
@@ -298,7 +298,7 @@ class GPBeliefDynamics(_PackedDynamics):
     def _next(self, x: Belief, u, du, t) -> Belief:
         K = None if self.K_c is None else self.K_c[t]
         z = gp_transition_input(x, u, du, self.angle_idx, K)
-        return next_state(x, gp_moments(self.gp, z, np.arange(self.n)), self.gp.sn2)
+        return next_state(x, gp_moments(self.gp, z).rows(slice(0, self.n)), self.gp.sn2, grouped=False)
 
 
 def superposed_input(x_a, u_a, K_a, mu, Sigma, v, K_c=None):
@@ -351,11 +351,12 @@ class ResidualBeliefDynamics(_PackedDynamics):
         Ka = None if self.K_a is None else self.K_a[t]
         Kc = None if self.K_c is None else self.K_c[t]
         z = superposed_belief(self.x_a[t], self.u_a[t], x, w - self.u_a[t], dw, Ka, Kc)
+        f = gp_moments(self.gp, z)
         if self.prior is None:
-            f = gp_moments(self.gp, z, np.arange(self._dx.start, self._dx.stop))
+            f = f.rows(self._dx)
         else:                                          # linear prior mean G_t [dx; du]
-            f = linear_prior(gp_moments(self.gp, z), z, self.prior[t], self._z, self._dx)
-        return next_state(x, f, self.gp.sn2)
+            f = linear_prior(f, z, self.prior[t], self._z, self._dx)
+        return next_state(x, f, self.gp.sn2, grouped=False)
 
     def __call__(self, b, w, t) -> np.ndarray:
         """Batched ``b (B,L), w (B,m), t (B,) -> b' (B,L)``; rows whose covariance fails to

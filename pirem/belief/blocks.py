@@ -91,11 +91,32 @@ def constants_first(c: np.ndarray, x: Belief) -> Belief:
 
 def gp_moments(g: SEFunction, z: Belief, rows=None) -> Moments:
     """GP moment matching on the input Gaussian ``z`` (eqs. 2.21-2.35): latent ``(M, S)``
-    and ``C = cov[z[rows], f]`` (all rows by default), with tangents."""
-    r = se_moments(g, z.m, sym(z.s), derivatives=z.tangents, rows=rows)
+    and ``C = cov[z[rows], f]`` (all rows by default), with tangents.  With tangents, the
+    inputs that share their deterministic dimensions (rows of ``s`` exactly zero) are matched
+    together, so each input takes the path of :func:`~pirem.gp.moments.se_moments` it takes
+    alone (its rounding does not depend on the rest of the batch)."""
     if not z.tangents:
+        r = se_moments(g, z.m, sym(z.s), rows=rows)
         return Moments(r.M, r.S, r.C)
-    return Moments(r.M, r.S, r.C, *push(r.d, z))
+    groups = _same_deterministic_dims(z.s)
+    if len(groups) == 1:
+        r = se_moments(g, z.m, sym(z.s), derivatives=True, rows=rows)
+        return Moments(r.M, r.S, r.C, *push(r.d, z))
+    parts = [(i, gp_moments(g, Belief(z.m[i], z.s[i], z.dm[i], z.ds[i]), rows)) for i in groups]
+    fields = []
+    for name in ("M", "S", "C", "dM", "dS", "dC"):
+        out = np.empty((z.m.shape[0],) + getattr(parts[0][1], name).shape[1:])
+        for i, f in parts:
+            out[i] = getattr(f, name)
+        fields.append(out)
+    return Moments(*fields)
+
+
+def _same_deterministic_dims(s: np.ndarray) -> list[np.ndarray]:
+    """Indices of the batch rows grouped by their deterministic dimensions (zero rows of ``s``)."""
+    _, group = np.unique((s != 0.0).any(axis=1), axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    return [np.flatnonzero(group == k) for k in range(group.max() + 1)]
 
 
 def linear_prior(f: Moments, z: Belief, G: np.ndarray, zs: slice, x_rows: slice) -> Moments:
@@ -119,14 +140,22 @@ def linear_prior(f: Moments, z: Belief, G: np.ndarray, zs: slice, x_rows: slice)
     return Moments(M, S, C, dM, dS, dC)
 
 
-def next_state(x: Belief, f: Moments, sn2: np.ndarray) -> Belief:
+def next_state(x: Belief, f: Moments, sn2: np.ndarray, grouped: bool = True) -> Belief:
     """The next belief of ``x' = x + y`` (eq. 2.22): ``m + M``, ``s + S + C + C^T +
-    diag(sn^2)`` (``C = cov[x, y]``, ``sn2`` the process noise), symmetrised."""
-    s = x.s + (f.S + f.C + f.C.swapaxes(1, 2) + np.diag(sn2))
+    diag(sn^2)`` (``C = cov[x, y]``, ``sn2`` the process noise), symmetrised.  ``grouped``:
+    the increment is summed first (policy search's order), else term by term onto ``s``
+    (belief-space iLQR's); the two orders round differently and the learning loops amplify
+    rounding (docs/belief.md), so each user keeps its own."""
+    C, dC = f.C, f.dC
+    if grouped:
+        s = x.s + (f.S + C + C.swapaxes(1, 2) + np.diag(sn2))
+    else:
+        s = x.s + f.S + C + C.swapaxes(1, 2) + np.diag(sn2)
     s = 0.5 * (s + s.swapaxes(1, 2))
     if not x.tangents:
         return Belief(x.m + f.M, s)
-    return Belief(x.m + f.M, s, x.dm + f.dM, x.ds + (f.dS + f.dC + f.dC.swapaxes(1, 2)))
+    ds = x.ds + (f.dS + dC + dC.swapaxes(1, 2)) if grouped else x.ds + f.dS + dC + dC.swapaxes(1, 2)
+    return Belief(x.m + f.M, s, x.dm + f.dM, ds)
 
 
 def expected_cost(sat, y: Belief):

@@ -30,12 +30,14 @@ class Belief:
         return self.dm is not None
 
     def take(self, idx) -> "Belief":
-        """The marginal Gaussian of the entries ``idx`` (in that order)."""
+        """The marginal Gaussian of the entries ``idx`` (in that order), C-contiguous (numpy's
+        fancy indexing of a batch puts the batch axis inside, and matrix products of such
+        arrays bypass BLAS: their rounding would depend on the batch size)."""
         idx = np.asarray(idx)
         rows, cols = idx[:, None], idx
-        if not self.tangents:
-            return Belief(self.m[:, idx], self.s[:, rows, cols])
-        return Belief(self.m[:, idx], self.s[:, rows, cols], self.dm[:, idx], self.ds[:, rows, cols])
+        parts = (self.m[:, idx], self.s[:, rows, cols]) + (
+            (self.dm[:, idx], self.ds[:, rows, cols]) if self.tangents else ())
+        return Belief(*(np.ascontiguousarray(a) for a in parts))
 
 
 @dataclass
@@ -49,6 +51,10 @@ class Moments:
     dM: np.ndarray | None = None
     dS: np.ndarray | None = None
     dC: np.ndarray | None = None
+
+    def rows(self, idx) -> "Moments":
+        """The same moments with the rows ``idx`` of ``C`` (``cov[x[idx], y]``)."""
+        return Moments(self.M, self.S, self.C[:, idx], self.dM, self.dS, None if self.dC is None else self.dC[:, idx])
 
 
 def push(d: Derivatives, x: Belief) -> tuple:
