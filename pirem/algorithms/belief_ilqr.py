@@ -41,10 +41,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..control.ilqr import ILQRResult, NonFiniteRolloutError, ilqr
-from ..control.trig_cost import TrigSaturatingCost
 from ..belief import (Belief, gp_moments, gp_transition_input, linear_prior, next_state, packed_jacobian,
                       superposed_belief, unit_tangents)
+from ..control.ilqr import ILQRResult, NonFiniteRolloutError, ilqr
+from ..control.trig_cost import TrigSaturatingCost
 from ..gaussian import belief_dim, pack, unpack, unpack_jacobian
 from ..gp.moments import se_function_of
 from .costs import saturating_cost
