@@ -64,11 +64,104 @@ class SoftBallParams:
 
 SOFT_BALLS: dict[str, SoftBallParams] = {
     "sponge": SoftBallParams(mass=0.2, stiffness=1000.0, damping=0.1, bending=100.0, friction=1.0),
-    "water": SoftBallParams(mass=1.0, stiffness=4000.0, damping=0.02, bending=1000.0, friction=0.8),
 }
+
+
+
+@dataclass(frozen=True)
+class WaterBallParams:
+    """The water ball: a thin elastic shell around a liquid fill that does not spin with it.
+
+    Three bodies of one multibody: the fill's fixed part (the base, at the shell's centre), the
+    shell (a sphere joined to the base by a free spherical joint: the fill exerts no torque about
+    the centre) and the slosh mass (a pendulum from the centre through a damped spherical joint).
+    """
+
+    shell_mass: float = 0.2
+    liquid_mass: float = 0.8
+    #: the slosh pendulum's share of the liquid (the rest translates with the shell)
+    slosh_fraction: float = 0.5
+    #: its length [m]: sqrt(g / L) is the first slosh mode's angular frequency with the shell held
+    slosh_length: float = 0.064
+    #: its viscous damping relative to the fill's fixed part [N m s]
+    slosh_damping: float = 0.002
+    #: of the shell against the fence (the fence's restitution is 1: the product is this)
+    restitution: float = 0.8
+    lateral_friction: float = 1.0
+    #: rolling resistance of the rubber shell [m]: the torque is this times the normal force
+    rolling_friction: float = 0.0017
+    spinning_friction: float = 1e-4
+
+
+WATER_BALL = WaterBallParams()
+#: The slosh pendulum's own inertia about its centre of mass, in units of ``m_1 L^2`` (a point
+#: mass would leave its spin about the string undetermined)
+SLOSH_OWN_INERTIA = 0.1
+
+
+def water_rolling_acceleration(params: WaterBallParams, radius: float, tilt: float) -> float:
+    """Steady acceleration of the water ball down a plate of ``tilt`` [rad]: the shell (mass
+    ``m_s``, inertia ``I_s = 2/3 m_s r^2``) rolls, the fill (``m_l``) translates without rotating,
+    so ``a = g (sin(theta) - (mu_r / r) cos(theta)) (m_s + m_l) / (m_s + m_l + I_s / r^2)``
+    (``mu_r``: the rolling resistance; the rigid ball's ``5/7 g sin(theta)``, eq. 3.1, is this with
+    all mass in a solid sphere and no resistance)."""
+    m = params.shell_mass + params.liquid_mass
+    drive = np.sin(tilt) - params.rolling_friction / radius * np.cos(tilt)
+    return 9.81 * drive * m / (m + 2.0 / 3.0 * params.shell_mass)
+
+
+def water_slosh_frequency(params: WaterBallParams) -> tuple[float, float]:
+    """Angular frequency [rad/s] and damping ratio of the slosh on a level plate, the shell free to
+    roll (no rolling resistance): eliminating the shell's position from the linearised Lagrangian
+    of the rolling shell with the fill's fixed part (``M = m_s + m_0 + I_s / r^2``) and the
+    pendulum (``m_1``, ``L``, own inertia ``I_1``) leaves one oscillator with inertia
+    ``m_1 L^2 + I_1 - (m_1 L)^2 / (M + m_1)``, stiffness ``m_1 g L`` and damping ``c``."""
+    m1 = params.slosh_fraction * params.liquid_mass
+    L = params.slosh_length
+    rolling = params.shell_mass + (params.liquid_mass - m1) + 2.0 / 3.0 * params.shell_mass
+    inertia = m1 * L**2 * (1.0 + SLOSH_OWN_INERTIA) - (m1 * L) ** 2 / (rolling + m1)
+    stiffness = m1 * 9.81 * L
+    return float(np.sqrt(stiffness / inertia)), float(params.slosh_damping / (2.0 * np.sqrt(stiffness * inertia)))
+
+
+def create_water_ball(client: int, radius: float, position: np.ndarray, velocity: np.ndarray,
+                      spin: np.ndarray, params: WaterBallParams) -> int:
+    """The water ball's multibody centred at ``position``: base = the fill's fixed part (no
+    collision shape), link 0 = the shell (the sphere that touches the plate), link 1 = the
+    slosh pendulum hanging straight down; the shell spins at ``spin``, the fill does not."""
+    m_slosh = params.slosh_fraction * params.liquid_mass
+    m_fixed = params.liquid_mass - m_slosh
+    L = params.slosh_length
+    shape = p.createCollisionShape(p.GEOM_SPHERE, radius=radius, physicsClientId=client)
+    visual = p.createVisualShape(p.GEOM_SPHERE, radius=radius, rgbaColor=[0.2, 0.5, 0.9, 1], physicsClientId=client)
+    body = p.createMultiBody(
+        baseMass=m_fixed, baseCollisionShapeIndex=-1, baseVisualShapeIndex=-1, basePosition=list(position),
+        linkMasses=[params.shell_mass, m_slosh], linkCollisionShapeIndices=[shape, -1],
+        linkVisualShapeIndices=[visual, -1], linkPositions=[[0.0, 0.0, 0.0]] * 2,
+        linkOrientations=[[0.0, 0.0, 0.0, 1.0]] * 2, linkInertialFramePositions=[[0.0, 0.0, 0.0], [0.0, 0.0, -L]],
+        linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]] * 2, linkParentIndices=[0, 0],
+        linkJointTypes=[p.JOINT_SPHERICAL] * 2, linkJointAxis=[[0.0, 0.0, 1.0]] * 2, physicsClientId=client)
+    inertia = {-1: 0.4 * max(m_fixed, 1e-3) * radius**2, 0: 2.0 / 3.0 * params.shell_mass * radius**2,
+               1: SLOSH_OWN_INERTIA * m_slosh * L**2}
+    for link, i in inertia.items():
+        p.changeDynamics(body, link, localInertiaDiagonal=[i] * 3, linearDamping=0.0, angularDamping=0.0,
+                         jointDamping=params.slosh_damping if link == 1 else 0.0, physicsClientId=client)
+    p.changeDynamics(body, 0, lateralFriction=params.lateral_friction, rollingFriction=params.rolling_friction,
+                     spinningFriction=params.spinning_friction, restitution=params.restitution,
+                     physicsClientId=client)
+    for link in (0, 1):
+        p.setJointMotorControlMultiDof(body, link, p.POSITION_CONTROL, targetPosition=[0.0, 0.0, 0.0, 1.0],
+                                       targetVelocity=[0.0, 0.0, 0.0], positionGain=0.0, velocityGain=0.0,
+                                       force=[0.0, 0.0, 0.0], physicsClientId=client)
+    p.resetBaseVelocity(body, list(velocity), [0.0, 0.0, 0.0], physicsClientId=client)
+    p.resetJointStateMultiDof(body, 0, [0.0, 0.0, 0.0, 1.0], list(spin), physicsClientId=client)
+    return body
+
 
 #: The rigid balls (sphere and rice): mass [kg], lateral, rolling and spinning friction, restitution.
 RIGID_BALL = dict(mass=0.5, lateral_friction=1.0, rolling_friction=1e-6, spinning_friction=1e-4, restitution=0.0)
+#: Every ball kind of the plant.
+BALL_KINDS = ("rigid", "rice", "water") + tuple(SOFT_BALLS)
 #: The rice balloon: points drawn uniformly on the sphere per reset; their hull's faces are the lumps.
 RICE_POINTS = 300
 
@@ -159,15 +252,16 @@ def place_ball(client: int, kind: str, radius: float, centre: np.ndarray, rot: n
                workdir: Path, rng: np.random.Generator) -> Ball:
     """A ball of ``kind`` at ``centre`` moving at ``velocity (2,)`` in the coordinates of the
     plate of rotation ``rot``; a rigid ball rolls (spin ``n x v / r``), a soft one slides."""
+    v_world = rot @ np.array([velocity[0], velocity[1], 0.0])
+    w_world = np.cross(rot[:, 2], v_world) / radius
+    if kind == "water":
+        return Ball(client, create_water_ball(client, radius, centre, v_world, w_world, WATER_BALL), False)
     if kind in SOFT_BALLS:
         body = create_soft_ball(client, kind, radius, centre, workdir)
         if np.any(velocity):
-            p.resetBaseVelocity(body, linearVelocity=list(rot @ np.array([velocity[0], velocity[1], 0.0])),
-                                physicsClientId=client)
+            p.resetBaseVelocity(body, linearVelocity=list(v_world), physicsClientId=client)
         return Ball(client, body, True)
     body = (create_lumpy_ball(client, radius, centre, rng) if kind == "rice"
             else create_rigid_ball(client, radius, centre))
-    v_world = rot @ np.array([velocity[0], velocity[1], 0.0])
-    w_world = np.cross(rot[:, 2], v_world) / radius
     p.resetBaseVelocity(body, list(v_world), list(w_world), physicsClientId=client)
     return Ball(client, body, False)

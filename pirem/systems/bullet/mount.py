@@ -110,9 +110,12 @@ class _Mount:
         self.plate_link = self.fence_link = -1
 
     def _plate_contacts(self) -> None:
-        for link in (self.plate_link, self.fence_link):
+        """Friction 1 on plate and fence; restitution 0 on the plate and 1 on the fence (a contact's
+        restitution is the product of both bodies': the water ball's shell bounces off the fence, the
+        rigid and rice balls, restitution 0, do not)."""
+        for link, restitution in ((self.plate_link, 0.0), (self.fence_link, 1.0)):
             p.changeDynamics(self.body, link, lateralFriction=1.0, rollingFriction=0.0, spinningFriction=0.0,
-                             restitution=0.0, physicsClientId=self.client)
+                             restitution=restitution, physicsClientId=self.client)
 
     def pose(self) -> tuple[np.ndarray, np.ndarray]:
         """World position of the plate's top centre and its rotation matrix."""

@@ -27,7 +27,7 @@ import pybullet as p
 
 from ..base import STATUS_OK
 from .actuator import Actuator
-from .balls import SOFT_BALLS, Ball, place_ball
+from .balls import BALL_KINDS, SOFT_BALLS, Ball, place_ball
 from .mount import FENCE_THICKNESS, PLATE_THICKNESS, make_mount, tilt_from_rotation, tilt_rotation
 from .sensor import Sensor
 
@@ -99,7 +99,7 @@ class BulletBallPlate:
     """
 
     def __init__(self, config: BulletConfig):
-        if config.ball not in ("rigid", "rice") + tuple(SOFT_BALLS):
+        if config.ball not in BALL_KINDS:
             raise ValueError(f"unknown ball kind {config.ball!r}")
         if config.mount not in ("plate", "kuka"):
             raise ValueError(f"unknown mount {config.mount!r}")
@@ -134,7 +134,7 @@ class BulletBallPlate:
 
     @property
     def soft(self) -> bool:
-        """A mass-spring ball (sponge, water); the rigid sphere and the lumpy rice ball are rigid bodies."""
+        """A mass-spring ball (sponge); the rigid sphere, the lumpy rice ball and the water ball are rigid bodies."""
         return self.cfg.ball in SOFT_BALLS
 
     @property

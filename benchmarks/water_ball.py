@@ -1,0 +1,124 @@
+"""The water ball against its closed forms: rolling, breakaway, slosh after a stop, fence rebound, cost.
+
+Prints (1 kHz physics, 40 Hz control, no sensor noise, the tilting plate):
+  the fitted acceleration from rest on a fixed tilt of 2, 4, 6 deg against the rigid ball's
+  5/7 g sin(theta) and the water ball's closed form (``balls.water_rolling_acceleration``);
+  the breakaway tilt of a ball settled on a level plate that tilts at 3 deg/s (the tilt at which it
+  has moved 1 cm), at the centre and at 0.6 m;
+  the stop at the fence (level plate, 0.6 m/s towards it from 0.5 m): the rebound (the speed right
+  after the first contact over the speed before it), the slosh (the period of the shell's velocity
+  minima after the stop against ``balls.water_slosh_frequency``, and the ratio of successive minima);
+  the CPU seconds per simulated second on the plate and the KUKA mount, and whether a second run
+  of the same seed repeats the first bit for bit.
+Run: ``python benchmarks/water_ball.py [--ball water]`` (``--ball sponge`` or ``rigid`` for comparison).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from pirem.systems.bullet import balls  # noqa: E402
+from pirem.systems.bullet.plant import BulletBallPlate, BulletConfig  # noqa: E402
+
+DT = 1.0 / 40.0
+
+
+def run(ball: str, steps: int, control, **cfg) -> np.ndarray:
+    """True states of ``steps`` controls ``control(k)`` from a noise-free start (seed 0)."""
+    base = dict(dims=1, ball=ball, noise_std=0.0, lag_s=0.0)
+    base.update(cfg)
+    plant = BulletBallPlate(BulletConfig(**base))
+    try:
+        plant.reset(np.random.default_rng(0))
+        xs = []
+        for k in range(steps):
+            _, info = plant.step(np.atleast_1d(control(k)))
+            if info["status"] != "ok":
+                raise RuntimeError(info["message"])
+            xs.append(info["true_state"])
+        return np.asarray(xs)
+    finally:
+        plant.close()
+
+
+def rolling(ball: str, deg: float) -> float:
+    """Fitted acceleration over 1 s from rest on a plate held at ``deg``."""
+    xs = run(ball, 40, lambda k: 0.0, start_mean=(-0.5, 0.0, np.deg2rad(deg)))
+    t = np.arange(1, len(xs) + 1) * DT
+    return 2.0 * float(np.polyfit(t, xs[:, 0], 2)[0])
+
+
+def breakaway(ball: str, x0: float, rate_deg_s: float = 3.0) -> float:
+    """Tilt [deg] at which a ball settled at ``x0`` on a level plate tilting at ``rate_deg_s`` has moved 1 cm."""
+    u = np.deg2rad(rate_deg_s) * DT
+    xs = run(ball, 160, lambda k: u, start_mean=(x0, 0.0, 0.0))
+    moved = np.flatnonzero(np.abs(xs[:, 0] - xs[0, 0]) > 0.01)
+    return float(np.rad2deg(xs[moved[0], 2])) if len(moved) else float("nan")
+
+
+def fence_stop(ball: str) -> tuple[float, float, float]:
+    """Rebound ratio, slosh period [s] and ratio of successive velocity minima after a fence stop."""
+    xs = run(ball, 100, lambda k: 0.0, start_mean=(0.5, 0.6, 0.0), fence_height=0.1)
+    v = xs[:, 1]
+    hit = int(np.flatnonzero(v < 0.0)[0])
+    rebound = float(-v[hit:hit + 3].min() / v[hit - 1])
+    after = v[hit:]
+    minima = [i for i in range(1, len(after) - 1) if after[i] < after[i - 1] and after[i] <= after[i + 1]
+              and after[i] < -0.01]
+    if len(minima) < 2:
+        return rebound, float("nan"), float("nan")
+    period = float(np.mean(np.diff(minima))) * DT
+    ratio = float(np.mean(after[minima[1:]] / after[minima[:-1]]))
+    return rebound, period, ratio
+
+
+def cost(ball: str, mount: str) -> float:
+    """CPU seconds per simulated second over 2.5 s of a slow 2D tilt ramp."""
+    cfg = BulletConfig(dims=2, ball=ball, mount=mount, lag_s=0.1, start_mean=(0.3, 0.3, 0.0, 0.0, 0.0, 0.0))
+    plant = BulletBallPlate(cfg)
+    try:
+        plant.reset(np.random.default_rng(0))
+        lim = cfg.rate_limit * cfg.dt
+        c0 = time.process_time()
+        for k in range(100):
+            plant.step(np.array([-lim, lim]) if k < 50 else np.array([lim, -lim]))
+        return (time.process_time() - c0) / (100 * cfg.dt)
+    finally:
+        plant.close()
+
+
+def repeats(ball: str) -> bool:
+    """Two runs of one seed under one control sequence give identical true states."""
+    u = np.deg2rad(6.0) * DT
+    a, b = (run(ball, 60, lambda k: u if k < 20 else -u, start_mean=(0.0, 0.0, 0.0)) for _ in range(2))
+    return bool(np.array_equal(a, b))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ball", default="water", choices=balls.BALL_KINDS)
+    args = ap.parse_args()
+    ball, params, r = args.ball, balls.WATER_BALL, 0.10
+    print(f"ball: {ball}")
+    print(f"{'tilt':>5} {'fitted':>8} {'5/7 g sin':>9} {'ratio':>6} {'closed':>8} {'ratio':>6}")
+    for deg in (2.0, 4.0, 6.0):
+        th = np.deg2rad(deg)
+        a, rigid, closed = rolling(ball, deg), 5.0 / 7.0 * 9.81 * np.sin(th), balls.water_rolling_acceleration(params, r, th)
+        print(f"{deg:5.1f} {a:8.4f} {rigid:9.4f} {a / rigid:6.3f} {closed:8.4f} {a / closed:6.3f}")
+    print("breakaway at 3 deg/s [deg]: centre {:.2f}, 0.6 m {:.2f}".format(breakaway(ball, 0.0), breakaway(ball, 0.6)))
+    rebound, period, ratio = fence_stop(ball)
+    w, zeta = balls.water_slosh_frequency(params)
+    print(f"fence stop from 0.6 m/s: rebound {rebound:.2f}, slosh period {period:.3f} s "
+          f"(closed form {2 * np.pi / w:.3f} s, damping ratio {zeta:.3f}), successive minima ratio {ratio:.2f}")
+    print("cpu s per simulated s: plate {:.3f}, kuka {:.3f}".format(cost(ball, "plate"), cost(ball, "kuka")))
+    print(f"same seed, same episode bit for bit: {repeats(ball)}")
+
+
+if __name__ == "__main__":
+    main()
