@@ -323,10 +323,10 @@ def _spec(dims, ball, noise, horizon, fence=0.05, mount="plate", start=None):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("kind", ["sponge", "water"])
 @pytest.mark.parametrize("deg", [10.0, 15.0])
-def test_soft_balls_stable_for_ten_seconds(kind, deg):
-    pl = plant(ball=kind, fence_height=0.15, start_mean=(0.0, 0.0, 0.0, 0.0, np.deg2rad(deg), np.deg2rad(deg / 3)))
+def test_sponge_stable_for_ten_seconds(deg):
+    """(The water ball, a rigid multibody: tests/test_water_ball.py.)"""
+    pl = plant(ball="sponge", fence_height=0.15, start_mean=(0.0, 0.0, 0.0, 0.0, np.deg2rad(deg), np.deg2rad(deg / 3)))
     try:
         pl.reset(np.random.default_rng(0))
         xs, infos = hold(pl, 400)

@@ -1,4 +1,4 @@
-# PILCO-iLQR (thesis Algorithm 3) on the KUKA-held plate with the water-filled bouncy ball (1 kg, stiff, nearly undamped)
+# PILCO-iLQR (thesis Algorithm 3) on the KUKA-held plate with the water-filled bouncy ball (an elastic 0.2 kg shell around 0.8 kg of liquid that does not spin with it and sloshes)
 # (thesis 3.2.2-3.2.3, figs. 3.7-3.12: the real-robot study).  Generated with the other robot specs
 # from the 1D rigid-plate spec; they differ only in the ball and the algorithm.
 # Setting: the plate and its fence are fixed links of PyBullet's KUKA iiwa, tilted about x by

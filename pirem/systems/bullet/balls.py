@@ -1,11 +1,11 @@
-"""Ball kinds of the PyBullet plant: a rigid sphere, two mass-spring soft balls and a lumpy
-rigid rice balloon.
+"""Ball kinds of the PyBullet plant: a rigid sphere, a mass-spring sponge, the water-filled
+bouncy ball and a lumpy rigid rice balloon.
 
-The soft balls are geodesic-sphere shells (generated in code, written as OBJ to a
-temporary directory) loaded with ``loadSoftBody(useMassSpring=1, useBendingSprings=1)``
-into a deformable world.  They roll slower than the rigid ball: a shell rolls like a
-hollow sphere (``a = 3/5 g sin theta``), its facets give it a small threshold tilt and
-it deforms at the contact, which dissipates.
+The sponge is a geodesic-sphere shell (generated in code, written as OBJ to a temporary
+directory) loaded with ``loadSoftBody(useMassSpring=1, useBendingSprings=1)`` into a deformable
+world.  It rolls slower than the rigid ball: a shell rolls like a hollow sphere (``a = 3/5 g
+sin theta``), its facets give it a small threshold tilt and it deforms at the contact, which
+dissipates.
 
 Tuning (1 kHz physics; ``benchmarks/bullet.py``): the mass-spring model explodes when
 ``(k / m) dt^2`` exceeds ~0.005 (k spring stiffness, m ball mass), spring damping makes
@@ -13,18 +13,36 @@ the implicit solve expensive, and the cost grows with the vertex count (162 vert
 ~0.7-0.85 CPU s per simulated second, 92: ~0.35, 42: ~0.2).  Hence 92 vertices.
 
 Breakaway: set down on a tilted plate the sponge rolls at 2 deg, but settled on a level
-plate that then tilts slowly (3 deg/s) it stays put up to ~3.9 deg (water: ~1.9 deg) before
-rolling away (first centimetre), at the centre as at 0.6 m (the plate is effectively
-immovable, ``mount.PLATE_MASS_SCALE``).  This is PyBullet's deformable contact, not a
-parameter of ours; the learning has to cope.
+plate that then tilts slowly (3 deg/s) it stays put up to ~3.9 deg before rolling away (first
+centimetre), at the centre as at 0.6 m (the plate is effectively immovable,
+``mount.PLATE_MASS_SCALE``).  This is PyBullet's deformable contact, not a parameter of ours;
+the learning has to cope.
 
 ``sponge``  0.2 kg, k = 1000, damped: consistent; ~45 % of 5/7 g sin(theta) at 5 deg,
             ~70 % at 10 deg (threshold ~1.5 deg); rebounds off the fence at ~60 %.
-``water``   1 kg, k = 4000, nearly undamped, bending stiffness 1000 (a rubber shell that
-            keeps its round shape): heavier and livelier (0.5-0.7 times the rigid ball's
-            acceleration at 2-6 deg, wobbles and rebounds).  With a bending stiffness of 300
-            its contact patch held it on the KUKA plate up to ~10 deg; with 1000 it breaks
-            away at ~3.5-4 deg, like the sponge.
+``water``   the thesis' "bouncy ball filled with liquid" (3.2.2, fig. 3.6b), 1 kg: a thin elastic
+            shell (0.2 kg, restitution 0.8 against the fence) around 0.8 kg of liquid that does
+            not spin with it, in the equivalent-mechanical model of sloshing (Abramson): half of
+            the liquid translates with the shell (the base of one multibody, at the centre), half
+            is a pendulum from the centre (64 mm, its own inertia 0.1 m L^2) through a spherical
+            joint damped at 0.002 N m s, and the shell joins the base by a free spherical joint
+            (a sphere's wall pressure passes through its centre: the fill exerts no torque on it;
+            the viscous spin-up of water, tens of seconds, is left out).  Rolling resistance 1.7
+            mm (the torque is that times the normal force: held up to atan(1.7 / 100) = 1.0 deg).
+            Closed forms: rolling ``a = 0.88 g (sin theta - 0.017 cos theta)``
+            (:func:`water_rolling_acceleration`); the slosh, shell free on a level plate, at
+            14.3 rad/s (0.44 s) with damping ratio 0.057 (:func:`water_slosh_frequency`; a choice
+            of the order of a half-full 0.2 m sphere's first mode, not a measurement of the
+            thesis' ball).  Measured (``benchmarks/water_ball.py``): 1.009 times the closed form
+            at 2, 4 and 6 deg over 1 s from rest (the slosh mass lags at the start), that is
+            0.64, 0.94 and 1.05 times 5/7 g sin(theta); breakaway on a level plate tilting at
+            3 deg/s (1 cm moved) at 2.5 deg, at the centre as at 0.6 m (the 1.0 deg resistance
+            plus the time to roll 1 cm); stopped at the fence from 0.6 m/s it rebounds at 0.56
+            of its speed and the slosh pulls it back and forth with a period of 0.44 s, each
+            swing 0.6 of the one before (rolling resistance adds to the damping); 0.045 CPU s per
+            simulated second on the plate, 0.15 on the KUKA mount (the sponge: ~0.35 on the
+            plate).  A rigid multibody, reproducible bit for bit; the measured position is the
+            shell's centre (the base's position, where the joints pin the shell), never the fill.
 ``rice``    a lumpy balloon (thesis fig. 3.12): a rigid polyhedron, the convex hull of 300
             points drawn uniformly on the sphere at every reset (0.5 kg, inertia 2/5 m r^2).
             Its faces reach ~8 deg from their centre (median; 13 deg for one in ten, up to
@@ -67,7 +85,6 @@ SOFT_BALLS: dict[str, SoftBallParams] = {
 }
 
 
-
 @dataclass(frozen=True)
 class WaterBallParams:
     """The water ball: a thin elastic shell around a liquid fill that does not spin with it.
@@ -91,6 +108,10 @@ class WaterBallParams:
     #: rolling resistance of the rubber shell [m]: the torque is this times the normal force
     rolling_friction: float = 0.0017
     spinning_friction: float = 1e-4
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.slosh_fraction < 1.0:  # a massless base would be a fixed one in PyBullet
+            raise ValueError(f"slosh_fraction must lie in (0, 1), got {self.slosh_fraction}")
 
 
 WATER_BALL = WaterBallParams()
@@ -141,7 +162,7 @@ def create_water_ball(client: int, radius: float, position: np.ndarray, velocity
         linkOrientations=[[0.0, 0.0, 0.0, 1.0]] * 2, linkInertialFramePositions=[[0.0, 0.0, 0.0], [0.0, 0.0, -L]],
         linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]] * 2, linkParentIndices=[0, 0],
         linkJointTypes=[p.JOINT_SPHERICAL] * 2, linkJointAxis=[[0.0, 0.0, 1.0]] * 2, physicsClientId=client)
-    inertia = {-1: 0.4 * max(m_fixed, 1e-3) * radius**2, 0: 2.0 / 3.0 * params.shell_mass * radius**2,
+    inertia = {-1: 0.4 * m_fixed * radius**2, 0: 2.0 / 3.0 * params.shell_mass * radius**2,
                1: SLOSH_OWN_INERTIA * m_slosh * L**2}
     for link, i in inertia.items():
         p.changeDynamics(body, link, localInertiaDiagonal=[i] * 3, linearDamping=0.0, angularDamping=0.0,
