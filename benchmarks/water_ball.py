@@ -10,16 +10,22 @@ Prints (1 kHz physics, 40 Hz control, no sensor noise, the tilting plate):
   minima after the stop against ``balls.water_slosh_frequency``, and the ratio of successive minima);
   the CPU seconds per simulated second on the plate and the KUKA mount, and whether a second run
   of the same seed repeats the first bit for bit.
-Run: ``python benchmarks/water_ball.py [--ball water]`` (``--ball sponge`` or ``rigid`` for comparison).
+``--soft-core`` measures the design it replaces: the sponge's mass-spring shell (0.2 kg) carrying a
+rigid 0.8 kg core by contact, on a level box under gravity tilted by 4 deg (the shell's centroid
+over 1.5 s: its speed every 0.25 s, the fitted acceleration, CPU seconds per simulated second).
+Run: ``python benchmarks/water_ball.py [--ball water] [--soft-core]`` (``--ball sponge`` or
+``rigid`` for comparison).
 """
 from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+import pybullet as p
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -100,9 +106,48 @@ def repeats(ball: str) -> bool:
     return bool(np.array_equal(a, b))
 
 
+def soft_core(deg: float = 4.0, core_radius: float = 0.085, core_mass: float = 0.8,
+              seconds: float = 1.5) -> tuple[np.ndarray, float, float]:
+    """The sponge's shell around a rigid core on a level box, gravity tilted by ``deg``: the shell
+    centroid's speed every 0.25 s, its fitted acceleration and the CPU seconds per simulated second."""
+    client = p.connect(p.DIRECT)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            p.resetSimulation(p.RESET_USE_DEFORMABLE_WORLD, physicsClientId=client)
+            th = np.deg2rad(deg)
+            p.setGravity(9.81 * np.sin(th), 0.0, -9.81 * np.cos(th), physicsClientId=client)
+            p.setPhysicsEngineParameter(fixedTimeStep=1e-3, numSubSteps=0, deterministicOverlappingPairs=1,
+                                        physicsClientId=client)
+            box = p.createCollisionShape(p.GEOM_BOX, halfExtents=[2.0, 2.0, 0.05], physicsClientId=client)
+            ground = p.createMultiBody(0.0, box, basePosition=[0.0, 0.0, -0.05], physicsClientId=client)
+            p.changeDynamics(ground, -1, lateralFriction=1.0, physicsClientId=client)
+            r = 0.10
+            ball = balls.Ball(client, balls.create_soft_ball(client, "sponge", r, np.array([0.0, 0.0, r + 0.002]),
+                                                             Path(tmp)), True)
+            shape = p.createCollisionShape(p.GEOM_SPHERE, radius=core_radius, physicsClientId=client)
+            core = p.createMultiBody(core_mass, shape, basePosition=[0.0, 0.0, r + 0.002], physicsClientId=client)
+            p.changeDynamics(core, -1, lateralFriction=0.1, linearDamping=0.0, angularDamping=0.0,
+                             physicsClientId=client)
+            for _ in range(200):
+                p.stepSimulation(physicsClientId=client)
+            xs = []
+            c0 = time.process_time()
+            for _ in range(int(round(seconds / DT))):
+                for _ in range(25):
+                    p.stepSimulation(physicsClientId=client)
+                xs.append(ball.centre()[0][0])
+            cpu = (time.process_time() - c0) / seconds
+    finally:
+        p.disconnect(physicsClientId=client)
+    xs = np.asarray(xs)
+    t = np.arange(1, len(xs) + 1) * DT
+    return np.diff(xs[::10]) / (10 * DT), 2.0 * float(np.polyfit(t, xs, 2)[0]), cpu
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ball", default="water", choices=balls.BALL_KINDS)
+    ap.add_argument("--soft-core", action="store_true", help="also measure the mass-spring shell around a rigid core")
     args = ap.parse_args()
     ball, params, r = args.ball, balls.WATER_BALL, 0.10
     print(f"ball: {ball}")
@@ -118,6 +163,11 @@ def main() -> None:
           f"(closed form {2 * np.pi / w:.3f} s, damping ratio {zeta:.3f}), successive minima ratio {ratio:.2f}")
     print("cpu s per simulated s: plate {:.3f}, kuka {:.3f}".format(cost(ball, "plate"), cost(ball, "kuka")))
     print(f"same seed, same episode bit for bit: {repeats(ball)}")
+    if args.soft_core:
+        speeds, a, cpu = soft_core()
+        print(f"soft shell around a rigid core at 4 deg: speed every 0.25 s {np.round(speeds, 3).tolist()} m/s, "
+              f"fitted acceleration {a:.3f} m/s^2 (5/7 g sin: {5 / 7 * 9.81 * np.sin(np.deg2rad(4.0)):.3f}), "
+              f"{cpu:.2f} cpu s per simulated s")
 
 
 if __name__ == "__main__":
