@@ -13,8 +13,8 @@ Prints (1 kHz physics, 40 Hz control, no sensor noise, the tilting plate):
 ``--soft-core`` measures the design it replaces: the sponge's mass-spring shell (0.2 kg) carrying a
 rigid 0.8 kg core by contact, on a level box under gravity tilted by 4 deg (the shell's centroid
 over 1.5 s: its speed every 0.25 s, the fitted acceleration, CPU seconds per simulated second).
-Run: ``python benchmarks/water_ball.py [--ball water] [--soft-core]`` (``--ball sponge`` or
-``rigid`` for comparison).
+The sponge's cost, measured alongside, is printed for comparison.
+Run: ``python benchmarks/water_ball.py [--soft-core]``.
 """
 from __future__ import annotations
 
@@ -63,7 +63,7 @@ def rolling(ball: str, deg: float) -> float:
 def breakaway(ball: str, x0: float, rate_deg_s: float = 3.0) -> float:
     """Tilt [deg] at which a ball settled at ``x0`` on a level plate tilting at ``rate_deg_s`` has moved 1 cm."""
     u = np.deg2rad(rate_deg_s) * DT
-    xs = run(ball, 160, lambda k: u, start_mean=(x0, 0.0, 0.0))
+    xs = run(ball, 100, lambda k: u, start_mean=(x0, 0.0, 0.0), fence_height=0.2)
     moved = np.flatnonzero(np.abs(xs[:, 0] - xs[0, 0]) > 0.01)
     return float(np.rad2deg(xs[moved[0], 2])) if len(moved) else float("nan")
 
@@ -82,6 +82,27 @@ def fence_stop(ball: str) -> tuple[float, float, float]:
     period = float(np.mean(np.diff(minima))) * DT
     ratio = float(np.mean(after[minima[1:]] / after[minima[:-1]]))
     return rebound, period, ratio
+
+
+def rebound_at_contact(ball: str) -> float:
+    """The shell's speed 1 ms after its first fence contact over the speed 1 ms before it (level
+    plate, 0.6 m/s towards the fence from 0.6 m; physics steps read one by one)."""
+    plant = BulletBallPlate(BulletConfig(dims=1, ball=ball, noise_std=0.0, lag_s=0.0, start_mean=(0.6, 0.6, 0.0),
+                                         fence_height=0.1))
+    try:
+        plant.reset(np.random.default_rng(0))
+        before = plant._observe()["world"]
+        speeds = []
+        for _ in range(1500):
+            plant._physics_step(plant.actuator.tilt)
+            now = plant._observe()["world"]
+            speeds.append((now[0] - before[0]) / plant.h)
+            before = now
+    finally:
+        plant.close()
+    speeds = np.asarray(speeds)
+    hit = int(np.flatnonzero(speeds < 0.0)[0])
+    return float(-speeds[hit + 1] / speeds[hit - 1])
 
 
 def cost(ball: str, mount: str) -> float:
@@ -146,22 +167,22 @@ def soft_core(deg: float = 4.0, core_radius: float = 0.085, core_mass: float = 0
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--ball", default="water", choices=balls.BALL_KINDS)
     ap.add_argument("--soft-core", action="store_true", help="also measure the mass-spring shell around a rigid core")
     args = ap.parse_args()
-    ball, params, r = args.ball, balls.WATER_BALL, 0.10
-    print(f"ball: {ball}")
+    ball, params, r = "water", balls.WATER_BALL, 0.10
     print(f"{'tilt':>5} {'fitted':>8} {'5/7 g sin':>9} {'ratio':>6} {'closed':>8} {'ratio':>6}")
     for deg in (2.0, 4.0, 6.0):
         th = np.deg2rad(deg)
         a, rigid, closed = rolling(ball, deg), 5.0 / 7.0 * 9.81 * np.sin(th), balls.water_rolling_acceleration(params, r, th)
         print(f"{deg:5.1f} {a:8.4f} {rigid:9.4f} {a / rigid:6.3f} {closed:8.4f} {a / closed:6.3f}")
     print("breakaway at 3 deg/s [deg]: centre {:.2f}, 0.6 m {:.2f}".format(breakaway(ball, 0.0), breakaway(ball, 0.6)))
+    print(f"fence rebound 1 ms after contact from 0.6 m/s: {rebound_at_contact(ball):.2f}")
     rebound, period, ratio = fence_stop(ball)
     w, zeta = balls.water_slosh_frequency(params)
-    print(f"fence stop from 0.6 m/s: rebound {rebound:.2f}, slosh period {period:.3f} s "
+    print(f"fence stop from 0.6 m/s: rebound at the next control step {rebound:.2f}, slosh period {period:.3f} s "
           f"(closed form {2 * np.pi / w:.3f} s, damping ratio {zeta:.3f}), successive minima ratio {ratio:.2f}")
-    print("cpu s per simulated s: plate {:.3f}, kuka {:.3f}".format(cost(ball, "plate"), cost(ball, "kuka")))
+    print("cpu s per simulated s: plate {:.3f}, kuka {:.3f} (the sponge: plate {:.3f})".format(
+        cost(ball, "plate"), cost(ball, "kuka"), cost("sponge", "plate")))
     print(f"same seed, same episode bit for bit: {repeats(ball)}")
     if args.soft_core:
         speeds, a, cpu = soft_core()

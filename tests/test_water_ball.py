@@ -164,3 +164,29 @@ def test_the_measured_position_is_the_shells_centre_not_the_fills():
         pl.close()
     np.testing.assert_allclose(info["ball_position"] + info["plate_position"], shell, atol=1e-9)
     assert np.linalg.norm(slosh - shell) == pytest.approx(balls.WATER_BALL.slosh_length, rel=1e-6)
+
+
+def shell_speeds_at_the_fence(ball: str, physics_steps: int = 700) -> np.ndarray:
+    """The shell's x speed per physics step on the level plate, from 0.6 m at 0.6 m/s towards the fence."""
+    pl = BulletBallPlate(BulletConfig(dims=1, ball=ball, noise_std=0.0, lag_s=0.0, start_mean=(0.6, 0.6, 0.0),
+                                      fence_height=0.1))
+    try:
+        pl.reset(np.random.default_rng(0))
+        x = [pl._observe()["world"][0]]
+        for _ in range(physics_steps):
+            pl._physics_step(pl.actuator.tilt)
+            x.append(pl._observe()["world"][0])
+    finally:
+        pl.close()
+    return np.diff(x) / pl.h
+
+
+def test_rebounds_off_the_fence_at_its_restitution_the_rigid_ball_does_not():
+    """Newton's restitution: the shell leaves the fence at e times the speed it hit it with (the
+    contact at the centre's height: no spin in the normal direction); the rigid ball (restitution 0)
+    leaves it at 7 % (the contact's penetration recovery), under 10 %."""
+    v = shell_speeds_at_the_fence("water")
+    hit = int(np.flatnonzero(v < 0.0)[0])
+    assert -v[hit + 1] / v[hit - 1] == pytest.approx(balls.WATER_BALL.restitution, rel=0.05)
+    rigid = shell_speeds_at_the_fence("rigid")
+    assert np.max(-rigid) < 0.1 * np.max(rigid)

@@ -20,29 +20,33 @@ the learning has to cope.
 
 ``sponge``  0.2 kg, k = 1000, damped: consistent; ~45 % of 5/7 g sin(theta) at 5 deg,
             ~70 % at 10 deg (threshold ~1.5 deg); rebounds off the fence at ~60 %.
-``water``   the thesis' "bouncy ball filled with liquid" (3.2.2, fig. 3.6b), 1 kg: a thin elastic
-            shell (0.2 kg, restitution 0.8 against the fence) around 0.8 kg of liquid that does
-            not spin with it, in the equivalent-mechanical model of sloshing (Abramson): half of
-            the liquid translates with the shell (the base of one multibody, at the centre), half
-            is a pendulum from the centre (64 mm, its own inertia 0.1 m L^2) through a spherical
-            joint damped at 0.002 N m s, and the shell joins the base by a free spherical joint
-            (a sphere's wall pressure passes through its centre: the fill exerts no torque on it;
-            the viscous spin-up of water, tens of seconds, is left out).  Rolling resistance 1.7
-            mm (the torque is that times the normal force: held up to atan(1.7 / 100) = 1.0 deg).
-            Closed forms: rolling ``a = 0.88 g (sin theta - 0.017 cos theta)``
-            (:func:`water_rolling_acceleration`); the slosh, shell free on a level plate, at
-            14.3 rad/s (0.44 s) with damping ratio 0.057 (:func:`water_slosh_frequency`; a choice
-            of the order of a half-full 0.2 m sphere's first mode, not a measurement of the
-            thesis' ball).  Measured (``benchmarks/water_ball.py``): 1.009 times the closed form
-            at 2, 4 and 6 deg over 1 s from rest (the slosh mass lags at the start), that is
-            0.64, 0.94 and 1.05 times 5/7 g sin(theta); breakaway on a level plate tilting at
-            3 deg/s (1 cm moved) at 2.5 deg, at the centre as at 0.6 m (the 1.0 deg resistance
-            plus the time to roll 1 cm); stopped at the fence from 0.6 m/s it rebounds at 0.56
-            of its speed and the slosh pulls it back and forth with a period of 0.44 s, each
-            swing 0.6 of the one before (rolling resistance adds to the damping); 0.045 CPU s per
-            simulated second on the plate, 0.15 on the KUKA mount (the sponge: ~0.35 on the
-            plate).  A rigid multibody, reproducible bit for bit; the measured position is the
-            shell's centre (the base's position, where the joints pin the shell), never the fill.
+``water``   the thesis' "bouncy ball filled with liquid" (3.2.2, fig. 3.6b), 1 kg
+            (docs/water-ball.md): a thin shell (0.2 kg, inertia 2/3 m r^2, a rigid sphere whose
+            elasticity is its restitution, 0.8 against the fence) around 0.8 kg of liquid that
+            does not spin with it, in the equivalent-mechanical model of sloshing (Abramson):
+            half of the liquid translates with the shell (the base of one multibody, at the
+            centre), half is a pendulum from the centre (64 mm, own inertia 0.1 m L^2) through a
+            spherical joint damped at 0.002 N m s, and the shell joins the base by a free
+            spherical joint (a sphere's wall pressure passes through its centre: the fill exerts
+            no torque on it; water's viscous spin-up, tens of seconds, is left out).  Rolling
+            resistance 1.7 mm (the torque is that times the normal force: held up to
+            atan(1.7 / 100) = 1.0 deg).  Closed forms: rolling ``a = 0.88 g (sin theta - 0.017
+            cos theta)`` (:func:`water_rolling_acceleration`); the slosh, the shell free on a
+            level plate, at 14.3 rad/s (0.44 s) with damping ratio 0.057
+            (:func:`water_slosh_frequency`; a choice of the order of a half-full 0.2 m sphere's
+            first mode, not a measurement of the thesis' ball).  Measured
+            (``benchmarks/water_ball.py``): 1.009 times the closed form at 2, 4 and 6 deg over
+            1 s from rest (the slosh mass lags at the start), that is 0.64, 0.94 and 1.05 times
+            5/7 g sin(theta); breakaway on a level plate tilting at 3 deg/s (1 cm moved) at
+            2.5 deg, at the centre as at 0.6 m (the 1.0 deg resistance plus the time to roll
+            1 cm); stopped at the fence from 0.6 m/s it leaves it at 0.82 of its speed (0.56 a
+            control step later: the slosh mass, still moving on, pulls it back) and the slosh
+            rocks it with a period of 0.44 s, each swing 0.6 of the one before (rolling
+            resistance adds to the damping); 0.045 CPU s per simulated second on the plate, 0.15
+            on the KUKA mount (the sponge alongside: 0.55; a mass-spring shell carrying a rigid
+            fill by contact: ~2, and it rolled erratically).  Reproducible bit for bit; the
+            measured position is the shell's centre (the base's position, where the joints pin
+            the shell), never the fill's.
 ``rice``    a lumpy balloon (thesis fig. 3.12): a rigid polyhedron, the convex hull of 300
             points drawn uniformly on the sphere at every reset (0.5 kg, inertia 2/5 m r^2).
             Its faces reach ~8 deg from their centre (median; 13 deg for one in ten, up to
