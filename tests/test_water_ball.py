@@ -49,7 +49,7 @@ def no_rolling_resistance(monkeypatch):
 
 #: The fitted acceleration over 1 s from rest exceeds the steady closed form by ~0.9 % (the slosh
 #: mass lags as the ball sets off, so it first accelerates a lighter ball); 2.5 % leaves room for
-#: that, not for a different law (5/7 g sin(theta) is 36 % off at 2 deg, 4.5 % at 6 deg).
+#: that, not for a different law (5/7 g sin(theta) is 3.1 times it at 2 deg, 1.07 times at 6 deg).
 ROLLING_REL_TOL = 0.025
 
 
@@ -71,7 +71,7 @@ def test_without_rolling_resistance_rolls_faster_than_a_solid_ball(no_rolling_re
 
 
 def test_stays_put_below_the_rolling_resistance_tilt():
-    """Rolling resistance mu_r holds the ball up to atan(mu_r / r) (1.0 deg): at 0.8 of it the ball
+    """Rolling resistance mu_r holds the ball up to atan(mu_r / r) (1.5 deg): at 0.8 of it the ball
     settled on the held plate stays put for 2 s, at 1.5 times it rolls away."""
     limit = np.arctan(balls.WATER_BALL.rolling_friction / RADIUS)
     held = true_states("water", 80, (0.0, 0.0, 0.8 * limit))

@@ -29,24 +29,24 @@ the learning has to cope.
             spherical joint damped at 0.002 N m s, and the shell joins the base by a free
             spherical joint (a sphere's wall pressure passes through its centre: the fill exerts
             no torque on it; water's viscous spin-up, tens of seconds, is left out).  Rolling
-            resistance 1.7 mm (the torque is that times the normal force: held up to
-            atan(1.7 / 100) = 1.0 deg).  Closed forms: rolling ``a = 0.88 g (sin theta - 0.017
-            cos theta)`` (:func:`water_rolling_acceleration`); the slosh, the shell free on a
-            level plate, at 14.3 rad/s (0.44 s) with damping ratio 0.057
-            (:func:`water_slosh_frequency`; a choice of the order of a half-full 0.2 m sphere's
-            first mode, not a measurement of the thesis' ball).  Measured
-            (``benchmarks/water_ball.py``): 1.009 times the closed form at 2, 4 and 6 deg over
-            1 s from rest (the slosh mass lags at the start), that is 0.64, 0.94 and 1.05 times
-            5/7 g sin(theta); breakaway on a level plate tilting at 3 deg/s (1 cm moved) at
-            2.5 deg, at the centre as at 0.6 m (the 1.0 deg resistance plus the time to roll
-            1 cm); stopped at the fence from 0.6 m/s it leaves it at 0.82 of its speed (0.56 a
-            control step later: the slosh mass, still moving on, pulls it back) and the slosh
-            rocks it with a period of 0.44 s, each swing 0.6 of the one before (rolling
-            resistance adds to the damping); 0.045 CPU s per simulated second on the plate, 0.15
-            on the KUKA mount (the sponge alongside: 0.55; a mass-spring shell carrying a rigid
-            fill by contact: ~2, and it rolled erratically).  Reproducible bit for bit; the
-            measured position is the shell's centre (the base's position, where the joints pin
-            the shell), never the fill's.
+            resistance 2.6 mm (the torque is that times the normal force: held up to
+            atan(2.6 / 100) = 1.5 deg), calibrated to the thesis' real setup, where the ball
+            needed ~3 deg to start moving (3.2.1, after eq. 3.5): on a level plate tilting at
+            3 deg/s it has moved 1 cm at 3.1 deg, at the centre as at 0.6 m (the sponge: ~3.9).
+            Closed forms: rolling ``a = 0.88 g (sin theta - 0.026 cos theta)``
+            (:func:`water_rolling_acceleration`); the slosh, the shell free on a level plate, at
+            14.3 rad/s (0.44 s) with damping ratio 0.057 (:func:`water_slosh_frequency`; a choice
+            of the order of a half-full 0.2 m sphere's first mode, not a measurement of the
+            thesis' ball).  Measured (``benchmarks/water_ball.py``): 1.009 times the closed form
+            at 2, 4 and 6 deg over 1 s from rest (the slosh mass lags at the start), that is
+            0.32, 0.78 and 0.94 times 5/7 g sin(theta); stopped at the fence from 0.6 m/s it
+            leaves it at 0.82 of its speed (0.55 a control step later: the slosh mass, still
+            moving on, pulls it back) and the slosh rocks it with a period of 0.44 s, each swing
+            about half the one before (rolling resistance adds to the damping); 0.04-0.07 CPU s
+            per simulated second on the plate, 0.15-0.24 on the KUKA mount (the sponge alongside:
+            0.55-1.07; a mass-spring shell carrying a rigid fill by contact: ~2, and it rolled
+            erratically).  Reproducible bit for bit; the measured position is the shell's centre
+            (the base's position, where the joints pin the shell), never the fill's.
 ``rice``    a lumpy balloon (thesis fig. 3.12): a rigid polyhedron, the convex hull of 300
             points drawn uniformly on the sphere at every reset (0.5 kg, inertia 2/5 m r^2).
             Its faces reach ~8 deg from their centre (median; 13 deg for one in ten, up to
@@ -110,7 +110,7 @@ class WaterBallParams:
     restitution: float = 0.8
     lateral_friction: float = 1.0
     #: rolling resistance of the rubber shell [m]: the torque is this times the normal force
-    rolling_friction: float = 0.0017
+    rolling_friction: float = 0.0026
     spinning_friction: float = 1e-4
 
     def __post_init__(self) -> None:
@@ -128,8 +128,8 @@ def water_rolling_acceleration(params: WaterBallParams, radius: float, tilt: flo
     """Steady acceleration of the water ball down a plate of ``tilt`` [rad]: the shell (mass
     ``m_s``, inertia ``I_s = 2/3 m_s r^2``) rolls, the fill (``m_l``) translates without rotating,
     so ``a = g (sin(theta) - (mu_r / r) cos(theta)) (m_s + m_l) / (m_s + m_l + I_s / r^2)``
-    (``mu_r``: the rolling resistance; the rigid ball's ``5/7 g sin(theta)``, eq. 3.1, is this with
-    all mass in a solid sphere and no resistance)."""
+    (``mu_r``: the rolling resistance; the rigid ball's ``5/7 g sin(theta)``, eqs. 3.3-3.5, is this
+    with all mass in a solid sphere and no resistance)."""
     m = params.shell_mass + params.liquid_mass
     drive = np.sin(tilt) - params.rolling_friction / radius * np.cos(tilt)
     return 9.81 * drive * m / (m + 2.0 / 3.0 * params.shell_mass)
