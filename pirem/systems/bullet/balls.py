@@ -276,7 +276,8 @@ class Ball:
 def place_ball(client: int, kind: str, radius: float, centre: np.ndarray, rot: np.ndarray, velocity: np.ndarray,
                workdir: Path, rng: np.random.Generator) -> Ball:
     """A ball of ``kind`` at ``centre`` moving at ``velocity (2,)`` in the coordinates of the
-    plate of rotation ``rot``; a rigid ball rolls (spin ``n x v / r``), a soft one slides."""
+    plate of rotation ``rot``; a rigid ball rolls (spin ``n x v / r``), so does the water ball's
+    shell (its fill moves along without spinning), a soft one slides."""
     v_world = rot @ np.array([velocity[0], velocity[1], 0.0])
     w_world = np.cross(rot[:, 2], v_world) / radius
     if kind == "water":
