@@ -8,6 +8,9 @@ Prints (1 kHz physics, 40 Hz control, no sensor noise, the tilting plate):
   the stop at the fence (level plate, 0.6 m/s towards it from 0.5 m): the rebound (the speed right
   after the first contact over the speed before it), the slosh (the period of the shell's velocity
   minima after the stop against ``balls.water_slosh_frequency``, and the ratio of successive minima);
+  the roll on after the plate is levelled (from rest at -0.6 m: tilted to 5 deg and back to level
+  at the 6 deg/s rate limit; the distance rolled in the 2.5 s after and the time to stop), for the
+  water ball and the sponge;
   the CPU seconds per simulated second on the plate and the KUKA mount, and whether a second run
   of the same seed repeats the first bit for bit.
 ``--soft-core`` measures the design it replaces: the sponge's mass-spring shell (0.2 kg) carrying a
@@ -82,6 +85,17 @@ def fence_stop(ball: str) -> tuple[float, float, float]:
     period = float(np.mean(np.diff(minima))) * DT
     ratio = float(np.mean(after[minima[1:]] / after[minima[:-1]]))
     return rebound, period, ratio
+
+
+def roll_on_after_levelling(ball: str, deg: float = 5.0) -> tuple[float, float]:
+    """Distance [m] rolled in the 2.5 s after the plate is back to level, and the time [s] to the
+    first step below 1 mm/s (``nan``: still moving)."""
+    lim = np.deg2rad(6.0) * DT
+    n = int(round(np.deg2rad(deg) / lim))
+    xs = run(ball, 2 * n + 100, lambda k: lim if k < n else (-lim if k < 2 * n else 0.0), start_mean=(-0.6, 0.0, 0.0))
+    after = xs[2 * n - 1:]
+    still = np.flatnonzero(np.abs(after[1:, 1]) < 1e-3)
+    return float(np.sum(np.abs(np.diff(after[:, 0])))), float((still[0] + 1) * DT) if len(still) else float("nan")
 
 
 def rebound_at_contact(ball: str) -> float:
@@ -181,6 +195,10 @@ def main() -> None:
     w, zeta = balls.water_slosh_frequency(params)
     print(f"fence stop from 0.6 m/s: rebound at the next control step {rebound:.2f}, slosh period {period:.3f} s "
           f"(closed form {2 * np.pi / w:.3f} s, damping ratio {zeta:.3f}), successive minima ratio {ratio:.2f}")
+    for kind in (ball, "sponge"):
+        dist, stop = roll_on_after_levelling(kind)
+        rest = "still moving at 2.5 s" if np.isnan(stop) else f"at rest after {stop:.2f} s"
+        print(f"levelled from 5 deg, {kind}: rolls on {dist:.3f} m in 2.5 s, {rest}")
     print("cpu s per simulated s: plate {:.3f}, kuka {:.3f} (the sponge: plate {:.3f})".format(
         cost(ball, "plate"), cost(ball, "kuka"), cost("sponge", "plate")))
     print(f"same seed, same episode bit for bit: {repeats(ball)}")
