@@ -80,6 +80,26 @@ def test_stays_put_below_the_rolling_resistance_tilt():
     assert rolls[-1, 0] - rolls[0, 0] > 0.05
 
 
+def test_set_down_moving_it_rolls_slows_at_the_resistance_and_its_fill_sways():
+    """Placed at 0.3 m/s on the level plate the shell rolls (spin v / r) and the fill moves along
+    without spinning: no sliding at the start (the speed at the first step, after 0.2 s of
+    settling, within 5 mm/s of the closed form's), a mean deceleration within 5 % of the closed
+    form's ``|a(0)| = 0.88 g mu_r / r``, and about it the deceleration oscillates at the slosh
+    frequency: the resistance brakes the shell, the fill swings on (a constant resisting torque
+    leaves the linear oscillator's frequency as it is)."""
+    v = true_states("water", 40, (-0.5, 0.3, 0.0))[:, 1]
+    decel = -balls.water_rolling_acceleration(balls.WATER_BALL, RADIUS, 0.0)
+    t = 0.2 + np.arange(1, len(v) + 1) * DT
+    assert v[0] == pytest.approx(0.3 - decel * t[0], abs=0.005)
+    assert -np.polyfit(t, v, 1)[0] == pytest.approx(decel, rel=0.05)
+    a = np.diff(v) / DT + decel
+    crossing = np.flatnonzero(np.sign(a[1:]) != np.sign(a[:-1]))
+    t_cross = crossing - a[crossing] / (a[crossing + 1] - a[crossing])
+    w, _ = balls.water_slosh_frequency(balls.WATER_BALL)
+    assert len(crossing) >= 4 and np.ptp(a) > 0.1
+    assert 2.0 * float(np.mean(np.diff(t_cross))) * DT == pytest.approx(2.0 * np.pi / w, rel=0.05)
+
+
 def slosh_after_fence_stop(ball: str, steps: int, start=(0.5, 0.6, 0.0)) -> np.ndarray:
     """True states on the level plate after rolling from ``start`` (0.6 m/s) into the fence, from
     the first step moving away from it."""

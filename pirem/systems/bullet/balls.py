@@ -129,7 +129,8 @@ def water_rolling_acceleration(params: WaterBallParams, radius: float, tilt: flo
     ``m_s``, inertia ``I_s = 2/3 m_s r^2``) rolls, the fill (``m_l``) translates without rotating,
     so ``a = g (sin(theta) - (mu_r / r) cos(theta)) (m_s + m_l) / (m_s + m_l + I_s / r^2)``
     (``mu_r``: the rolling resistance; the rigid ball's ``5/7 g sin(theta)``, eqs. 3.3-3.5, is this
-    with all mass in a solid sphere and no resistance)."""
+    with all mass in a solid sphere and no resistance).  Below ``atan(mu_r / r)`` it is a rolling
+    ball's deceleration; a ball at rest there stays put."""
     m = params.shell_mass + params.liquid_mass
     drive = np.sin(tilt) - params.rolling_friction / radius * np.cos(tilt)
     return 9.81 * drive * m / (m + 2.0 / 3.0 * params.shell_mass)
