@@ -5,9 +5,10 @@ Prints (1 kHz physics, 40 Hz control, no sensor noise, the tilting plate):
   5/7 g sin(theta) and the water ball's closed form (``balls.water_rolling_acceleration``);
   the breakaway tilt of a ball settled on a level plate that tilts at 3 deg/s (the tilt at which it
   has moved 1 cm), at the centre and at 0.6 m;
-  the stop at the fence (level plate, 0.6 m/s towards it from 0.5 m): the rebound (the speed right
-  after the first contact over the speed before it), the slosh (the period of the shell's velocity
-  minima after the stop against ``balls.water_slosh_frequency``, and the ratio of successive minima);
+  the fence rebound at 0.6 m/s: the shell's speed 1 ms after its first contact over the speed 1 ms
+  before it, and, from 0.5 m at 0.6 m/s, the fastest speed away within the next three control
+  steps over the last one towards it; then the slosh (the period of the shell's velocity minima
+  after the stop against ``balls.water_slosh_frequency``, and the ratio of successive minima);
   the roll on after the plate is levelled (from rest at -0.6 m: tilted to 5 deg and back to level
   at the 6 deg/s rate limit; the distance rolled in the 2.5 s after and the time to stop), for the
   water ball and the sponge;
