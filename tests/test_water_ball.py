@@ -1,6 +1,7 @@
 """The water ball (a rolling shell around a liquid fill that does not spin, with a damped slosh
-pendulum) against its closed forms: rolling, rolling resistance, slosh period and damping; the
-stop at the fence against the sponge; bit-for-bit episodes; the measurement is the shell's centre."""
+pendulum) against its closed forms: rolling, rolling resistance, the braked ball's swaying, the
+slosh period and damping, the fence rebound against its restitution; the stop at the fence
+against the sponge; steep plates; bit-for-bit episodes; the measurement is the shell's centre."""
 from __future__ import annotations
 
 import dataclasses
