@@ -424,9 +424,13 @@ def robot_rows(records: list[RunRecord]) -> list[RobotRow]:
     return rows
 
 
+#: How ``stop.success.judged_by`` reads in the robot table (specs without the key judge the training rollout).
+JUDGED_TEXT = {"rollout": "training rollout", "evaluation_mean": "evaluation mean",
+               "hold": "the policy holds (evaluation episodes at rest)"}
+
+
 def _judged_text(judged_by: list[str]) -> str:
-    kinds = sorted(set(judged_by))
-    return ", ".join("evaluation mean" if k == "evaluation_mean" else "training rollout" for k in kinds)
+    return ", ".join(JUDGED_TEXT.get(k, k) for k in sorted(set(judged_by)))
 
 
 def _seconds(v: float | None) -> str:
