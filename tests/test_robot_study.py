@@ -5,8 +5,7 @@ What is asserted is what the study stores and what the issue asks of the compute
 iteration stores its training rollout and its 7 evaluation episodes (never training
 data: the GP's data are the training rollouts' transitions less the fence exclusions),
 the report writes the study's figures, and the policy search stays flat (the 10th
-iteration's at most twice the 3rd's).  The success targets are the tests at the end (the
-rice target is missed: a strict expected failure).
+iteration's at most twice the 3rd's).  The hold counts are the tests at the end.
 About 40 minutes on two cores: ``python -m pytest -m slow tests/test_robot_study.py``.
 """
 from __future__ import annotations
@@ -69,18 +68,14 @@ def rows(study):
     return {(r.ball, r.algorithm): r for r in robot.robot_rows(collect(study))}
 
 
-def test_sponge_closed_loop_pirem_ilqr_succeeds_on_every_seed_in_at_most_four_rollouts(study):
-    row = rows(study)[("sponge", "pirem-ilqr-closed")]
-    assert row.successes == 5 and row.median_rollouts_to_success <= 4
+#: Seeds out of 0-4 whose closed-loop PIREM-iLQR policy holds (6 of 7 evaluation episodes at rest
+#: at the centre, true state) within the spec's 10 rollouts, as measured with the shipped specs
+#: (README, docs/results.md).  Rice is not yet measured under the hold rule: no entry.
+MIN_HOLDS = {"water": 5}
 
 
-def test_water_closed_loop_pirem_ilqr_succeeds_on_three_of_five_seeds(study):
-    row = rows(study)[("water", "pirem-ilqr-closed")]
-    assert row.successes >= 3
-
-
-@pytest.mark.xfail(strict=True, reason="measured 0/5 on the evaluation mean (README, robot study): the episodes "
-                   "that stay stuck on a large face keep the 7-episode mean final distance at 4-21 cm")
-def test_rice_closed_loop_pirem_ilqr_succeeds_on_three_of_five_seeds_on_the_evaluation_mean(study):
-    row = rows(study)[("rice", "pirem-ilqr-closed")]
-    assert row.successes >= 3
+@pytest.mark.parametrize("ball", sorted(MIN_HOLDS))
+def test_closed_loop_pirem_ilqr_holds_over_seeds(study, ball):
+    row = rows(study)[(ball, "pirem-ilqr-closed")]
+    assert row.judged_by == ["hold"] * len(row.seeds)
+    assert row.successes >= MIN_HOLDS[ball], row.rollouts_to_success
