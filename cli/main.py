@@ -257,10 +257,12 @@ def train(
     port: int = typer.Option(8765, "--port", metavar="PORT", help="Port of the --live server."),
     live_host: str = typer.Option("127.0.0.1", "--live-host", metavar="HOST",
                                   help="Address the --live server binds (other than 127.0.0.1: open to the network)."),
+    dump_spec: bool = typer.Option(False, "--dump-spec",
+                                   help="Print each run's merged, validated spec as YAML and exit without training."),
 ) -> None:
     """Run experiments: learn (or plan) and execute on the real plant, storing everything."""
     from cli.live import live_session
-    from pirem.spec import load_spec
+    from pirem.spec import load_spec, spec_yaml
 
     context = RunContext()
     with exit_codes(context), sigterm_as_interrupt(), \
@@ -269,6 +271,8 @@ def train(
         if resume is not None:
             if specs:
                 raise InputError(["--resume takes a run folder and no spec files"])
+            if dump_spec:
+                raise InputError(["--dump-spec prints spec files; --resume continues a run folder"])
             if workers is not None:
                 raise InputError(["--workers trains new runs in parallel; --resume continues one run"])
             results.append(_resume(resume, context, view))
@@ -283,8 +287,11 @@ def train(
                 check_seeds("--seed", [seed])
             seed_list = parse_seeds(seeds) if seeds is not None else [seed] if seed is not None else [None]
             loaded = [load_spec(p) for p in specs]  # validate every spec before running any
-            _writable_folder("--out", out_dir)
             run_specs = [spec if s is None else spec.model_copy(update={"seed": s}) for spec in loaded for s in seed_list]
+            if dump_spec:
+                typer.echo("---\n".join(spec_yaml(run_spec) for run_spec in run_specs), nl=False)
+                return
+            _writable_folder("--out", out_dir)
             if workers is not None:
                 results = train_in_pool(run_specs, out_dir, workers)
             else:

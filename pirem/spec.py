@@ -4,6 +4,12 @@
 one readable line per problem (``ilqr.max_iter: Input should be a valid integer (got
 'ten')``).  Unknown keys are errors everywhere, so a misspelt key never silently falls
 back to a default.
+
+A spec may start from another: ``extends: _base.yaml`` (a path relative to the file; chains
+allowed, cycles an error) and override its keys (:func:`spec_data`): mappings merge key by key,
+lists and scalars replace, and a mapping whose ``kind`` changes replaces the base's whole.
+Validation runs on the merged mapping; an error in a key written in a base file names that file.
+Files whose name starts with ``_`` are base files, not runnable specs (:func:`spec_files`).
 """
 from __future__ import annotations
 
@@ -11,6 +17,7 @@ import hashlib
 import json
 import math
 import re
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
@@ -612,22 +619,151 @@ def settings_hash(flat: dict[str, Any]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
-def load_spec(path: str | Path, overrides: dict[str, Any] | None = None) -> ExperimentSpec:
-    """Read, validate and resolve an experiment YAML (``overrides`` replace top-level keys)."""
-    path = Path(path)
-    if path.is_dir():
-        raise SpecError([f"{path} is a folder; expected an experiment YAML file (see experiments/)"], str(path))
-    if not path.is_file():
-        raise SpecError([f"spec file not found: {path} (expected an experiment YAML file)"], str(path))
+#: The key naming the spec a file extends.
+EXTENDS = "extends"
+
+
+@dataclass(frozen=True)
+class SpecData:
+    """A spec file's merged mapping and, per dotted key written in it, the file it was written in."""
+
+    data: dict[str, Any]
+    origins: dict[str, str]
+
+
+def merged(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """``override`` over ``base``: mappings merge key by key, lists and scalars replace, and a
+    mapping whose ``kind`` differs from the base's replaces it whole (another alternative of a union)."""
+    out = dict(base)
+    for key, value in override.items():
+        old = out.get(key)
+        out[key] = merged(old, value) if _merges(old, value) else value
+    return out
+
+
+def _merges(old: Any, new: Any) -> bool:
+    """Whether ``new`` merges into ``old`` (two mappings of the same ``kind``) rather than replacing it."""
+    return (isinstance(old, dict) and isinstance(new, dict)
+            and ("kind" not in old or "kind" not in new or old["kind"] == new["kind"]))
+
+
+def _origins(data: Any, source: str, prefix: str = "") -> dict[str, str]:
+    """Every dotted key of ``data`` mapped to ``source``."""
+    if not isinstance(data, dict):
+        return {}
+    found: dict[str, str] = {}
+    for key, value in data.items():
+        found[f"{prefix}{key}"] = source
+        found.update(_origins(value, source, f"{prefix}{key}."))
+    return found
+
+
+def _replaced_origins(origins: dict[str, str], base: dict[str, Any], override: dict[str, Any],
+                      source: str, prefix: str = "") -> dict[str, str]:
+    """``origins`` of ``base`` updated by ``override`` from ``source``: a key that ``override``
+    replaces (rather than merges into) forgets the origins of the base's keys below it."""
+    out = dict(origins)
+    for key, value in override.items():
+        path, old = f"{prefix}{key}", base.get(key)
+        if _merges(old, value):
+            out[path] = source
+            out = _replaced_origins(out, old, value, source, path + ".")
+        else:
+            out = {k: v for k, v in out.items() if not k.startswith(path + ".")}
+            out[path] = source
+            out.update(_origins(value, source, path + "."))
+    return out
+
+
+def _read_yaml(path: Path, source: str) -> Any:
+    """The parsed YAML of ``path``; unreadable text or YAML syntax is a :class:`SpecError`."""
     try:
-        data = yaml.safe_load(path.read_text())
+        return yaml.safe_load(path.read_text())
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "unknown position"
         problem = getattr(err, "problem", None) or str(err).splitlines()[0]
-        raise SpecError([f"YAML syntax error at {where}: {problem}"], str(path)) from None
+        prefix = "" if str(path) == source else f"{path}: "
+        raise SpecError([f"{prefix}YAML syntax error at {where}: {problem}"], source) from None
     except UnicodeDecodeError:
-        raise SpecError([f"not a text file: {path}"], str(path)) from None
-    if isinstance(data, dict) and overrides:
-        data = {**data, **overrides}
-    return parse_spec(data, str(path))
+        raise SpecError([f"not a text file: {path}"], source) from None
+
+
+def spec_data(path: str | Path) -> SpecData:
+    """The merged mapping of a spec file and its ``extends`` chain (not yet validated)."""
+    path = Path(path)
+    source = str(path)
+    if path.is_dir():
+        raise SpecError([f"{path} is a folder; expected an experiment YAML file (see experiments/)"], source)
+    if not path.is_file():
+        raise SpecError([f"spec file not found: {path} (expected an experiment YAML file)"], source)
+    chain: list[tuple[Path, Any]] = []
+    current = path
+    while True:
+        data = _read_yaml(current, source)
+        chain.append((current, data))
+        if not isinstance(data, dict) or EXTENDS not in data:
+            break
+        base = data[EXTENDS]
+        if not isinstance(base, str) or not base.strip():
+            raise SpecError([f"{current}: {EXTENDS}: expected the path of a base spec file "
+                             f"(relative to {current.parent}), got {_describe(base)}"], source)
+        nxt = current.parent / base
+        if any(nxt.resolve() == p.resolve() for p, _ in chain):
+            cycle = " -> ".join(str(p) for p, _ in chain) + f" -> {nxt}"
+            raise SpecError([f"{EXTENDS}: the chain of base files is a cycle: {cycle}"], source)
+        if not nxt.is_file():
+            raise SpecError([f"{current}: {EXTENDS}: base spec file not found: {nxt} "
+                             f"(a path relative to {current.parent})"], source)
+        current = nxt
+    for file, data in chain:
+        if not isinstance(data, dict):
+            raise SpecError([f"{'' if file == path else f'{file}: '}the spec must be a mapping of keys to values, "
+                             f"got {type(data).__name__}"], source)
+    merged_data: dict[str, Any] = {}
+    origins: dict[str, str] = {}
+    for file, data in reversed(chain):
+        own = {k: v for k, v in data.items() if k != EXTENDS}
+        origins = _replaced_origins(origins, merged_data, own, str(file))
+        merged_data = merged(merged_data, own)
+    return SpecData(merged_data, origins)
+
+
+def _origin_of(line_loc: str, origins: dict[str, str]) -> str | None:
+    """The file where the longest written prefix of a dotted error location was written."""
+    parts = line_loc.split(".")
+    for n in range(len(parts), 0, -1):
+        found = origins.get(".".join(parts[:n]))
+        if found is not None:
+            return found
+    return None
+
+
+def load_spec(path: str | Path, overrides: dict[str, Any] | None = None) -> ExperimentSpec:
+    """Read, merge (``extends``), validate and resolve an experiment YAML (``overrides`` replace
+    top-level keys); an error in a key written in a base file names that file."""
+    found = spec_data(path)
+    data = {**found.data, **overrides} if overrides else found.data
+    try:
+        return parse_spec(data, str(path))
+    except SpecError as err:
+        lines = []
+        for line in err.lines:
+            origin = _origin_of(line.split(":", 1)[0], found.origins)
+            lines.append(line if origin in (None, str(path)) else f"{origin}: {line}")
+        raise SpecError(lines, str(path)) from None
+
+
+def is_base_file(path: str | Path) -> bool:
+    """Whether ``path`` names a base file (``_base.yaml``): a spec's ``extends`` target, not a runnable spec."""
+    return Path(path).name.startswith("_")
+
+
+def spec_files(folder: str | Path) -> list[Path]:
+    """The runnable spec files under ``folder`` (every ``*.yaml`` but base files), sorted."""
+    return sorted(p for p in Path(folder).rglob("*.yaml") if not is_base_file(p))
+
+
+def spec_yaml(spec: ExperimentSpec) -> str:
+    """The validated spec (every default filled in) as YAML text that loads back to the same spec."""
+    return yaml.safe_dump(spec.model_dump(mode="json"), sort_keys=False, allow_unicode=True, default_flow_style=None)
