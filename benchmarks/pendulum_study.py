@@ -22,7 +22,8 @@ sys.path.insert(0, str(ROOT))
 
 from cli.main import parse_seeds  # noqa: E402
 from pirem.algorithms import build_experiment, train  # noqa: E402
-from pirem.report.tables import THESIS_PENDULUM, collect, render  # noqa: E402
+from pirem.registry import thesis_values  # noqa: E402
+from pirem.report.tables import collect, render  # noqa: E402
 from pirem.spec import load_spec  # noqa: E402
 from pirem.store import RunWriter  # noqa: E402
 
@@ -67,11 +68,11 @@ def main() -> None:
           f"{'thesis [s]':>10} {'target [s]':>10} {'speed-up':>8}")
     for name, rows in results.items():
         n, s, ok = (np.array(c) for c in zip(*rows))
-        thesis = THESIS_PENDULUM[name]
+        thesis = thesis_values(name, "pendulum")
         med = float(np.median(s))
-        print(f"{name:<20} {int(ok.sum()):>3}/{len(ok):<3} {np.median(n):>13g} {thesis['real_rollouts']:>6} "
-              f"{med:>15.2f} {thesis['policy_search_s']:>10.0f} {thesis['policy_search_s'] / 10:>10.1f} "
-              f"{thesis['policy_search_s'] / med if med else float('inf'):>7.0f}x")
+        print(f"{name:<20} {int(ok.sum()):>3}/{len(ok):<3} {np.median(n):>13g} {thesis.real_rollouts:>6} "
+              f"{med:>15.2f} {thesis.policy_search_s:>10.0f} {thesis.policy_search_s / 10:>10.1f} "
+              f"{thesis.policy_search_s / med if med else float('inf'):>7.0f}x")
     print()
     print(render(collect(out), "md"))
 

@@ -24,12 +24,12 @@ from typing import Annotated, Any, Literal, Union, get_args, get_origin
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, ValidationError, field_validator, model_validator
 
+from . import registry
+
 #: A run's name starts its folder name: letters, digits, ``._-``, starting with a letter or digit.
 SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 #: Largest seed (seeds are non-negative: numpy's SeedSequence takes no negative entropy).
 MAX_SEED = 2**32 - 1
-
-ALGORITHMS = ("ilqr", "pilco", "pirem", "pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-closed")
 
 
 class SpecError(ValueError):
@@ -461,7 +461,8 @@ class ExperimentSpec(Strict):
 
     name: str = "experiment"
     seed: int = Field(0, ge=0, le=MAX_SEED, description="seed of every random draw of the run (numpy SeedSequence)")
-    algorithm: Literal[ALGORITHMS] = "ilqr"  # type: ignore[valid-type]
+    algorithm: str = Field("ilqr", description="the algorithm, by its name in the registry (pirem.registry): "
+                           + ", ".join(registry.ALGORITHMS))
     system: SystemSpec
     dt: float = Field(gt=0.0)
     horizon: int = Field(ge=1)
@@ -480,6 +481,13 @@ class ExperimentSpec(Strict):
         if not SAFE_NAME.fullmatch(v):
             raise ValueError("must be a plain folder name: 1-100 letters, digits, '.', '_' or '-', "
                              "starting with a letter or digit")
+        return v
+
+    @field_validator("algorithm")
+    @classmethod
+    def _registered(cls, v: str) -> str:
+        if registry.algorithm_entry(v) is None:
+            raise ValueError(f"unknown algorithm; one of {', '.join(registry.ALGORITHMS)}")
         return v
 
     @field_validator("target", "u_max")
@@ -534,15 +542,16 @@ class ExperimentSpec(Strict):
                                  ("policy.inputs: trig", p.inputs == "trig", "pilco")):
             if used and self.algorithm != owner:
                 raise ValueError(f"{key} is {owner.upper()}'s (algorithm: {owner}), not {self.algorithm}'s")
+        family = registry.ALGORITHMS[self.algorithm].family
         if isinstance(self.cost, SaturatingCostSpec) and self.cost.final_steps > 1:
-            if self.algorithm not in ("pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-closed"):
+            if family != "belief-ilqr":
                 raise ValueError(f"cost.final_steps weighs the states of belief-space iLQR, not {self.algorithm}'s")
             if self.cost.final_steps > self.horizon:
                 raise ValueError(f"cost.final_steps ({self.cost.final_steps}) exceeds the horizon ({self.horizon})")
         if self.ilqr.model_feedback == "deviation" and self.algorithm != "pirem-ilqr-closed":
             raise ValueError(f"ilqr.model_feedback: deviation is closed-loop PIREM-iLQR's, not {self.algorithm}'s")
         if p.input_groups:
-            if self.algorithm not in ("pilco", "pirem"):
+            if family != "rbf":
                 raise ValueError("policy.input_groups shapes the RBF policy of pilco and pirem, "
                                  f"not {self.algorithm}'s")
             if p.inputs != "state":

@@ -20,7 +20,8 @@ HEADER = """# Spec reference
 Every key of an experiment YAML file, generated from the field descriptions of
 `pirem/spec.py` (regenerate: `python -c "from pirem.spec_doc import spec_reference;
 open('docs/spec.md', 'w').write(spec_reference())"`). Unknown keys are errors. A key whose
-value is a section is described in that section's own table.
+value is a section is described in that section's own table. A file may also start with
+`extends: _base.yaml` and override that base file's keys (docs/usage.md, "Composing specs").
 """
 
 

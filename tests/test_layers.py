@@ -13,7 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 #: Lower layers first; a package may import only packages of lower rank (and itself).
-LAYERS = {"pirem": 0, "network": 1, "gaussian": 1, "features": 2, "gp": 3, "control": 4, "spec": 5, "spec_doc": 6, "dataset": 6,
+LAYERS = {"pirem": 0, "network": 1, "registry": 1, "gaussian": 1, "features": 2, "gp": 3, "control": 4, "spec": 5, "spec_doc": 6, "dataset": 6,
           "systems": 6, "store": 7, "algorithms": 8, "report": 9, "sweep": 9, "remote": 9}
 
 #: Imports inside functions that stay there, and why: PyBullet is loaded only where a plant or a

@@ -24,11 +24,13 @@ def build_experiment(spec: ExperimentSpec) -> Experiment:
             return cost.final(x)
         return cost.running(x, np.atleast_2d(u), np.asarray(t))
 
-    if spec.algorithm == "ilqr":
-        algorithm = ModelIlqr(spec, model, cost, u_max)
-    else:
-        algorithm = make_algorithm(spec, plant, model, u_max)
+    algorithm = make_algorithm(spec, model, u_max)
     return Experiment(spec=spec, plant=plant, model=model, algorithm=algorithm, step_cost=step_cost)
+
+
+def model_ilqr(spec: ExperimentSpec, model, u_max: np.ndarray) -> ModelIlqr:
+    """Algorithm ``ilqr``: one iLQR plan on the approximate model under the spec's deterministic cost."""
+    return ModelIlqr(spec, model, deterministic_cost(spec), u_max)
 
 
 def scene_function(spec: ExperimentSpec):

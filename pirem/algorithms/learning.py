@@ -1,28 +1,28 @@
-"""The learning algorithms by name (the ``algorithm:`` key of a spec)."""
+"""The algorithms by name (the ``algorithm:`` key of a spec), built from the registry's entries
+(:mod:`pirem.registry`)."""
 from __future__ import annotations
+
+import importlib
+from typing import Callable
 
 import numpy as np
 
+from ..registry import AlgorithmEntry, algorithm_entry
 from ..spec import ExperimentSpec
-from ..systems import Model, Plant
+from ..systems import Model
 from .loop import Algorithm
-from .pilco import Pilco
-from .pilco_ilqr import PilcoIlqr
-from .pirem_ilqr import PiremIlqr
-from .pirem_rbf import Pirem
-
-#: The learning algorithms by spec name: ``(spec, model, u_max) -> Algorithm``.
-LEARNERS = {
-    "pilco": lambda spec, model, u_max: Pilco(spec, model, u_max),
-    "pirem": lambda spec, model, u_max: Pirem(spec, model, u_max),
-    "pilco-ilqr": lambda spec, model, u_max: PilcoIlqr(spec, model, u_max),
-    "pirem-ilqr-open": lambda spec, model, u_max: PiremIlqr(spec, model, u_max, closed_loop=False),
-    "pirem-ilqr-closed": lambda spec, model, u_max: PiremIlqr(spec, model, u_max, closed_loop=True),
-}
 
 
-def make_algorithm(spec: ExperimentSpec, plant: Plant, model: Model, u_max: np.ndarray) -> Algorithm:
-    """PILCO (Alg. 1), PIREM (Alg. 2), PILCO-iLQR (Alg. 3) or PIREM-iLQR (Alg. 4)."""
-    if spec.algorithm not in LEARNERS:
+def builder_of(entry: AlgorithmEntry) -> Callable[..., Algorithm]:
+    """The callable an entry's ``builder`` (``module:attribute``) names."""
+    module, _, attribute = entry.builder.partition(":")
+    return getattr(importlib.import_module(module), attribute)
+
+
+def make_algorithm(spec: ExperimentSpec, model: Model, u_max: np.ndarray) -> Algorithm:
+    """The algorithm of ``spec``: model-based iLQR, PILCO (Alg. 1), PIREM (Alg. 2), PILCO-iLQR (Alg. 3),
+    PIREM-iLQR (Alg. 4) or any other registered one."""
+    entry = algorithm_entry(spec.algorithm)
+    if entry is None:
         raise ValueError(f"unknown algorithm {spec.algorithm!r}")
-    return LEARNERS[spec.algorithm](spec, model, u_max)
+    return builder_of(entry)(spec, model, u_max, **entry.options)

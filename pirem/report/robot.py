@@ -24,33 +24,25 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from ..registry import algorithm_entry, report_rank  # noqa: E402
 from ..store import RunReader  # noqa: E402
 from .calibration import read_iteration  # noqa: E402
 from .records import RunRecord, _markdown, _mean_std, per_iteration_medians, robot_ball  # noqa: E402
 
-#: The robot study's algorithms in display order (fig. 3.10: PILCO-iLQR left, PIREM-iLQR right).
-ALGORITHMS = ("pilco", "pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-closed")
 #: The thesis' success band: the ball within 5 cm of the centre and below 5 cm/s (tables 3.4, 3.6).
 SUCCESS_POSITION_M = 0.05
 SUCCESS_VELOCITY_M_S = 0.05
 #: The iterations whose policy-search times are compared, counted from 1 (the 10th and the 3rd:
 #: indices k = 9 and k = 2; flat growth: ratio <= GROWTH_TARGET).
 GROWTH_LATE, GROWTH_EARLY, GROWTH_TARGET = 10, 3, 2.0
-#: What thesis 3.2.2 reports per ball and algorithm ("" where the thesis ran no such experiment).
-THESIS_OUTCOME = {
-    "sponge": {"pirem-ilqr-closed": "converged in 4 rollouts (fig. 3.8: the spread over 7 executions shrinks)",
-               "pilco-ilqr": "did not converge in 10 rollouts"},
-    "water": {"pirem-ilqr-closed": "did not converge in 10 rollouts",
-              "pilco-ilqr": "did not converge in 10 rollouts"},
-    "rice": {a: "did not converge (fig. 3.12: the same policy gives different trajectories)" for a in ALGORITHMS},
-}
 THESIS_TIME = ("Thesis: 8.5 h of policy search in 10 iterations on average over the robot runs, "
                "2 h for the 11th iteration alone (growth with the number of GP data points).")
 _RAD_TO_DEG = 180.0 / np.pi
 
 
 def robot_records(records: list[RunRecord]) -> dict[str, list[RunRecord]]:
-    """The robot runs by ball, each list ordered by algorithm (:data:`ALGORITHMS`) and seed."""
+    """The robot runs by ball, each list ordered by algorithm (the registry's order, :mod:`pirem.registry`:
+    fig. 3.10 shows PILCO-iLQR left, PIREM-iLQR right) and seed."""
     out: dict[str, list[RunRecord]] = {}
     for r in sorted(records, key=_order):
         ball = robot_ball(r.system)
@@ -60,8 +52,7 @@ def robot_records(records: list[RunRecord]) -> dict[str, list[RunRecord]]:
 
 
 def _order(r: RunRecord) -> tuple:
-    rank = ALGORITHMS.index(r.algorithm) if r.algorithm in ALGORITHMS else len(ALGORITHMS)
-    return rank, r.algorithm, r.seed, r.name
+    return report_rank(r.algorithm), r.algorithm, r.seed, r.name
 
 
 def _eval_rollouts(reader: RunReader, k: int) -> list[dict]:
@@ -217,7 +208,7 @@ def tilt_series(run_dir: Path, iteration: int) -> dict | None:
 
 def tilt_run(runs: list[RunRecord]) -> RunRecord | None:
     """The run fig. 3.9 shows: closed-loop PIREM-iLQR of the lowest seed, else the first run
-    (by :data:`ALGORITHMS` order and seed)."""
+    (in the registry's order of algorithms and by seed)."""
     closed = [r for r in runs if r.algorithm == "pirem-ilqr-closed"]
     return (closed or runs or [None])[0]
 
@@ -462,7 +453,7 @@ def robot_markdown(records: list[RunRecord]) -> list[str]:
         body.append([row.ball, row.algorithm, f"{row.successes} / {len(row.seeds)}", cells,
                      "✗" if median is None else f"{median:g}", _mean_std(row.policy_search_s),
                      _seconds(search[0]), _seconds(search[1]), growth, _judged_text(row.judged_by),
-                     THESIS_OUTCOME.get(row.ball, {}).get(row.algorithm, "not run in the thesis")])
+                     thesis_outcome(row.ball, row.algorithm)])
     out += _markdown(["ball", "algorithm", "successes / runs", "rollouts to success", "median rollouts to success",
                       "policy search [s] (mean ± std)", f"{GROWTH_EARLY}rd iteration [s]",
                       f"{GROWTH_LATE}th iteration [s]", f"growth {GROWTH_LATE}th/{GROWTH_EARLY}rd", "success judged on",
@@ -511,9 +502,15 @@ def robot_csv_columns(records: list[RunRecord]) -> dict[tuple[str, str], dict]:
             else row.median_rollouts_to_success,
             f"robot_search_growth_{GROWTH_LATE}_{GROWTH_EARLY}": "" if row.growth is None else row.growth,
             "robot_success_judged_by": ";".join(row.judged_by),
-            "thesis_robot": THESIS_OUTCOME.get(row.ball, {}).get(row.algorithm, "not run in the thesis"),
+            "thesis_robot": thesis_outcome(row.ball, row.algorithm),
         }
     return out
+
+
+def thesis_outcome(ball: str, algorithm: str) -> str:
+    """What thesis 3.2.2 reports for ``algorithm`` on the robot with ``ball`` (the registry's ``robot``)."""
+    entry = algorithm_entry(algorithm)
+    return (entry.robot.get(ball) if entry else None) or "not run in the thesis"
 
 
 def _by_algorithm(runs: list[RunRecord]) -> dict[str, list[RunRecord]]:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..registry import learns, report_rank, thesis_values
 from ..spec import SpecError, flat_settings, parse_spec, settings_hash, settings_of
 from ..store import RunReader, StoreError
 from ..store.reader import ITER_RE, META_FILE, TMP_SUFFIX, has_unfinished_meta, iter_file_name
@@ -25,23 +26,6 @@ from .calibration import calibration_2sigma, final_true_state, read_iteration
 from .hold import hold_markdown
 from .records import RunRecord, _float, _markdown, _mean_std, per_iteration_medians, robot_ball  # noqa: F401
 from .robot import robot_csv_columns, robot_markdown
-
-#: Thesis table 3.1 (pendulum): real rollouts and policy-search time [s].
-THESIS_PENDULUM = {
-    "pilco": {"real_rollouts": 3, "policy_search_s": 67.0, "theta_deg": 1.4, "dtheta_deg_s": 180.1},
-    "pirem": {"real_rollouts": 3, "policy_search_s": 118.0, "theta_deg": 1.3, "dtheta_deg_s": 179.6},
-    "pilco-ilqr": {"real_rollouts": 3, "policy_search_s": 62.0, "theta_deg": 1.4, "dtheta_deg_s": 180.2},
-    "pirem-ilqr-open": {"real_rollouts": 3, "policy_search_s": 52.0, "theta_deg": 2.4, "dtheta_deg_s": 179.5},
-    "pirem-ilqr-closed": {"real_rollouts": 2, "policy_search_s": 20.0, "theta_deg": 1.6, "dtheta_deg_s": 179.8},
-}
-#: Thesis tables 3.3 (2D) and 3.5 (1D): real rollouts and policy-search time [s].
-THESIS_BALL_PLATE = {
-    2: {"pilco": (10, 128 * 60.0), "pirem": (10, 320 * 60.0), "pilco-ilqr": (10, 168 * 60.0),
-        "pirem-ilqr-open": (10, 181 * 60.0), "pirem-ilqr-closed": (2, 10 * 60.0)},
-    1: {"pilco": (4, 11 * 60.0), "pirem": (4, 45 * 60.0), "pilco-ilqr": (4, 21 * 60.0),
-        "pirem-ilqr-open": (5, 26 * 60.0), "pirem-ilqr-closed": (2, 3 * 60.0)},
-}
-
 
 @dataclass
 class UnreadableRun:
@@ -117,7 +101,7 @@ def _complete(spec: dict, summaries: list[dict]) -> bool:
     last = summaries[-1]
     if "run_complete" in last:
         return bool(last["run_complete"])
-    allowed = 1 if spec.get("algorithm") == "ilqr" else int(spec.get("stop", {}).get("max_rollouts", 10))
+    allowed = int(spec.get("stop", {}).get("max_rollouts", 10)) if learns(str(spec.get("algorithm"))) else 1
     return bool(last.get("success")) or len(summaries) >= allowed
 
 
@@ -325,7 +309,7 @@ def _ball_plate_columns(system: str, algorithm: str, rs: list[RunRecord]) -> dic
     (mean, std over the runs that stored one, thesis value) and, per iteration index
     ``k``, the median policy-search time and the median calibration (blank: no value)."""
     truth = [r.final_true_state for r in rs if r.final_true_state is not None]
-    thesis = THESIS_FINAL.get(system, {}).get(algorithm)
+    thesis = _thesis_final(system, algorithm)
     row: dict = {"final_true_runs": len(truth)}
     for j, (label, i, f) in enumerate(FINAL_STATE_COLUMNS[plate_layout(system)]):
         key = _column_key(label)
@@ -342,14 +326,17 @@ def _ball_plate_columns(system: str, algorithm: str, rs: list[RunRecord]) -> dic
 
 
 def _thesis_columns(system: str, algorithm: str) -> dict:
-    if system == "pendulum" and algorithm in THESIS_PENDULUM:
-        t = THESIS_PENDULUM[algorithm]
-        return {"thesis_real_rollouts": t["real_rollouts"], "thesis_policy_search_s": t["policy_search_s"]}
-    for dims in (1, 2):
-        if system == f"ball_plate_{dims}d" and algorithm in THESIS_BALL_PLATE[dims]:
-            n, s = THESIS_BALL_PLATE[dims][algorithm]
-            return {"thesis_real_rollouts": n, "thesis_policy_search_s": s}
-    return {"thesis_real_rollouts": "", "thesis_policy_search_s": ""}
+    """The thesis' real rollouts and policy-search time [s] (tables 3.1, 3.3, 3.5; blank: none)."""
+    t = thesis_values(algorithm, system)
+    if t is None:
+        return {"thesis_real_rollouts": "", "thesis_policy_search_s": ""}
+    return {"thesis_real_rollouts": t.real_rollouts, "thesis_policy_search_s": t.policy_search_s}
+
+
+def _thesis_final(system: str, algorithm: str) -> tuple[float, ...] | None:
+    """The thesis' final state in :data:`FINAL_STATE_COLUMNS` (tables 3.2, 3.4, 3.6), or None."""
+    t = thesis_values(algorithm, system)
+    return t.final if t is not None else None
 
 
 def _finite(value):
@@ -369,17 +356,7 @@ FINAL_STATE_COLUMNS = {
     "ball_plate_1d": [("x [cm]", 0, 100.0), ("vx [cm/s]", 1, 100.0)],
     "ball_plate_2d": [("x [cm]", 0, 100.0), ("y [cm]", 1, 100.0), ("vx [cm/s]", 2, 100.0), ("vy [cm/s]", 3, 100.0)],
 }
-#: Thesis tables 3.2, 3.4 and 3.6 in the same columns.  Table 3.2 prints the final
-#: angle as ~1.4 deg and the velocity as ~180 deg/s: the two columns are evidently
-#: swapped (the pendulum ends upright, at ~180 deg, nearly at rest); shown corrected.
-THESIS_FINAL = {
-    "pendulum": {a: [v["dtheta_deg_s"], v["theta_deg"]] for a, v in THESIS_PENDULUM.items()},
-    "ball_plate_2d": {"pilco": [3.2, -0.6, -1.3, -2.2], "pirem": [0.84, 0.9, -0.2, -0.5],
-                      "pilco-ilqr": [1.2, 1.5, 1.6, -0.1], "pirem-ilqr-open": [1.0, 1.4, 0.45, 0.02],
-                      "pirem-ilqr-closed": [0.76, 0.51, -0.03, -0.26]},
-    "ball_plate_1d": {"pilco": [-1.28, 0.0], "pirem": [0.5, 0.3], "pilco-ilqr": [1.0, 0.8],
-                      "pirem-ilqr-open": [-1.0, 0.1], "pirem-ilqr-closed": [0.4, 0.02]},
-}
+#: The thesis' final states are the registry's (:attr:`pirem.registry.ThesisValues.final`), in these columns.
 THESIS_TABLES = {"pendulum": ("3.1", "3.2"), "ball_plate_2d": ("3.3", "3.4"), "ball_plate_1d": ("3.5", "3.6")}
 #: Ball-and-plate systems (:func:`plate_layout`) show the true final state (``true_state``
 #: extra), not the noisy measured one, and get the per-iteration tables.  The thesis text
@@ -446,7 +423,7 @@ def system_tables(system: str, records: list[RunRecord]) -> list[str]:
                 ours = [_mean_std([r.final_state_wrapped[i] * f for r in rs]) for _, i, f in cols]
                 ours += [_mean_std([r.final_angle_distance[r.angle_dims.index(i)] * f for r in rs])
                          for _, i, f in angles]
-            thesis = THESIS_FINAL.get(system, {}).get(rs[0].algorithm if rs else label)
+            thesis = _thesis_final(system, rs[0].algorithm if rs else label)
             body.append([label, *ours, *([f"{v:g}" for v in thesis] if thesis else [""] * len(cols))])
         header = ["algorithm", *(["runs with true state"] if true_final else []), *(c[0] for c in cols),
                   *(f"distance to target of {c[0]}" for c in angles), *(f"thesis {c[0]}" for c in cols)]
@@ -491,7 +468,7 @@ def _notes(records: list[RunRecord], true_final: bool = False) -> list[str]:
 def _groups(records: list[RunRecord]) -> dict[tuple[str, str, str], list[RunRecord]]:
     """Records by system, algorithm and settings hash."""
     groups: dict[tuple[str, str, str], list[RunRecord]] = {}
-    for r in sorted(records, key=lambda r: (r.system, r.algorithm, r.variant, r.seed)):
+    for r in sorted(records, key=lambda r: (r.system, report_rank(r.algorithm), r.algorithm, r.variant, r.seed)):
         groups.setdefault((r.system, r.algorithm, r.settings_hash), []).append(r)
     return groups
 

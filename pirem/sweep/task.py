@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from ..registry import learns
 from ..store import RunReader, StoreError
 from ..store.claim import claim_run, folder_state, run_lock
 
@@ -47,8 +48,9 @@ class TaskResult:
 
 
 def max_iterations(spec) -> int:
-    """Iterations of a complete run: the loop's ``max_rollouts``, or 1 for plain iLQR (nothing learned)."""
-    return spec.stop.max_rollouts if spec.algorithm != "ilqr" else 1
+    """Iterations of a complete run: the loop's ``max_rollouts``, or 1 for an algorithm that learns
+    nothing (plain iLQR; :attr:`pirem.registry.AlgorithmEntry.learns`)."""
+    return spec.stop.max_rollouts if learns(spec.algorithm) else 1
 
 
 def expected_length(spec) -> int:
