@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from pirem.spec import SpecError, load_spec
+from pirem.spec import SpecError, load_spec, spec_files
 
 pytestmark = pytest.mark.fast   # unit and oracle tests: the fast tier
 
@@ -19,7 +19,7 @@ def write(tmp_path, text, name="spec.yaml"):
 
 def test_every_shipped_experiment_validates():
     manifest = ROOT / "experiments" / "thesis.yaml"  # the sweep manifest, validated in test_sweep
-    specs = sorted(p for p in (ROOT / "experiments").rglob("*.yaml") if p != manifest)
+    specs = [p for p in spec_files(ROOT / "experiments") if p != manifest]   # base files are no runnable specs
     assert specs, "no experiments shipped"
     for path in specs:
         spec = load_spec(path)

@@ -5,7 +5,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from pirem.spec import SpecError, flat_settings, load_spec, merged, settings_hash, settings_of, spec_data, spec_yaml
+from pirem.spec import (SpecError, flat_settings, load_spec, merged, settings_hash, settings_of, spec_data, spec_files,
+                        spec_yaml)
 
 from .cli_runner import run_cli as pirem
 
@@ -184,3 +185,28 @@ def test_the_stored_run_keeps_the_merged_spec(tmp_path):
     (run,) = (p for p in (tmp_path / "runs").iterdir() if p.is_dir())
     (tmp_path / "_base.yaml").unlink()
     assert RunReader(run).metadata()["spec"] == json.loads(json.dumps(load_spec(whole).model_dump(mode="json")))
+
+
+def test_spec_files_skip_base_files(tmp_path):
+    write(tmp_path, "_base.yaml", {"horizon": 3})
+    a = write(tmp_path, "study/a.yaml", {"extends": "../_base.yaml"})
+    write(tmp_path, "study/_inner.yaml", {"horizon": 3})
+    assert spec_files(tmp_path) == [a]
+
+
+def test_a_manifest_that_lists_a_base_file(tmp_path):
+    from pirem.sweep.manifest import ManifestError, load_manifest, plan_runs
+
+    write(tmp_path, "_base.yaml", WHOLE)
+    write(tmp_path, "one.yaml", {"extends": "_base.yaml", "name": "one"})
+    manifest = write(tmp_path, "m.yaml", {"profiles": {"quick": "q"}, "studies": {"s": {
+        "regenerates": ["table 3.1"], "seeds": {"quick": [0]}, "specs": ["one.yaml", "_base.yaml"]}}})
+    with pytest.raises(ManifestError) as e:
+        plan_runs(load_manifest(manifest), tmp_path, "quick")
+    assert e.value.lines == ["studies.s.specs.1: _base.yaml is a base file (a spec's extends: target, named "
+                             "_*.yaml), not a runnable spec; list the specs that extend it"]
+    write(manifest.parent, "m.yaml", {"profiles": {"quick": "q"}, "studies": {"s": {
+        "regenerates": ["table 3.1"], "seeds": {"quick": [0]}, "specs": ["one.yaml"]}}})
+    whole = write(tmp_path, "whole.yaml", {**WHOLE, "name": "one"})
+    (run,) = plan_runs(load_manifest(manifest), tmp_path, "quick")
+    assert run.spec == {**load_spec(whole).model_dump(mode="json"), "seed": 0}

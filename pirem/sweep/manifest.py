@@ -5,7 +5,7 @@ and groups specs into studies; each study names what it regenerates and the seed
 per profile, and a spec line may override those seeds.  :func:`load_manifest`
 validates the YAML like every spec (unknown keys are errors) and :func:`plan_runs`
 resolves one profile into its (spec, seed) runs, checking that every spec file exists
-and validates.  Problems are raised as :class:`ManifestError`, one line each.
+and validates (merged with the base files it ``extends``; a base file itself is no spec to run).  Problems are raised as :class:`ManifestError`, one line each.
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from ..spec import SpecError, load_spec
+from ..spec import SpecError, is_base_file, load_spec
 
 
 class ManifestError(ValueError):
@@ -128,6 +128,10 @@ def plan_runs(manifest: Manifest, root: Path, profile: str, source: str | None =
             if profile not in seeds:
                 continue
             path = root / rel
+            if is_base_file(path):
+                lines.append(f"studies.{study_name}.specs.{i}: {rel} is a base file (a spec's extends: target, "
+                             "named _*.yaml), not a runnable spec; list the specs that extend it")
+                continue
             try:
                 spec = load_spec(path)
             except SpecError as exc:
