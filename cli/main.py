@@ -187,37 +187,35 @@ def horizon_warnings(exp) -> list[str]:
 
 
 def _train_one(spec, writer, context: RunContext, live=None) -> bool:
-    from pirem.algorithms import build_experiment, train
-    from pirem.algorithms.build import scene_function
+    from pirem.algorithms import run_experiment
     from pirem.algorithms.loop import max_iterations
     from pirem.systems import state_names
 
     context.run_dir = writer.run_dir
-    exp = build_experiment(spec)
-    try:
-        for line in horizon_warnings(exp):
-            err.print(f"warning: {line}")
-        lines = None if err.is_terminal else ProgressLines(f"{spec.name} seed {spec.seed}", time.monotonic())
-        with _progress_bar() as bar:
-            task = bar.add_task(f"{spec.name} seed {spec.seed}", total=max_iterations(exp))
+    lines = None if err.is_terminal else ProgressLines(f"{spec.name} seed {spec.seed}", time.monotonic())
+    with _progress_bar() as bar:
+        task = bar.add_task(f"{spec.name} seed {spec.seed}", total=None)
 
-            def progress(event: dict) -> None:
-                if lines is not None:
-                    err.print(lines.line(event, time.monotonic()))
-                k = event["iteration"]
-                bar.update(task, total=event["max_iterations"],
-                           description=f"{spec.name} seed {spec.seed}: iteration {k} {event['stage']}")
-                if live is not None:
-                    live.progress(event)
-                if event["stage"] == "done":
-                    bar.update(task, completed=k + 1)
-                    if event["summary"]["success"]:
-                        bar.update(task, total=k + 1)
-                bar.refresh()
+        def built(exp) -> None:
+            for line in horizon_warnings(exp):
+                err.print(f"warning: {line}")
+            bar.update(task, total=max_iterations(exp))
 
-            summaries = train(exp, writer, progress, scene_function(spec))
-    finally:
-        exp.plant.close()
+        def progress(event: dict) -> None:
+            if lines is not None:
+                err.print(lines.line(event, time.monotonic()))
+            k = event["iteration"]
+            bar.update(task, total=event["max_iterations"],
+                       description=f"{spec.name} seed {spec.seed}: iteration {k} {event['stage']}")
+            if live is not None:
+                live.progress(event)
+            if event["stage"] == "done":
+                bar.update(task, completed=k + 1)
+                if event["summary"]["success"]:
+                    bar.update(task, total=k + 1)
+            bar.refresh()
+
+        summaries = run_experiment(spec, writer, progress, built)
     names = state_names(spec)
     evaluated = spec.stop.evaluation_episodes > 0
     table = _table(f"{spec.name} ({spec.algorithm}, seed {spec.seed})",

@@ -3,16 +3,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pirem.algorithms import build_experiment, train
+from pirem.algorithms import run_experiment
 from pirem.store import RunWriter
 
 
 def trained(runs: Path, spec, name: str) -> Path:
-    """Run ``pirem.algorithms.train`` on ``spec`` into ``runs/<name>``; returns the run folder."""
-    exp = build_experiment(spec)
+    """Run ``spec`` (:func:`pirem.algorithms.run_experiment`) into ``runs/<name>``; returns the run folder."""
     writer = RunWriter.create(runs, spec.model_dump(mode="json"), spec.seed, name=name)
-    try:
-        train(exp, writer)
-    finally:
-        exp.plant.close()
+    run_experiment(spec, writer)
     return writer.run_dir

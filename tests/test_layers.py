@@ -26,7 +26,6 @@ LAZY = {
     ("pirem.algorithms.build", "pirem.systems.bullet.plant"): "PyBullet",
     ("pirem.sweep.task", "pirem.spec"): "BLAS threads",
     ("pirem.sweep.task", "pirem.algorithms"): "BLAS threads",
-    ("pirem.sweep.task", "pirem.algorithms.build"): "BLAS threads",
 }
 
 

@@ -85,6 +85,7 @@ def test_every_registered_builder_builds_its_algorithm():
 
     spec = load_spec(Path(__file__).resolve().parents[1] / "experiments" / "pendulum" / "pilco.yaml")
     for name, entry in registry.ALGORITHMS.items():
+        assert entry.builder.startswith("pirem.algorithms."), entry     # built in the algorithms' layer
         run_spec = spec.model_copy(update={"algorithm": name})
         _, model = make_system(run_spec)
         algorithm = builder_of(entry)(run_spec, model, control_limit(run_spec), **entry.options)

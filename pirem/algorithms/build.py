@@ -1,5 +1,7 @@
-"""Build an :class:`~pirem.algorithms.loop.Experiment` from a spec."""
+"""Build an :class:`~pirem.algorithms.loop.Experiment` from a spec, and run one: build, train, close."""
 from __future__ import annotations
+
+from typing import Any, Callable
 
 import numpy as np
 
@@ -9,7 +11,7 @@ from ..systems import control_limit, make_system
 from .costs import deterministic_cost
 from .ilqr_plan import ModelIlqr
 from .learning import make_algorithm
-from .loop import Experiment
+from .loop import Experiment, IterationSummary, Progress, train
 
 
 def build_experiment(spec: ExperimentSpec) -> Experiment:
@@ -26,6 +28,20 @@ def build_experiment(spec: ExperimentSpec) -> Experiment:
 
     algorithm = make_algorithm(spec, model, u_max)
     return Experiment(spec=spec, plant=plant, model=model, algorithm=algorithm, step_cost=step_cost)
+
+
+def run_experiment(spec: ExperimentSpec, writer: Any, progress: Progress | None = None,
+                   built: Callable[[Experiment], None] | None = None) -> list[IterationSummary]:
+    """Build ``spec``'s experiment, run (or continue) its learning loop into ``writer`` (a
+    :class:`pirem.store.RunWriter` of the spec's seed) with the ball-and-plate scene, and close the
+    plant; ``built`` sees the experiment before the first iteration.  Returns every iteration summary."""
+    exp = build_experiment(spec)
+    try:
+        if built is not None:
+            built(exp)
+        return train(exp, writer, progress, scene_function(spec))
+    finally:
+        exp.plant.close()
 
 
 def model_ilqr(spec: ExperimentSpec, model, u_max: np.ndarray) -> ModelIlqr:

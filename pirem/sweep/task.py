@@ -82,20 +82,9 @@ def stored_run(run_dir: Path, spec: dict[str, Any]) -> list[dict] | None:
     return reader.summaries()
 
 
-def train_run(spec, writer, progress=None) -> list:
-    """Build ``spec``'s experiment and run (or continue) its learning loop into ``writer``, as ``pirem train``."""
-    from ..algorithms import build_experiment, train
-    from ..algorithms.build import scene_function
-
-    exp = build_experiment(spec)
-    try:
-        return train(exp, writer, progress, scene_function(spec))
-    finally:
-        exp.plant.close()
-
-
 def run_task(task: Task, events: Events | None = None) -> TaskResult:
-    """Run (or finish, or reuse) one sweep run; exceptions of the run itself propagate."""
+    """Run (or finish, or reuse) one sweep run, as ``pirem train``; exceptions of the run itself propagate."""
+    from ..algorithms import run_experiment
     from ..spec import parse_spec
 
     notify = events or (lambda event: None)
@@ -116,7 +105,7 @@ def run_task(task: Task, events: Events | None = None) -> TaskResult:
                 notify({"event": "iteration", "run": task.name, "iteration": event["iteration"],
                         "max_iterations": event["max_iterations"], "stage": event["stage"]})
 
-            summaries = [s.to_dict() for s in train_run(spec, writer, progress)]
+            summaries = [s.to_dict() for s in run_experiment(spec, writer, progress)]
             status = "done"
     last = summaries[-1] if summaries else {}
     return TaskResult(task.name, str(run_dir), status, bool(last.get("success", False)), len(summaries),
