@@ -506,75 +506,104 @@ class ExperimentSpec(Strict):
 
     @model_validator(mode="after")
     def _consistent(self) -> "ExperimentSpec":
-        n = len(self.target)
-        if len(self.start.mean) != n:
-            raise ValueError(f"start.mean has {len(self.start.mean)} entries but target has {n}")
-        if isinstance(self.cost, QuadraticCostSpec):
-            for key in ("Q", "Qf"):
-                if len(getattr(self.cost, key)) != n:
-                    raise ValueError(f"cost.{key} needs {n} entries (one per state)")
-        if isinstance(self.cost, SaturatingCostSpec) and self.cost.weights is not None and len(self.cost.weights) != n:
-            raise ValueError(f"cost.weights needs {n} entries (one per state)")
-        for key in ("dims", "final_dims"):
-            if any(d < 0 or d >= n for d in getattr(self.stop.success, key)):
-                raise ValueError(f"stop.success.{key} must be state indices in [0, {n})")
-        if self.stop.success.last_steps > self.horizon:
-            raise ValueError(f"stop.success.last_steps ({self.stop.success.last_steps}) exceeds the horizon "
-                             f"({self.horizon} steps)")
-        m = self.system.dims if isinstance(self.system, BallPlateSystem) else 1
-        if self.gp.input_groups:
-            listed = sorted(i for g in self.gp.input_groups for i in g.states)
-            if listed != list(range(n)):
-                raise ValueError(f"gp.input_groups must list every state index 0..{n - 1} exactly once, got {listed}")
-            if any(j < 0 or j >= m for g in self.gp.input_groups for j in g.controls):
-                raise ValueError(f"gp.input_groups controls must be control indices in [0, {m})")
-            if any(i < 0 or i >= n for g in self.gp.input_groups for i in (g.inputs or ())):
-                raise ValueError(f"gp.input_groups inputs must be state indices in [0, {n})")
-            if any(g.inputs == [] and not g.controls for g in self.gp.input_groups):
-                raise ValueError("a gp.input_groups entry with empty inputs needs controls")
-        if self.u_max is not None and len(self.u_max) != m:
-            raise ValueError(f"u_max needs {m} entries (one per control)")
-        if isinstance(self.cost, QuadraticCostSpec) and len(self.cost.R) != m:
-            raise ValueError(f"cost.R needs {m} entries (one per control)")
-        p = self.policy
-        for key, used, owner in (("policy.residual_proximal_weight", bool(p.residual_proximal_weight), "pirem"),
-                                 ("policy.approx_start_std", p.approx_start_std is not None, "pirem"),
-                                 ("policy.inputs: trig", p.inputs == "trig", "pilco")):
-            if used and self.algorithm != owner:
-                raise ValueError(f"{key} is {owner.upper()}'s (algorithm: {owner}), not {self.algorithm}'s")
-        family = registry.ALGORITHMS[self.algorithm].family
-        if isinstance(self.cost, SaturatingCostSpec) and self.cost.final_steps > 1:
-            if family != "belief-ilqr":
-                raise ValueError(f"cost.final_steps weighs the states of belief-space iLQR, not {self.algorithm}'s")
-            if self.cost.final_steps > self.horizon:
-                raise ValueError(f"cost.final_steps ({self.cost.final_steps}) exceeds the horizon ({self.horizon})")
-        if self.ilqr.model_feedback == "deviation" and self.algorithm != "pirem-ilqr-closed":
-            raise ValueError(f"ilqr.model_feedback: deviation is closed-loop PIREM-iLQR's, not {self.algorithm}'s")
-        if p.input_groups:
-            if family != "rbf":
-                raise ValueError("policy.input_groups shapes the RBF policy of pilco and pirem, "
-                                 f"not {self.algorithm}'s")
-            if p.inputs != "state":
-                raise ValueError("policy.input_groups needs policy.inputs: state (it names state indices)")
-            listed = [j for g in p.input_groups for j in g.controls]
-            if any(j < 0 or j >= m for j in listed) or len(set(listed)) != len(listed):
-                raise ValueError(f"policy.input_groups controls must be distinct control indices in [0, {m}), "
-                                 f"got {listed}")
-            if any(i < 0 or i >= n for g in p.input_groups for i in g.states):
-                raise ValueError(f"policy.input_groups states must be state indices in [0, {n})")
-        a = p.approx_start_std
-        if a is not None:
-            if isinstance(a, list) and len(a) != n:
-                raise ValueError(f"policy.approx_start_std needs {n} entries (one per state), got {len(a)}")
-            if any(v < 0 or not math.isfinite(v) for v in (a if isinstance(a, list) else [a])):
-                raise ValueError("policy.approx_start_std must be finite and non-negative")
-        if p.inputs == "trig":
-            if not isinstance(self.system, PendulumSystem):
-                raise ValueError("policy.inputs: trig needs a system with angles (the pendulum)")
-            if min(self.start.std_vector()) <= 0.0:
-                raise ValueError("policy.inputs: trig needs start.std > 0 in every state (the policy's input "
-                                 "covariance is factorised)")
+        """Keys that must agree with each other: lengths, indices, and keys only some algorithms read."""
+        _check_lengths(self)
+        _check_gp_input_groups(self)
+        _check_algorithm_keys(self)
+        _check_policy_inputs(self)
         return self
+
+
+def _dimensions(spec: ExperimentSpec) -> tuple[int, int]:
+    """The numbers of states and of controls of ``spec``."""
+    return len(spec.target), spec.system.dims if isinstance(spec.system, BallPlateSystem) else 1
+
+
+def _check_lengths(spec: ExperimentSpec) -> None:
+    """One entry per state in the start, the cost and the success test; one per control in the limits and R."""
+    n, m = _dimensions(spec)
+    if len(spec.start.mean) != n:
+        raise ValueError(f"start.mean has {len(spec.start.mean)} entries but target has {n}")
+    if isinstance(spec.cost, QuadraticCostSpec):
+        for key in ("Q", "Qf"):
+            if len(getattr(spec.cost, key)) != n:
+                raise ValueError(f"cost.{key} needs {n} entries (one per state)")
+    if isinstance(spec.cost, SaturatingCostSpec) and spec.cost.weights is not None and len(spec.cost.weights) != n:
+        raise ValueError(f"cost.weights needs {n} entries (one per state)")
+    for key in ("dims", "final_dims"):
+        if any(d < 0 or d >= n for d in getattr(spec.stop.success, key)):
+            raise ValueError(f"stop.success.{key} must be state indices in [0, {n})")
+    if spec.stop.success.last_steps > spec.horizon:
+        raise ValueError(f"stop.success.last_steps ({spec.stop.success.last_steps}) exceeds the horizon "
+                         f"({spec.horizon} steps)")
+    if spec.u_max is not None and len(spec.u_max) != m:
+        raise ValueError(f"u_max needs {m} entries (one per control)")
+    if isinstance(spec.cost, QuadraticCostSpec) and len(spec.cost.R) != m:
+        raise ValueError(f"cost.R needs {m} entries (one per control)")
+
+
+def _check_gp_input_groups(spec: ExperimentSpec) -> None:
+    """``gp.input_groups``: every state in exactly one group, indices in range."""
+    n, m = _dimensions(spec)
+    groups = spec.gp.input_groups
+    if not groups:
+        return
+    listed = sorted(i for g in groups for i in g.states)
+    if listed != list(range(n)):
+        raise ValueError(f"gp.input_groups must list every state index 0..{n - 1} exactly once, got {listed}")
+    if any(j < 0 or j >= m for g in groups for j in g.controls):
+        raise ValueError(f"gp.input_groups controls must be control indices in [0, {m})")
+    if any(i < 0 or i >= n for g in groups for i in (g.inputs or ())):
+        raise ValueError(f"gp.input_groups inputs must be state indices in [0, {n})")
+    if any(g.inputs == [] and not g.controls for g in groups):
+        raise ValueError("a gp.input_groups entry with empty inputs needs controls")
+
+
+def _check_algorithm_keys(spec: ExperimentSpec) -> None:
+    """Keys that only one algorithm or family reads are errors for the others (they would be ignored)."""
+    p, algorithm = spec.policy, spec.algorithm
+    for key, used, owner in (("policy.residual_proximal_weight", bool(p.residual_proximal_weight), "pirem"),
+                             ("policy.approx_start_std", p.approx_start_std is not None, "pirem"),
+                             ("policy.inputs: trig", p.inputs == "trig", "pilco")):
+        if used and algorithm != owner:
+            raise ValueError(f"{key} is {owner.upper()}'s (algorithm: {owner}), not {algorithm}'s")
+    family = registry.ALGORITHMS[algorithm].family
+    if isinstance(spec.cost, SaturatingCostSpec) and spec.cost.final_steps > 1:
+        if family != "belief-ilqr":
+            raise ValueError(f"cost.final_steps weighs the states of belief-space iLQR, not {algorithm}'s")
+        if spec.cost.final_steps > spec.horizon:
+            raise ValueError(f"cost.final_steps ({spec.cost.final_steps}) exceeds the horizon ({spec.horizon})")
+    if spec.ilqr.model_feedback == "deviation" and algorithm != "pirem-ilqr-closed":
+        raise ValueError(f"ilqr.model_feedback: deviation is closed-loop PIREM-iLQR's, not {algorithm}'s")
+    if p.input_groups and family != "rbf":
+        raise ValueError(f"policy.input_groups shapes the RBF policy of pilco and pirem, not {algorithm}'s")
+
+
+def _check_policy_inputs(spec: ExperimentSpec) -> None:
+    """What the RBF policy reads: ``policy.input_groups``, ``approx_start_std`` and ``inputs: trig``."""
+    n, m = _dimensions(spec)
+    p = spec.policy
+    if p.input_groups:
+        if p.inputs != "state":
+            raise ValueError("policy.input_groups needs policy.inputs: state (it names state indices)")
+        listed = [j for g in p.input_groups for j in g.controls]
+        if any(j < 0 or j >= m for j in listed) or len(set(listed)) != len(listed):
+            raise ValueError(f"policy.input_groups controls must be distinct control indices in [0, {m}), "
+                             f"got {listed}")
+        if any(i < 0 or i >= n for g in p.input_groups for i in g.states):
+            raise ValueError(f"policy.input_groups states must be state indices in [0, {n})")
+    a = p.approx_start_std
+    if a is not None:
+        if isinstance(a, list) and len(a) != n:
+            raise ValueError(f"policy.approx_start_std needs {n} entries (one per state), got {len(a)}")
+        if any(v < 0 or not math.isfinite(v) for v in (a if isinstance(a, list) else [a])):
+            raise ValueError("policy.approx_start_std must be finite and non-negative")
+    if p.inputs == "trig":
+        if not isinstance(spec.system, PendulumSystem):
+            raise ValueError("policy.inputs: trig needs a system with angles (the pendulum)")
+        if min(spec.start.std_vector()) <= 0.0:
+            raise ValueError("policy.inputs: trig needs start.std > 0 in every state (the policy's input "
+                             "covariance is factorised)")
 
 
 def _describe(value: Any) -> str:
