@@ -727,44 +727,51 @@ def _read_yaml(path: Path, source: str) -> Any:
         raise SpecError([f"not a text file: {path}"], source) from None
 
 
+def _extends_chain(path: Path) -> list[tuple[Path, dict[str, Any]]]:
+    """The mappings of ``path`` and of the base files it extends, the file itself first."""
+    source = str(path)
+    chain: list[tuple[Path, dict[str, Any]]] = []
+    current: Path | None = path
+    while current is not None:
+        data = _read_yaml(current, source)
+        if not isinstance(data, dict):
+            where = "" if current == path else f"{current}: "
+            raise SpecError([f"{where}the spec must be a mapping of keys to values, got {type(data).__name__}"],
+                            source)
+        chain.append((current, data))
+        current = _base_of(current, data.get(EXTENDS), chain, source) if EXTENDS in data else None
+    return chain
+
+
+def _base_of(current: Path, base: Any, chain: list[tuple[Path, dict[str, Any]]], source: str) -> Path:
+    """The base file that ``current`` names in its ``extends``, checked: a path to a file not yet in ``chain``."""
+    if not isinstance(base, str) or not base.strip():
+        raise SpecError([f"{current}: {EXTENDS}: expected the path of a base spec file "
+                         f"(relative to {current.parent}), got {_describe(base)}"], source)
+    found = current.parent / base
+    if any(found.resolve() == p.resolve() for p, _ in chain):
+        cycle = " -> ".join(str(p) for p, _ in chain) + f" -> {found}"
+        raise SpecError([f"{EXTENDS}: the chain of base files is a cycle: {cycle}"], source)
+    if not found.is_file():
+        raise SpecError([f"{current}: {EXTENDS}: base spec file not found: {found} "
+                         f"(a path relative to {current.parent})"], source)
+    return found
+
+
 def spec_data(path: str | Path) -> SpecData:
     """The merged mapping of a spec file and its ``extends`` chain (not yet validated)."""
     path = Path(path)
-    source = str(path)
     if path.is_dir():
-        raise SpecError([f"{path} is a folder; expected an experiment YAML file (see experiments/)"], source)
+        raise SpecError([f"{path} is a folder; expected an experiment YAML file (see experiments/)"], str(path))
     if not path.is_file():
-        raise SpecError([f"spec file not found: {path} (expected an experiment YAML file)"], source)
-    chain: list[tuple[Path, Any]] = []
-    current = path
-    while True:
-        data = _read_yaml(current, source)
-        chain.append((current, data))
-        if not isinstance(data, dict) or EXTENDS not in data:
-            break
-        base = data[EXTENDS]
-        if not isinstance(base, str) or not base.strip():
-            raise SpecError([f"{current}: {EXTENDS}: expected the path of a base spec file "
-                             f"(relative to {current.parent}), got {_describe(base)}"], source)
-        nxt = current.parent / base
-        if any(nxt.resolve() == p.resolve() for p, _ in chain):
-            cycle = " -> ".join(str(p) for p, _ in chain) + f" -> {nxt}"
-            raise SpecError([f"{EXTENDS}: the chain of base files is a cycle: {cycle}"], source)
-        if not nxt.is_file():
-            raise SpecError([f"{current}: {EXTENDS}: base spec file not found: {nxt} "
-                             f"(a path relative to {current.parent})"], source)
-        current = nxt
-    for file, data in chain:
-        if not isinstance(data, dict):
-            raise SpecError([f"{'' if file == path else f'{file}: '}the spec must be a mapping of keys to values, "
-                             f"got {type(data).__name__}"], source)
-    merged_data: dict[str, Any] = {}
+        raise SpecError([f"spec file not found: {path} (expected an experiment YAML file)"], str(path))
+    data: dict[str, Any] = {}
     origins: dict[str, str] = {}
-    for file, data in reversed(chain):
-        own = {k: v for k, v in data.items() if k != EXTENDS}
-        origins = _replaced_origins(origins, merged_data, own, str(file))
-        merged_data = merged(merged_data, own)
-    return SpecData(merged_data, origins)
+    for file, written in reversed(_extends_chain(path)):
+        own = {k: v for k, v in written.items() if k != EXTENDS}
+        origins = _replaced_origins(origins, data, own, str(file))
+        data = merged(data, own)
+    return SpecData(data, origins)
 
 
 def _origin_of(line_loc: str, origins: dict[str, str]) -> str | None:
