@@ -35,7 +35,9 @@ class ThesisValues:
 class AlgorithmEntry:
     """One algorithm: ``name`` (the spec's ``algorithm:``), ``builder`` (``module:attribute`` of a
     callable ``(spec, model, u_max) -> Algorithm``) with keyword ``options``, its :data:`Family`,
-    ``learns`` (False: one plan, nothing learned), the thesis' values per system label
+    ``learns`` (False: one plan, nothing learned), ``label`` (its name in the report's rows; empty:
+    the spec name, as for the shipped algorithms, whose names the report has always shown), the
+    thesis' values per system label
     (:func:`pirem.report.tables.system_label`) and per ball of the robot study the outcome thesis
     3.2.2 reports (a ball not named: not run in the thesis)."""
 
@@ -44,6 +46,7 @@ class AlgorithmEntry:
     family: Family
     learns: bool = True
     options: Mapping[str, Any] = field(default_factory=dict)
+    label: str = ""
     thesis: Mapping[str, ThesisValues] = field(default_factory=dict)
     robot: Mapping[str, str] = field(default_factory=dict)
 
@@ -103,6 +106,12 @@ def report_rank(name: str) -> int:
     """An algorithm's place in the report's rows and panels (unknown names last)."""
     names = list(ALGORITHMS)
     return names.index(name) if name in names else len(names)
+
+
+def report_label(name: str) -> str:
+    """An algorithm's name in the report's rows: its ``label``, or the spec name."""
+    entry = ALGORITHMS.get(name)
+    return entry.label if entry and entry.label else name
 
 
 def thesis_values(name: str, system: str) -> ThesisValues | None:

@@ -40,7 +40,8 @@ class ToyAlgorithm:
 
 @pytest.fixture
 def toy(monkeypatch):
-    entry = registry.AlgorithmEntry("toy", f"{__name__}:ToyAlgorithm", "model", options={"level": 0.5})
+    entry = registry.AlgorithmEntry("toy", f"{__name__}:ToyAlgorithm", "model", options={"level": 0.5},
+                                    label="toy (constant torque)")
     monkeypatch.setattr(registry, "ALGORITHMS", {**registry.ALGORITHMS, "toy": entry})
     return entry
 
@@ -67,7 +68,7 @@ def test_a_registered_algorithm_validates_trains_and_is_reported(toy, tmp_path):
     assert (row["system"], row["algorithm"], row["runs"]) == ("pendulum", "toy", 1)
     assert row["thesis_real_rollouts"] == ""                              # the thesis never ran it
     table = render(records, "md")
-    assert "| toy | 1 |" in table
+    assert "| toy (constant torque) | 1 |" in table                       # the registry's label names the row
 
 
 def test_report_order_is_the_registry_order(toy):

@@ -24,7 +24,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from ..registry import algorithm_entry, report_rank  # noqa: E402
+from ..registry import algorithm_entry, report_label, report_rank  # noqa: E402
 from ..store import RunReader  # noqa: E402
 from .calibration import read_iteration  # noqa: E402
 from .records import RunRecord, _markdown, _mean_std, per_iteration_medians, robot_ball  # noqa: E402
@@ -450,7 +450,7 @@ def robot_markdown(records: list[RunRecord]) -> list[str]:
             verdict = "meets" if row.growth <= GROWTH_TARGET else f"misses by {row.growth - GROWTH_TARGET:.2g}"
             growth = f"{row.growth:.2f} ({verdict} ≤ {GROWTH_TARGET:g})"
         search = [row.search_medians[n - 1] if n <= len(row.search_medians) else None for n in (GROWTH_EARLY, GROWTH_LATE)]
-        body.append([row.ball, row.algorithm, f"{row.successes} / {len(row.seeds)}", cells,
+        body.append([row.ball, report_label(row.algorithm), f"{row.successes} / {len(row.seeds)}", cells,
                      "✗" if median is None else f"{median:g}", _mean_std(row.policy_search_s),
                      _seconds(search[0]), _seconds(search[1]), growth, _judged_text(row.judged_by),
                      thesis_outcome(row.ball, row.algorithm)])

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..registry import learns, report_rank, thesis_values
+from ..registry import learns, report_label, report_rank, thesis_values
 from ..spec import SpecError, flat_settings, parse_spec, settings_hash, settings_of
 from ..store import RunReader, StoreError
 from ..store.reader import ITER_RE, META_FILE, TMP_SUFFIX, has_unfinished_meta, iter_file_name
@@ -474,8 +474,10 @@ def _groups(records: list[RunRecord]) -> dict[tuple[str, str, str], list[RunReco
 
 
 def _label(algorithm: str, variant: str) -> str:
-    """A row's name: the algorithm, with the settings that set it apart."""
-    return f"{algorithm} ({variant})" if variant else algorithm
+    """A row's name: the algorithm's report label (:func:`pirem.registry.report_label`), with the
+    settings that set it apart."""
+    name = report_label(algorithm)
+    return f"{name} ({variant})" if variant else name
 
 
 def _angle_dims(records: list[RunRecord], system: str) -> set[int]:
