@@ -155,6 +155,13 @@ def test_spec_yaml_loads_back_to_the_same_spec(tmp_path):
     assert load_spec(write(tmp_path, "dumped.yaml", spec_yaml(spec))) == spec
 
 
+def test_every_shipped_spec_dumps_to_a_spec_of_the_same_settings(tmp_path):
+    manifest = ROOT / "experiments" / "thesis.yaml"
+    for path in (p for p in spec_files(ROOT / "experiments") if p != manifest):
+        spec = load_spec(path)
+        assert load_spec(write(tmp_path, "dumped.yaml", spec_yaml(spec))) == spec, path
+
+
 def test_dump_spec_prints_the_merged_spec_and_trains_nothing(tmp_path):
     child, whole = split(tmp_path)
     out = tmp_path / "runs"
@@ -210,3 +217,35 @@ def test_a_manifest_that_lists_a_base_file(tmp_path):
     whole = write(tmp_path, "whole.yaml", {**WHOLE, "name": "one"})
     (run,) = plan_runs(load_manifest(manifest), tmp_path, "quick")
     assert run.spec == {**load_spec(whole).model_dump(mode="json"), "seed": 0}
+
+
+#: Every runnable spec of the study folders, validated before the folders were split into a
+#: ``_base.yaml`` and overrides: ``{path: {"spec": model_dump, "settings_hash": ...}}``.
+CONVERTED = Path(__file__).resolve().parent / "spec_fixtures" / "converted_specs.json"
+STUDIES = ("pendulum", "ball_plate_1d", "ball_plate_2d", "ball_plate_1d_rigid", "ball_plate_2d_rigid", "robot")
+
+
+def validated_studies() -> dict:
+    """What :data:`CONVERTED` holds, from the spec files as they are now."""
+    out = {}
+    for study in STUDIES:
+        for path in spec_files(ROOT / "experiments" / study):
+            spec = load_spec(path)
+            out[path.relative_to(ROOT).as_posix()] = {"spec": spec.model_dump(mode="json"),
+                                                      "settings_hash": settings_hash(flat_settings(settings_of(spec)))}
+    return out
+
+
+def write_converted() -> None:
+    """Rewrite :data:`CONVERTED` from the current files (after a deliberate change of a spec's settings)."""
+    CONVERTED.write_text(json.dumps(validated_studies(), indent=1, sort_keys=True) + "\n")
+
+
+def test_every_converted_spec_validates_to_the_spec_before_the_split():
+    expected = json.loads(CONVERTED.read_text())
+    found = validated_studies()
+    assert sorted(found) == sorted(expected)
+    for path, before in expected.items():
+        assert found[path] == before, path
+    bases = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "experiments").rglob("_*.yaml"))
+    assert bases == [f"experiments/{s}/_base.yaml" for s in sorted(STUDIES)]
