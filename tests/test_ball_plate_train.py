@@ -4,6 +4,7 @@ from pathlib import Path
 
 import jsonschema
 import numpy as np
+from pirem.spec import spec_data
 import pytest
 
 from .cli_runner import run_cli as pirem
@@ -42,7 +43,7 @@ def training_rollout_only(dims: str, tmp_path: Path) -> Path:
     """The study's iLQR spec of ``dims`` without its evaluation episodes (the training rollout alone)."""
     import yaml
 
-    data = yaml.safe_load((ROOT / "experiments" / f"ball_plate_{dims}" / "ilqr.yaml").read_text())
+    data = spec_data(ROOT / "experiments" / f"ball_plate_{dims}" / "ilqr.yaml").data
     data["stop"].update(evaluation_episodes=0)
     data["stop"]["success"]["judged_by"] = "rollout"
     spec = tmp_path / "ilqr.yaml"

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from pirem.spec import spec_data
 import pytest
 
 from .cli_runner import run_cli as pirem
@@ -119,7 +120,7 @@ def test_report_formats(trained):
 ])
 def test_bad_specs_exit_2(tmp_path, edit, expected):
     p = tmp_path / "bad.yaml"
-    p.write_text(SPEC.read_text().replace(*edit))
+    p.write_text((ROOT / "tests" / "spec_fixtures" / "pendulum-ilqr.yaml").read_text().replace(*edit))   # SPEC as one file
     res = pirem("train", p, "--out", tmp_path)
     assert res.returncode == 2
     assert expected in res.stderr
@@ -192,7 +193,7 @@ def test_every_stored_message_validates_against_its_schema(tmp_path, algorithm):
     import yaml
     from mcap.reader import make_reader
 
-    spec = yaml.safe_load((ROOT / "experiments" / "pendulum" / f"{algorithm}.yaml").read_text())
+    spec = spec_data(ROOT / "experiments" / "pendulum" / f"{algorithm}.yaml").data
     spec["stop"]["max_rollouts"] = 2
     spec["stop"]["success"]["tolerance"] = 1e-9        # run both iterations
     path = tmp_path / "spec.yaml"
@@ -270,7 +271,7 @@ def test_rollout_of_an_iteration_without_policy_is_exit_2(tmp_path):
 def _spec_with(tmp_path, name, algorithm="pilco", **over):
     import yaml
 
-    data = yaml.safe_load((ROOT / "experiments" / "pendulum" / f"{algorithm}.yaml").read_text())
+    data = spec_data(ROOT / "experiments" / "pendulum" / f"{algorithm}.yaml").data
     for key, value in over.items():
         data[key] = {**data[key], **value} if isinstance(value, dict) else value
     path = tmp_path / f"{name}.yaml"

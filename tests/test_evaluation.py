@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from pirem.algorithms.loop import evaluation_summary, is_success
-from pirem.spec import SpecError, load_spec, parse_spec
+from pirem.spec import SpecError, load_spec, parse_spec, spec_data
 from pirem.store import RunReader
 from pirem.systems import Rollout
 from tests.stored_runs import trained
@@ -92,7 +92,7 @@ def test_mean_success_judges_the_mean_distance_over_the_episodes():
 
 
 def test_the_mean_rule_needs_evaluation_episodes():
-    data = yaml.safe_load(PLATE_1D.read_text())
+    data = spec_data(PLATE_1D).data
     data["stop"]["evaluation_episodes"] = 0
     data["stop"]["success"]["judged_by"] = "evaluation_mean"
     with pytest.raises(SpecError, match="evaluation_mean needs evaluation_episodes >= 1"):
@@ -102,7 +102,7 @@ def test_the_mean_rule_needs_evaluation_episodes():
 def test_train_prints_the_evaluation_episodes(tmp_path):
     from tests.cli_runner import run_cli
 
-    data = yaml.safe_load((ROOT / "experiments" / "pendulum" / "ilqr.yaml").read_text())
+    data = spec_data(ROOT / "experiments" / "pendulum" / "ilqr.yaml").data
     data["stop"] = {**data.get("stop", {}), "evaluation_episodes": 2}
     data["stop"]["success"] = {**data["stop"]["success"], "judged_by": "rollout"}
     spec = tmp_path / "ilqr-eval.yaml"

@@ -23,7 +23,7 @@ import yaml
 from typer.testing import CliRunner
 
 from cli.main import app
-from pirem.spec import parse_spec
+from pirem.spec import parse_spec, spec_data
 from pirem.store import RunReader, RunWriter, StoreError
 from pirem.store.claim import run_lock
 
@@ -40,7 +40,7 @@ SHORT = dict(name="short", horizon=10, policy={"n_basis": 4, "max_iter": 3}, gp=
 
 
 def short_spec_data(**over) -> dict:
-    data = yaml.safe_load(PILCO.read_text())
+    data = spec_data(PILCO).data
     for key, value in {**SHORT, **over}.items():
         data[key] = {**data[key], **value} if isinstance(value, dict) and isinstance(data.get(key), dict) else value
     return data

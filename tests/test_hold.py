@@ -5,11 +5,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from pirem.algorithms import build_experiment
 from pirem.algorithms.loop import evaluate, evaluation_summary, incumbent, is_success
-from pirem.spec import SpecError, load_spec, parse_spec
+from pirem.spec import SpecError, load_spec, parse_spec, spec_data
 from pirem.systems import Rollout
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,7 +51,7 @@ def test_hold_counts_the_episodes_at_rest_one_by_one(at_rest):
 
 @pytest.mark.fast
 def test_hold_needs_enough_evaluation_episodes():
-    data = yaml.safe_load(PLATE_1D.read_text())
+    data = spec_data(PLATE_1D).data
     data["stop"]["evaluation_episodes"] = 5
     data["stop"]["success"]["judged_by"] = "hold"
     with pytest.raises(SpecError, match="hold needs evaluation_episodes >= success.hold_successes"):
@@ -76,7 +75,7 @@ def test_the_incumbent_is_replaced_only_by_a_policy_that_holds_as_often():
 def test_evaluation_workers_give_the_episodes_run_in_turn():
     """Two forked workers, each with its copy of the PyBullet world, against the sequential loop,
     on the sponge (a deformable world) from a spread start."""
-    data = yaml.safe_load(PLATE_1D.read_text())
+    data = spec_data(PLATE_1D).data
     data["system"]["ball"] = "sponge"
     data["horizon"] = 30
     data["start"]["std"] = [0.02, 0.0, 0.0]
@@ -114,7 +113,7 @@ def test_evaluation_workers_give_the_episodes_run_in_turn():
     ("ilqr.model_feedback", "learned", "pilco-ilqr", "model_feedback: learned is closed-loop"),
 ])
 def test_settings_that_an_algorithm_would_ignore_are_errors(key, value, algorithm, message):
-    data = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d" / "pirem-ilqr-closed.yaml").read_text())
+    data = spec_data(ROOT / "experiments" / "ball_plate_1d" / "pirem-ilqr-closed.yaml").data
     section, name = key.split(".")
     data[section][name] = value
     data["algorithm"] = algorithm

@@ -9,6 +9,7 @@ from .cli_runner import train
 from .oracles import fd_m
 from .reference import next_state, random_rbf_policy
 
+from pirem.spec import spec_data
 from pirem.algorithms.dataset import transition_columns, transition_dataset
 from pirem.algorithms.policy_search import expected_cost, predict_trajectory
 from pirem.control.trig_cost import TrigSaturatingCost
@@ -139,7 +140,7 @@ def test_expected_cost_against_monte_carlo(inputs):
 
 
 def _write_spec(tmp_path, algorithm, **over):
-    spec = yaml.safe_load((ROOT / "experiments" / "pendulum" / f"{algorithm}.yaml").read_text())
+    spec = spec_data(ROOT / "experiments" / "pendulum" / f"{algorithm}.yaml").data
     for k, v in over.items():
         if isinstance(v, dict):
             spec[k] = {**spec.get(k, {}), **v}

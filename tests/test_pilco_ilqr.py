@@ -10,7 +10,7 @@ from tests.cli_runner import train
 from pirem.algorithms.dataset import transition_dataset
 from pirem.algorithms.pilco_ilqr import PilcoIlqr
 from pirem.control.policies import TimeVaryingAffinePolicy, policy_from_dict
-from pirem.spec import load_spec, parse_spec
+from pirem.spec import load_spec, parse_spec, spec_data
 from pirem.systems import Rollout
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -19,7 +19,7 @@ SPEC = ROOT / "experiments" / "pendulum" / "pilco-ilqr.yaml"
 
 def reduced_spec(path: Path, tmp: Path, **ilqr) -> Path:
     """A small, fast variant: short horizon, two rollouts, few iterations."""
-    data = yaml.safe_load(path.read_text())
+    data = spec_data(path).data
     data.update(horizon=12, name=data["name"] + "-smoke")
     data["ilqr"] = {**data["ilqr"], "belief_max_iter": 3, **ilqr}
     data["gp"] = {"restarts": 0, "max_iter": 30}

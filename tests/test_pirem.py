@@ -4,6 +4,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from pirem.spec import spec_data
 from pirem.algorithms.dataset import residual_columns, residual_dataset
 from pirem.algorithms.policy_search import (ResidualTask, deterministic_cost_and_grad, expected_cost,
                                             predict_trajectory)
@@ -183,12 +184,11 @@ def test_approximate_policy_trains_on_the_sigma_points_of_approx_start_std():
     start states by hand, and a spread of zero is the single start."""
     from pirem.algorithms.costs import saturating_cost
     from pirem.algorithms.pirem_rbf import optimise_approximate_policy
-    import yaml
 
     from pirem.spec import SpecError, parse_spec
     from pirem.systems import control_limit, make_system
 
-    data = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d_rigid" / "pirem.yaml").read_text())
+    data = spec_data(ROOT / "experiments" / "ball_plate_1d_rigid" / "pirem.yaml").data
     data.update(horizon=40)
     data["policy"].update(n_basis=6, approx_max_iter=5, approx_start_std=[0.05, 0.05, 0.01])
     spec = parse_spec(data)
@@ -208,7 +208,7 @@ def test_approximate_policy_trains_on_the_sigma_points_of_approx_start_std():
         data["policy"]["approx_start_std"] = bad
         with pytest.raises(SpecError, match=msg):
             parse_spec(data)
-    pil = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d_rigid" / "pilco.yaml").read_text())
+    pil = spec_data(ROOT / "experiments" / "ball_plate_1d_rigid" / "pilco.yaml").data
     pil["policy"]["approx_start_std"] = 0.1
     with pytest.raises(SpecError, match="PIREM's"):
         parse_spec(pil)

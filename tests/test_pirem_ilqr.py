@@ -5,7 +5,7 @@ import pytest
 from pirem.algorithms.dataset import residual_dataset
 from pirem.algorithms.pirem_ilqr import PiremIlqr, superposed_policy
 from pirem.control.policies import SuperposedPolicy, policy_from_dict
-from pirem.spec import load_spec
+from pirem.spec import load_spec, spec_data
 from pirem.systems import Rollout, make_system
 from tests.cli_runner import train
 from tests.test_pilco_ilqr import ROOT, reduced_spec
@@ -61,7 +61,7 @@ def test_train_smoke(tmp_path, mode):
     import yaml
 
     spec = reduced_spec(SPECS[mode], tmp_path, max_iter=15)
-    data = yaml.safe_load(spec.read_text())
+    data = spec_data(spec).data
     data["stop"]["success"]["tolerance"] = 1e-9
     spec.write_text(yaml.safe_dump(data))
     res = train(spec, tmp_path / "runs")

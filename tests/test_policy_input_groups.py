@@ -12,7 +12,7 @@ from .oracles import random_cov
 from pirem.algorithms.pilco import init_policy, optimise_policy, policy_input_mask
 from pirem.control.policies import RBFPolicy, policy_from_dict
 from pirem.gp.exact import IGNORED_SCALE, pin_inactive
-from pirem.spec import SpecError, load_spec
+from pirem.spec import SpecError, load_spec, spec_data
 
 ROOT = Path(__file__).resolve().parents[1]
 AXES = ([0, 2, 4], [1, 3, 5])  # the 2D plate: [x, vx, theta_x] and [y, vy, theta_y]
@@ -84,7 +84,7 @@ def test_policy_search_holds_the_ignored_length_scales():
 
 def plate_spec(tmp_path, name="pilco", **policy):
     """``experiments/ball_plate_2d_rigid/<name>.yaml`` with ``policy`` keys set."""
-    data = yaml.safe_load((ROOT / f"experiments/ball_plate_2d_rigid/{name}.yaml").read_text())
+    data = spec_data(ROOT / f"experiments/ball_plate_2d_rigid/{name}.yaml").data
     data["policy"] = {**data.get("policy", {}), **policy}
     p = tmp_path / "s.yaml"
     p.write_text(yaml.safe_dump(data))

@@ -23,7 +23,7 @@ import zenoh
 
 from cli.plant import free_endpoint
 from pirem.remote.server import PlantServer, PlantService, levelling_controls, limits_for
-from pirem.spec import load_spec
+from pirem.spec import load_spec, spec_data
 from pirem.store import RunReader
 from pirem.store.plant_log import PlantLog
 from pirem.store.schemas import SCHEMA_DIR
@@ -139,7 +139,7 @@ def test_a_plant_log_holds_the_protocol_messages_under_their_schemas(tmp_path):
 
 
 def _pendulum_remote_spec(tmp_path: Path, address: str, **changes) -> Path:
-    data = yaml.safe_load(PENDULUM.read_text())
+    data = spec_data(PENDULUM).data
     data["system"]["remote"] = {"address": address, "reply_timeout_s": 1.0, "connect_timeout_s": 5.0}
     data.update(changes)
     path = tmp_path / "remote.yaml"
@@ -163,7 +163,7 @@ def test_train_on_a_served_plant_stores_the_embedded_rollouts(tmp_path, case):
     """``pirem train`` with ``system.remote`` (served unpaced) stores the rollouts ``pirem train``
     stores embedded for the same seed."""
     path, system, changes = TRAIN_CASES[case]
-    data = yaml.safe_load(path.read_text())
+    data = spec_data(path).data
     data["system"].update(system)
     data.update(changes)
     (tmp_path / "embedded.yaml").write_text(yaml.safe_dump(data))
@@ -504,7 +504,7 @@ def test_paced_kuka_sponge_run_learns_on_a_served_plant(tmp_path, capsys):
     """The issue's run: closed-loop PIREM-iLQR (up to 10 rollouts, 7 evaluations each) on the KUKA
     sponge served in real time; the stored late marks are the server's count."""
     address = free_endpoint()
-    data = yaml.safe_load(SPONGE.read_text())
+    data = spec_data(SPONGE).data
     data["system"]["remote"] = {"address": address}
     spec_path = tmp_path / "sponge-remote.yaml"
     spec_path.write_text(yaml.safe_dump(data))

@@ -16,12 +16,11 @@ from pathlib import Path
 import matplotlib.image
 import numpy as np
 import pytest
-import yaml
 
 from pirem.algorithms.loop import policy_from_message
 from pirem.report import robot
 from pirem.report.tables import collect, render
-from pirem.spec import parse_spec
+from pirem.spec import parse_spec, spec_data
 from pirem.store import RunReader
 from tests.cli_runner import ROOT, run_cli
 from tests.stored_runs import trained
@@ -33,7 +32,7 @@ def robot_spec(ball: str, algorithm: str, seed: int, rollouts: int = 2, episodes
                start_x: float = 0.3, judged_by: str = "rollout", horizon: int = 40):
     """The study's spec ``experiments/robot/<ball>-<algorithm>.yaml``, made small: ``horizon``
     steps, ``rollouts`` real rollouts, ``episodes`` evaluation episodes, start ``start_x`` +- 2 cm."""
-    data = yaml.safe_load((ROOT / "experiments" / "robot" / f"{ball}-{algorithm}.yaml").read_text())
+    data = spec_data(ROOT / "experiments" / "robot" / f"{ball}-{algorithm}.yaml").data
     data.update(seed=seed, horizon=horizon, start={"mean": [start_x, 0.0, 0.0], "std": [0.02, 0.0, 0.0]})
     data["stop"].update(max_rollouts=rollouts, evaluation_episodes=episodes)
     data["stop"]["success"]["judged_by"] = judged_by

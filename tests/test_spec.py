@@ -8,7 +8,7 @@ from pirem.spec import SpecError, load_spec, spec_files
 pytestmark = pytest.mark.fast   # unit and oracle tests: the fast tier
 
 ROOT = Path(__file__).resolve().parents[1]
-GOOD = (ROOT / "experiments" / "pendulum" / "ilqr.yaml").read_text()
+GOOD = (ROOT / "tests" / "spec_fixtures" / "pendulum-ilqr.yaml").read_text()   # the pendulum iLQR spec as one file
 
 
 def write(tmp_path, text, name="spec.yaml"):

@@ -4,13 +4,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from pirem.algorithms.costs import saturating_cost
 from pirem.control.cost import QuadraticCost, SaturatingCost
 from pirem.control.squash import squash, squash_moments
 from pirem.control.trig_cost import TrigSaturatingCost
-from pirem.spec import SpecError, parse_spec
+from pirem.spec import SpecError, parse_spec, spec_data
 
 from .oracles import N_MC, fd_m, fd_s, mc_check, random_cov, rel_err  # noqa: F401
 
@@ -142,7 +141,7 @@ def test_width_mixture_derivatives():
 
 
 def test_width_list_in_a_spec():
-    data = yaml.safe_load((ROOT / "experiments" / "ball_plate_1d_rigid" / "pilco.yaml").read_text())
+    data = spec_data(ROOT / "experiments" / "ball_plate_1d_rigid" / "pilco.yaml").data
     data["cost"]["width"] = [0.1, 0.5]
     spec = parse_spec(data)
     sat = saturating_cost(spec)

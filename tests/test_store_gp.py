@@ -3,20 +3,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from pirem.algorithms import build_experiment, train
 from pirem.algorithms.loop import policy_from_message
 from pirem.algorithms.policy_search import predict_trajectory
 from pirem.gp import ExactGP, SparseGP
-from pirem.spec import parse_spec
+from pirem.spec import parse_spec, spec_data
 from pirem.store import RunReader, RunWriter, StoreError, gp_snapshot_of, load_gp
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _run(tmp_path, algorithm, **over):
-    data = yaml.safe_load((ROOT / "experiments" / "pendulum" / f"{algorithm}.yaml").read_text())
+    data = spec_data(ROOT / "experiments" / "pendulum" / f"{algorithm}.yaml").data
     for k, v in over.items():
         data[k] = {**data.get(k, {}), **v} if isinstance(v, dict) else v
     spec = parse_spec(data)

@@ -16,26 +16,11 @@
 # PyBullet rolls at only ~45-70 % of 5/7 g sin(theta) (a hollow, faceted shell: 3/5 g
 # and a ~1.5 deg threshold), which cuts the reach at 3.5 s to ~0.6 m; 160 steps
 # (4.0 s, model reach 1.47 m, sponge ~0.85 m) leaves margin, so we use 160.
+extends: _base.yaml
 name: ball-plate-2d-sponge-ilqr
-seed: 0
 algorithm: ilqr
 system:
-  kind: ball_plate
-  dims: 2
-  approx_model: rolling          # the Bullet experiments of the thesis used the rolling model
-  rate_limit_deg_s: 6.0          # thesis value, kept
-  ball: sponge
-  ball_radius: 0.10
-  mount: plate
-  plate_half_extent: 1.0
-  fence_height: 0.05
-  actuator: {lag_s: 0.05, delay_steps: 0}
-  position_noise_std: 0.002      # depth-camera noise on the ball position [m]
-  physics_hz: 1000
-dt: 0.025                        # 40 Hz control
-horizon: 160                     # 4.0 s (thesis: 100 steps, infeasible, see above)
-start: {mean: [0.60, 0.70, 0.0, 0.0, 0.0, 0.0], std: [0.01, 0.01, 0.0, 0.0, 0.0, 0.0]}   # a ball placed by hand: 1 cm
-target: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # centre, at rest, plate level
+  actuator: {lag_s: 0.05}
 # Cost: no running state cost and a control penalty R that matters (u ~ 2.6e-3 rad per
 # step): the plan is then a smooth tilt profile well inside the rate limit instead of
 # bang-bang, so the feedback K still has authority (clamped controls get no feedback).
@@ -46,7 +31,5 @@ cost:                            # 0.5 (x-z)^T Q (x-z) + 0.5 u^T R u per step, 0
   Qf: [10000.0, 10000.0, 1000.0, 1000.0, 1000.0, 1000.0]
 ilqr: {max_iter: 200, tol: 1.0e-9, grad_tol: 1.0e-9, reg_init: 1.0e-6, reg_min: 1.0e-9}
 stop:
-  evaluation_episodes: 7      # thesis fig. 3.8: 7 executions of the plan
-  evaluation_workers: 2
   max_rollouts: 1
-  success: {judged_by: hold, last_steps: 5, dims: [0, 1], tolerance: 0.05, final_dims: [2, 3], final_tolerance: 0.05}   # at rest (true state)
+gp: {restarts: 2, max_iter: 300, input_groups: null}

@@ -3,18 +3,9 @@
 # [dtheta, theta, sin theta, cos theta, u]), belief-space iLQR (belief = mean and
 # covariance, analytic Jacobians) on the expected saturating cost, executed as
 # u_bar + K^mu (x - mu_bar).
+extends: _base.yaml
 name: pendulum-pilco-ilqr
-seed: 0
 algorithm: pilco-ilqr
-system:
-  kind: pendulum
-  real: {friction: 0.7}
-  approx: {friction: 0.1}      # unused by PILCO-iLQR
-dt: 0.1
-horizon: 40
-start: {mean: [0.0, 0.0], std: 0.1}
-target: [0.0, 3.141592653589793]
-u_max: [5.0]
 cost:
   kind: saturating             # on [dtheta, sin theta, cos theta]: upright from either side
   width: 1.0                   # sigma_c of eq. 2.48 (chord distance of the angle)
@@ -31,8 +22,5 @@ ilqr:
   belief_feedback: true
 gp: {restarts: 1, max_iter: 200, sparse_above: 400, n_inducing: 100}
 stop:
-  evaluation_episodes: 7        # fresh episodes from the start distribution, never trained on
-  evaluation_workers: 2         # run at once, bit for bit the episodes run in turn
   max_rollouts: 10
   initial_random_rollouts: 1
-  success: {judged_by: hold, last_steps: 5, dims: [1], tolerance: 0.2}   # the policy holds: 6 of 7 evaluation episodes upright for the last 0.5 s (true state)

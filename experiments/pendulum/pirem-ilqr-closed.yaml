@@ -3,18 +3,9 @@
 # x^a, u^a, K^a; the first real rollout executes u^a + K^a (x - x^a).  Then per iteration:
 # residual GP on [x^a, u^a, Delta x, Delta u] -> Delta x' - Delta x, belief-space iLQR on the
 # residual system with the expected saturating cost of x^a + Delta x (moving target, eq. 2.67).
+extends: _base.yaml
 name: pendulum-pirem-ilqr-closed
-seed: 0
 algorithm: pirem-ilqr-closed
-system:
-  kind: pendulum
-  real: {friction: 0.7}        # the "real" system
-  approx: {friction: 0.1}      # the rough physics model
-dt: 0.1
-horizon: 40
-start: {mean: [0.0, 0.0], std: 0.1}
-target: [0.0, 3.141592653589793]
-u_max: [5.0]
 cost:
   kind: saturating             # on [dtheta, sin theta, cos theta] of the real state
   width: 1.0
@@ -34,7 +25,4 @@ ilqr:
   belief_feedback: true
 gp: {restarts: 0, max_iter: 200, sparse_above: 400, n_inducing: 100}   # warm-started hyperparameters
 stop:
-  evaluation_episodes: 7        # fresh episodes from the start distribution, never trained on
-  evaluation_workers: 2         # run at once, bit for bit the episodes run in turn
   max_rollouts: 10
-  success: {judged_by: hold, last_steps: 5, dims: [1], tolerance: 0.2}   # the policy holds: 6 of 7 evaluation episodes upright for the last 0.5 s (true state)
