@@ -22,7 +22,7 @@ name: ball-plate-1d-sponge-ilqr
 algorithm: ilqr
 system:
   actuator: {lag_s: 0.05}
-  velocity_estimate: difference
+  velocity_estimate: difference  # the plain difference of measured positions (the learners filter)
 # Cost: no running state cost and a control penalty R that matters (u ~ 2.6e-3 rad per
 # step): the plan is then a smooth tilt profile well inside the rate limit instead of
 # bang-bang, so the feedback K still has authority (clamped controls get no feedback).
@@ -34,4 +34,5 @@ cost:                            # 0.5 (x-z)^T Q (x-z) + 0.5 u^T R u per step, 0
 ilqr: {max_iter: 200, tol: 1.0e-9, grad_tol: 1.0e-9, reg_init: 1.0e-6, reg_min: 1.0e-9}
 stop:
   max_rollouts: 1
+# the model plan fits no GP: the defaults, not the learners' settings of _base.yaml
 gp: {restarts: 2, max_iter: 300, input_groups: null}

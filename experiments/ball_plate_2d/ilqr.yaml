@@ -32,4 +32,5 @@ cost:                            # 0.5 (x-z)^T Q (x-z) + 0.5 u^T R u per step, 0
 ilqr: {max_iter: 200, tol: 1.0e-9, grad_tol: 1.0e-9, reg_init: 1.0e-6, reg_min: 1.0e-9}
 stop:
   max_rollouts: 1
+# the model plan fits no GP: the defaults, not the learners' settings of _base.yaml
 gp: {restarts: 2, max_iter: 300, input_groups: null}
