@@ -11,7 +11,8 @@ from pirem.algorithms.dataset import transition_dataset
 from pirem.algorithms.pilco import Pilco, random_policy, start_distribution
 from pirem.algorithms.policy_search import predict_trajectory
 from pirem.gp import ExactGP
-from pirem.spec import SpecError, load_spec, parse_spec, spec_data
+from pirem.spec import SpecError, load_spec, parse_spec
+from pirem.spec import spec_data as merged_spec_data
 from pirem.systems import Rollout, make_system
 from pirem.systems.pendulum import Pendulum, PendulumPlant
 
@@ -245,7 +246,7 @@ def test_trig_policy_inputs_are_checked(change, message):
     data = {**spec_data("reference"), **change}
     with pytest.raises(SpecError, match=re.escape(message)):
         parse_spec(data)
-    plate = spec_data(ROOT / "experiments" / "ball_plate_1d_rigid" / "pilco.yaml").data
+    plate = merged_spec_data(ROOT / "experiments" / "ball_plate_1d_rigid" / "pilco.yaml").data
     plate["policy"]["inputs"] = "trig"
     with pytest.raises(SpecError, match="angles"):
         parse_spec(plate)
