@@ -187,37 +187,35 @@ def horizon_warnings(exp) -> list[str]:
 
 
 def _train_one(spec, writer, context: RunContext, live=None) -> bool:
-    from pirem.algorithms import build_experiment, train
-    from pirem.algorithms.build import scene_function
+    from pirem.algorithms import run_experiment
     from pirem.algorithms.loop import max_iterations
     from pirem.systems import state_names
 
     context.run_dir = writer.run_dir
-    exp = build_experiment(spec)
-    try:
-        for line in horizon_warnings(exp):
-            err.print(f"warning: {line}")
-        lines = None if err.is_terminal else ProgressLines(f"{spec.name} seed {spec.seed}", time.monotonic())
-        with _progress_bar() as bar:
-            task = bar.add_task(f"{spec.name} seed {spec.seed}", total=max_iterations(exp))
+    lines = None if err.is_terminal else ProgressLines(f"{spec.name} seed {spec.seed}", time.monotonic())
+    with _progress_bar() as bar:
+        task = bar.add_task(f"{spec.name} seed {spec.seed}", total=None)
 
-            def progress(event: dict) -> None:
-                if lines is not None:
-                    err.print(lines.line(event, time.monotonic()))
-                k = event["iteration"]
-                bar.update(task, total=event["max_iterations"],
-                           description=f"{spec.name} seed {spec.seed}: iteration {k} {event['stage']}")
-                if live is not None:
-                    live.progress(event)
-                if event["stage"] == "done":
-                    bar.update(task, completed=k + 1)
-                    if event["summary"]["success"]:
-                        bar.update(task, total=k + 1)
-                bar.refresh()
+        def built(exp) -> None:
+            for line in horizon_warnings(exp):
+                err.print(f"warning: {line}")
+            bar.update(task, total=max_iterations(exp))
 
-            summaries = train(exp, writer, progress, scene_function(spec))
-    finally:
-        exp.plant.close()
+        def progress(event: dict) -> None:
+            if lines is not None:
+                err.print(lines.line(event, time.monotonic()))
+            k = event["iteration"]
+            bar.update(task, total=event["max_iterations"],
+                       description=f"{spec.name} seed {spec.seed}: iteration {k} {event['stage']}")
+            if live is not None:
+                live.progress(event)
+            if event["stage"] == "done":
+                bar.update(task, completed=k + 1)
+                if event["summary"]["success"]:
+                    bar.update(task, total=k + 1)
+            bar.refresh()
+
+        summaries = run_experiment(spec, writer, progress, built)
     names = state_names(spec)
     evaluated = spec.stop.evaluation_episodes > 0
     table = _table(f"{spec.name} ({spec.algorithm}, seed {spec.seed})",
@@ -257,10 +255,12 @@ def train(
     port: int = typer.Option(8765, "--port", metavar="PORT", help="Port of the --live server."),
     live_host: str = typer.Option("127.0.0.1", "--live-host", metavar="HOST",
                                   help="Address the --live server binds (other than 127.0.0.1: open to the network)."),
+    dump_spec: bool = typer.Option(False, "--dump-spec",
+                                   help="Print each run's merged, validated spec as YAML and exit without training."),
 ) -> None:
     """Run experiments: learn (or plan) and execute on the real plant, storing everything."""
     from cli.live import live_session
-    from pirem.spec import load_spec
+    from pirem.spec import load_spec, spec_yaml
 
     context = RunContext()
     with exit_codes(context), sigterm_as_interrupt(), \
@@ -269,6 +269,8 @@ def train(
         if resume is not None:
             if specs:
                 raise InputError(["--resume takes a run folder and no spec files"])
+            if dump_spec:
+                raise InputError(["--dump-spec prints spec files; --resume continues a run folder"])
             if workers is not None:
                 raise InputError(["--workers trains new runs in parallel; --resume continues one run"])
             results.append(_resume(resume, context, view))
@@ -283,8 +285,11 @@ def train(
                 check_seeds("--seed", [seed])
             seed_list = parse_seeds(seeds) if seeds is not None else [seed] if seed is not None else [None]
             loaded = [load_spec(p) for p in specs]  # validate every spec before running any
-            _writable_folder("--out", out_dir)
             run_specs = [spec if s is None else spec.model_copy(update={"seed": s}) for spec in loaded for s in seed_list]
+            if dump_spec:
+                typer.echo("---\n".join(spec_yaml(run_spec) for run_spec in run_specs), nl=False)
+                return
+            _writable_folder("--out", out_dir)
             if workers is not None:
                 results = train_in_pool(run_specs, out_dir, workers)
             else:

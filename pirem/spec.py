@@ -4,6 +4,12 @@
 one readable line per problem (``ilqr.max_iter: Input should be a valid integer (got
 'ten')``).  Unknown keys are errors everywhere, so a misspelt key never silently falls
 back to a default.
+
+A spec may start from another: ``extends: _base.yaml`` (a path relative to the file; chains
+allowed, cycles an error) and override its keys (:func:`spec_data`): mappings merge key by key,
+lists and scalars replace, and a mapping whose ``kind`` changes replaces the base's whole.
+Validation runs on the merged mapping; an error in a key written in a base file names that file.
+Files whose name starts with ``_`` are base files, not runnable specs (:func:`spec_files`).
 """
 from __future__ import annotations
 
@@ -11,18 +17,19 @@ import hashlib
 import json
 import math
 import re
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, ValidationError, field_validator, model_validator
 
+from . import registry
+
 #: A run's name starts its folder name: letters, digits, ``._-``, starting with a letter or digit.
 SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 #: Largest seed (seeds are non-negative: numpy's SeedSequence takes no negative entropy).
 MAX_SEED = 2**32 - 1
-
-ALGORITHMS = ("ilqr", "pilco", "pirem", "pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-closed")
 
 
 class SpecError(ValueError):
@@ -456,7 +463,8 @@ class ExperimentSpec(Strict):
 
     name: str = "experiment"
     seed: int = Field(0, ge=0, le=MAX_SEED, description="seed of every random draw of the run (numpy SeedSequence)")
-    algorithm: Literal[ALGORITHMS] = "ilqr"  # type: ignore[valid-type]
+    algorithm: str = Field("ilqr", description="the algorithm, by its name in the registry (pirem.registry): "
+                           + ", ".join(registry.ALGORITHMS))
     system: SystemSpec
     dt: float = Field(gt=0.0)
     horizon: int = Field(ge=1)
@@ -477,6 +485,13 @@ class ExperimentSpec(Strict):
                              "starting with a letter or digit")
         return v
 
+    @field_validator("algorithm")
+    @classmethod
+    def _registered(cls, v: str) -> str:
+        if registry.algorithm_entry(v) is None:
+            raise ValueError(f"unknown algorithm; one of {', '.join(registry.ALGORITHMS)}")
+        return v
+
     @field_validator("target", "u_max")
     @classmethod
     def _finite(cls, v: list[float] | None) -> list[float] | None:
@@ -493,75 +508,105 @@ class ExperimentSpec(Strict):
 
     @model_validator(mode="after")
     def _consistent(self) -> "ExperimentSpec":
-        n = len(self.target)
-        if len(self.start.mean) != n:
-            raise ValueError(f"start.mean has {len(self.start.mean)} entries but target has {n}")
-        if isinstance(self.cost, QuadraticCostSpec):
-            for key in ("Q", "Qf"):
-                if len(getattr(self.cost, key)) != n:
-                    raise ValueError(f"cost.{key} needs {n} entries (one per state)")
-        if isinstance(self.cost, SaturatingCostSpec) and self.cost.weights is not None and len(self.cost.weights) != n:
-            raise ValueError(f"cost.weights needs {n} entries (one per state)")
-        for key in ("dims", "final_dims"):
-            if any(d < 0 or d >= n for d in getattr(self.stop.success, key)):
-                raise ValueError(f"stop.success.{key} must be state indices in [0, {n})")
-        if self.stop.success.last_steps > self.horizon:
-            raise ValueError(f"stop.success.last_steps ({self.stop.success.last_steps}) exceeds the horizon "
-                             f"({self.horizon} steps)")
-        m = self.system.dims if isinstance(self.system, BallPlateSystem) else 1
-        if self.gp.input_groups:
-            listed = sorted(i for g in self.gp.input_groups for i in g.states)
-            if listed != list(range(n)):
-                raise ValueError(f"gp.input_groups must list every state index 0..{n - 1} exactly once, got {listed}")
-            if any(j < 0 or j >= m for g in self.gp.input_groups for j in g.controls):
-                raise ValueError(f"gp.input_groups controls must be control indices in [0, {m})")
-            if any(i < 0 or i >= n for g in self.gp.input_groups for i in (g.inputs or ())):
-                raise ValueError(f"gp.input_groups inputs must be state indices in [0, {n})")
-            if any(g.inputs == [] and not g.controls for g in self.gp.input_groups):
-                raise ValueError("a gp.input_groups entry with empty inputs needs controls")
-        if self.u_max is not None and len(self.u_max) != m:
-            raise ValueError(f"u_max needs {m} entries (one per control)")
-        if isinstance(self.cost, QuadraticCostSpec) and len(self.cost.R) != m:
-            raise ValueError(f"cost.R needs {m} entries (one per control)")
-        p = self.policy
-        for key, used, owner in (("policy.residual_proximal_weight", bool(p.residual_proximal_weight), "pirem"),
-                                 ("policy.approx_start_std", p.approx_start_std is not None, "pirem"),
-                                 ("policy.inputs: trig", p.inputs == "trig", "pilco")):
-            if used and self.algorithm != owner:
-                raise ValueError(f"{key} is {owner.upper()}'s (algorithm: {owner}), not {self.algorithm}'s")
-        if isinstance(self.cost, SaturatingCostSpec) and self.cost.final_steps > 1:
-            if self.algorithm not in ("pilco-ilqr", "pirem-ilqr-open", "pirem-ilqr-closed"):
-                raise ValueError(f"cost.final_steps weighs the states of belief-space iLQR, not {self.algorithm}'s")
-            if self.cost.final_steps > self.horizon:
-                raise ValueError(f"cost.final_steps ({self.cost.final_steps}) exceeds the horizon ({self.horizon})")
-        if self.ilqr.model_feedback != "state" and self.algorithm != "pirem-ilqr-closed":
-            raise ValueError(f"ilqr.model_feedback: {self.ilqr.model_feedback} is closed-loop PIREM-iLQR's, "
-                             f"not {self.algorithm}'s")
-        if p.input_groups:
-            if self.algorithm not in ("pilco", "pirem"):
-                raise ValueError("policy.input_groups shapes the RBF policy of pilco and pirem, "
-                                 f"not {self.algorithm}'s")
-            if p.inputs != "state":
-                raise ValueError("policy.input_groups needs policy.inputs: state (it names state indices)")
-            listed = [j for g in p.input_groups for j in g.controls]
-            if any(j < 0 or j >= m for j in listed) or len(set(listed)) != len(listed):
-                raise ValueError(f"policy.input_groups controls must be distinct control indices in [0, {m}), "
-                                 f"got {listed}")
-            if any(i < 0 or i >= n for g in p.input_groups for i in g.states):
-                raise ValueError(f"policy.input_groups states must be state indices in [0, {n})")
-        a = p.approx_start_std
-        if a is not None:
-            if isinstance(a, list) and len(a) != n:
-                raise ValueError(f"policy.approx_start_std needs {n} entries (one per state), got {len(a)}")
-            if any(v < 0 or not math.isfinite(v) for v in (a if isinstance(a, list) else [a])):
-                raise ValueError("policy.approx_start_std must be finite and non-negative")
-        if p.inputs == "trig":
-            if not isinstance(self.system, PendulumSystem):
-                raise ValueError("policy.inputs: trig needs a system with angles (the pendulum)")
-            if min(self.start.std_vector()) <= 0.0:
-                raise ValueError("policy.inputs: trig needs start.std > 0 in every state (the policy's input "
-                                 "covariance is factorised)")
+        """Keys that must agree with each other: lengths, indices, and keys only some algorithms read."""
+        _check_lengths(self)
+        _check_gp_input_groups(self)
+        _check_algorithm_keys(self)
+        _check_policy_inputs(self)
         return self
+
+
+def _dimensions(spec: ExperimentSpec) -> tuple[int, int]:
+    """The numbers of states and of controls of ``spec``."""
+    return len(spec.target), spec.system.dims if isinstance(spec.system, BallPlateSystem) else 1
+
+
+def _check_lengths(spec: ExperimentSpec) -> None:
+    """One entry per state in the start, the cost and the success test; one per control in the limits and R."""
+    n, m = _dimensions(spec)
+    if len(spec.start.mean) != n:
+        raise ValueError(f"start.mean has {len(spec.start.mean)} entries but target has {n}")
+    if isinstance(spec.cost, QuadraticCostSpec):
+        for key in ("Q", "Qf"):
+            if len(getattr(spec.cost, key)) != n:
+                raise ValueError(f"cost.{key} needs {n} entries (one per state)")
+    if isinstance(spec.cost, SaturatingCostSpec) and spec.cost.weights is not None and len(spec.cost.weights) != n:
+        raise ValueError(f"cost.weights needs {n} entries (one per state)")
+    for key in ("dims", "final_dims"):
+        if any(d < 0 or d >= n for d in getattr(spec.stop.success, key)):
+            raise ValueError(f"stop.success.{key} must be state indices in [0, {n})")
+    if spec.stop.success.last_steps > spec.horizon:
+        raise ValueError(f"stop.success.last_steps ({spec.stop.success.last_steps}) exceeds the horizon "
+                         f"({spec.horizon} steps)")
+    if spec.u_max is not None and len(spec.u_max) != m:
+        raise ValueError(f"u_max needs {m} entries (one per control)")
+    if isinstance(spec.cost, QuadraticCostSpec) and len(spec.cost.R) != m:
+        raise ValueError(f"cost.R needs {m} entries (one per control)")
+
+
+def _check_gp_input_groups(spec: ExperimentSpec) -> None:
+    """``gp.input_groups``: every state in exactly one group, indices in range."""
+    n, m = _dimensions(spec)
+    groups = spec.gp.input_groups
+    if not groups:
+        return
+    listed = sorted(i for g in groups for i in g.states)
+    if listed != list(range(n)):
+        raise ValueError(f"gp.input_groups must list every state index 0..{n - 1} exactly once, got {listed}")
+    if any(j < 0 or j >= m for g in groups for j in g.controls):
+        raise ValueError(f"gp.input_groups controls must be control indices in [0, {m})")
+    if any(i < 0 or i >= n for g in groups for i in (g.inputs or ())):
+        raise ValueError(f"gp.input_groups inputs must be state indices in [0, {n})")
+    if any(g.inputs == [] and not g.controls for g in groups):
+        raise ValueError("a gp.input_groups entry with empty inputs needs controls")
+
+
+def _check_algorithm_keys(spec: ExperimentSpec) -> None:
+    """Keys that only one algorithm or family reads are errors for the others (they would be ignored)."""
+    p, algorithm = spec.policy, spec.algorithm
+    for key, used, owner in (("policy.residual_proximal_weight", bool(p.residual_proximal_weight), "pirem"),
+                             ("policy.approx_start_std", p.approx_start_std is not None, "pirem"),
+                             ("policy.inputs: trig", p.inputs == "trig", "pilco")):
+        if used and algorithm != owner:
+            raise ValueError(f"{key} is {owner.upper()}'s (algorithm: {owner}), not {algorithm}'s")
+    family = registry.ALGORITHMS[algorithm].family
+    if isinstance(spec.cost, SaturatingCostSpec) and spec.cost.final_steps > 1:
+        if family != "belief-ilqr":
+            raise ValueError(f"cost.final_steps weighs the states of belief-space iLQR, not {algorithm}'s")
+        if spec.cost.final_steps > spec.horizon:
+            raise ValueError(f"cost.final_steps ({spec.cost.final_steps}) exceeds the horizon ({spec.horizon})")
+    if spec.ilqr.model_feedback != "state" and algorithm != "pirem-ilqr-closed":
+        raise ValueError(f"ilqr.model_feedback: {spec.ilqr.model_feedback} is closed-loop PIREM-iLQR's, "
+                         f"not {algorithm}'s")
+    if p.input_groups and family != "rbf":
+        raise ValueError(f"policy.input_groups shapes the RBF policy of pilco and pirem, not {algorithm}'s")
+
+
+def _check_policy_inputs(spec: ExperimentSpec) -> None:
+    """What the RBF policy reads: ``policy.input_groups``, ``approx_start_std`` and ``inputs: trig``."""
+    n, m = _dimensions(spec)
+    p = spec.policy
+    if p.input_groups:
+        if p.inputs != "state":
+            raise ValueError("policy.input_groups needs policy.inputs: state (it names state indices)")
+        listed = [j for g in p.input_groups for j in g.controls]
+        if any(j < 0 or j >= m for j in listed) or len(set(listed)) != len(listed):
+            raise ValueError(f"policy.input_groups controls must be distinct control indices in [0, {m}), "
+                             f"got {listed}")
+        if any(i < 0 or i >= n for g in p.input_groups for i in g.states):
+            raise ValueError(f"policy.input_groups states must be state indices in [0, {n})")
+    a = p.approx_start_std
+    if a is not None:
+        if isinstance(a, list) and len(a) != n:
+            raise ValueError(f"policy.approx_start_std needs {n} entries (one per state), got {len(a)}")
+        if any(v < 0 or not math.isfinite(v) for v in (a if isinstance(a, list) else [a])):
+            raise ValueError("policy.approx_start_std must be finite and non-negative")
+    if p.inputs == "trig":
+        if not isinstance(spec.system, PendulumSystem):
+            raise ValueError("policy.inputs: trig needs a system with angles (the pendulum)")
+        if min(spec.start.std_vector()) <= 0.0:
+            raise ValueError("policy.inputs: trig needs start.std > 0 in every state (the policy's input "
+                             "covariance is factorised)")
 
 
 def _describe(value: Any) -> str:
@@ -615,22 +660,158 @@ def settings_hash(flat: dict[str, Any]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
-def load_spec(path: str | Path, overrides: dict[str, Any] | None = None) -> ExperimentSpec:
-    """Read, validate and resolve an experiment YAML (``overrides`` replace top-level keys)."""
+#: The key naming the spec a file extends.
+EXTENDS = "extends"
+
+
+@dataclass(frozen=True)
+class SpecData:
+    """A spec file's merged mapping and, per dotted key written in it, the file it was written in."""
+
+    data: dict[str, Any]
+    origins: dict[str, str]
+
+
+def merged(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """``override`` over ``base``: mappings merge key by key, lists and scalars replace, and a
+    mapping whose ``kind`` differs from the base's replaces it whole (another alternative of a union)."""
+    out = dict(base)
+    for key, value in override.items():
+        old = out.get(key)
+        out[key] = merged(old, value) if _merges(old, value) else value
+    return out
+
+
+def _merges(old: Any, new: Any) -> bool:
+    """Whether ``new`` merges into ``old`` (two mappings of the same ``kind``) rather than replacing it."""
+    return (isinstance(old, dict) and isinstance(new, dict)
+            and ("kind" not in old or "kind" not in new or old["kind"] == new["kind"]))
+
+
+def _origins(data: Any, source: str, prefix: str = "") -> dict[str, str]:
+    """Every dotted key of ``data`` mapped to ``source``."""
+    if not isinstance(data, dict):
+        return {}
+    found: dict[str, str] = {}
+    for key, value in data.items():
+        found[f"{prefix}{key}"] = source
+        found.update(_origins(value, source, f"{prefix}{key}."))
+    return found
+
+
+def _replaced_origins(origins: dict[str, str], base: dict[str, Any], override: dict[str, Any],
+                      source: str, prefix: str = "") -> dict[str, str]:
+    """``origins`` of ``base`` updated by ``override`` from ``source``: a key that ``override``
+    replaces (rather than merges into) forgets the origins of the base's keys below it."""
+    out = dict(origins)
+    for key, value in override.items():
+        path, old = f"{prefix}{key}", base.get(key)
+        if _merges(old, value):
+            out[path] = source
+            out = _replaced_origins(out, old, value, source, path + ".")
+        else:
+            out = {k: v for k, v in out.items() if not k.startswith(path + ".")}
+            out[path] = source
+            out.update(_origins(value, source, path + "."))
+    return out
+
+
+def _read_yaml(path: Path, source: str) -> Any:
+    """The parsed YAML of ``path``; unreadable text or YAML syntax is a :class:`SpecError`."""
+    try:
+        return yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "unknown position"
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        prefix = "" if str(path) == source else f"{path}: "
+        raise SpecError([f"{prefix}YAML syntax error at {where}: {problem}"], source) from None
+    except UnicodeDecodeError:
+        raise SpecError([f"not a text file: {path}"], source) from None
+
+
+def _extends_chain(path: Path) -> list[tuple[Path, dict[str, Any]]]:
+    """The mappings of ``path`` and of the base files it extends, the file itself first."""
+    source = str(path)
+    chain: list[tuple[Path, dict[str, Any]]] = []
+    current: Path | None = path
+    while current is not None:
+        data = _read_yaml(current, source)
+        if not isinstance(data, dict):
+            where = "" if current == path else f"{current}: "
+            raise SpecError([f"{where}the spec must be a mapping of keys to values, got {type(data).__name__}"],
+                            source)
+        chain.append((current, data))
+        current = _base_of(current, data.get(EXTENDS), chain, source) if EXTENDS in data else None
+    return chain
+
+
+def _base_of(current: Path, base: Any, chain: list[tuple[Path, dict[str, Any]]], source: str) -> Path:
+    """The base file that ``current`` names in its ``extends``, checked: a path to a file not yet in ``chain``."""
+    if not isinstance(base, str) or not base.strip():
+        raise SpecError([f"{current}: {EXTENDS}: expected the path of a base spec file "
+                         f"(relative to {current.parent}), got {_describe(base)}"], source)
+    found = current.parent / base
+    if any(found.resolve() == p.resolve() for p, _ in chain):
+        cycle = " -> ".join(str(p) for p, _ in chain) + f" -> {found}"
+        raise SpecError([f"{EXTENDS}: the chain of base files is a cycle: {cycle}"], source)
+    if not found.is_file():
+        raise SpecError([f"{current}: {EXTENDS}: base spec file not found: {found} "
+                         f"(a path relative to {current.parent})"], source)
+    return found
+
+
+def spec_data(path: str | Path) -> SpecData:
+    """The merged mapping of a spec file and its ``extends`` chain (not yet validated)."""
     path = Path(path)
     if path.is_dir():
         raise SpecError([f"{path} is a folder; expected an experiment YAML file (see experiments/)"], str(path))
     if not path.is_file():
         raise SpecError([f"spec file not found: {path} (expected an experiment YAML file)"], str(path))
+    data: dict[str, Any] = {}
+    origins: dict[str, str] = {}
+    for file, written in reversed(_extends_chain(path)):
+        own = {k: v for k, v in written.items() if k != EXTENDS}
+        origins = _replaced_origins(origins, data, own, str(file))
+        data = merged(data, own)
+    return SpecData(data, origins)
+
+
+def _origin_of(line_loc: str, origins: dict[str, str]) -> str | None:
+    """The file where the longest written prefix of a dotted error location was written."""
+    parts = line_loc.split(".")
+    for n in range(len(parts), 0, -1):
+        found = origins.get(".".join(parts[:n]))
+        if found is not None:
+            return found
+    return None
+
+
+def load_spec(path: str | Path, overrides: dict[str, Any] | None = None) -> ExperimentSpec:
+    """Read, merge (``extends``), validate and resolve an experiment YAML (``overrides`` replace
+    top-level keys); an error in a key written in a base file names that file."""
+    found = spec_data(path)
+    data = {**found.data, **overrides} if overrides else found.data
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "unknown position"
-        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
-        raise SpecError([f"YAML syntax error at {where}: {problem}"], str(path)) from None
-    except UnicodeDecodeError:
-        raise SpecError([f"not a text file: {path}"], str(path)) from None
-    if isinstance(data, dict) and overrides:
-        data = {**data, **overrides}
-    return parse_spec(data, str(path))
+        return parse_spec(data, str(path))
+    except SpecError as err:
+        lines = []
+        for line in err.lines:
+            origin = _origin_of(line.split(":", 1)[0], found.origins)
+            lines.append(line if origin in (None, str(path)) else f"{origin}: {line}")
+        raise SpecError(lines, str(path)) from None
+
+
+def is_base_file(path: str | Path) -> bool:
+    """Whether ``path`` names a base file (``_base.yaml``): a spec's ``extends`` target, not a runnable spec."""
+    return Path(path).name.startswith("_")
+
+
+def spec_files(folder: str | Path) -> list[Path]:
+    """The runnable spec files under ``folder`` (every ``*.yaml`` but base files), sorted."""
+    return sorted(p for p in Path(folder).rglob("*.yaml") if not is_base_file(p))
+
+
+def spec_yaml(spec: ExperimentSpec) -> str:
+    """The validated spec (every default filled in) as YAML text that loads back to the same spec."""
+    return yaml.safe_dump(spec.model_dump(mode="json"), sort_keys=False, allow_unicode=True, default_flow_style=None)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from ..registry import learns
 from ..store import RunReader, StoreError
 from ..store.claim import claim_run, folder_state, run_lock
 
@@ -47,8 +48,9 @@ class TaskResult:
 
 
 def max_iterations(spec) -> int:
-    """Iterations of a complete run: the loop's ``max_rollouts``, or 1 for plain iLQR (nothing learned)."""
-    return spec.stop.max_rollouts if spec.algorithm != "ilqr" else 1
+    """Iterations of a complete run: the loop's ``max_rollouts``, or 1 for an algorithm that learns
+    nothing (plain iLQR; :attr:`pirem.registry.AlgorithmEntry.learns`)."""
+    return spec.stop.max_rollouts if learns(spec.algorithm) else 1
 
 
 def expected_length(spec) -> int:
@@ -80,20 +82,9 @@ def stored_run(run_dir: Path, spec: dict[str, Any]) -> list[dict] | None:
     return reader.summaries()
 
 
-def train_run(spec, writer, progress=None) -> list:
-    """Build ``spec``'s experiment and run (or continue) its learning loop into ``writer``, as ``pirem train``."""
-    from ..algorithms import build_experiment, train
-    from ..algorithms.build import scene_function
-
-    exp = build_experiment(spec)
-    try:
-        return train(exp, writer, progress, scene_function(spec))
-    finally:
-        exp.plant.close()
-
-
 def run_task(task: Task, events: Events | None = None) -> TaskResult:
-    """Run (or finish, or reuse) one sweep run; exceptions of the run itself propagate."""
+    """Run (or finish, or reuse) one sweep run, as ``pirem train``; exceptions of the run itself propagate."""
+    from ..algorithms import run_experiment
     from ..spec import parse_spec
 
     notify = events or (lambda event: None)
@@ -114,7 +105,7 @@ def run_task(task: Task, events: Events | None = None) -> TaskResult:
                 notify({"event": "iteration", "run": task.name, "iteration": event["iteration"],
                         "max_iterations": event["max_iterations"], "stage": event["stage"]})
 
-            summaries = [s.to_dict() for s in train_run(spec, writer, progress)]
+            summaries = [s.to_dict() for s in run_experiment(spec, writer, progress)]
             status = "done"
     last = summaries[-1] if summaries else {}
     return TaskResult(task.name, str(run_dir), status, bool(last.get("success", False)), len(summaries),
