@@ -99,64 +99,58 @@ def deviation_spec(horizon: int = 10, mode: str = "deviation"):
         update={"belief_max_iter": 4, "max_iter": 15, "model_feedback": mode, "belief_feedback": True})})
 
 
-def test_model_feedback_on_the_deviation_keeps_the_planned_mean_control_in_the_box():
-    """``ilqr.model_feedback: deviation``: at the predicted mean the executed control is the
-    plan's control (inside the box), and around it the gain is ``K^a + K^r`` (central differences)."""
+def trained_plans(spec, iterations: int):
+    """The experiment of ``spec``, the plans of its first ``iterations`` iterations and their
+    rollouts, each plan executed once (rng ``[0, k]``, as ``train`` draws them)."""
     from pirem.algorithms.build import build_experiment
     from pirem.algorithms.loop import execute
 
-    spec = deviation_spec()
     exp = build_experiment(spec)
-    hist = []
-    for k in range(2):
+    hist, plans = [], []
+    for k in range(iterations):
         rng = np.random.default_rng([0, k])
-        plan = exp.algorithm.plan(k, hist, rng)
-        hist.append(execute(exp, plan.policy, rng))
-    res_a = exp.algorithm.nominal()[0]
-    c = plan.trajectory["u"]
-    x_mean = plan.prediction[0]
-    u_max = exp.u_max
-    assert np.all(np.abs(c) <= u_max + 1e-12)
-    h = 1e-6
-    for t in range(spec.horizon):
+        plans.append(exp.algorithm.plan(k, hist, rng))
+        hist.append(execute(exp, plans[-1].policy, rng))
+    return exp, plans, hist
+
+
+def policy_gain(policy, x, t, h: float = 1e-6) -> np.ndarray:
+    """``d policy(x, t) / dx`` of a 2-state policy by central differences."""
+    return np.stack([(policy(x + h * e, t) - policy(x - h * e, t)) / (2 * h) for e in np.eye(2)], axis=1)
+
+
+def assert_plan_executes(plan, u_max, horizon: int, gain) -> int:
+    """At the predicted mean the executed control is the plan's control; where it is inside the
+    box the executed gain is ``gain(t)``.  Returns how many steps were inside the box."""
+    c, x_mean = plan.trajectory["u"], plan.prediction[0]
+    checked = 0
+    for t in range(horizon):
         np.testing.assert_allclose(plan.policy(x_mean[t], t), np.clip(c[t], -u_max, u_max), atol=1e-12)
         if np.all(np.abs(c[t]) < 0.9 * u_max):
-            fd = np.stack([(plan.policy(x_mean[t] + h * e, t) - plan.policy(x_mean[t] - h * e, t)) / (2 * h)
-                           for e in np.eye(2)], axis=1)
-            K_r = plan.trajectory["K"][t][:, :2]
-            np.testing.assert_allclose(fd, res_a.K[t] + K_r, rtol=1e-5, atol=1e-8)
+            np.testing.assert_allclose(policy_gain(plan.policy, x_mean[t], t), gain(t), rtol=1e-5, atol=1e-8)
+            checked += 1
+    return checked
+
+
+def test_model_feedback_on_the_deviation_keeps_the_planned_mean_control_in_the_box():
+    """``ilqr.model_feedback: deviation``: at the predicted mean the executed control is the
+    plan's control (inside the box), and around it the gain is ``K^a + K^r`` (central differences)."""
+    spec = deviation_spec()
+    exp, (_, plan), _ = trained_plans(spec, 2)
+    res_a = exp.algorithm.nominal()[0]
+    assert np.all(np.abs(plan.trajectory["u"]) <= exp.u_max + 1e-12)
+    assert_plan_executes(plan, exp.u_max, spec.horizon, lambda t: res_a.K[t] + plan.trajectory["K"][t][:, :2])
 
 
 def test_learned_feedback_executes_the_belief_gains_alone():
     """``ilqr.model_feedback: learned``: the model plan runs with ``K^a``; a residual plan's executed
     control is the plan's control at the predicted mean and its gain is ``K^r`` alone (central
-    differences), and the belief was propagated with the gains executed before (``K^a``)."""
-    from pirem.algorithms.build import build_experiment
-    from pirem.algorithms.loop import execute
-
+    differences)."""
     spec = deviation_spec(mode="learned")
-    exp = build_experiment(spec)
-    hist, plans = [], []
-    for k in range(2):
-        rng = np.random.default_rng([0, k])
-        plans.append(exp.algorithm.plan(k, hist, rng))
-        hist.append(execute(exp, plans[-1].policy, rng))
+    exp, (model_plan, plan), _ = trained_plans(spec, 2)
     res_a = exp.algorithm.nominal()[0]
-    h = 1e-6
-    model_plan, plan = plans
-    fd0 = np.stack([(model_plan.policy(res_a.x[3] + h * e, 3) - model_plan.policy(res_a.x[3] - h * e, 3)) / (2 * h)
-                    for e in np.eye(2)], axis=1)
-    np.testing.assert_allclose(fd0, res_a.K[3], rtol=1e-5, atol=1e-8)
-    c, x_mean, u_max = plan.trajectory["u"], plan.prediction[0], exp.u_max
-    checked = 0
-    for t in range(spec.horizon):
-        np.testing.assert_allclose(plan.policy(x_mean[t], t), np.clip(c[t], -u_max, u_max), atol=1e-12)
-        if np.all(np.abs(c[t]) < 0.9 * u_max):
-            fd = np.stack([(plan.policy(x_mean[t] + h * e, t) - plan.policy(x_mean[t] - h * e, t)) / (2 * h)
-                           for e in np.eye(2)], axis=1)
-            np.testing.assert_allclose(fd, plan.trajectory["K"][t][:, :2], rtol=1e-5, atol=1e-8)
-            checked += 1
-    assert checked > 0
+    np.testing.assert_allclose(policy_gain(model_plan.policy, res_a.x[3], 3), res_a.K[3], rtol=1e-5, atol=1e-8)
+    assert assert_plan_executes(plan, exp.u_max, spec.horizon, lambda t: plan.trajectory["K"][t][:, :2]) > 0
     assert not np.allclose(plan.trajectory["K"][:, :, :2], res_a.K)   # not the model's gains
 
 
@@ -166,7 +160,7 @@ def test_restore_gives_the_uninterrupted_plan(alg):
     import json
 
     from pirem.algorithms.build import build_experiment
-    from pirem.algorithms.loop import execute, policy_from_message, policy_message
+    from pirem.algorithms.loop import policy_from_message, policy_message
 
     if alg in ("deviation", "learned"):
         spec = deviation_spec(mode=alg)
@@ -174,12 +168,7 @@ def test_restore_gives_the_uninterrupted_plan(alg):
         spec = load_spec(ROOT / "experiments" / "pendulum" / f"{alg}.yaml")
         spec = spec.model_copy(update={"horizon": 10, "ilqr": spec.ilqr.model_copy(
             update={"belief_max_iter": 4, "max_iter": 15})})
-    exp = build_experiment(spec)
-    hist, plans = [], []
-    for k in range(3):
-        rng = np.random.default_rng([0, k])
-        plans.append(exp.algorithm.plan(k, hist, rng))
-        hist.append(execute(exp, plans[-1].policy, rng))
+    exp, plans, hist = trained_plans(spec, 3)
     fresh = build_experiment(spec).algorithm
     msg = json.loads(json.dumps(policy_message(plans[1].policy)))      # as stored
     fresh.restore(policy_from_message(msg), json.loads(json.dumps(plans[1].gp_snapshot)))
