@@ -125,7 +125,7 @@ def test_a_blown_up_rollout_is_stored_with_its_status(tmp_path):
     from pirem.algorithms import build_experiment, train
     from pirem.store import RunReader, RunWriter
 
-    spec = load_spec(SPEC)
+    spec = _training_only(load_spec(SPEC))
     exp = build_experiment(spec)
     exp.plant = ExplodingPlant(exp.plant, at_step=7)
     writer = RunWriter.create(tmp_path, spec.model_dump(mode="json"), 0, name="boom")
@@ -171,10 +171,16 @@ class RaisingPlant(ExplodingPlant):
         return self.plant.step(u)
 
 
-def _repeating_spec():
-    spec = load_spec(SPEC)
+def _training_only(spec, **stop):
+    """``spec`` without evaluation episodes, judged on its training rollout (these tests are about
+    the training loop's stages)."""
+    success = spec.stop.success.model_copy(update={"judged_by": "rollout", **stop.pop("success", {})})
     return spec.model_copy(update={"stop": spec.stop.model_copy(update={
-        "max_rollouts": 3, "success": spec.stop.success.model_copy(update={"tolerance": 1e-12})})})
+        "evaluation_episodes": 0, "success": success, **stop})})
+
+
+def _repeating_spec():
+    return _training_only(load_spec(SPEC), max_rollouts=3, success={"tolerance": 1e-12})
 
 
 def test_a_failure_names_iteration_and_stage_and_keeps_finished_iterations(tmp_path):
