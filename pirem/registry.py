@@ -35,7 +35,8 @@ class ThesisValues:
 class AlgorithmEntry:
     """One algorithm: ``name`` (the spec's ``algorithm:``), ``builder`` (``module:attribute`` of a
     callable ``(spec, model, u_max) -> Algorithm``) with keyword ``options``, its :data:`Family`,
-    ``learns`` (False: one plan, nothing learned), ``label`` (its name in the report's rows; empty:
+    ``learns`` (False: one plan, nothing learned), ``model_first`` (its iteration 0 is the
+    approximate model's plan, before any learning: the PIREM variants), ``label`` (its name in the report's rows; empty:
     the spec name, as for the shipped algorithms, whose names the report has always shown), the
     thesis' values per system label
     (:func:`pirem.report.tables.system_label`) and per ball of the robot study the outcome thesis
@@ -45,6 +46,7 @@ class AlgorithmEntry:
     builder: str
     family: Family
     learns: bool = True
+    model_first: bool = False
     options: Mapping[str, Any] = field(default_factory=dict)
     label: str = ""
     thesis: Mapping[str, ThesisValues] = field(default_factory=dict)
@@ -66,7 +68,7 @@ _ENTRIES = (
                 "ball_plate_1d": ThesisValues(4, 11 * 60.0, (-1.28, 0.0))},
         robot={"rice": _RICE}),
     AlgorithmEntry(
-        "pirem", "pirem.algorithms.pirem_rbf:Pirem", "rbf",
+        "pirem", "pirem.algorithms.pirem_rbf:Pirem", "rbf", model_first=True,
         thesis={"pendulum": ThesisValues(3, 118.0, (179.6, 1.3)),
                 "ball_plate_2d": ThesisValues(10, 320 * 60.0, (0.84, 0.9, -0.2, -0.5)),
                 "ball_plate_1d": ThesisValues(4, 45 * 60.0, (0.5, 0.3))}),
@@ -77,14 +79,14 @@ _ENTRIES = (
                 "ball_plate_1d": ThesisValues(4, 21 * 60.0, (1.0, 0.8))},
         robot={"sponge": _NOT_CONVERGED, "water": _NOT_CONVERGED, "rice": _RICE}),
     AlgorithmEntry(
-        "pirem-ilqr-open", "pirem.algorithms.pirem_ilqr:PiremIlqr", "belief-ilqr",
+        "pirem-ilqr-open", "pirem.algorithms.pirem_ilqr:PiremIlqr", "belief-ilqr", model_first=True,
         options={"closed_loop": False},
         thesis={"pendulum": ThesisValues(3, 52.0, (179.5, 2.4)),
                 "ball_plate_2d": ThesisValues(10, 181 * 60.0, (1.0, 1.4, 0.45, 0.02)),
                 "ball_plate_1d": ThesisValues(5, 26 * 60.0, (-1.0, 0.1))},
         robot={"rice": _RICE}),
     AlgorithmEntry(
-        "pirem-ilqr-closed", "pirem.algorithms.pirem_ilqr:PiremIlqr", "belief-ilqr",
+        "pirem-ilqr-closed", "pirem.algorithms.pirem_ilqr:PiremIlqr", "belief-ilqr", model_first=True,
         options={"closed_loop": True},
         thesis={"pendulum": ThesisValues(2, 20.0, (179.8, 1.6)),
                 "ball_plate_2d": ThesisValues(2, 10 * 60.0, (0.76, 0.51, -0.03, -0.26)),
@@ -125,3 +127,10 @@ def learns(name: str) -> bool:
     planning once; an unknown name counts as learning."""
     entry = ALGORITHMS.get(name)
     return entry.learns if entry else True
+
+
+def model_first(name: str) -> bool:
+    """Whether algorithm ``name``'s iteration 0 is the approximate model's plan, before any
+    learning (an unknown name: no)."""
+    entry = ALGORITHMS.get(name)
+    return entry.model_first if entry else False

@@ -17,11 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from ..algorithms.loop import incumbent
+from ..registry import model_first
 from ..store import RunReader
 from .records import _float, _markdown, _mean_std
-
-#: Algorithms whose iteration 0 is the approximate model's plan, before any learning.
-MODEL_FIRST = ("pirem", "pirem-ilqr-open", "pirem-ilqr-closed")
 
 
 @dataclass
@@ -85,7 +83,7 @@ def hold_markdown(groups: dict[tuple[str, str, str], list[str]]) -> list[str]:
         n = runs[0].episodes
         to_hold = ", ".join("✗" if r.hold_rollouts is None else str(r.hold_rollouts) for r in runs)
         thesis = ", ".join("✗" if r.thesis_rollouts is None else str(r.thesis_rollouts) for r in runs)
-        model = algorithm in MODEL_FIRST
+        model = model_first(algorithm)
         model_vs = ", ".join(f"{r.successes[0]}→{r.incumbent_successes}" for r in runs) if model else "–"
         flag = " (no learning: the model plan holds)" if model and any(r.hold_iteration == 0 for r in runs) else ""
         plate = system.startswith("ball_plate")           # positions in m (shown in cm), else the states' units
