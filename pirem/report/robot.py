@@ -415,9 +415,9 @@ def robot_rows(records: list[RunRecord]) -> list[RobotRow]:
     return rows
 
 
-#: How ``stop.success.judged_by`` reads in the robot table (specs without the key judge the training rollout).
-JUDGED_TEXT = {"rollout": "training rollout", "evaluation_mean": "evaluation mean",
-               "hold": "the policy holds (evaluation episodes at rest)"}
+#: What ``stop.success.judged_by`` judges (specs without the key judge the training rollout).
+JUDGED_TEXT = {"rollout": "the training rollout", "evaluation_mean": "the mean of the evaluation episodes",
+               "hold": "whether the policy holds (evaluation episodes at rest)"}
 
 
 def _judged_text(judged_by: list[str]) -> str:
@@ -483,17 +483,18 @@ def _judged_sentence(ball: str, rows: list[RobotRow]) -> str:
     the key and judge the training rollout)."""
     parts = []
     for row in rows:
-        n_mean, n = row.judged_by.count("evaluation_mean"), len(row.judged_by)
-        if n_mean in (0, n):
-            parts.append(f"{row.algorithm}: {'all' if n > 1 else 'the'} {n} run{'s' * (n != 1)} on the "
-                         + ("mean of the evaluation episodes" if n_mean else "training rollout"))
+        n = len(row.judged_by)
+        kinds = sorted(set(row.judged_by))
+        if len(kinds) == 1:
+            parts.append(f"{row.algorithm}: {'all' if n > 1 else 'the'} {n} run{'s' * (n != 1)} on "
+                         + JUDGED_TEXT.get(kinds[0], kinds[0]))
         else:
-            parts.append(f"{row.algorithm}: {n_mean} of {n} runs on the mean of the evaluation episodes, "
-                         f"{n - n_mean} on the training rollout")
+            parts.append(f"{row.algorithm}: " + ", ".join(
+                f"{row.judged_by.count(k)} of {n} runs on {JUDGED_TEXT.get(k, k)}" for k in kinds))
     return (f"Success ({ball} ball) is judged by `stop.success.judged_by`: `evaluation_mean` judges the mean over the "
-            "evaluation episodes of the final distance from the target (fig. 3.8), `rollout` (also specs without the "
-            "key) the training "
-            "rollout.  " + "; ".join(parts) + ".")
+            "evaluation episodes of the final distance from the target (fig. 3.8), `hold` whether at least "
+            "`stop.success.hold_successes` evaluation episodes end at rest at the centre, `rollout` (also specs "
+            "without the key) the training rollout.  " + "; ".join(parts) + ".")
 
 
 def robot_csv_columns(records: list[RunRecord]) -> dict[tuple[str, str], dict]:
