@@ -98,7 +98,7 @@ def gp_moments(g: SEFunction, z: Belief, rows=None) -> Moments:
     if not z.tangents:
         r = se_moments(g, z.m, sym(z.s), rows=rows)
         return Moments(r.M, r.S, r.C)
-    groups = _same_deterministic_dims(z.s)
+    groups = _same_deterministic_dims(z.s) if z.m.shape[0] > 1 else [np.zeros(1, dtype=int)]
     if len(groups) == 1:
         r = se_moments(g, z.m, sym(z.s), derivatives=True, rows=rows)
         return Moments(r.M, r.S, r.C, *push(r.d, z))
@@ -164,6 +164,6 @@ def expected_cost(sat, y: Belief):
     if not y.tangents:
         return np.atleast_1d(sat.expected(y.m, y.s)), None
     c, gm, gs = sat.expected(y.m, y.s, derivatives=True)
-    dc = np.stack([gm[b] @ y.dm[b] + gs[b].reshape(-1) @ y.ds[b].reshape(gs[b].size, -1)
-                   for b in range(y.m.shape[0])])
+    B, n, K = y.dm.shape
+    dc = (gm[:, None] @ y.dm)[:, 0] + (gs.reshape(B, 1, n * n) @ y.ds.reshape(B, n * n, K))[:, 0]
     return np.atleast_1d(c), dc

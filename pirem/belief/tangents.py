@@ -61,9 +61,9 @@ def push(d: Derivatives, x: Belief) -> tuple:
     """Tangents ``(dM, dS, dC)`` of a batched block's outputs from its local Jacobians ``d``
     (batched :class:`~pirem.gaussian.Derivatives`) and the input's tangents: the chain rule
     ``dY = dY/dm dm + dY/ds : ds`` per batch element."""
+    if x.m.shape[0] == 1:
+        return tuple(None if a is None else a[None] for a in d.at(0).push(x.dm[0], x.ds[0]))
     parts = [d.at(b).push(x.dm[b], x.ds[b]) for b in range(x.m.shape[0])]
-    if len(parts) == 1:
-        return tuple(None if a is None else a[None] for a in parts[0])
     return tuple(None if parts[0][i] is None else np.stack([p[i] for p in parts]) for i in range(3))
 
 
