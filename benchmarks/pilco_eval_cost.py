@@ -23,6 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import pirem.algorithms.policy_search as policy_search  # noqa: E402
+import pirem.belief.chain as chain  # noqa: E402
 from pirem.algorithms import build_experiment  # noqa: E402
 from pirem.algorithms.dataset import training_set  # noqa: E402
 from pirem.algorithms.loop import execute  # noqa: E402
@@ -30,8 +31,12 @@ from pirem.algorithms.pilco import fit_dynamics_gp, init_policy, random_policy, 
 from pirem.spec import load_spec  # noqa: E402
 from pirem.systems import contact_margin  # noqa: E402
 
-#: the belief step's blocks, as functions of :mod:`pirem.algorithms.policy_search`
-BLOCKS = {"trig features": "_trig", "GP moment matching": "_gp_step", "cost": "_cost_tangent"}
+#: the belief step's blocks: name -> the modules and the function names they call them by
+BLOCKS = {"policy": ((chain, "policy_moments"),),
+          "trig features": ((chain, "trig_features"), (policy_search, "trig_features")),
+          "GP moment matching": ((policy_search, "gp_moments"),),
+          "next state": ((policy_search, "next_state"),),
+          "cost": ((policy_search, "expected_state_cost"),)}
 
 
 def timed(table: dict, key: str, fn):
@@ -74,12 +79,9 @@ def main() -> None:
         evaluate()
         total.append(time.process_time() - c0)
     blocks: dict[str, float] = {}
-    for name, fn in BLOCKS.items():
-        setattr(policy_search, fn, timed(blocks, name, getattr(policy_search, fn)))
-    cls = type(policy)
-    method = "propagate_features" if hasattr(cls, "propagate_features") else "propagate"
-    original = getattr(cls, method)
-    setattr(cls, method, timed(blocks, "policy", original))
+    for name, places in BLOCKS.items():
+        for module, fn in places:
+            setattr(module, fn, timed(blocks, name, getattr(module, fn)))
     c0 = time.process_time()
     for _ in range(args.runs):
         evaluate()

@@ -116,7 +116,9 @@ class SEFunction:
         put(self, "same", _same(ia, ib))
         put(self, "ell2", 1.0 / self.lam)
         put(self, "log_sf2", np.log(self.sf2))
-        put(self, "sqA", np.sqrt(self.lam[ia] + self.lam[ib]))
+        put(self, "lam_sum", self.lam[ia] + self.lam[ib])
+        put(self, "sqA", np.sqrt(self.lam_sum))
+        put(self, "sqA_outer", self.sqA[:, :, None] * self.sqA[:, None, :])
         put(self, "sum_log_lam", np.sum(np.log(self.lam), axis=1))
         G = None
         if self.pair_matrices:
@@ -136,18 +138,20 @@ def _embed(xR: np.ndarray, rnd: np.ndarray, det: np.ndarray, det_diag) -> np.nda
     return out
 
 
-def _pair_chunk(sl, *, ia, ib, lam, sqAR, FR, ldR, nu, zeta, logk, beta, W, G, rnd, det, derivatives, params):
+def _pair_chunk(sl, *, ia, ib, same, lam, lam_sum, sqAR, sqA_outerR, FR, ldR, nu, zeta, logk, beta, W, G, rnd, det,
+                derivatives, params):
     """``E'_ab = |R|^{-1/2} sum_ij G_ij Q_ij`` for the output pairs ``sl`` (eqs. 2.26-2.30).
 
     ``Q_ij = k_a(x_i, m) k_b(x_j, m) exp(1/2 z_ij^T R^{-1} s z_ij)`` (eq. 2.28, PILCO form),
     ``G = beta_a beta_b^T - delta_ab W_a`` (given, or formed here).  ``R^{-1} s`` is zero outside the random
     dimensions ``rnd``; ``FR`` and ``sqAR`` are the random blocks of
-    ``(A^1/2 s A^1/2 + I)^{-1}`` and ``A^1/2`` (``A = Lambda_a^{-1} + Lambda_b^{-1}``).
+    ``(A^1/2 s A^1/2 + I)^{-1}`` and ``A^1/2`` (``A = Lambda_a^{-1} + Lambda_b^{-1}``, ``lam_sum``),
+    ``sqA_outerR`` the products ``A^1/2_i A^1/2_j``; ``same`` the pairs ``a = b`` of all pairs.
     """
     a, b = ia[sl], ib[sl]
     full = det.size == 0
     Fk, sq = FR[:, sl], sqAR[sl]
-    XiR = sym((eye(rnd.size) - Fk) / (sq[None, :, :, None] * sq[None, :, None, :]))  # R^-1 s
+    XiR = sym((eye(rnd.size) - Fk) / sqA_outerR[None, sl])  # R^-1 s
     za, zb = zeta[:, a], zeta[:, b]                     # (B,k,P,D)
     zaR, zbR = (za, zb) if full else (za[..., rnd], zb[..., rnd])
     ua = zaR @ XiR
@@ -158,7 +162,8 @@ def _pair_chunk(sl, *, ia, ib, lam, sqAR, FR, ldR, nu, zeta, logk, beta, W, G, r
     one = np.ones(al.shape + (1,))
     GQ = np.concatenate([ua, al[..., None], one], axis=-1) @ np.concatenate([zbR, one, ga[..., None]], axis=-1).mT
     np.exp(GQ, out=GQ)                                  # |R|^-1/2 Q
-    same = _same(a, b) if W is not None else ()
+    whole = sl.start == 0 and sl.stop == ia.size
+    same = () if W is None else same if whole else _same(a, b)
     out: dict[str, Any] = {}
     if not (derivatives or params):
         Ep = (beta[a][None, :, None, :] @ (GQ @ beta[b][None, :, :, None]))[..., 0, 0]
@@ -180,7 +185,7 @@ def _pair_chunk(sl, *, ia, ib, lam, sqAR, FR, ldR, nu, zeta, logk, beta, W, G, r
     c = (np.ones(GQ.shape[:-2] + (1, GQ.shape[-2])) @ GQ)[..., 0, :]  # column sums, contiguous
     Esum = r.sum(-1)
     out["E"] = Esum
-    A = lam[a] + lam[b]
+    A = lam_sum[sl]
     RinvT = sq[None, :, :, None] * Fk / sq[None, :, None, :]
     if not full:
         RinvT = _embed(RinvT, rnd, det, 1.0)
@@ -235,9 +240,10 @@ def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, par
     nu = X[None] - m[:, None, None, :]                   # (B,E,P,D)
     ia, ib = f.ia, f.ib
     if full:
-        lamR, ell2R, sqAR, sum_log_lamR = lam, f.ell2, f.sqA, f.sum_log_lam
+        lamR, ell2R, sqAR, sqA_outerR, sum_log_lamR = lam, f.ell2, f.sqA, f.sqA_outer, f.sum_log_lam
     else:
         lamR, ell2R, sqAR = lam[:, rnd], f.ell2[:, rnd], f.sqA[:, rnd]
+        sqA_outerR = sqAR[:, :, None] * sqAR[:, None, :]
         sum_log_lamR = np.sum(np.log(lamR), axis=1)
     IR = eye(Dr)
     # one batched factorisation of the random blocks: s + Lambda_e per output,
@@ -259,7 +265,8 @@ def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, par
     logk = f.log_sf2[None, :, None] - 0.5 * (nu * zeta).sum(-1)
     Kp = ia.size
     step = max(1, _CHUNK_ELEMS // max(1, B * P * P))
-    parts = [_pair_chunk(slice(k0, min(Kp, k0 + step)), ia=ia, ib=ib, lam=lam, sqAR=sqAR, FR=inv[:, E:],
+    parts = [_pair_chunk(slice(k0, min(Kp, k0 + step)), ia=ia, ib=ib, same=f.same, lam=lam, lam_sum=f.lam_sum,
+                         sqAR=sqAR, sqA_outerR=sqA_outerR, FR=inv[:, E:],
                          ldR=lds[:, E:], nu=nu, zeta=zeta, logk=logk, beta=beta, W=W, G=G, rnd=rnd, det=det,
                          derivatives=derivatives, params=params)
              for k0 in range(0, Kp, step)]
@@ -303,11 +310,13 @@ def _input_derivatives(f: SEFunction, pr: dict, M, C, v, t, iB, bq, sr, rows, ra
     dCds = (eye(D)[rows][None, :, None, :, None] - siB[..., None]) * v[:, None, :, None, :]
     dCds -= 0.5 * C[..., None, None] * iB[:, None]
     # + 1/2 sum_p beta q (s t_p)_r t_p t_p^T, only rows r of s that are not zero
-    rr = np.flatnonzero(random[rows])
-    if rr.size:
-        st = t @ sr[:, None, rr].mT                      # (B,E,P,Rr)
-        V = ((bq[..., None] * st)[..., :, None] * t[..., None, :]).reshape(B, E, P, rr.size * D)
-        T3 = (V.mT @ t).reshape(B, E, rr.size, D, D)
+    every = bool(random.all())
+    rr = slice(None) if every else np.flatnonzero(random[rows])
+    Rr = sr.shape[1] if every else rr.size
+    if Rr:
+        st = t @ (sr[:, None] if every else sr[:, None, rr]).mT   # (B,E,P,Rr)
+        V = ((bq[..., None] * st)[..., :, None] * t[..., None, :]).reshape(B, E, P, Rr * D)
+        T3 = (V.mT @ t).reshape(B, E, Rr, D, D)
         dCds[:, rr] += 0.5 * T3.swapaxes(1, 2)
     return Derivatives(v, dMds, dSdm, dSds, dCdm, sym(dCds)), sriB
 
