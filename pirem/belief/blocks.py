@@ -18,23 +18,28 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..features import augment_moments
+from ..features import augment_moments, feature_moments
 from ..gaussian import sym
 from ..gp.moments import SEFunction, se_moments
-from .tangents import Belief, Moments, push
+from .tangents import Belief, Moments, joint, push
 
 __all__ = ["trig_features", "policy_moments", "affine_control", "constants_first", "gp_moments", "linear_prior",
            "next_state", "expected_cost"]
 
 
 def trig_features(x: Belief, angle_idx) -> Belief:
-    """The Gaussian of ``y = [x, sin x_i, cos x_i ..]`` (:func:`~pirem.features.augment_moments`)."""
+    """The Gaussian of ``y = [x, sin x_i, cos x_i ..]`` (:func:`~pirem.features.augment_moments`,
+    ``gTrig``).  With tangents, the joint of ``x`` (symmetrised) and the features: only the
+    features' Jacobians are pushed (:func:`~pirem.features.feature_moments`), ``x``'s part of
+    ``y`` is ``x`` itself."""
     if not x.tangents:
         M, S, _ = augment_moments(x.m, x.s, angle_idx)
         return Belief(M, S)
-    M, S, _, d = augment_moments(x.m, x.s, angle_idx, derivatives=True, cross=False)
-    dM, dS, _ = push(d, x)
-    return Belief(M, S, dM, dS)
+    x = Belief(x.m, sym(x.s), x.dm, 0.5 * (x.ds + x.ds.swapaxes(1, 2)))
+    if not len(angle_idx):
+        return x
+    mu, Sf, Cf, d = feature_moments(x.m, x.s, angle_idx, derivatives=True)
+    return joint(x, Moments(mu, Sf, Cf, *push(d, x)))
 
 
 def policy_moments(policy, x: Belief, offset=None, on_features: bool = False) -> Moments:
