@@ -18,6 +18,8 @@ chains after a preliminary policy without a solve.  Derivatives follow
 from __future__ import annotations
 
 import math
+from functools import lru_cache
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -28,6 +30,22 @@ __all__ = ["COEF", "FREQ", "squash", "squash_slope", "inverse_squash", "squash_m
 COEF = np.array([9.0 / 8.0, 1.0 / 8.0])  # sigma(x) = sum_k c_k sin(a_k x)   (eq. 2.40)
 FREQ = np.array([1.0, 3.0])
 _TERMS = tuple(zip(COEF.tolist(), FREQ.tolist()))
+
+
+def _frequency_products() -> SimpleNamespace:
+    """The products of :data:`COEF` and :data:`FREQ` the vector moments read (as they are
+    evaluated there, formed once): per term ``(2,1)`` and per pair of terms ``(1,1,2,2)``."""
+    a, c = FREQ[:, None], COEF[:, None]
+    A, Bf = FREQ[None, None, :, None], FREQ[None, None, None, :]
+    k = SimpleNamespace(a=a, c=c, A=A, Bf=Bf, h2=-0.5 * a**2, ca=c * a, ca2=c * a**2, ch2=c * (-0.5 * a**2),
+                        cah2=c * a * (-0.5 * a**2), A2=A**2, Bf2=Bf**2, AB2=2 * A * Bf, hA2=-0.5 * A**2,
+                        hBf2=-0.5 * Bf**2, AB=A * Bf, cc=(0.5 * COEF[:, None] * COEF[None, :])[None, None])
+    for v in vars(k).values():
+        v.flags.writeable = False
+    return k
+
+
+_K = _frequency_products()
 
 
 def squash(x, scale) -> np.ndarray:
@@ -86,6 +104,18 @@ def _scalar(mu: float, v: float, e: float, derivatives: bool):
     return Mu, S, gu, d, np.array([[e * gm]]), np.array([[[e * gv]]])
 
 
+@lru_cache(maxsize=None)
+def _selectors(D: int) -> SimpleNamespace:
+    """Constant tensors of the ``D``-dimensional moments, formed once per ``D`` (read-only):
+    the identity, ``d s_ii / d s_pq`` (``Pii``, ``Pjj``) and ``d s_ij / d s_pq`` (``Pij``)."""
+    I = np.eye(D)
+    c = SimpleNamespace(I=I, idx=np.arange(D), Pii=I[:, None, :, None] * I[:, None, None, :],
+                        Pjj=I[None, :, :, None] * I[None, :, None, :], Pij=I[:, None, :, None] * I[None, :, None, :])
+    for v in vars(c).values():
+        v.flags.writeable = False
+    return c
+
+
 def squash_with_gain(m, s, scale, derivatives: bool = False):
     """Moments ``(M, S)`` of ``u = scale * sigma(x)``, ``x ~ N(m, s)``, the expected slope
     ``g = E[du/dx]`` and, with ``derivatives``, ``(d, dg/dm (D,D), dg/ds (D,D,D))`` where
@@ -97,46 +127,45 @@ def squash_with_gain(m, s, scale, derivatives: bool = False):
     if D == 1:
         return _scalar(float(m[0]), float(s[0, 0]), float(e[0]), derivatives)
     v = np.diag(s)
-    a, c = FREQ[:, None], COEF[:, None]
-    ex = np.exp(-0.5 * a**2 * v[None, :])                # (2,D)
-    sn, cs = np.sin(a * m[None, :]), np.cos(a * m[None, :])
+    K = _K
+    a, c, A, Bf = K.a, K.c, K.A, K.Bf
+    ex = np.exp(K.h2 * v[None, :])                       # (2,D)
+    am1 = a * m[None, :]
+    sn, cs = np.sin(am1), np.cos(am1)
     M = e * np.sum(c * ex * sn, axis=0)
-    g = e * np.sum(c * a * ex * cs, axis=0)
+    g = e * np.sum(K.ca * ex * cs, axis=0)
     # pairs (i, j, k, l): frequencies a_k on x_i and a_l on x_j
-    A = FREQ[None, None, :, None]
-    Bf = FREQ[None, None, None, :]
-    w = (e[:, None] * e[None, :])[:, :, None, None] * (0.5 * COEF[:, None] * COEF[None, :])[None, None]
-    base = A**2 * v[:, None, None, None] + Bf**2 * v[None, :, None, None]
-    cross = 2 * A * Bf * s[:, :, None, None]
+    w = (e[:, None] * e[None, :])[:, :, None, None] * K.cc
+    base = K.A2 * v[:, None, None, None] + K.Bf2 * v[None, :, None, None]
+    cross = K.AB2 * s[:, :, None, None]
     am = A * m[:, None, None, None] - Bf * m[None, :, None, None]
     ap = A * m[:, None, None, None] + Bf * m[None, :, None, None]
     em, ep = np.exp(-0.5 * (base - cross)), np.exp(-0.5 * (base + cross))
-    S = sym(np.sum(w * (em * np.cos(am) - ep * np.cos(ap)), axis=(2, 3)) - np.outer(M, M))
+    cos_am, cos_ap = np.cos(am), np.cos(ap)
+    S = sym(np.sum(w * (em * cos_am - ep * cos_ap), axis=(2, 3)) - np.outer(M, M))
     if not derivatives:
         return M, S, g, None, None, None
-    I = np.eye(D)
-    idx = np.arange(D)
+    k = _selectors(D)
+    I, idx = k.I, k.idx
     dMdm = np.diag(g)
     dMds = np.zeros((D, D, D))
-    dMds[idx, idx, idx] = e * np.sum(c * (-0.5 * a**2) * ex * sn, axis=0)
+    dMds[idx, idx, idx] = e * np.sum(K.ch2 * ex * sn, axis=0)
     # d/dm_p of E[u_i u_j]: through am, ap (coefficients A on m_i, B on m_j)
     tm, tp = w * em * np.sin(am), w * ep * np.sin(ap)      # (D,D,2,2)
     dEdm = (-np.sum(tm * A - tp * A, axis=(2, 3))[:, :, None] * I[:, None, :]
             + np.sum(tm * Bf + tp * Bf, axis=(2, 3))[:, :, None] * I[None, :, :])
     # d/ds_pq: through base (s_ii, s_jj) and cross (s_ij)
-    cm, cp = w * em * np.cos(am), w * ep * np.cos(ap)
-    dii = np.sum(-0.5 * A**2 * (cm - cp), axis=(2, 3))
-    djj = np.sum(-0.5 * Bf**2 * (cm - cp), axis=(2, 3))
-    dij = np.sum(A * Bf * (cm + cp), axis=(2, 3))
-    Pii = I[:, None, :, None] * I[:, None, None, :]        # (i,1,p,q): d s_ii / d s_pq
-    Pjj = I[None, :, :, None] * I[None, :, None, :]
-    Pij = I[:, None, :, None] * I[None, :, None, :]
-    dEds = dii[..., None, None] * Pii + djj[..., None, None] * Pjj + dij[..., None, None] * Pij
+    cm, cp = w * em * cos_am, w * ep * cos_ap
+    cmp = cm - cp
+    dii = np.sum(K.hA2 * cmp, axis=(2, 3))
+    djj = np.sum(K.hBf2 * cmp, axis=(2, 3))
+    dij = np.sum(K.AB * (cm + cp), axis=(2, 3))
+    dEds = dii[..., None, None] * k.Pii + djj[..., None, None] * k.Pjj + dij[..., None, None] * k.Pij
     dSdm = dEdm - dMdm[:, None, :] * M[None, :, None] - M[:, None, None] * dMdm[None, :, :]
     dSds = dEds - dMds[:, None] * M[None, :, None, None] - M[:, None, None, None] * dMds[None]
-    dgdm = np.diag(-e * np.sum(c * a**2 * ex * sn, axis=0))
+    dgdm = np.diag(-e * np.sum(K.ca2 * ex * sn, axis=0))
     dgds = np.zeros((D, D, D))
-    dgds[idx, idx, idx] = e * np.sum(c * a * (-0.5 * a**2) * ex * cs, axis=0)
+    dgds[idx, idx, idx] = e * np.sum(K.cah2 * ex * cs, axis=0)
     return M, S, g, Derivatives(dMdm, sym(dMds), dSdm, sym(dSds)), dgdm, dgds
 
 
