@@ -71,6 +71,17 @@ def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.flatnonzero(a == b)
 
 
+@lru_cache(maxsize=None)
+def _pair_of(E: int) -> np.ndarray:
+    """``(E,E)`` positions in :func:`~pirem.gaussian.triu_pairs` of the pair ``(min, max)``:
+    a symmetric matrix from its upper-triangle pairs is one gather."""
+    ia, ib = triu_pairs(E)
+    k = np.empty((E, E), dtype=int)
+    k[ia, ib] = k[ib, ia] = np.arange(ia.size)
+    k.flags.writeable = False
+    return k
+
+
 def _wsum(w: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``sum_p w[..., p] x[..., p, d]`` as a matrix product: ``(..., D)``."""
     return (w[..., None, :] @ x)[..., 0, :]
@@ -114,6 +125,7 @@ class SEFunction:
         put(self, "ia", ia)
         put(self, "ib", ib)
         put(self, "same", _same(ia, ib))
+        put(self, "pair_of", _pair_of(E))
         put(self, "ell2", 1.0 / self.lam)
         put(self, "log_sf2", np.log(self.sf2))
         put(self, "lam_sum", self.lam[ia] + self.lam[ib])
@@ -276,12 +288,10 @@ def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, par
     Eab = pr["E"].copy()
     if W is not None:
         Eab[:, f.same] += sf2[ia[f.same]]
-    S = np.empty((B, E, E))
-    S[:, ia, ib] = Eab - M[:, ia] * M[:, ib]
-    S[:, ib, ia] = S[:, ia, ib]
+    S = (Eab - M[:, ia] * M[:, ib])[:, f.pair_of]
     res = SEMoments(M, S, C)
     if derivatives or params:
-        res.d, sriB = _input_derivatives(f, pr, M, C, v, t, iB, bq, sr, rows, random)
+        res.d, sriB = _input_derivatives(f, pr, M, C, v, t, iB, bq, sr, rows, None if full else random)
     if params:
         if W is not None or B != 1:
             raise ValueError("parameter derivatives need one input Gaussian and no variance term")
@@ -292,15 +302,12 @@ def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, par
 def _input_derivatives(f: SEFunction, pr: dict, M, C, v, t, iB, bq, sr, rows, random):
     """Jacobians of ``(M, S, C)`` w.r.t. ``(m, s)`` (eqs. 2.23-2.35 differentiated) from the
     pair chunks' ``dEdm``, ``dEds`` and the per-output terms of :func:`se_moments`; also the
-    rows ``s[rows] (s + Lambda)^{-1}`` that the parameter derivatives reuse."""
+    rows ``s[rows] (s + Lambda)^{-1}`` that the parameter derivatives reuse.  ``random``: the
+    random dimensions (``None``: all)."""
     B, E, P, D = t.shape
     ia, ib = f.ia, f.ib
-    dSdm = np.empty((B, E, E, D))
-    dSdm[:, ia, ib] = pr["dEdm"] - (v[:, ia] * M[:, ib, None] + M[:, ia, None] * v[:, ib])
-    dSdm[:, ib, ia] = dSdm[:, ia, ib]
-    dSds = np.empty((B, E, E, D, D))
-    dSds[:, ia, ib] = pr["dEds"]
-    dSds[:, ib, ia] = pr["dEds"]
+    dSdm = (pr["dEdm"] - (v[:, ia] * M[:, ib, None] + M[:, ia, None] * v[:, ib]))[:, f.pair_of]
+    dSds = pr["dEds"][:, f.pair_of]
     bqt = bq[..., None] * t
     dMds = 0.5 * (bqt.mT @ t - M[..., None, None] * iB)
     dSds -= dMds[:, :, None] * M[:, None, :, None, None] + M[:, :, None, None, None] * dMds[:, None]
@@ -310,7 +317,7 @@ def _input_derivatives(f: SEFunction, pr: dict, M, C, v, t, iB, bq, sr, rows, ra
     dCds = (eye(D)[rows][None, :, None, :, None] - siB[..., None]) * v[:, None, :, None, :]
     dCds -= 0.5 * C[..., None, None] * iB[:, None]
     # + 1/2 sum_p beta q (s t_p)_r t_p t_p^T, only rows r of s that are not zero
-    every = bool(random.all())
+    every = random is None
     rr = slice(None) if every else np.flatnonzero(random[rows])
     Rr = sr.shape[1] if every else rr.size
     if Rr:
