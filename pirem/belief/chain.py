@@ -45,7 +45,7 @@ def policy_step_input(policy, x: Belief, angle_idx) -> tuple[Belief, Belief]:
         return joint(y, policy_moments(policy, y, on_features=True)), y
     perm, xi = transition_order(x.m.shape[1], policy.control_dim, len(angle_idx))
     y = trig_features(joint(x, policy_moments(policy, x)), angle_idx)
-    return y.take(perm), y.take(xi)
+    return (y.take(perm) if angle_idx else y), y.take(xi)
 
 
 def residual_input(policy, x: Belief, x_a, u_a, p_a) -> tuple[Belief, Moments]:
