@@ -126,6 +126,37 @@ def test_trig_and_joint_tangents():
     np.testing.assert_array_equal(got.s[0, :3, 3], other.C[0, :, 0])
 
 
+def _batch(fams, tangents=True) -> Belief:
+    """The Gaussians of several families at ``p = 0`` as one batch."""
+    parts = [f.at(np.zeros(f.K), tangents=tangents) for f in fams]
+    return Belief(*(np.concatenate(a) for a in zip(*((p.m, p.s, p.dm, p.ds) for p in parts))))
+
+
+def test_trig_features_without_angles_and_batched_tangents():
+    """The trig block pushes only the features' Jacobians: without angles it is the state
+    (its tangents against central differences), and a batch's tangents are each Gaussian's
+    alone; the expected cost's batched tangents likewise."""
+    rng = np.random.default_rng(11)
+    fam = _Family(rng, 3)
+    _check_tangents(lambda x: trig_features(x, ()), fam)
+    x = fam.at(np.zeros(3), tangents=True)
+    y = trig_features(x, ())
+    np.testing.assert_allclose(y.ds, x.ds, rtol=1e-15, atol=0)
+    fams = [_Family(rng, 3) for _ in range(3)]
+    batch = _batch(fams)
+    sat = TrigSaturatingCost([0.0, np.pi, 0.0], [1.0, 0.5, 0.2], 0.7, (0, 2)).sat
+    yb = trig_features(batch, (0, 2))
+    cb = expected_cost(sat, yb)
+    for i, f in enumerate(fams):
+        one = f.at(np.zeros(3), tangents=True)
+        alone = trig_features(one, (0, 2))
+        for got, want in ((yb.m, alone.m), (yb.s, alone.s), (yb.dm, alone.dm), (yb.ds, alone.ds)):
+            np.testing.assert_allclose(got[i], want[0], rtol=1e-13, atol=1e-15)
+        c, dc = expected_cost(sat, alone)
+        np.testing.assert_allclose(cb[0][i], c[0], rtol=1e-13)
+        np.testing.assert_allclose(cb[1][i], dc[0], rtol=1e-12, atol=1e-15)
+
+
 @pytest.mark.parametrize("k", [1, 2])
 def test_policy_tangents_on_state_and_on_features(k):
     rng = np.random.default_rng(2 + k)
