@@ -26,7 +26,7 @@ import numpy as np
 
 from .gaussian import Derivatives, sym
 
-__all__ = ["augment", "augment_moments", "augment_jacobian", "feature_moments"]
+__all__ = ["augment", "augment_moments", "augment_jacobian"]
 
 
 def _idx(angle_idx) -> np.ndarray:
@@ -112,16 +112,6 @@ def _trig_moments(m, s, g, derivatives):
     dC_ds = (g.I[None, :, None, :, None] * (h[..., None] * Wf)[:, None, :, None, :]
              + sw[..., None, None] * (-0.5 * h[..., None, None] * g.ww)[:, None])
     return mu, Sf, Cf, (dmu_dm, dmu_ds, dS_dm, dS_ds, dC_dm, sym(dC_ds))
-
-
-def feature_moments(m, s, angle_idx, derivatives: bool = False):
-    """Moments of the features alone, ``f = [sin x_i, cos x_i ..]`` for a batch ``x ~ N(m (B,n),
-    s (B,n,n))`` (``s`` symmetric): ``mu (B,F)``, ``Sf (B,F,F)``, ``Cf = cov[x, f] (B,n,F)``
-    and, with ``derivatives``, their batched :class:`~pirem.gaussian.Derivatives` (the blocks
-    of :func:`augment_moments`' Jacobians that are not the identity's).  ``F = 2k > 0``."""
-    idx = tuple(int(i) for i in _idx(angle_idx))
-    mu, Sf, Cf, dd = _trig_moments(m, s, _geometry(m.shape[1], idx), derivatives)
-    return mu, Sf, Cf, None if dd is None else Derivatives(*dd)
 
 
 def augment_moments(m, s, angle_idx, derivatives: bool = False, cross: bool = True):

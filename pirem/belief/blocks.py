@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..features import augment_moments, feature_moments
+from ..features import augment_moments
 from ..gaussian import sym
 from ..gp.moments import SEFunction, se_moments
-from .tangents import Belief, Moments, joint, push
+from .tangents import Belief, Moments, push
 
 __all__ = ["trig_features", "policy_moments", "affine_control", "constants_first", "gp_moments", "linear_prior",
            "next_state", "expected_cost"]
@@ -29,17 +29,16 @@ __all__ = ["trig_features", "policy_moments", "affine_control", "constants_first
 
 def trig_features(x: Belief, angle_idx) -> Belief:
     """The Gaussian of ``y = [x, sin x_i, cos x_i ..]`` (:func:`~pirem.features.augment_moments`,
-    ``gTrig``).  With tangents, the joint of ``x`` (symmetrised) and the features: only the
-    features' Jacobians are pushed (:func:`~pirem.features.feature_moments`), ``x``'s part of
-    ``y`` is ``x`` itself."""
+    ``gTrig``).  Without angles ``y`` is ``x`` symmetrised, tangents included (what pushing
+    them through the identity Jacobians gives, bit for bit, without the products)."""
     if not x.tangents:
         M, S, _ = augment_moments(x.m, x.s, angle_idx)
         return Belief(M, S)
-    x = Belief(x.m, sym(x.s), x.dm, 0.5 * (x.ds + x.ds.swapaxes(1, 2)))
     if not len(angle_idx):
-        return x
-    mu, Sf, Cf, d = feature_moments(x.m, x.s, angle_idx, derivatives=True)
-    return joint(x, Moments(mu, Sf, Cf, *push(d, x)))
+        return Belief(x.m.copy(), sym(x.s), x.dm.copy(), 0.5 * (x.ds + x.ds.swapaxes(1, 2)))
+    M, S, _, d = augment_moments(x.m, x.s, angle_idx, derivatives=True, cross=False)
+    dM, dS, _ = push(d, x)
+    return Belief(M, S, dM, dS)
 
 
 def policy_moments(policy, x: Belief, offset=None, on_features: bool = False) -> Moments:
