@@ -7,7 +7,8 @@ with the dynamics GP fitted to ``--rollouts`` random rollouts of its own explora
 the GP of a run's first policy search for ``--rollouts 1``) and a fresh random policy.  Prints
 the GP's size, the CPU time of one evaluation of the expected cost and its gradient (the median
 of ``--runs``) and its split over the belief step's blocks: the policy (on the sin/cos
-features for ``policy.inputs: trig``), the trig block, the GP moment matching and the cost,
+features for ``policy.inputs: trig``), the trig block, the GP moment matching, the next
+state and the cost (the blocks of :mod:`pirem.belief` as the chain calls them),
 each measured as the CPU time inside that block's function over the same evaluations.
 """
 from __future__ import annotations
