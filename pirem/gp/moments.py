@@ -71,6 +71,17 @@ def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.flatnonzero(a == b)
 
 
+@lru_cache(maxsize=None)
+def _pair_of(E: int) -> np.ndarray:
+    """``(E,E)`` positions in :func:`~pirem.gaussian.triu_pairs` of the pair ``(min, max)``:
+    a symmetric matrix from its upper-triangle pairs is one gather."""
+    ia, ib = triu_pairs(E)
+    k = np.empty((E, E), dtype=int)
+    k[ia, ib] = k[ib, ia] = np.arange(ia.size)
+    k.flags.writeable = False
+    return k
+
+
 def _wsum(w: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``sum_p w[..., p] x[..., p, d]`` as a matrix product: ``(..., D)``."""
     return (w[..., None, :] @ x)[..., 0, :]
@@ -114,9 +125,12 @@ class SEFunction:
         put(self, "ia", ia)
         put(self, "ib", ib)
         put(self, "same", _same(ia, ib))
+        put(self, "pair_of", _pair_of(E))
         put(self, "ell2", 1.0 / self.lam)
         put(self, "log_sf2", np.log(self.sf2))
-        put(self, "sqA", np.sqrt(self.lam[ia] + self.lam[ib]))
+        put(self, "lam_sum", self.lam[ia] + self.lam[ib])
+        put(self, "sqA", np.sqrt(self.lam_sum))
+        put(self, "sqA_outer", self.sqA[:, :, None] * self.sqA[:, None, :])
         put(self, "sum_log_lam", np.sum(np.log(self.lam), axis=1))
         G = None
         if self.pair_matrices:
@@ -136,18 +150,20 @@ def _embed(xR: np.ndarray, rnd: np.ndarray, det: np.ndarray, det_diag) -> np.nda
     return out
 
 
-def _pair_chunk(sl, *, ia, ib, lam, sqAR, FR, ldR, nu, zeta, logk, beta, W, G, rnd, det, derivatives, params):
+def _pair_chunk(sl, *, ia, ib, same, lam, lam_sum, sqAR, sqA_outerR, FR, ldR, nu, zeta, logk, beta, W, G, rnd, det,
+                derivatives, params):
     """``E'_ab = |R|^{-1/2} sum_ij G_ij Q_ij`` for the output pairs ``sl`` (eqs. 2.26-2.30).
 
     ``Q_ij = k_a(x_i, m) k_b(x_j, m) exp(1/2 z_ij^T R^{-1} s z_ij)`` (eq. 2.28, PILCO form),
     ``G = beta_a beta_b^T - delta_ab W_a`` (given, or formed here).  ``R^{-1} s`` is zero outside the random
     dimensions ``rnd``; ``FR`` and ``sqAR`` are the random blocks of
-    ``(A^1/2 s A^1/2 + I)^{-1}`` and ``A^1/2`` (``A = Lambda_a^{-1} + Lambda_b^{-1}``).
+    ``(A^1/2 s A^1/2 + I)^{-1}`` and ``A^1/2`` (``A = Lambda_a^{-1} + Lambda_b^{-1}``, ``lam_sum``),
+    ``sqA_outerR`` the products ``A^1/2_i A^1/2_j``; ``same`` the pairs ``a = b`` of all pairs.
     """
     a, b = ia[sl], ib[sl]
     full = det.size == 0
     Fk, sq = FR[:, sl], sqAR[sl]
-    XiR = sym((eye(rnd.size) - Fk) / (sq[None, :, :, None] * sq[None, :, None, :]))  # R^-1 s
+    XiR = sym((eye(rnd.size) - Fk) / sqA_outerR[None, sl])  # R^-1 s
     za, zb = zeta[:, a], zeta[:, b]                     # (B,k,P,D)
     zaR, zbR = (za, zb) if full else (za[..., rnd], zb[..., rnd])
     ua = zaR @ XiR
@@ -158,7 +174,8 @@ def _pair_chunk(sl, *, ia, ib, lam, sqAR, FR, ldR, nu, zeta, logk, beta, W, G, r
     one = np.ones(al.shape + (1,))
     GQ = np.concatenate([ua, al[..., None], one], axis=-1) @ np.concatenate([zbR, one, ga[..., None]], axis=-1).mT
     np.exp(GQ, out=GQ)                                  # |R|^-1/2 Q
-    same = _same(a, b) if W is not None else ()
+    whole = sl.start == 0 and sl.stop == ia.size
+    same = () if W is None else same if whole else _same(a, b)
     out: dict[str, Any] = {}
     if not (derivatives or params):
         Ep = (beta[a][None, :, None, :] @ (GQ @ beta[b][None, :, :, None]))[..., 0, 0]
@@ -180,7 +197,7 @@ def _pair_chunk(sl, *, ia, ib, lam, sqAR, FR, ldR, nu, zeta, logk, beta, W, G, r
     c = (np.ones(GQ.shape[:-2] + (1, GQ.shape[-2])) @ GQ)[..., 0, :]  # column sums, contiguous
     Esum = r.sum(-1)
     out["E"] = Esum
-    A = lam[a] + lam[b]
+    A = lam_sum[sl]
     RinvT = sq[None, :, :, None] * Fk / sq[None, :, None, :]
     if not full:
         RinvT = _embed(RinvT, rnd, det, 1.0)
@@ -235,9 +252,10 @@ def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, par
     nu = X[None] - m[:, None, None, :]                   # (B,E,P,D)
     ia, ib = f.ia, f.ib
     if full:
-        lamR, ell2R, sqAR, sum_log_lamR = lam, f.ell2, f.sqA, f.sum_log_lam
+        lamR, ell2R, sqAR, sqA_outerR, sum_log_lamR = lam, f.ell2, f.sqA, f.sqA_outer, f.sum_log_lam
     else:
         lamR, ell2R, sqAR = lam[:, rnd], f.ell2[:, rnd], f.sqA[:, rnd]
+        sqA_outerR = sqAR[:, :, None] * sqAR[:, None, :]
         sum_log_lamR = np.sum(np.log(lamR), axis=1)
     IR = eye(Dr)
     # one batched factorisation of the random blocks: s + Lambda_e per output,
@@ -259,7 +277,8 @@ def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, par
     logk = f.log_sf2[None, :, None] - 0.5 * (nu * zeta).sum(-1)
     Kp = ia.size
     step = max(1, _CHUNK_ELEMS // max(1, B * P * P))
-    parts = [_pair_chunk(slice(k0, min(Kp, k0 + step)), ia=ia, ib=ib, lam=lam, sqAR=sqAR, FR=inv[:, E:],
+    parts = [_pair_chunk(slice(k0, min(Kp, k0 + step)), ia=ia, ib=ib, same=f.same, lam=lam, lam_sum=f.lam_sum,
+                         sqAR=sqAR, sqA_outerR=sqA_outerR, FR=inv[:, E:],
                          ldR=lds[:, E:], nu=nu, zeta=zeta, logk=logk, beta=beta, W=W, G=G, rnd=rnd, det=det,
                          derivatives=derivatives, params=params)
              for k0 in range(0, Kp, step)]
@@ -269,12 +288,10 @@ def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, par
     Eab = pr["E"].copy()
     if W is not None:
         Eab[:, f.same] += sf2[ia[f.same]]
-    S = np.empty((B, E, E))
-    S[:, ia, ib] = Eab - M[:, ia] * M[:, ib]
-    S[:, ib, ia] = S[:, ia, ib]
+    S = (Eab - M[:, ia] * M[:, ib])[:, f.pair_of]
     res = SEMoments(M, S, C)
     if derivatives or params:
-        res.d, sriB = _input_derivatives(f, pr, M, C, v, t, iB, bq, sr, rows, random)
+        res.d, sriB = _input_derivatives(f, pr, M, C, v, t, iB, bq, sr, rows, None if full else random)
     if params:
         if W is not None or B != 1:
             raise ValueError("parameter derivatives need one input Gaussian and no variance term")
@@ -285,15 +302,12 @@ def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, par
 def _input_derivatives(f: SEFunction, pr: dict, M, C, v, t, iB, bq, sr, rows, random):
     """Jacobians of ``(M, S, C)`` w.r.t. ``(m, s)`` (eqs. 2.23-2.35 differentiated) from the
     pair chunks' ``dEdm``, ``dEds`` and the per-output terms of :func:`se_moments`; also the
-    rows ``s[rows] (s + Lambda)^{-1}`` that the parameter derivatives reuse."""
+    rows ``s[rows] (s + Lambda)^{-1}`` that the parameter derivatives reuse.  ``random``: the
+    random dimensions (``None``: all)."""
     B, E, P, D = t.shape
     ia, ib = f.ia, f.ib
-    dSdm = np.empty((B, E, E, D))
-    dSdm[:, ia, ib] = pr["dEdm"] - (v[:, ia] * M[:, ib, None] + M[:, ia, None] * v[:, ib])
-    dSdm[:, ib, ia] = dSdm[:, ia, ib]
-    dSds = np.empty((B, E, E, D, D))
-    dSds[:, ia, ib] = pr["dEds"]
-    dSds[:, ib, ia] = pr["dEds"]
+    dSdm = (pr["dEdm"] - (v[:, ia] * M[:, ib, None] + M[:, ia, None] * v[:, ib]))[:, f.pair_of]
+    dSds = pr["dEds"][:, f.pair_of]
     bqt = bq[..., None] * t
     dMds = 0.5 * (bqt.mT @ t - M[..., None, None] * iB)
     dSds -= dMds[:, :, None] * M[:, None, :, None, None] + M[:, :, None, None, None] * dMds[:, None]
@@ -303,11 +317,13 @@ def _input_derivatives(f: SEFunction, pr: dict, M, C, v, t, iB, bq, sr, rows, ra
     dCds = (eye(D)[rows][None, :, None, :, None] - siB[..., None]) * v[:, None, :, None, :]
     dCds -= 0.5 * C[..., None, None] * iB[:, None]
     # + 1/2 sum_p beta q (s t_p)_r t_p t_p^T, only rows r of s that are not zero
-    rr = np.flatnonzero(random[rows])
-    if rr.size:
-        st = t @ sr[:, None, rr].mT                      # (B,E,P,Rr)
-        V = ((bq[..., None] * st)[..., :, None] * t[..., None, :]).reshape(B, E, P, rr.size * D)
-        T3 = (V.mT @ t).reshape(B, E, rr.size, D, D)
+    every = random is None
+    rr = slice(None) if every else np.flatnonzero(random[rows])
+    Rr = sr.shape[1] if every else rr.size
+    if Rr:
+        st = t @ (sr[:, None] if every else sr[:, None, rr]).mT   # (B,E,P,Rr)
+        V = ((bq[..., None] * st)[..., :, None] * t[..., None, :]).reshape(B, E, P, Rr * D)
+        T3 = (V.mT @ t).reshape(B, E, Rr, D, D)
         dCds[:, rr] += 0.5 * T3.swapaxes(1, 2)
     return Derivatives(v, dMds, dSdm, dSds, dCdm, sym(dCds)), sriB
 
