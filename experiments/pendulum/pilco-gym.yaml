@@ -25,11 +25,13 @@ cost:                        # ExponentialReward: exp(-(x - t)^T W (x - t) / 2);
   weights: [0.0, 1.0]        # tip distance only (the example also weights dphi)
 gp: {restarts: 1, max_iter: 100, sparse_above: 400, n_inducing: 100}
 # The example: RbfController with num_basis_functions = 30 on (cos phi, sin phi, dphi), optimised
-# with restarts.  Ours: 20 centres on [dtheta, sin theta, cos theta] (policy.inputs: trig), 50
-# L-BFGS iterations from length-scales half the visited states' std, warm-started, plus one search
-# from a fresh random policy per iteration (the lower expected cost wins; without it seed 2
-# failed, README).
-policy: {kind: rbf, n_basis: 20, max_iter: 50, init_ell_factor: 0.5, restarts: 1, inputs: trig}
+# with restarts = 2.  Ours: 20 centres on [dtheta, sin theta, cos theta] (policy.inputs: trig), 50
+# L-BFGS iterations from length-scales half the visited states' std, warm-started, plus three
+# searches from fresh random policies per iteration (the lowest expected cost wins).  The
+# warm-started search stalls in a local optimum (a swing that spins through upright, or stalls
+# 0.4 rad short where gravity's torque equals 2 N m); a fresh search is what leaves it
+# (docs/pilco-tasks.md, issue 30: with 1 fresh search 3 of 5 unseen seeds failed).
+policy: {kind: rbf, n_basis: 20, max_iter: 50, init_ell_factor: 0.5, restarts: 3, inputs: trig}
 stop:
   max_rollouts: 10
   initial_random_rollouts: 1 # the example: 4 random rollouts (env.action_space.sample() per step)
