@@ -177,8 +177,8 @@ def test_policy_restarts_keep_the_lowest_expected_cost():
 
 
 #: Seeds the shipped specs were not tuned on: tuned on seeds 0-4, frozen before these were run
-#: (docs/pilco-tasks.md).
-UNSEEN_SEEDS = "5-9"
+#: (docs/pilco-tasks.md); the gym spec was tuned again after seeds 5-9 had been seen.
+UNSEEN_SEEDS = {"reference": "5-9", "thesis": "5-9", "gym": "10-14"}
 
 
 def upright_to_the_end(true_states: np.ndarray, last_steps: int, tolerance: float) -> bool:
@@ -189,8 +189,7 @@ def upright_to_the_end(true_states: np.ndarray, last_steps: int, tolerance: floa
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("task,median_rollouts", [("reference", 2), ("thesis", 3)])
-# the gym task is not here: its target is missed on seeds 5-9 (2/5, docs/pilco-tasks.md)
+@pytest.mark.parametrize("task,median_rollouts", [("reference", 2), ("thesis", 3), ("gym", 5)])
 def test_pilco_tasks_swing_up_on_unseen_seeds(tmp_path, task, median_rollouts):
     """The study of issue 30 through the CLI, on the seeds the specs were not tuned on: every
     run ends with a rollout whose true states stay upright (judged here from the stored states,
@@ -202,7 +201,7 @@ def test_pilco_tasks_swing_up_on_unseen_seeds(tmp_path, task, median_rollouts):
 
     path = TASKS / ("pilco.yaml" if task == "thesis" else f"pilco-{task}.yaml")
     spec = load_spec(path)
-    proc = run_cli("train", path, "--out", tmp_path / "runs", "--seeds", UNSEEN_SEEDS, timeout=3600)
+    proc = run_cli("train", path, "--out", tmp_path / "runs", "--seeds", UNSEEN_SEEDS[task], timeout=3600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     rollouts = []
     for run in sorted((tmp_path / "runs").iterdir()):
