@@ -25,8 +25,10 @@ from pirem.store import RunWriter
 
 spec_path, out, flag, stall = sys.argv[1], Path(sys.argv[2]), Path(sys.argv[3]), int(sys.argv[4])
 spec = load_spec(spec_path)
-spec = spec.model_copy(update={"stop": spec.stop.model_copy(update={
-    "max_rollouts": 4, "success": spec.stop.success.model_copy(update={"tolerance": 1e-12})})})
+spec = spec.model_copy(update={"horizon": 20, "ilqr": spec.ilqr.model_copy(update={"max_iter": 30}),
+                               "stop": spec.stop.model_copy(update={
+    "max_rollouts": 4, "evaluation_episodes": 1, "evaluation_workers": 1,
+    "success": spec.stop.success.model_copy(update={"tolerance": 1e-12, "judged_by": "rollout"})})})
 
 class Repeating:
     """The ilqr algorithm made to iterate (re-planning each time) and to stall at one iteration."""
