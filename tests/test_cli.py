@@ -162,7 +162,7 @@ def test_sigkill_then_resume_continues_a_learning_run(tmp_path):
 
     from pirem.store import RunReader
 
-    spec = ROOT / "experiments" / "pendulum" / "pilco.yaml"
+    spec = _spec_with(tmp_path, "pilco-four", **SHORT_PILCO)
     proc = subprocess.Popen([sys.executable, "-m", "cli.main", "train", str(spec), "--out", str(tmp_path / "a")],
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 240
@@ -173,14 +173,14 @@ def test_sigkill_then_resume_continues_a_learning_run(tmp_path):
     proc.wait()
     (run,) = [p for p in (tmp_path / "a").iterdir() if p.is_dir()]
     done = RunReader(run).iterations()
-    assert done[:2] == [0, 1]
+    assert done[:2] == [0, 1] and len(done) < 4          # killed mid-run: the resume has work left
     res = pirem("train", "--resume", run)
     assert res.returncode == 0, res.stderr
     ref = pirem("train", spec, "--out", tmp_path / "b")
     assert ref.returncode == 0, ref.stderr
     (ref_run,) = [p for p in (tmp_path / "b").iterdir() if p.is_dir()]
     resumed, uninterrupted = RunReader(run), RunReader(ref_run)
-    assert resumed.iterations() == uninterrupted.iterations()
+    assert resumed.iterations() == uninterrupted.iterations() == [0, 1, 2, 3]
     for a, b in zip(resumed.rollouts(kind="train"), uninterrupted.rollouts(kind="train")):
         np.testing.assert_allclose(a["x"], b["x"], rtol=0, atol=1e-9)
 
@@ -194,8 +194,15 @@ def test_every_stored_message_validates_against_its_schema(tmp_path, algorithm):
     from mcap.reader import make_reader
 
     spec = spec_data(ROOT / "experiments" / "pendulum" / f"{algorithm}.yaml").data
-    spec["stop"]["max_rollouts"] = 2
-    spec["stop"]["success"]["tolerance"] = 1e-9        # run both iterations
+    spec["horizon"] = 15                                # every message kind is written at any length
+    spec["stop"].update(max_rollouts=2, evaluation_episodes=1)
+    spec["stop"]["success"].update(tolerance=1e-9, judged_by="rollout")   # run both iterations
+    if "gp" in spec:
+        spec["gp"].update(restarts=0, max_iter=30)
+    if algorithm == "pilco":
+        spec["policy"].update(n_basis=5, max_iter=10)
+    if algorithm == "pirem-ilqr-open":
+        spec["ilqr"].update(belief_max_iter=10)
     path = tmp_path / "spec.yaml"
     path.write_text(yaml.safe_dump(spec))
     res = pirem("train", path, "--out", tmp_path / "runs")
@@ -266,6 +273,13 @@ def test_rollout_of_an_iteration_without_policy_is_exit_2(tmp_path):
     res = pirem("rollout", w.run_dir)
     _no_run_advice(res)
     assert f"error: iteration 0 of {w.run_dir} stored no policy" in res.stderr
+
+
+#: a PILCO pendulum run cut down to what crash safety needs: four iterations (all run: the
+#: tolerance is never met) of a short horizon, a small policy and one evaluation episode
+SHORT_PILCO = dict(horizon=15, policy={"n_basis": 5, "max_iter": 10}, gp={"restarts": 0, "max_iter": 30},
+                   stop={"max_rollouts": 4, "evaluation_episodes": 1, "evaluation_workers": 1,
+                         "success": {"last_steps": 5, "dims": [1], "tolerance": 1e-9}})
 
 
 def _spec_with(tmp_path, name, algorithm="pilco", **over):
