@@ -313,7 +313,8 @@ def test_report_survives_nan_unfinished_and_damaged_runs(trained, tmp_path):
     (summary,) = RunReader(nan_run).summaries()
     assert summary["status"] == "nan" and summary["final_cost"] is None      # stored as null
     fast = dict(horizon=10, policy={"n_basis": 4, "max_iter": 3}, gp={"restarts": 0, "max_iter": 20},
-                stop={"max_rollouts": 3, "success": {"last_steps": 5, "dims": [1], "tolerance": 1e-9}})
+                stop={"max_rollouts": 3, "evaluation_episodes": 0, "evaluation_workers": 1,
+                      "success": {"last_steps": 5, "dims": [1], "tolerance": 1e-9}})
     res = pirem("train", _spec_with(tmp_path, "pilco-short", **fast), "--out", runs / "cut")
     assert res.returncode == 0, res.stderr
     cut = _only_run(runs / "cut")
