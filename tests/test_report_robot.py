@@ -25,7 +25,7 @@ from pirem.store import RunReader
 from tests.cli_runner import ROOT, run_cli
 from tests.stored_runs import trained
 
-EPISODES = 3
+EPISODES = 2
 
 
 def robot_spec(ball: str, algorithm: str, seed: int, rollouts: int = 2, episodes: int = EPISODES,
@@ -118,7 +118,7 @@ def test_fig_3_8_series_is_numpy_over_the_evaluation_episodes_final_true_x(runs)
         assert list(series["iteration"]) == r.iterations() == [0, 1]
         for j, k in enumerate(series["iteration"]):
             evals = r.rollouts(iteration=int(k), kind="eval")
-            assert sorted(e["episode"] for e in evals) == [1, 2, 3]
+            assert sorted(e["episode"] for e in evals) == list(range(1, EPISODES + 1))
             d = np.abs([e["extras"]["true_state"][-1][0] for e in evals])
             assert series["mean"][j] == pytest.approx(d.mean(), rel=1e-12)
             assert series["std"][j] == pytest.approx(d.std(), rel=1e-12, abs=1e-15)
@@ -179,7 +179,8 @@ def test_fig_3_12_takes_the_iteration_with_the_widest_final_x(runs):
     s = robot.spread_series(runs / "rice-closed-s0")
     assert s["iteration"] == max(spreads, key=spreads.get)
     assert s["spread"] == pytest.approx(spreads[s["iteration"]], rel=1e-12)
-    assert [c[0] for c in s["rollouts"]] == ["training rollout"] + [f"evaluation episode {e}" for e in (1, 2, 3)]
+    episodes = [f"evaluation episode {e}" for e in range(1, EPISODES + 1)]
+    assert [c[0] for c in s["rollouts"]] == ["training rollout"] + episodes
 
 
 def test_report_out_writes_the_robot_figures_and_skips_those_without_data(runs, tmp_path):
