@@ -3,8 +3,8 @@ message without a traceback, and that no finished iteration or episode is lost.
 
 One short PILCO run (three iterations of a 10-step pendulum) is trained once per module;
 every case works on copies of it.  Most cases call the command line in-process (Typer's
-runner: the same code path as ``python -m cli.main`` without the interpreter start); the
-signal cases run it as a subprocess.
+runner: the same code path as ``python -m cli.main`` without the interpreter start) and are
+in the fast tier; the signal cases run it as a subprocess and are in the default tier.
 """
 from __future__ import annotations
 
@@ -29,8 +29,6 @@ from pirem.store.claim import run_lock
 
 from .cli_runner import ROOT
 from .stored_runs import trained
-
-pytestmark = pytest.mark.fast
 
 PILCO = ROOT / "experiments" / "pendulum" / "pilco.yaml"
 #: Three iterations of a 10-step pendulum, never a success (tolerance 1e-9): a complete run of 3.
@@ -126,6 +124,7 @@ DAMAGE = {
 }
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("case", list(DAMAGE))
 def test_report_counts_the_good_run_and_lists_the_damaged_one(stored, tmp_path, case):
     damage, reason, repair = DAMAGE[case]
@@ -149,6 +148,7 @@ def test_report_counts_the_good_run_and_lists_the_damaged_one(stored, tmp_path, 
     assert good.exists()
 
 
+@pytest.mark.fast
 def test_missing_middle_iteration_is_not_a_complete_run_with_less_search_time(stored, tmp_path):
     run = copy_run(stored, tmp_path)
     _missing_middle(run)
@@ -158,6 +158,7 @@ def test_missing_middle_iteration_is_not_a_complete_run_with_less_search_time(st
     assert f"error: no usable run in {tmp_path}" in stderr
 
 
+@pytest.mark.fast
 def test_report_with_nothing_usable_exits_2(stored, tmp_path):
     run = copy_run(stored, tmp_path)
     _zero_byte(run)
@@ -173,6 +174,7 @@ def test_report_with_nothing_usable_exits_2(stored, tmp_path):
     assert f"error: no run folder in {empty}" in stderr
 
 
+@pytest.mark.fast
 def test_same_seed_twice_counts_once(stored, tmp_path):
     copy_run(stored, tmp_path, "first")
     copy_run(stored, tmp_path, "second")
@@ -191,6 +193,7 @@ def _rewrite_meta(run: Path, spec: dict) -> None:
     fresh.run_dir.rmdir()
 
 
+@pytest.mark.fast
 def test_runs_of_one_name_with_other_settings_get_their_own_rows(stored, tmp_path):
     copy_run(stored, tmp_path, "a")
     other = copy_run(stored, tmp_path, "b")
@@ -217,6 +220,7 @@ def _synthetic_run(runs: Path, name: str, final_theta: float) -> Path:
     return w.run_dir
 
 
+@pytest.mark.fast
 def test_final_angles_are_wrapped_to_the_target_and_the_json_keeps_the_unwrapped(tmp_path):
     import json
 
@@ -270,6 +274,7 @@ BAD_TRAIN = {
 }
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("case", list(BAD_TRAIN))
 def test_bad_train_input_exits_2_before_any_work(stored, spec_file, tmp_path, case):
     make_args, message = BAD_TRAIN[case]
@@ -287,6 +292,7 @@ def test_bad_train_input_exits_2_before_any_work(stored, spec_file, tmp_path, ca
     assert_kept(before, runs)
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("out", ["/proc/x", "file", "file/sub", "/dev/null"])
 def test_report_out_must_be_writable(stored, tmp_path, out):
     copy_run(stored, tmp_path / "runs")
@@ -298,6 +304,7 @@ def test_report_out_must_be_writable(stored, tmp_path, out):
 
 
 # ---------------------------------------------------------------- resume: locks, hints, unfinished meta
+@pytest.mark.fast
 def test_resume_of_an_unfinished_meta_names_it(stored, tmp_path):
     run = copy_run(stored, tmp_path)
     _unfinished_meta(run)
@@ -309,6 +316,7 @@ def test_resume_of_an_unfinished_meta_names_it(stored, tmp_path):
     assert (run / "meta.mcap.tmp").exists()
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("command", ["train --resume", "rollout"])
 def test_a_locked_run_is_refused_at_once_naming_the_holder(stored, tmp_path, command):
     run = copy_run(stored, tmp_path)
@@ -325,6 +333,7 @@ def test_a_locked_run_is_refused_at_once_naming_the_holder(stored, tmp_path, com
     assert not list(run.glob("rollouts_*"))
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("damage,first", [(_truncated_last, 2), (_zero_byte, 1), (_not_mcap, 1)])
 def test_resume_after_damage_redoes_the_damaged_iteration_and_later(stored, tmp_path, damage, first):
     run = copy_run(stored, tmp_path)
@@ -337,6 +346,7 @@ def test_resume_after_damage_redoes_the_damaged_iteration_and_later(stored, tmp_
     assert RunReader(run).iterations() == [0, 1, 2] and RunReader(run).damaged_files() == {}
 
 
+@pytest.mark.fast
 def test_a_new_run_names_the_unfinished_one_of_its_settings_and_seed(stored, spec_file, tmp_path):
     run = copy_run(stored, tmp_path)
     _unfinished(run)
@@ -358,6 +368,7 @@ def test_a_new_run_names_the_unfinished_one_of_its_settings_and_seed(stored, spe
             f"pirem train --resume {other} (or add --resume-existing); starting a new run") in stderr
 
 
+@pytest.mark.fast
 def test_a_full_disk_while_writing_meta_leaves_no_half_folder(tmp_path, monkeypatch):
     import errno
 
@@ -372,6 +383,7 @@ def test_a_full_disk_while_writing_meta_leaves_no_half_folder(tmp_path, monkeypa
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("command", ["train --resume", "rollout", "replay"])
 def test_a_damaged_meta_is_named_with_what_can_be_done(stored, tmp_path, command):
     run = copy_run(stored, tmp_path)
@@ -383,6 +395,7 @@ def test_a_damaged_meta_is_named_with_what_can_be_done(stored, tmp_path, command
     assert_kept(before, tmp_path)
 
 
+@pytest.mark.fast
 def test_replay_shows_a_run_with_a_zero_byte_iteration(stored, tmp_path):
     run = copy_run(stored, tmp_path)
     _zero_byte(run)
@@ -476,6 +489,7 @@ def test_a_signal_during_train_keeps_the_finished_iterations(tmp_path, case):
 
 
 # ---------------------------------------------------------------- progress and absurd horizons
+@pytest.mark.fast
 def test_an_absurd_horizon_is_announced_with_its_steps(tmp_path):
     from cli.main import horizon_warnings
     from pirem.algorithms import build_experiment
@@ -491,6 +505,7 @@ def test_an_absurd_horizon_is_announced_with_its_steps(tmp_path):
     assert line.startswith("horizon of 10000000 steps (1e+06 s at dt 0.1): up to 320000000 plant steps")  # 4 rollouts, 7 evaluations each
 
 
+@pytest.mark.fast
 def test_progress_lines_estimate_the_time_left_from_the_finished_iterations():
     from cli.main import ProgressLines
 
@@ -504,6 +519,7 @@ def test_progress_lines_estimate_the_time_left_from_the_finished_iterations():
     assert lines.line({**done, "iteration": 4, "summary": {"success": True}}, 400.0).endswith("run complete)")
 
 
+@pytest.mark.fast
 def test_the_stage_clock_ticks_between_progress_events(monkeypatch):
     import io
 
