@@ -127,7 +127,7 @@ def test_a_blown_up_rollout_is_stored_with_its_status(tmp_path):
     from pirem.algorithms import build_experiment, train
     from pirem.store import RunReader, RunWriter
 
-    spec = _training_only(load_spec(SPEC))
+    spec = _training_only(_short_plan(load_spec(SPEC)))
     exp = build_experiment(spec)
     exp.plant = ExplodingPlant(exp.plant, at_step=7)
     writer = RunWriter.create(tmp_path, spec.model_dump(mode="json"), 0, name="boom")
@@ -181,8 +181,14 @@ def _training_only(spec, **stop):
         "evaluation_episodes": 0, "success": success, **stop})})
 
 
+def _short_plan(spec):
+    """``spec`` with a 20-step horizon and 30 iLQR iterations: what these tests check (stages,
+    statuses, stored values) needs no converged swing-up."""
+    return spec.model_copy(update={"horizon": 20, "ilqr": spec.ilqr.model_copy(update={"max_iter": 30})})
+
+
 def _repeating_spec():
-    return _training_only(load_spec(SPEC), max_rollouts=3, success={"tolerance": 1e-12})
+    return _training_only(_short_plan(load_spec(SPEC)), max_rollouts=3, success={"tolerance": 1e-12})
 
 
 def test_a_failure_names_iteration_and_stage_and_keeps_finished_iterations(tmp_path):
@@ -228,7 +234,7 @@ def test_nonfinite_values_stored_as_null_are_counted_and_flagged(tmp_path):
     from pirem.algorithms import build_experiment, train
     from pirem.store import RunReader, RunWriter
 
-    spec = load_spec(SPEC)
+    spec = _training_only(_short_plan(load_spec(SPEC)))
     exp = build_experiment(spec)
     exp.algorithm = NanTrace(exp.algorithm)
     writer = RunWriter.create(tmp_path, spec.model_dump(mode="json"), 0, name="nan")
