@@ -21,11 +21,13 @@ DT = 0.025
 
 def pendulum_spec(episodes: int):
     """Two never-successful iterations of open-loop PIREM-iLQR on the pendulum, judged on the
-    training rollout (the rule that works with any number of evaluation episodes)."""
+    training rollout (the rule that works with any number of evaluation episodes); 20 steps and
+    10 belief iLQR iterations: what is stored where does not depend on a converged plan."""
     spec = load_spec(PENDULUM)
     success = spec.stop.success.model_copy(update={"tolerance": 1e-12, "judged_by": "rollout"})
-    return spec.model_copy(update={"stop": spec.stop.model_copy(update={
-        "max_rollouts": 2, "evaluation_episodes": episodes, "success": success})})
+    return spec.model_copy(update={"horizon": 20, "ilqr": spec.ilqr.model_copy(update={"belief_max_iter": 10}),
+                                   "stop": spec.stop.model_copy(update={
+                                       "max_rollouts": 2, "evaluation_episodes": episodes, "success": success})})
 
 
 def test_evaluation_episodes_are_stored_as_eval_and_never_become_training_data(tmp_path):
@@ -103,6 +105,7 @@ def test_train_prints_the_evaluation_episodes(tmp_path):
     from tests.cli_runner import run_cli
 
     data = spec_data(ROOT / "experiments" / "pendulum" / "ilqr.yaml").data
+    data.update(horizon=20, ilqr={**data["ilqr"], "max_iter": 30})     # the printout needs no converged plan
     data["stop"] = {**data.get("stop", {}), "evaluation_episodes": 2}
     data["stop"]["success"] = {**data["stop"]["success"], "judged_by": "rollout"}
     spec = tmp_path / "ilqr-eval.yaml"
