@@ -31,7 +31,9 @@ gp: {restarts: 1, max_iter: 100, sparse_above: 400, n_inducing: 100}
 # warm-started search stalls in a local optimum (a swing that spins through upright, or stalls
 # 0.4 rad short where gravity's torque equals 2 N m); a fresh search is what leaves it
 # (docs/pilco-tasks.md, issue 30: with 1 fresh search 3 of 5 unseen seeds failed).
-policy: {kind: rbf, n_basis: 20, max_iter: 50, init_ell_factor: 0.5, restarts: 3, inputs: trig}
+# The four searches run in 2 worker processes (search_workers), the same rollouts bit for bit:
+# median search 38.5 s instead of 67.3 s on seeds 10-14, idle (docs/pilco-tasks.md).
+policy: {kind: rbf, n_basis: 20, max_iter: 50, init_ell_factor: 0.5, restarts: 3, inputs: trig, search_workers: 2}
 stop:
   max_rollouts: 10
   initial_random_rollouts: 1 # the example: 4 random rollouts (env.action_space.sample() per step)
