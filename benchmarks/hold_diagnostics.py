@@ -32,7 +32,9 @@ import numpy as np
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from pilco_tasks import set_key  # noqa: E402
 from pirem.algorithms import build_experiment  # noqa: E402
 from pirem.algorithms.loop import execute, is_success, policy_from_message  # noqa: E402
 from pirem.control.policies import SuperposedPolicy  # noqa: E402
@@ -44,14 +46,10 @@ DIAGNOSTIC_STREAM = 7919
 
 
 def with_key(spec_data: dict, assignment: str) -> dict:
-    """The spec's data with the dotted ``key=value`` set (value parsed as YAML)."""
+    """A copy of the spec's data with the dotted ``key=value`` set (value parsed as YAML)."""
     key, _, text = assignment.partition("=")
     data = copy.deepcopy(spec_data)
-    node = data
-    *path, last = key.split(".")
-    for part in path:
-        node = node[part]
-    node[last] = yaml.safe_load(text)
+    set_key(data, key, yaml.safe_load(text))
     return data
 
 
