@@ -102,7 +102,7 @@ def gp_moments(g: SEFunction, z: Belief, rows=None) -> Moments:
     if not z.tangents:
         r = se_moments(g, z.m, sym(z.s), rows=rows)
         return Moments(r.M, r.S, r.C)
-    groups = _same_deterministic_dims(z.s) if z.m.shape[0] > 1 else [np.zeros(1, dtype=int)]
+    groups = _same_deterministic_dims(z.s)
     if len(groups) == 1:
         r = se_moments(g, z.m, sym(z.s), derivatives=True, rows=rows)
         return Moments(r.M, r.S, r.C, *push(r.d, z))
@@ -117,7 +117,10 @@ def gp_moments(g: SEFunction, z: Belief, rows=None) -> Moments:
 
 
 def _same_deterministic_dims(s: np.ndarray) -> list[np.ndarray]:
-    """Indices of the batch rows grouped by their deterministic dimensions (zero rows of ``s``)."""
+    """Indices of the batch rows grouped by their deterministic dimensions (zero rows of ``s``);
+    one row is one group (no ``np.unique``: the policy search's case, on its hot path)."""
+    if s.shape[0] == 1:
+        return [np.zeros(1, dtype=int)]
     _, group = np.unique((s != 0.0).any(axis=1), axis=0, return_inverse=True)
     group = group.reshape(-1)
     return [np.flatnonzero(group == k) for k in range(group.max() + 1)]
