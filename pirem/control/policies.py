@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg.lapack import dpotrf, dpotrs
 
 from ..features import augment, augment_moments
 from ..gaussian import Derivatives, sym, triu_pairs
@@ -29,6 +30,27 @@ __all__ = [
     "policy_from_dict",
     "ResidualPolicy",
 ]
+
+
+def _cholesky_lower(a: np.ndarray) -> np.ndarray:
+    """The lower Cholesky factor of an SPD ``a`` (LAPACK ``dpotrf``, the routine of
+    ``scipy.linalg.cho_factor`` without its wrapper's per-call checks; upper triangle not
+    cleared).  Raises ``numpy.linalg.LinAlgError`` where ``a`` is not positive definite."""
+    c, info = dpotrf(a, lower=1, clean=0)
+    if info > 0:
+        raise np.linalg.LinAlgError(f"{info}-th leading minor of the array is not positive definite")
+    if info < 0:
+        raise ValueError(f"LAPACK dpotrf: illegal value in argument {-info}")
+    return c
+
+
+def _cholesky_solve(c: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a^{-1} b`` from the lower factor ``c`` of :func:`_cholesky_lower` (LAPACK ``dpotrs``,
+    as ``scipy.linalg.cho_solve``)."""
+    x, info = dpotrs(c, b, lower=1)
+    if info != 0:
+        raise ValueError(f"LAPACK dpotrs: illegal value in argument {-info}")
+    return x
 
 
 def _clip(u: np.ndarray, u_min, u_max) -> np.ndarray:
@@ -485,14 +507,14 @@ class TrigInputPolicy:
         Mu, Su, Cz, dMu, dSu, dCz = self.inner.propagate(My[zi], Sz, dmz, dsz, offset, param_col)
         # no finiteness check: a non-finite belief gives a non-finite cost (or LinAlgError),
         # which the policy search counts as a failed evaluation
-        cf = cho_factor(Sz, lower=True, check_finite=False)
-        A = cho_solve(cf, Cz, check_finite=False)  # cov[z]^{-1} cov[z, u]
+        cf = _cholesky_lower(Sz)
+        A = _cholesky_solve(cf, Cz)  # cov[z]^{-1} cov[z, u]
         Syz = Sy[:, zi]
         Cy = Syz @ A
         if not tangents:
             return Mu, Su, Cy, None, None, None
         rhs = dCz - np.einsum("ijk,jm->imk", dsz, A)
-        dA = cho_solve(cf, rhs.reshape(zi.size, -1), check_finite=False).reshape(rhs.shape)
+        dA = _cholesky_solve(cf, rhs.reshape(zi.size, -1)).reshape(rhs.shape)
         dCy = np.einsum("ijk,jm->imk", dSy[:, zi], A) + np.einsum("ij,jmk->imk", Syz, dA)
         return Mu, Su, Cy, dMu, dSu, dCy
 
