@@ -105,8 +105,8 @@ class Derivatives:
         """Tangents ``(dM (E,K), dS (E,E,K), dC (R,E,K))`` from input tangents ``dm (D,K)``,
         ``ds (D,D,K)`` (chain rule; unbatched bundles), plus ``d*dp`` where present."""
         out = []
-        for Y in "MSC":
-            Jm, Js, Jp = getattr(self, f"d{Y}dm"), getattr(self, f"d{Y}ds"), getattr(self, f"d{Y}dp")
+        for Jm, Js, Jp in ((self.dMdm, self.dMds, self.dMdp), (self.dSdm, self.dSds, self.dSdp),
+                           (self.dCdm, self.dCds, self.dCdp)):
             if Jm is None:
                 out.append(None)
                 continue

@@ -123,9 +123,10 @@ def squash_with_gain(m, s, scale, derivatives: bool = False):
     m = np.asarray(m, dtype=np.float64).reshape(-1)
     s = np.asarray(s, dtype=np.float64)
     D = m.size
-    e = np.broadcast_to(np.asarray(scale, dtype=np.float64), (D,))
-    if D == 1:
-        return _scalar(float(m[0]), float(s[0, 0]), float(e[0]), derivatives)
+    scale = np.asarray(scale, dtype=np.float64)
+    if D == 1 and scale.shape in ((), (1,)):
+        return _scalar(float(m[0]), float(s[0, 0]), float(scale.reshape(-1)[0]), derivatives)
+    e = np.broadcast_to(scale, (D,))
     v = np.diag(s)
     K = _K
     a, c, A, Bf = K.a, K.c, K.A, K.Bf
