@@ -66,6 +66,14 @@ def _all_true(D: int) -> np.ndarray:
     return a
 
 
+@lru_cache(maxsize=None)
+def _ones(shape: tuple[int, ...]) -> np.ndarray:
+    """An array of ones, cached and read-only (the pair products' constant columns)."""
+    a = np.ones(shape)
+    a.flags.writeable = False
+    return a
+
+
 def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Positions of the pairs ``a == b`` (the variance term's pairs)."""
     return np.flatnonzero(a == b)
@@ -171,7 +179,7 @@ def _pair_chunk(sl, *, ia, ib, same, lam, lam_sum, sqAR, sqA_outerR, FR, ldR, nu
     al = logk[:, a] + 0.5 * (zaR * ua).sum(-1) - 0.5 * ldR[:, sl, None]
     ga = logk[:, b] + 0.5 * (zbR * ub).sum(-1)
     # log(|R|^-1/2 Q_ij) = al_i + ga_j + ua_i . zb_j, as one matrix product
-    one = np.ones(al.shape + (1,))
+    one = _ones(al.shape + (1,))
     GQ = np.concatenate([ua, al[..., None], one], axis=-1) @ np.concatenate([zbR, one, ga[..., None]], axis=-1).mT
     np.exp(GQ, out=GQ)                                  # |R|^-1/2 Q
     whole = sl.start == 0 and sl.stop == ia.size
@@ -194,7 +202,7 @@ def _pair_chunk(sl, *, ia, ib, same, lam, lam_sum, sqAR, sqA_outerR, FR, ldR, nu
         for k, wq in zip(same, WQ):
             GQ[:, k] -= wq
     r = GQ.sum(-1)                                      # (B,k,P)
-    c = (np.ones(GQ.shape[:-2] + (1, GQ.shape[-2])) @ GQ)[..., 0, :]  # column sums, contiguous
+    c = (_ones(GQ.shape[:-2] + (1, GQ.shape[-2])) @ GQ)[..., 0, :]  # column sums, contiguous
     Esum = r.sum(-1)
     out["E"] = Esum
     A = lam_sum[sl]
