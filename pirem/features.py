@@ -144,10 +144,10 @@ def augment_moments(m, s, angle_idx, derivatives: bool = False, cross: bool = Tr
     out: tuple = (M, S, C)
     if derivatives:
         g = _geometry(n, idx)
-        dMdm = np.repeat(g.dMdm[None], Bn, axis=0)
+        dMdm = g.dMdm[None].copy() if Bn == 1 else np.repeat(g.dMdm[None], Bn, axis=0)
         dMds = np.zeros((Bn, E, n, n))
         dSdm = np.zeros((Bn, E, E, n))
-        dSds = np.repeat(g.dSds[None], Bn, axis=0)
+        dSds = g.dSds[None].copy() if Bn == 1 else np.repeat(g.dSds[None], Bn, axis=0)
         if dd is not None:
             dmu_dm, dmu_ds, dSf_dm, dSf_ds, dCf_dm, dCf_ds = dd
             dMdm[:, n:] = dmu_dm
