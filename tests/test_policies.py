@@ -219,3 +219,28 @@ def test_trig_policy_derivatives():
     m = np.array([0.3, 2.5])
     s = np.array([[0.04, 0.01], [0.01, 0.03]])
     _check_derivs(pol, m, s, lambda: TrigInputPolicy.from_dict(pol.to_dict()))
+
+
+def test_trig_policy_cholesky_solves():
+    """The policy's ``cov[z]^{-1}`` solves by LAPACK directly: oracle the residual of
+    ``a x = b``, and scipy's ``cho_factor``/``cho_solve`` (the same routines) to the last bit;
+    a matrix that is not positive definite raises ``LinAlgError`` (the failure policy search
+    counts), also from ``propagate_features`` on a deterministic feature Gaussian."""
+    from scipy.linalg import cho_factor, cho_solve
+
+    from pirem.control.policies import _cholesky_lower, _cholesky_solve
+
+    rng = np.random.default_rng(37)
+    G = rng.normal(size=(3, 3))
+    a = G @ G.T + 0.1 * np.eye(3)
+    b = rng.normal(size=(3, 83))
+    x = _cholesky_solve(_cholesky_lower(a), b)
+    np.testing.assert_allclose(a @ x, b, atol=1e-12 * np.abs(b).max() * np.linalg.cond(a))
+    np.testing.assert_array_equal(x, cho_solve(cho_factor(a, lower=True, check_finite=False), b, check_finite=False))
+    with pytest.raises(np.linalg.LinAlgError):
+        _cholesky_lower(np.diag([1.0, -1.0, 1.0]))
+    pol = _trig_policy(rng)
+    My = np.array([0.3, 2.5, np.sin(2.5), np.cos(2.5)])
+    K = pol.n_raw
+    with pytest.raises(np.linalg.LinAlgError):
+        pol.propagate_features(My, np.zeros((4, 4)), np.zeros((4, K)), np.zeros((4, 4, K)))

@@ -190,3 +190,22 @@ def test_quadratic_cost_derivatives():
     v = cost.running(Xb, Ub, 1)
     ref = [0.5 * (x - xt[1]) @ Q @ (x - xt[1]) + 0.5 * (u - ut) @ R @ (u - ut) for x, u in zip(Xb, Ub)]
     np.testing.assert_allclose(v, ref)
+
+
+def test_squash_with_gain_scale_shapes():
+    """One control: a scalar scale and a ``(1,)`` scale give the same moments bit for bit
+    (the scalar path), equal to the general path's formula at ``D = 2`` with an inactive
+    second control; a scale that does not broadcast to the controls is an error."""
+    from pirem.control.squash import squash_with_gain
+
+    m, s = np.array([0.4]), np.array([[0.3]])
+    a = squash_with_gain(m, s, 2.0, derivatives=True)
+    b = squash_with_gain(m, s, np.array([2.0]), derivatives=True)
+    for x, y in zip(a[:3] + a[4:], b[:3] + b[4:]):
+        np.testing.assert_array_equal(x, y)
+    two = squash_with_gain(np.array([0.4, -1.0]), np.diag([0.3, 0.2]), np.array([2.0, 1.0]))
+    np.testing.assert_allclose(a[0], two[0][:1], rtol=1e-12)
+    np.testing.assert_allclose(a[1], two[1][:1, :1], rtol=1e-12)
+    np.testing.assert_allclose(a[2], two[2][:1], rtol=1e-12)
+    with pytest.raises(ValueError):
+        squash_with_gain(m, s, np.array([[2.0]]))
