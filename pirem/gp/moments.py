@@ -66,9 +66,10 @@ def _all_true(D: int) -> np.ndarray:
     return a
 
 
-@lru_cache(maxsize=None)
+@lru_cache(maxsize=64)
 def _ones(shape: tuple[int, ...]) -> np.ndarray:
-    """An array of ones, cached and read-only (the pair products' constant columns)."""
+    """An array of ones, cached and read-only (the pair products' constant columns; one per
+    batch and chunk shape)."""
     a = np.ones(shape)
     a.flags.writeable = False
     return a
