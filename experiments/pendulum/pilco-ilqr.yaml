@@ -20,6 +20,11 @@ ilqr:
   # Propagate the belief with the previous search's feedback K^mu on x - mu: without it the
   # open-loop covariance explodes at the unstable upright and iLQR lets the mean fall.
   belief_feedback: true
+  # A plan that stalls (<= 2 iLQR iterations) after a failed rollout is a local optimum the warm
+  # start keeps (e.g. a swing that falls over and arrives upright the other way only at the
+  # horizon's end): three more runs from perturbed zero controls, the lowest predicted cost wins.
+  belief_restarts: 3
+  belief_restart_centre: zero
 gp: {restarts: 1, max_iter: 200, sparse_above: 400, n_inducing: 100}
 stop:
   max_rollouts: 10
