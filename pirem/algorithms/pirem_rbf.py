@@ -19,7 +19,11 @@ inputs ``[x^a, u^a, Dx, Du]``, targets ``Dx_{t+1} - Dx_t``, eqs. 2.58-2.62) of a
 rollouts trains the GP; the residual ``Dx_t ~ N(mu_t, Sigma_t)`` is predicted by moment
 matching with the deterministic ``x^a_t, u^a_t`` inputs (zero variance), the cost is the
 saturating cost of ``x^a_t + Dx_t`` (the moving target of eq. 2.67), and the residual
-RBF policy ``pi~_r(Dx)`` is optimised by L-BFGS-B with the analytic gradient.
+RBF policy ``pi~_r(Dx)`` is optimised by L-BFGS-B with the analytic gradient, warm-started from
+the previous iteration's; with ``policy.restarts`` (not in the thesis) further searches start
+from fresh random residual policies and the lowest expected cost wins (as PILCO's), in
+``policy.search_workers`` processes (:mod:`~pirem.algorithms.parallel_searches`, the same result
+for any number).
 
 Superposition: the real control is ``u_t = u_max sigma(p^a_t + pi~_r(x_t - x^a_t))``
 (:class:`~pirem.control.policies.ResidualPolicy`), i.e. ``u^a_t`` plus a residual
@@ -44,11 +48,12 @@ from .costs import DeterministicCost, deterministic_cost, saturating_cost
 from ..dataset import gp_snapshot, training_set
 from .ilqr_plan import plan_on_model
 from .loop import Plan
+from .parallel_searches import run_searches
 from .pilco import (fit_dynamics_gp, init_rbf_policy, optimise_policy, policy_input_mask, search_from_previous,
                     search_record, start_distribution)
 from .policy_search import ResidualTask, deterministic_cost_and_grad, expected_cost, predict_trajectory, prepare_gp
 
-__all__ = ["Pirem", "optimise_approximate_policy", "sigma_points"]
+__all__ = ["Pirem", "optimise_approximate_policy", "policy_on_plan", "sigma_points"]
 
 
 def sigma_points(mean, std) -> np.ndarray:
@@ -73,7 +78,14 @@ def optimise_approximate_policy(spec: ExperimentSpec, model: Model, u_max, rng, 
        distribution (its std ``policy.approx_start_std``, default ``start.std``), with exact
        forward tangents through the model's finite-difference Jacobians.
 
-    Returns ``(policy, OptimResult of step 3, iLQR result)``.
+    With ``policy.restarts`` (not in the thesis) steps 2-3 run ``1 + restarts`` times, each
+    from its own draw of centres on the one iLQR plan (:func:`policy_on_plan`), and the lowest
+    refined cost wins: the fitted network follows the iLQR swing-up too poorly to start from
+    (its closed loop stays down), so a single refinement can end in a policy that spins through
+    upright on the model (docs/pendulum-study.md).  The refinements run in
+    ``policy.search_workers`` processes (the same result for any number).
+
+    Returns ``(policy, OptimResult of the winning step 3, iLQR result)``.
     """
     cost = cost or saturating_cost(spec)
     T = spec.horizon
@@ -90,25 +102,39 @@ def optimise_approximate_policy(spec: ExperimentSpec, model: Model, u_max, rng, 
     else:
         plan_cost = deterministic_cost(spec)
     lq = plan_on_model(spec, model, plan_cost, u_max)
-    N = spec.policy.n_basis
-    idx = np.unique(np.linspace(0, T, N).round().astype(int))
-    idx = np.concatenate([idx, rng.choice(np.setdiff1d(np.arange(T), idx), size=max(0, N - idx.size), replace=False)])
-    idx = np.minimum(idx, T - 1)[:N]
-    states = lq.x[idx] + 1e-3 * rng.standard_normal((idx.size, m0.size))
-    std = np.std(lq.x, axis=0)
-    std = np.where(std > 1e-6, std, 1.0)
-    active = policy_input_mask(spec, u_max)
-    policy = RBFPolicy(states, inverse_squash(lq.u[idx], u_max),
-                       pin_inactive(np.tile(np.log(0.5 * std), (u_max.size, 1)), active, std), u_max, active=active)
+    policies = [policy_on_plan(lq, spec.policy.n_basis, u_max, policy_input_mask(spec, u_max), rng)
+                for _ in range(1 + spec.policy.restarts)]
     a = spec.policy.approx_start_std
     X0 = sigma_points(m0, spec.start.std_vector() if a is None else a)
+    max_iter = max_iter or spec.policy.approx_max_iter
 
     def objective(pol):
         out = deterministic_cost_and_grad(pol, model, X0, T, cost)
         return out["J"], out["grad"]
 
-    res = optimise_policy(policy, objective, max_iter or spec.policy.approx_max_iter)
+    results = run_searches([lambda p=p: optimise_policy(p, objective, max_iter) for p in policies],
+                           spec.policy.search_workers)
+    best = int(np.argmin([r.cost for r in results]))   # the first of equal costs
+    policy, res = policies[best], results[best]
+    policy.set_params(res.theta)   # a worker's search left its parameters in the worker
     return policy, res, lq
+
+
+def policy_on_plan(lq, n_basis: int, u_max: np.ndarray, active, rng) -> RBFPolicy:
+    """A squashed RBF policy seeded on an iLQR plan ``lq`` (``x (T+1, n)``, ``u (T, m)``):
+    ``n_basis`` centres on its states (evenly spaced steps, the rest drawn from ``rng``, plus
+    ``1e-3`` jitter), pseudo-targets the pre-squash values of their controls, length-scales
+    half the plan's state std."""
+    T, n = lq.u.shape[0], lq.x.shape[1]
+    idx = np.unique(np.linspace(0, T, n_basis).round().astype(int))
+    idx = np.concatenate([idx, rng.choice(np.setdiff1d(np.arange(T), idx), size=max(0, n_basis - idx.size),
+                                          replace=False)])
+    idx = np.minimum(idx, T - 1)[:n_basis]
+    states = lq.x[idx] + 1e-3 * rng.standard_normal((idx.size, n))
+    std = np.std(lq.x, axis=0)
+    std = np.where(std > 1e-6, std, 1.0)
+    return RBFPolicy(states, inverse_squash(lq.u[idx], u_max),
+                     pin_inactive(np.tile(np.log(0.5 * std), (u_max.size, 1)), active, std), u_max, active=active)
 
 
 class Pirem:
@@ -166,8 +192,9 @@ class Pirem:
         t_gp = time.perf_counter() - t0
         self.log_hyp = np.array(gp.log_hyp)
         dxs = np.concatenate([r.x[: nom.u_a.shape[0] + 1] - nom.x_a[: r.x.shape[0]] for r in history])
-        inner = init_rbf_policy(spec.policy.n_basis, dxs, self.u_max, rng,
-                                active=policy_input_mask(spec, self.u_max))
+        inner, *fresh = [init_rbf_policy(spec.policy.n_basis, dxs, self.u_max, rng,
+                                         active=policy_input_mask(spec, self.u_max))
+                         for _ in range(1 + spec.policy.restarts)]
         m0, s0 = start_distribution(spec)
         dm0 = m0 - nom.x_a[0]
         T = min(spec.horizon, nom.u_a.shape[0])
@@ -177,7 +204,14 @@ class Pirem:
         def objective(pol):
             return expected_cost(pol, g, dm0, s0, T, self.cost, residual=task)
 
-        res, flat = search_from_previous(inner, self.theta, objective, spec.policy.max_iter)
+        max_iter, previous, warm = spec.policy.max_iter, self.theta, inner
+        searches = [lambda: search_from_previous(warm, previous, objective, max_iter)]
+        searches += [lambda p=p: (optimise_policy(p, objective, max_iter), False) for p in fresh]
+        (res, flat), *others = run_searches(searches, spec.policy.search_workers)
+        for p, (other, _) in zip(fresh, others):
+            if other.cost < res.cost:
+                inner, res = p, other
+        inner.set_params(res.theta)   # a worker's search left its parameters in the worker
         self.theta = inner.get_params()
         elapsed = time.perf_counter() - t0
         mean, cov, J = predict_trajectory(inner, g, dm0, s0, T, self.cost, residual=nom)
@@ -186,4 +220,4 @@ class Pirem:
                     prediction=(mean, cov),
                     gp_snapshot=gp_snapshot(gp, data, X),
                     record=search_record("pirem", res, J, t_gp, elapsed - t_gp, X.shape[0],
-                                         flat_warm_start=flat))
+                                         restarts=spec.policy.restarts or None, flat_warm_start=flat))
