@@ -15,7 +15,12 @@ cost:                        # 1 - exp(-d^2 / (2 width^2)) on [dtheta, sin theta
   weights: [0.0, 1.0]        # dtheta free; the angle weight acts on (sin, cos): tip distance
 ilqr: {max_iter: 30, tol: 1.0e-4}     # iLQR seed of the approximate-model policy
 gp: {restarts: 1, max_iter: 100, sparse_above: 400, n_inducing: 100}
-policy: {kind: rbf, n_basis: 15, max_iter: 30, approx_max_iter: 40}
+# restarts (not in the thesis): both policy searches run from 1 + 2 draws and the lowest cost wins:
+# the approximate-model policy from three draws of centres on the iLQR swing-up (with one draw
+# seeds 3, 4 and 8 kept a policy that spins through upright on the model, a nominal no residual
+# recovers: seed 3 never held), the residual search from the warm start and two fresh random
+# residual policies.  Seeds 0-4: 5, 4, 4, 3, 4 rollouts (one draw: 1, 4, 1, x, 6); docs/pendulum-study.md.
+policy: {kind: rbf, n_basis: 15, max_iter: 30, approx_max_iter: 40, restarts: 2}
 stop:
   max_rollouts: 10
   initial_random_rollouts: 1
