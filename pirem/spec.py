@@ -376,10 +376,11 @@ class PolicySpec(Strict):
         1.0, gt=0.0, description="PILCO: initial RBF length-scales as this fraction of the std of the "
         "visited states (1: the data's std)")
     restarts: int = Field(
-        0, ge=0, description="PILCO: extra policy searches per iteration from fresh random policies "
-        "(besides the warm start); the lowest expected cost wins (not in the thesis)")
+        0, ge=0, description="PILCO and PIREM: extra policy searches per iteration from fresh random policies "
+        "(besides the warm start; PIREM also refines its approximate-model policy from this many more draws "
+        "of centres); the lowest cost wins (not in the thesis)")
     search_workers: int = Field(
-        1, ge=1, description="PILCO: processes running the warm-started search and the restarts at once "
+        1, ge=1, description="PILCO and PIREM: processes running the warm-started search and the restarts at once "
         "(forked; the results are the same for any value, only the wall time changes; 1: one after another)")
     approx_start_std: float | list[float] | None = Field(
         None, description="PIREM: std (scalar or one per state) of the start distribution whose 2n+1 sigma "
