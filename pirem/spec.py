@@ -579,6 +579,9 @@ def _check_algorithm_keys(spec: ExperimentSpec) -> None:
     if spec.ilqr.model_feedback != "state" and algorithm != "pirem-ilqr-closed":
         raise ValueError(f"ilqr.model_feedback: {spec.ilqr.model_feedback} is closed-loop PIREM-iLQR's, "
                          f"not {algorithm}'s")
+    if spec.gp.residual_prior != "zero" and not algorithm.startswith("pirem-ilqr"):
+        raise ValueError(f"gp.residual_prior: {spec.gp.residual_prior} is the PIREM-iLQR residual GP's prior, "
+                         f"not {algorithm}'s")
     if p.input_groups and family != "rbf":
         raise ValueError(f"policy.input_groups shapes the RBF policy of pilco and pirem, not {algorithm}'s")
 

@@ -100,3 +100,15 @@ def test_a_folder_is_not_a_spec(tmp_path):
     with pytest.raises(SpecError) as e:
         load_spec(tmp_path)
     assert e.value.lines == [f"{tmp_path} is a folder; expected an experiment YAML file (see experiments/)"]
+
+
+@pytest.mark.parametrize("algorithm, ok", [("ilqr", False), ("pirem", False), ("pilco-ilqr", False),
+                                           ("pirem-ilqr-open", True), ("pirem-ilqr-closed", True)])
+def test_the_residual_prior_belongs_to_pirem_ilqr(tmp_path, algorithm, ok):
+    text = GOOD.replace("algorithm: ilqr", f"algorithm: {algorithm}") + "gp: {residual_prior: model}\n"
+    if ok:
+        assert load_spec(write(tmp_path, text)).gp.residual_prior == "model"
+        return
+    with pytest.raises(SpecError) as e:      # PIREM's RBF search would ignore it
+        load_spec(write(tmp_path, text))
+    assert any("gp.residual_prior: model is the PIREM-iLQR residual GP's prior" in line for line in e.value.lines)
