@@ -33,7 +33,7 @@ from .parallel_searches import run_searches
 from .policy_search import expected_cost, minimize_policy, predict_trajectory, prepare_gp
 
 __all__ = ["Pilco", "random_policy", "fit_dynamics_gp", "init_rbf_policy", "init_policy", "policy_input_mask",
-           "start_distribution", "search_from_previous"]
+           "start_distribution", "search_from_previous", "best_search"]
 
 
 def start_distribution(spec: ExperimentSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -190,6 +190,22 @@ def search_from_previous(policy, theta: np.ndarray | None, objective, max_iter: 
     return optimise_policy(policy, objective, max_iter), True
 
 
+def best_search(warm, fresh: list, theta: np.ndarray | None, objective, max_iter: int, workers: int):
+    """The warm-started search (:func:`search_from_previous` from ``theta``) and one search from
+    each of the ``fresh`` random policies, in ``workers`` processes (the same result for any
+    number); the lowest cost wins, the warm start on ties.  Returns ``(policy, OptimResult, flat)``
+    with the winner's parameters set on its policy."""
+    searches = [lambda: search_from_previous(warm, theta, objective, max_iter)]
+    searches += [lambda p=p: (optimise_policy(p, objective, max_iter), False) for p in fresh]
+    (res, flat), *others = run_searches(searches, workers)
+    policy = warm
+    for p, (other, _) in zip(fresh, others):
+        if other.cost < res.cost:
+            policy, res = p, other
+    policy.set_params(res.theta)   # a worker's search left its parameters in the worker
+    return policy, res, flat
+
+
 class Pilco:
     """Algorithm 1: GP dynamics, moment-matching policy evaluation, L-BFGS policy search."""
 
@@ -230,16 +246,9 @@ class Pilco:
         def objective(pol):
             return expected_cost(pol, g, m0, s0, T, self.cost, self.angle_idx)
 
-        max_iter, previous = spec.policy.max_iter, self.theta
         fresh = [init_policy(spec, states, self.u_max, rng) for _ in range(spec.policy.restarts)]
-        warm = policy
-        searches = [lambda: search_from_previous(warm, previous, objective, max_iter)]
-        searches += [lambda p=p: (optimise_policy(p, objective, max_iter), False) for p in fresh]
-        (res, flat), *others = run_searches(searches, spec.policy.search_workers)
-        for p, (other, _) in zip(fresh, others):
-            if other.cost < res.cost:
-                policy, res = p, other
-        policy.set_params(res.theta)   # a worker's search left its parameters in the worker
+        policy, res, flat = best_search(policy, fresh, self.theta, objective, spec.policy.max_iter,
+                                        spec.policy.search_workers)
         self.theta = policy.get_params()
         elapsed = time.perf_counter() - t0
         mean, cov, J = predict_trajectory(policy, g, m0, s0, T, self.cost, self.angle_idx)

@@ -49,7 +49,7 @@ from ..dataset import gp_snapshot, training_set
 from .ilqr_plan import plan_on_model
 from .loop import Plan
 from .parallel_searches import run_searches
-from .pilco import (fit_dynamics_gp, init_rbf_policy, optimise_policy, policy_input_mask, search_from_previous,
+from .pilco import (best_search, fit_dynamics_gp, init_rbf_policy, optimise_policy, policy_input_mask,
                     search_record, start_distribution)
 from .policy_search import ResidualTask, deterministic_cost_and_grad, expected_cost, predict_trajectory, prepare_gp
 
@@ -204,14 +204,8 @@ class Pirem:
         def objective(pol):
             return expected_cost(pol, g, dm0, s0, T, self.cost, residual=task)
 
-        max_iter, previous, warm = spec.policy.max_iter, self.theta, inner
-        searches = [lambda: search_from_previous(warm, previous, objective, max_iter)]
-        searches += [lambda p=p: (optimise_policy(p, objective, max_iter), False) for p in fresh]
-        (res, flat), *others = run_searches(searches, spec.policy.search_workers)
-        for p, (other, _) in zip(fresh, others):
-            if other.cost < res.cost:
-                inner, res = p, other
-        inner.set_params(res.theta)   # a worker's search left its parameters in the worker
+        inner, res, flat = best_search(inner, fresh, self.theta, objective, spec.policy.max_iter,
+                                       spec.policy.search_workers)
         self.theta = inner.get_params()
         elapsed = time.perf_counter() - t0
         mean, cov, J = predict_trajectory(inner, g, dm0, s0, T, self.cost, residual=nom)
