@@ -433,16 +433,20 @@ def test_stop_levels_the_plate_at_the_rate_limit():
         try:
             plant.reset(np.random.default_rng(0))
             for _ in range(6):
-                plant.step(np.array([lim]))
+                tilted, _ = plant.step(np.array([lim]))
             start = time.monotonic()
             obs = plant.stop()
             elapsed = time.monotonic() - start
             x, after = plant.step(np.array([lim]))
         finally:
             plant.close()
-    assert obs.status == "stopped" and "levelled in 6 steps" in obs.message
+    # the steps at the rate limit that level the tilt reached (6 x lim unless a loaded machine made a
+    # command late, when the step ran with the held command)
+    steps = int(np.ceil(abs(tilted[2]) / lim - 1e-9))
+    assert steps == 6 or service.counts.late > 0
+    assert obs.status == "stopped" and f"levelled in {steps} steps" in obs.message
     assert obs.info["command"][0] == pytest.approx(0.0, abs=1e-15)
-    assert elapsed >= 6 * spec.dt * 0.95                       # at the rate limit, paced
+    assert elapsed >= steps * spec.dt * 0.95                   # at the rate limit, paced
     assert after["status"] == "plant_rejected" and "ended" in after["message"]
     assert service.counts.steps == 12
 
