@@ -37,7 +37,6 @@ def first_rollout(spec):
     return alg, rollout
 
 
-@pytest.mark.fast
 def test_residual_restarts_keep_the_lowest_expected_cost():
     """Oracle: the residual searches run one after another by hand from the same generator
     (GP fit, then 1 + R random residual policies, each searched on its own): the plan keeps
@@ -86,7 +85,6 @@ def model_cost(policy, spec, model, cost):
     return deterministic_cost_and_grad(policy, model, X0, spec.horizon, cost, gradient=False)["J"]
 
 
-@pytest.mark.fast
 def test_approximate_policy_restarts_keep_the_lowest_refinement():
     """Oracle: each draw of centres refined on its own, one after another, from the same
     generator; the returned policy is the one of lowest closed-loop model cost (recomputed by
@@ -123,7 +121,6 @@ def test_approximate_policy_restarts_keep_the_lowest_refinement():
     assert res2.cost == res.cost
 
 
-@pytest.mark.fast
 def test_no_restarts_is_the_single_refinement():
     """``restarts: 0`` draws and refines once: the first draw of the generator, refined."""
     spec = small_spec(0)
