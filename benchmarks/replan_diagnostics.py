@@ -127,7 +127,8 @@ def receding_horizon_of(run: Path, k: int, every: int, iterations: int) -> Reced
     exp = build_experiment(spec)
     try:
         alg = exp.algorithm
-        x_a, u_a = alg.nominal()[0].x, alg.nominal()[0].u
+        nominal = alg.nominal()[0]
+        x_a, u_a = nominal.x, nominal.u
         G = alg.prior_gains() if spec.gp.residual_prior == "model" else None
         u_max = exp.u_max
     finally:

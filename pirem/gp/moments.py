@@ -253,8 +253,11 @@ def se_moments(f: SEFunction, m, s, *, derivatives: bool = False, rows=None, par
     B, D = m.shape
     E, P, _ = X.shape
     rows = _arange(D) if rows is None else np.asarray(rows)
-    nonzero_rows = (s != 0.0).any(axis=1) if factorise else None  # (B,D)
-    random = _all_true(D) if not factorise else nonzero_rows[0] if B == 1 else nonzero_rows.any(axis=0)
+    if factorise:                                       # the dimensions random in some row
+        nonzero = (s != 0.0).any(axis=1)                # (B,D)
+        random = nonzero[0] if B == 1 else nonzero.any(axis=0)
+    else:
+        random = _all_true(D)
     full = bool(random.all())
     rnd, det = (_arange(D), _EMPTY) if full else (np.flatnonzero(random), np.flatnonzero(~random))
     Dr = rnd.size
