@@ -184,6 +184,10 @@ class BallPlateSystem(Strict):
     rate_limit_deg_s: float = Field(6.0, gt=0.0, description="maximum tilt rate per axis [deg/s]")
     ball: Literal["rigid", "sponge", "water", "rice"] = "sponge"
     ball_radius: float = Field(0.10, gt=0.0)
+    sponge_vertices: Literal[42, 92, 162] = Field(
+        92, description="vertices of the sponge's geodesic mesh (10 f^2 + 2); its facets, ~21 deg apart at 92, "
+        "make the shell spring back after a braking stop at 2.75 times the rigid ball's acceleration, 1.28 at 162, "
+        "at twice the simulation time (benchmarks/sponge_mesh.py)")
     mount: Literal["plate", "kuka"] = "plate"
     plate_half_extent: float = Field(1.0, gt=0.0, description="half side length of the square plate [m]")
     fence_height: float = Field(0.05, ge=0.0)
@@ -204,6 +208,12 @@ class BallPlateSystem(Strict):
         "filter's constant-acceleration model [m/s^3] (the rolling ball's jerk at the 6 deg/s tilt "
         "rate limit is 0.73 m/s^3)")
     remote: RemoteSpec | None = Field(None, description="serve the plant over the network (default: embedded)")
+
+    @model_validator(mode="after")
+    def _sponge_mesh(self) -> "BallPlateSystem":
+        if self.sponge_vertices != 92 and self.ball != "sponge":
+            raise ValueError(f"sponge_vertices: {self.sponge_vertices} is for ball: sponge, not {self.ball}")
+        return self
 
     @model_validator(mode="after")
     def _kalman_needs_noise(self) -> "BallPlateSystem":

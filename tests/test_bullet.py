@@ -204,6 +204,24 @@ def test_sponge_rolls_slower_than_rigid():
     assert 0.2 * acc["rigid"] < acc["sponge"] < 0.85 * acc["rigid"]
 
 
+@pytest.mark.parametrize("frequency", [None, 2, 4])
+def test_the_sponge_mesh_has_the_configured_vertices(frequency):
+    """``soft_mesh_frequency`` f gives the geodesic sphere's 10 f^2 + 2 vertices (default 3: 92),
+    on the ball's radius around its centre once settled (to 10 %: the contact flattens under
+    the ball's weight)."""
+    pl = plant(ball="sponge", soft_mesh_frequency=frequency, start_mean=(0.3, 0.0, 0.0, 0.0, 0.0, 0.0))
+    try:
+        pl.reset(np.random.default_rng(0))
+        verts = balls.soft_vertices(pl.client, pl.ball)
+    finally:
+        pl.close()
+    f = 3 if frequency is None else frequency
+    assert verts.shape == (10 * f * f + 2, 3)
+    r = np.linalg.norm(verts - verts.mean(axis=0), axis=1)
+    np.testing.assert_allclose(r, pl.cfg.radius, rtol=0.10)
+    assert np.median(r) == pytest.approx(pl.cfg.radius, rel=0.02)
+
+
 def test_same_seed_same_rollout_other_seed_other_noise():
     def run(seed, kind):
         spec = _spec(dims=2, ball=kind, noise=0.002, horizon=12)

@@ -234,10 +234,11 @@ def create_lumpy_ball(client: int, radius: float, position: np.ndarray, rng: np.
 
 
 def create_soft_ball(client: int, kind: str, radius: float, position: np.ndarray,
-                     workdir: Path) -> int:
-    """Load a soft ball of ``kind`` (a geodesic-sphere shell) centred at ``position``."""
+                     workdir: Path, mesh_frequency: int | None = None) -> int:
+    """Load a soft ball of ``kind`` (a geodesic-sphere shell) centred at ``position``; its mesh
+    at geodesic frequency ``mesh_frequency`` (default: the kind's own)."""
     params = SOFT_BALLS[kind]
-    v, f = geodesic_sphere(params.frequency, radius)
+    v, f = geodesic_sphere(params.frequency if mesh_frequency is None else mesh_frequency, radius)
     # one file per process: forked evaluation workers share the plant's folder and load at once
     path = write_obj(Path(workdir) / f"{kind}_ball_{os.getpid()}.obj", v, f)
     pos = np.asarray(position, dtype=float).copy()
@@ -275,16 +276,17 @@ class Ball:
 
 
 def place_ball(client: int, kind: str, radius: float, centre: np.ndarray, rot: np.ndarray, velocity: np.ndarray,
-               workdir: Path, rng: np.random.Generator) -> Ball:
+               workdir: Path, rng: np.random.Generator, mesh_frequency: int | None = None) -> Ball:
     """A ball of ``kind`` at ``centre`` moving at ``velocity (2,)`` in the coordinates of the
     plate of rotation ``rot``; a rigid ball rolls (spin ``n x v / r``), so does the water ball's
-    shell (its fill moves along without spinning), a soft one slides."""
+    shell (its fill moves along without spinning), a soft one slides (its mesh at
+    ``mesh_frequency``, default the kind's own)."""
     v_world = rot @ np.array([velocity[0], velocity[1], 0.0])
     w_world = np.cross(rot[:, 2], v_world) / radius
     if kind == "water":
         return Ball(client, create_water_ball(client, radius, centre, v_world, w_world, WATER_BALL), False)
     if kind in SOFT_BALLS:
-        body = create_soft_ball(client, kind, radius, centre, workdir)
+        body = create_soft_ball(client, kind, radius, centre, workdir, mesh_frequency)
         if np.any(velocity):
             p.resetBaseVelocity(body, linearVelocity=list(v_world), physicsClientId=client)
         return Ball(client, body, True)

@@ -70,6 +70,9 @@ class BulletConfig:
     start_std: tuple[float, ...] = ()
     #: a soft ball whose vertices spread beyond this many radii from the centroid exploded
     explode_factor: float = 3.0
+    #: geodesic frequency of a soft ball's mesh (10 f^2 + 2 vertices; None: the kind's own, 3:
+    #: 92 vertices); ``benchmarks/sponge_mesh.py`` measures what the facets do
+    soft_mesh_frequency: int | None = None
 
 
 def plant_from_spec(spec: Any) -> "BulletBallPlate":
@@ -83,6 +86,7 @@ def plant_from_spec(spec: Any) -> "BulletBallPlate":
         kalman_accel_std=s.kalman_accel_std, kalman_jerk_std=s.kalman_jerk_std, physics_hz=s.physics_hz,
         rate_limit=float(np.deg2rad(s.rate_limit_deg_s)),
         start_mean=tuple(spec.start.mean), start_std=tuple(spec.start.std_vector()),
+        soft_mesh_frequency={42: 2, 92: 3, 162: 4}[s.sponge_vertices],
     )
     return BulletBallPlate(cfg)
 
@@ -236,7 +240,8 @@ class BulletBallPlate:
         self.mount.place(tilt0)
         origin, rot = self.mount.pose()
         centre = origin + rot @ np.array([pos0[0], pos0[1], cfg.radius + 0.002])
-        self._ball = place_ball(self.client, cfg.ball, cfg.radius, centre, rot, vel0, self._workdir, rng)
+        self._ball = place_ball(self.client, cfg.ball, cfg.radius, centre, rot, vel0, self._workdir, rng,
+                                cfg.soft_mesh_frequency)
         obs, meas, vel0_est = self._settle()
         self._ready = True
         status, message = self._check(obs)
