@@ -27,6 +27,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from pirem.store import RunReader  # noqa: E402
+from pirem.store.reader import META_FILE  # noqa: E402
 from pirem.systems.bullet.plant import BulletBallPlate, BulletConfig  # noqa: E402
 
 G_RIGID = 5.0 / 7.0 * 9.81
@@ -86,10 +88,8 @@ def kick(frequency: int, drive_deg: float = 4.0, brake_deg: float = 2.0) -> tupl
 
 def stored_kicks(runs: Path) -> np.ndarray:
     """``(a, a_rigid)`` per stored evaluation episode (after iteration 0) that turns near the centre."""
-    from pirem.store import RunReader
-
     rows = []
-    for run in sorted(p for p in runs.iterdir() if (p / "meta.mcap").exists()):
+    for run in sorted(p for p in runs.iterdir() if (p / META_FILE).exists()):
         reader = RunReader(run)
         dt = reader.metadata()["spec"]["dt"]
         for ro in reader.rollouts(kind="eval"):

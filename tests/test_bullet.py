@@ -13,6 +13,7 @@ from pirem.spec import parse_spec  # noqa: E402
 from pirem.systems import make_system, run_episode  # noqa: E402
 from pirem.systems.ball_plate import GRAVITY, BallPlateModel  # noqa: E402
 from pirem.systems.bullet import balls  # noqa: E402
+from pirem.systems.bullet.mesh import geodesic_frequency, geodesic_sphere  # noqa: E402
 from pirem.systems.bullet.plant import BulletBallPlate, BulletConfig, tilt_from_rotation, tilt_rotation  # noqa: E402
 
 DT = 1.0 / 40.0
@@ -202,6 +203,14 @@ def test_sponge_rolls_slower_than_rigid():
         acc[kind] = fitted_acceleration(xs)
     assert acc["rigid"] == pytest.approx(5.0 / 7.0 * GRAVITY * np.sin(th), rel=ROLLING_REL_TOL)
     assert 0.2 * acc["rigid"] < acc["sponge"] < 0.85 * acc["rigid"]
+
+
+@pytest.mark.fast
+def test_geodesic_frequency_inverts_the_mesh_vertex_count():
+    for f in range(1, 6):
+        assert geodesic_frequency(geodesic_sphere(f)[0].shape[0]) == f
+    with pytest.raises(ValueError, match="no geodesic sphere has 100 vertices"):
+        geodesic_frequency(100)
 
 
 @pytest.mark.parametrize("frequency", [None, 2, 4])

@@ -34,6 +34,14 @@ def icosphere(subdivisions: int = 2, radius: float = 1.0) -> tuple[np.ndarray, n
     return radius * np.asarray(v), np.asarray(faces, dtype=int)
 
 
+def geodesic_frequency(vertices: int) -> int:
+    """The frequency ``f`` of the geodesic sphere with ``vertices = 10 f^2 + 2`` vertices."""
+    f = int(round(np.sqrt((vertices - 2) / 10)))
+    if f < 1 or 10 * f * f + 2 != vertices:
+        raise ValueError(f"no geodesic sphere has {vertices} vertices (10 f^2 + 2: 12, 42, 92, 162, ...)")
+    return f
+
+
 def geodesic_sphere(frequency: int = 3, radius: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Geodesic sphere: every icosahedron face split into ``frequency^2`` triangles.
 

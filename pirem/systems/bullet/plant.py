@@ -28,6 +28,7 @@ import pybullet as p
 from ..base import STATUS_OK
 from .actuator import Actuator
 from .balls import BALL_KINDS, SOFT_BALLS, Ball, place_ball
+from .mesh import geodesic_frequency
 from .mount import FENCE_THICKNESS, PLATE_THICKNESS, make_mount, tilt_from_rotation, tilt_rotation
 from .sensor import Sensor
 
@@ -86,7 +87,7 @@ def plant_from_spec(spec: Any) -> "BulletBallPlate":
         kalman_accel_std=s.kalman_accel_std, kalman_jerk_std=s.kalman_jerk_std, physics_hz=s.physics_hz,
         rate_limit=float(np.deg2rad(s.rate_limit_deg_s)),
         start_mean=tuple(spec.start.mean), start_std=tuple(spec.start.std_vector()),
-        soft_mesh_frequency={42: 2, 92: 3, 162: 4}[s.sponge_vertices],
+        soft_mesh_frequency=geodesic_frequency(s.sponge_vertices),
     )
     return BulletBallPlate(cfg)
 
