@@ -1,10 +1,15 @@
 # The thesis' Bullet study (3.2.1) on a DEFORMABLE ball: "a ball-on-plate scenario where a
 # deformable object is requested to be brought to the center", whose rolling the approximate
 # model gets only roughly right.  The ball is PyBullet's sponge (a stiff, consistent mass-spring
-# ball that rolls at ~45-70 % of the rigid ball's 5/7 g sin theta and sticks until ~3.9 deg of
+# ball that rolls at ~45-70 % of the rigid ball's 5/7 g sin theta and sticks until ~3.8 deg of
 # tilt): of the soft balls it is the one the thesis' words fit, a deformable ball whose residual
 # against the rolling model is systematic (the water ball is a heavy shell, the rice ball a lumpy
-# rigid polyhedron, both studied on the robot).  experiments/ball_plate_1d_rigid/ is the
+# rigid polyhedron, both studied on the robot).  Its shell has 162 vertices: on the coarser
+# 92-vertex shell (facets ~21 deg apart) a ball rolled in at 9-12 cm/s keeps rocking on the level
+# plate at up to 8-10 cm/s for 1-2.5 s and springs back after a braking stop at 2.75 times the
+# rigid ball's acceleration, so no controller can leave it at rest (5 cm/s) but by the phase of
+# its rocking; the 162-vertex ball stays under 2.6 cm/s and springs back at 1.28 times
+# (benchmarks/sponge_mesh.py), as a foam ball does, at twice the simulation time.  experiments/ball_plate_1d_rigid/ is the
 # control study on the rigid ball, which the model describes exactly.
 # Start: placed by hand, N(0.60 m, 1 cm) per position coordinate.  Success: the policy holds --
 # at least 6 of 7 evaluation episodes from fresh start draws (never trained on) end at rest at
@@ -31,6 +36,7 @@ system:
   approx_model: rolling          # the Bullet experiments of the thesis used the rolling model
   rate_limit_deg_s: 6.0          # thesis value
   ball: sponge
+  sponge_vertices: 162            # a shell that comes to rest (see above)
   ball_radius: 0.10
   mount: plate
   plate_half_extent: 1.0
