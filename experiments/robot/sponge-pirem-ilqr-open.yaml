@@ -1,10 +1,12 @@
-# open-loop PIREM-iLQR (thesis Algorithm 4) on the KUKA-held plate with the sponge ball (92-vertex mass-spring shell, 0.2 kg)
+# open-loop PIREM-iLQR (thesis Algorithm 4) on the KUKA-held plate with the sponge ball (162-vertex mass-spring shell, 0.2 kg;
+# the plate study's: the 92-vertex shell rocks on this plate at 10-13 cm/s for 1-2 s after stopping,
+# benchmarks/sponge_mesh.py --settle)
 # Approximate model: tanh friction with a 3 deg rolling threshold (thesis fig. 3.3) and a rolling
 # resistance of 1 deg once the ball moves (system.friction_kinetic_deg; the thesis' model takes it
-# equal to the threshold).  Set down on the tilted KUKA plate the sponge accelerates at 1.00, 0.61
-# and 0.55 times 5/7 g sin(theta) at 2, 4 and 6 deg (0-2.7 deg of resistance), where the thesis'
-# model gives 0, 0.25 and 0.50; with it closed-loop PIREM-iLQR seed 0 missed in 10 rollouts, with
-# 1 deg it succeeded in 4.  At rest below the threshold the model has no gradient in the tilt, so
+# equal to the threshold).  The 1 deg was matched on the 92-vertex shell, which rolls like the
+# 162-vertex one once moving (0.5-0.7 times 5/7 g sin(theta); breakaway 3.8 deg): set down on the tilted
+# KUKA plate it accelerated at 1.00, 0.61 and 0.55 times 5/7 g sin(theta) at 2, 4 and 6 deg, where the
+# thesis' model gives 0, 0.25 and 0.50 (docs/notebook.md).  At rest below the threshold the model has no gradient in the tilt, so
 # iLQR starts from a ramp towards the centre (ilqr.init_control: -0.0013 rad per step, half the
 # rate limit); from zero it stops at once.
 extends: _base.yaml
@@ -12,6 +14,7 @@ name: robot-sponge-pirem-ilqr-open
 algorithm: pirem-ilqr-open
 system:
   ball: sponge
+  sponge_vertices: 162
 cost:
   width: 0.25
   variance_weight: 0.0
