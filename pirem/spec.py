@@ -186,8 +186,10 @@ class BallPlateSystem(Strict):
     ball_radius: float = Field(0.10, gt=0.0)
     sponge_vertices: Literal[42, 92, 162] = Field(
         92, description="vertices of the sponge's geodesic mesh (10 f^2 + 2); its facets, ~21 deg apart at 92, "
-        "make the shell spring back after a braking stop at 2.75 times the rigid ball's acceleration, 1.28 at 162, "
-        "at twice the simulation time (benchmarks/sponge_mesh.py)")
+        "make the shell rock at 8-13 cm/s for 1-2.5 s after it stops and spring back after a braking stop at 2.75 "
+        "times the rigid ball's acceleration; at 162 it stays under 4 cm/s and springs back at 1.28 times, at twice "
+        "the simulation time (benchmarks/sponge_mesh.py).  The shipped sponge specs set 162; the default 92 is the "
+        "mesh of runs stored without the key")
     mount: Literal["plate", "kuka"] = "plate"
     plate_half_extent: float = Field(1.0, gt=0.0, description="half side length of the square plate [m]")
     fence_height: float = Field(0.05, ge=0.0)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -9,7 +10,11 @@ import pytest
 
 pytest.importorskip("pybullet")
 
-from pirem.spec import parse_spec  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from sponge_mesh import settling  # noqa: E402
+from pirem.spec import parse_spec, spec_data  # noqa: E402
 from pirem.systems import make_system, run_episode  # noqa: E402
 from pirem.systems.ball_plate import GRAVITY, BallPlateModel  # noqa: E402
 from pirem.systems.bullet import balls  # noqa: E402
@@ -17,7 +22,6 @@ from pirem.systems.bullet.mesh import geodesic_frequency, geodesic_sphere  # noq
 from pirem.systems.bullet.plant import BulletBallPlate, BulletConfig, tilt_from_rotation, tilt_rotation  # noqa: E402
 
 DT = 1.0 / 40.0
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def plant(**kw) -> BulletBallPlate:
@@ -419,3 +423,16 @@ def test_pybullet_build_banner_does_not_reach_the_user():
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert res.stdout == "imported\n" and res.stderr == ""
+
+
+def test_the_shipped_sponge_comes_to_rest_where_the_92_vertex_shell_rocks():
+    """The hold rule asks for 5 cm/s at the end.  Rolled in at 12 cm/s onto a level plate, the
+    shipped specs' sponge (162 vertices) stays under it from its first reversal on; the
+    92-vertex shell rocks on its facets above it for more than half a second
+    (``benchmarks/sponge_mesh.py --settle``)."""
+    for path in ("ball_plate_1d/_base.yaml", "ball_plate_2d/_base.yaml", "robot/sponge-pirem-ilqr-closed.yaml"):
+        assert spec_data(ROOT / "experiments" / path).data["system"]["sponge_vertices"] == 162, path
+    shipped, rest = settling(geodesic_frequency(162), 0.12, {}, rock_s=1.0)
+    assert max(shipped) < 0.05 and rest == 0.0
+    coarse, rest = settling(geodesic_frequency(92), 0.12, {}, rock_s=1.0)
+    assert max(coarse) > 0.05 and rest > 0.5
