@@ -430,8 +430,11 @@ def test_the_shipped_sponge_comes_to_rest_where_the_92_vertex_shell_rocks():
     shipped specs' sponge (162 vertices) stays under it from its first reversal on; the
     92-vertex shell rocks on its facets above it for more than half a second
     (``benchmarks/sponge_mesh.py --settle``)."""
-    for path in ("ball_plate_1d/_base.yaml", "ball_plate_2d/_base.yaml", "robot/sponge-pirem-ilqr-closed.yaml"):
-        assert spec_data(ROOT / "experiments" / path).data["system"]["sponge_vertices"] == 162, path
+    shipped_specs = [ROOT / "experiments" / d / "_base.yaml" for d in ("ball_plate_1d", "ball_plate_2d")]
+    shipped_specs += sorted((ROOT / "experiments" / "robot").glob("sponge-*.yaml"))
+    assert len(shipped_specs) == 6
+    for path in shipped_specs:
+        assert spec_data(path).data["system"]["sponge_vertices"] == 162, path
     shipped, rest = settling(geodesic_frequency(162), 0.12, {}, rock_s=1.0)
     assert max(shipped) < 0.05 and rest == 0.0
     coarse, rest = settling(geodesic_frequency(92), 0.12, {}, rock_s=1.0)

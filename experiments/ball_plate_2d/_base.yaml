@@ -6,11 +6,12 @@
 # against the rolling model is systematic (the water ball is a heavy shell, the rice ball a lumpy
 # rigid polyhedron, both studied on the robot).  Its shell has 162 vertices: on the coarser
 # 92-vertex shell (facets ~21 deg apart) a ball rolled in at 9-12 cm/s keeps rocking on the level
-# plate at up to 8-10 cm/s for 1-2.5 s and springs back after a braking stop at 2.75 times the
-# rigid ball's acceleration, so no controller can leave it at rest (5 cm/s) but by the phase of
-# its rocking; the 162-vertex ball stays under 2.6 cm/s and springs back at 1.28 times
-# (benchmarks/sponge_mesh.py), as a foam ball does, at twice the simulation time.  experiments/ball_plate_2d_rigid/ is the
-# control study on the rigid ball, which the model describes exactly.
+# plate at up to 7.7-11.5 cm/s for 1.6-2.4 s after it stops and springs back after a braking stop
+# at 2.75 times the rigid ball's acceleration, so no controller can leave it at rest (5 cm/s) but
+# by the phase of its rocking; the 162-vertex ball stays under 4 cm/s and springs back at 1.28
+# times (benchmarks/sponge_mesh.py --settle), as a foam ball does, at twice the simulation time.
+# experiments/ball_plate_2d_rigid/ is the control study on the rigid ball, which the model
+# describes exactly.
 # Start: placed by hand, N(0.60 m, 1 cm) per position coordinate.  Success: the policy holds --
 # at least 6 of 7 evaluation episodes from fresh start draws (never trained on) end at rest at
 # the centre on the true state (stop.success.judged_by: hold); the training rollout's own test
