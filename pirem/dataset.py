@@ -16,11 +16,14 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from dataclasses import replace
+
 from .features import augment
+from .kinematics import smooth
 
 __all__ = ["transition_dataset", "residual_dataset", "transition_columns", "residual_columns",
            "contact_exclusions", "training_record", "dataset_from_record", "training_set",
-           "active_inputs", "gp_snapshot"]
+           "active_inputs", "gp_snapshot", "smoothed_rollouts"]
 
 #: Why a transition is left out of a training set (the snapshot's ``data.excluded``).
 CONTACT_REASON = "fence contact"
@@ -35,13 +38,14 @@ def _kept(excluded: dict | None, T: int) -> np.ndarray:
     return keep
 
 
-def contact_exclusions(rollouts: Sequence, margin: int) -> list[dict]:
+def contact_exclusions(rollouts: Sequence, margin: int, before: int = 0) -> list[dict]:
     """The transitions a fence contact spoils, per rollout (thesis fig. 3.11).
 
     A plant that reports ``fence_contact`` (the extra of step ``t``: contact at the state
     ``x_{t+1}``) marks the transitions ``x_t -> x_{t+1}`` that start or end in contact, and
     the ``margin`` transitions after a contact (the differenced or filtered velocity still
-    carries the bounce).  Returns ``[{"iteration": i, "steps": [t, ...], "reason": ...}]``
+    carries the bounce) and the ``before`` transitions before it (a smoother's estimate
+    carries it backwards too).  Returns ``[{"iteration": i, "steps": [t, ...], "reason": ...}]``
     for the rollouts with any, ``i`` the rollout's index.
     """
     out = []
@@ -54,7 +58,7 @@ def contact_exclusions(rollouts: Sequence, margin: int) -> list[dict]:
         at_state[1:len(contact) + 1] = contact[:T]
         bad = np.zeros(T, dtype=bool)
         for t in np.flatnonzero(at_state):
-            bad[max(0, t - 1):min(T, t + margin + 1)] = True   # ends (t-1), starts (t) in contact, margin after
+            bad[max(0, t - 1 - before):min(T, t + margin + 1)] = True   # ends (t-1), starts (t) in contact, margins
         out.append({"iteration": i, "steps": np.flatnonzero(bad).tolist(), "reason": CONTACT_REASON})
     return out
 
@@ -137,12 +141,30 @@ def residual_columns(n: int, m: int) -> list[str]:
             + [f"du{j}" for j in range(m)])
 
 
+def smoothed_rollouts(rollouts: Sequence, smoother: dict | None) -> list:
+    """``rollouts`` with the states a :func:`training_record`'s ``smoother`` re-estimates
+    (None: unchanged): the RTS smoother (:func:`pirem.kinematics.smooth`) over each rollout's
+    measured positions ``x[:, positions]`` gives the positions and the velocities
+    ``x[:, velocities]``; the other states stay as measured."""
+    if smoother is None:
+        return list(rollouts)
+    pos, vel = list(smoother["positions"]), list(smoother["velocities"])
+    out = []
+    for r in rollouts:
+        x = np.array(r.x, dtype=np.float64)
+        est = smooth(x[:, pos], smoother["dt"], smoother["process_std"], smoother["noise_std"], smoother["order"])
+        x[:, pos], x[:, vel] = est[:, :, 0], est[:, :, 1]
+        out.append(replace(r, x=x))
+    return out
+
+
 def training_record(rollouts: Sequence, kind: str, *, angle_idx=(), x_a=None, u_a=None, prior=None,
-                    excluded: Sequence[dict] = ()) -> dict:
+                    excluded: Sequence[dict] = (), smoother: dict | None = None) -> dict:
     """The composition of a training set: ``kind`` (``transition`` or ``residual``), the
     rollouts (index ``i`` = the train rollout of iteration ``i``) and the steps each gave,
     ``angle_idx`` or the nominal trajectory ``x_a, u_a`` and the prior mean ``G``, the
-    column names, and the transitions left out with the reason (``excluded``)."""
+    column names, the transitions left out with the reason (``excluded``) and the
+    ``smoother`` of the states (:func:`smoothed_rollouts`; None: the measured states)."""
     T_a = None if u_a is None else np.asarray(u_a).shape[0]
     used = []
     for i, r in enumerate(rollouts):
@@ -150,6 +172,8 @@ def training_record(rollouts: Sequence, kind: str, *, angle_idx=(), x_a=None, u_
         if T:
             used.append({"iteration": i, "steps": T})
     rec = {"kind": kind, "rollouts": used, "excluded": [dict(e) for e in excluded]}
+    if smoother is not None:
+        rec["smoother"] = dict(smoother)
     first = next(r for r in rollouts if np.asarray(r.u).shape[0])
     n, m = np.asarray(first.x).shape[1], np.asarray(first.u).reshape(np.asarray(first.u).shape[0], -1).shape[1]
     rec["columns"] = transition_columns(n, m, angle_idx) if kind == "transition" else residual_columns(n, m)
@@ -167,7 +191,7 @@ def dataset_from_record(record: dict, rollouts: dict) -> tuple[np.ndarray, np.nd
     missing = [r["iteration"] for r in record["rollouts"] if r["iteration"] not in rollouts]
     if missing:
         raise KeyError(f"the training set needs the train rollouts of iterations {missing}")
-    used = [rollouts[r["iteration"]] for r in record["rollouts"]]
+    used = smoothed_rollouts([rollouts[r["iteration"]] for r in record["rollouts"]], record.get("smoother"))
     position = {r["iteration"]: j for j, r in enumerate(record["rollouts"])}
     excluded = [{**e, "iteration": position[e["iteration"]]} for e in record.get("excluded", ())
                 if e["iteration"] in position]
@@ -180,9 +204,11 @@ def dataset_from_record(record: dict, rollouts: dict) -> tuple[np.ndarray, np.nd
 def training_set(rollouts: Sequence, kind: str, contact_margin: int | None, **kw) -> tuple[np.ndarray, np.ndarray, dict]:
     """``(X, Y, record)`` of the GP training set of ``rollouts``: the :func:`training_record`
     (``kw``: ``angle_idx`` or ``x_a, u_a, prior``) with the fence-contact transitions left
-    out (:func:`contact_exclusions`; ``contact_margin=None`` keeps them), and the data
-    built from that record, the same way :func:`pirem.store.load_gp` rebuilds it."""
-    excluded = [] if contact_margin is None else contact_exclusions(rollouts, contact_margin)
+    out (:func:`contact_exclusions`; ``contact_margin=None`` keeps them; with a ``smoother`` as many
+    before a contact as after it), and the data built from that record, the same way
+    :func:`pirem.store.load_gp` rebuilds it."""
+    before = contact_margin if kw.get("smoother") is not None and contact_margin is not None else 0
+    excluded = [] if contact_margin is None else contact_exclusions(rollouts, contact_margin, before)
     record = training_record(rollouts, kind, excluded=excluded, **kw)
     X, Y = dataset_from_record(record, dict(enumerate(rollouts)))
     return X, Y, record

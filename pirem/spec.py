@@ -365,6 +365,12 @@ class GPSpec(Strict):
         "process", description="what the GP's learned noise is when a belief is propagated: process noise, "
         "added to the state covariance every step (PILCO, thesis 2.3), or measurement noise of the "
         "recorded states, which does not accumulate along a trajectory (a noisy camera)")
+    training_states: Literal["measured", "smoothed"] = Field(
+        "measured", description="the states the GP learns from: as measured during the episode (the thesis), or "
+        "smoothed: each finished episode's measured ball positions re-estimated by a Rauch-Tung-Striebel "
+        "smoother (constant-acceleration model, jerk std system.kalman_jerk_std) into the positions and "
+        "velocities the GP sees -- the filter's velocity lags and the camera's noise dominate one-step "
+        "changes, the smoother uses the whole episode (ball and plate; not in the thesis)")
     contact_margin_steps: Annotated[int, Field(ge=0)] | Literal["auto"] | None = Field(
         2, description="leave transitions in fence contact, and this many after one, out of the GP's "
         "training data (plants that report contact); auto: as many as the velocity estimate needs to "
@@ -591,6 +597,10 @@ def _check_algorithm_keys(spec: ExperimentSpec) -> None:
     if spec.ilqr.model_feedback != "state" and algorithm != "pirem-ilqr-closed":
         raise ValueError(f"ilqr.model_feedback: {spec.ilqr.model_feedback} is closed-loop PIREM-iLQR's, "
                          f"not {algorithm}'s")
+    if spec.gp.training_states == "smoothed" and not (isinstance(spec.system, BallPlateSystem)
+                                                      and spec.system.position_noise_std > 0.0):
+        raise ValueError("gp.training_states: smoothed re-estimates the measured ball positions: it needs "
+                         "system.kind: ball_plate with position_noise_std > 0")
     if spec.gp.residual_prior != "zero" and not algorithm.startswith("pirem-ilqr"):
         raise ValueError(f"gp.residual_prior: {spec.gp.residual_prior} is the PIREM-iLQR residual GP's prior, "
                          f"not {algorithm}'s")

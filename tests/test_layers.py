@@ -13,7 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 #: Lower layers first; a package may import only packages of lower rank (and itself).
-LAYERS = {"pirem": 0, "network": 1, "registry": 1, "gaussian": 1, "features": 2, "gp": 3, "control": 4, "belief": 5, "spec": 6,
+LAYERS = {"pirem": 0, "network": 1, "registry": 1, "gaussian": 1, "features": 2, "kinematics": 2, "gp": 3, "control": 4, "belief": 5, "spec": 6,
           "spec_doc": 7, "dataset": 7, "systems": 7, "store": 8, "algorithms": 9, "report": 10, "sweep": 10, "remote": 10}
 
 #: Imports inside functions that stay there, and why: PyBullet is loaded only where a plant or a

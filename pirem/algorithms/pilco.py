@@ -25,7 +25,7 @@ from ..control.policies import RBFPolicy, TimeVaryingAffinePolicy, TrigInputPoli
 from ..gp import GPError, fit_gp
 from ..gp.exact import pin_inactive
 from ..spec import ExperimentSpec
-from ..systems import Model, Rollout, angle_dims, contact_margin
+from ..systems import Model, Rollout, angle_dims, contact_margin, training_smoother
 from .costs import saturating_cost
 from ..dataset import active_inputs, gp_snapshot, training_set
 from .loop import Plan, PlanRecord, stage
@@ -233,7 +233,8 @@ class Pilco:
         if len(history) < max(1, spec.stop.initial_random_rollouts):
             return Plan(policy=random_policy(spec, self.u_max, rng), policy_search_s=0.0)
         t0 = time.perf_counter()
-        X, Y, data = training_set(history, "transition", contact_margin(spec), angle_idx=self.angle_idx)
+        X, Y, data = training_set(history, "transition", contact_margin(spec), angle_idx=self.angle_idx,
+                                  smoother=training_smoother(spec))
         gp = fit_dynamics_gp(spec, X, Y, rng, self.log_hyp, data["columns"])
         t_gp = time.perf_counter() - t0
         self.log_hyp = np.array(gp.log_hyp)

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..control.policies import TimeVaryingAffinePolicy
 from ..spec import ExperimentSpec
-from ..systems import Model, Rollout, angle_dims, contact_margin
+from ..systems import Model, Rollout, angle_dims, contact_margin, training_smoother
 from ..dataset import gp_snapshot, training_set
 from .belief_ilqr import GPBeliefDynamics, belief_cost_from_spec, belief_ilqr_restarts, start_belief
 from .ilqr_plan import belief_record
@@ -74,7 +74,8 @@ class PilcoIlqr:
             # Algorithm 3, init: i.i.d. uniform controls in [-u_max, u_max]
             return Plan(policy=random_policy(spec, self.u_max, rng, hold_s=spec.dt))
         t0 = time.perf_counter()
-        X, Y, data = training_set(history, "transition", contact_margin(spec), angle_idx=self.angle_idx)
+        X, Y, data = training_set(history, "transition", contact_margin(spec), angle_idx=self.angle_idx,
+                                  smoother=training_smoother(spec))
         gp = fit_dynamics_gp(spec, X, Y, rng, self._log_hyp, data["columns"])
         t_gp = time.perf_counter() - t0
         K_c = self._K_prev if spec.ilqr.belief_feedback else None

@@ -43,7 +43,7 @@ import numpy as np
 from ..control.ilqr import finite_difference_derivatives
 from ..control.policies import SuperposedPolicy, TimeVaryingAffinePolicy
 from ..spec import ExperimentSpec
-from ..systems import Model, Rollout, contact_margin
+from ..systems import Model, Rollout, contact_margin, training_smoother
 from .belief_ilqr import ResidualBeliefDynamics, belief_cost_from_spec, belief_ilqr_restarts, start_belief
 from .costs import DeterministicCost, deterministic_cost
 from ..dataset import gp_snapshot, training_set
@@ -139,7 +139,8 @@ class PiremIlqr:
         t0 = time.perf_counter()
         G = self.prior_gains() if spec.gp.residual_prior == "model" else None
         X, Y, data = training_set(history, "residual", contact_margin(spec),  # the GP models
-                                  x_a=x_a, u_a=u_a, prior=G)                 # y - G_t [dx; du]
+                                  x_a=x_a, u_a=u_a, prior=G,                 # y - G_t [dx; du]
+                                  smoother=training_smoother(spec))
         gp = fit_dynamics_gp(spec, X, Y, rng, self._log_hyp, data["columns"])
         t_gp = time.perf_counter() - t0
         K_c = self._Kr_prev if spec.ilqr.belief_feedback else None

@@ -43,7 +43,7 @@ from ..control.policies import RBFPolicy, ResidualPolicy
 from ..control.squash import inverse_squash
 from ..gp.exact import pin_inactive
 from ..spec import ExperimentSpec, SaturatingCostSpec
-from ..systems import Model, Rollout, angle_dims, contact_margin
+from ..systems import Model, Rollout, angle_dims, contact_margin, training_smoother
 from .costs import DeterministicCost, deterministic_cost, saturating_cost
 from ..dataset import gp_snapshot, training_set
 from .ilqr_plan import plan_on_model
@@ -187,7 +187,8 @@ class Pirem:
                             record=search_record("approximate-policy", res, J_nom, None, elapsed, None))
         nom = self.nominal
         t0 = time.perf_counter()
-        X, Y, data = training_set(history, "residual", contact_margin(spec), x_a=nom.x_a, u_a=nom.u_a)
+        X, Y, data = training_set(history, "residual", contact_margin(spec), x_a=nom.x_a, u_a=nom.u_a,
+                                  smoother=training_smoother(spec))
         gp = fit_dynamics_gp(spec, X, Y, rng, self.log_hyp, data["columns"])
         t_gp = time.perf_counter() - t0
         self.log_hyp = np.array(gp.log_hyp)

@@ -12,7 +12,7 @@ from .remote_plant import RemotePlant
 from .velocity import kalman_model, settling_steps
 
 __all__ = ["Model", "Plant", "Rollout", "run_episode", "make_system", "control_limit", "angle_dims", "state_names",
-           "contact_margin", "RemotePlant"]
+           "contact_margin", "training_smoother", "RemotePlant"]
 
 
 def control_limit(spec: ExperimentSpec) -> np.ndarray:
@@ -50,6 +50,18 @@ def contact_margin(spec: ExperimentSpec) -> int | None:
         return 1
     order, process_std, _ = model
     return settling_steps(spec.dt, process_std, system.position_noise_std, order)
+
+
+def training_smoother(spec: ExperimentSpec) -> dict | None:
+    """The smoother of the GP's training states (``gp.training_states: smoothed``, a
+    :func:`pirem.dataset.training_record`'s ``smoother``): the ball's measured positions
+    (states ``0..d-1``) re-estimated with their velocities (``d..2d-1``) by the
+    constant-acceleration RTS smoother; None for the measured states."""
+    if spec.gp.training_states != "smoothed":
+        return None
+    s = spec.system
+    return {"positions": list(range(s.dims)), "velocities": list(range(s.dims, 2 * s.dims)), "order": 3,
+            "dt": spec.dt, "process_std": s.kalman_jerk_std, "noise_std": s.position_noise_std}
 
 
 def state_names(spec: ExperimentSpec) -> list[str]:

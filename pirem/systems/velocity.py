@@ -32,6 +32,8 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
+from ..kinematics import process_noise, transition
+
 #: std of the unknown initial acceleration of the order-3 filter [m/s^2]: about 5/7 g sin 2.5 deg.
 #: With 1.0 the filter that tracked a ball at rest through the plant's 0.2 s settling phase
 #: still had 0.037 m/s RMS of velocity error at the start (0.3: 0.019; constant velocity: 0.016).
@@ -57,22 +59,6 @@ class VelocityFilter:
     @property
     def order(self) -> int:
         return self.mean.shape[-1]
-
-
-def transition(dt: float, order: int = 2) -> np.ndarray:
-    """``F`` of the model of ``order``: ``F_ij = dt^(j-i) / (j-i)!`` (order 2: ``[[1, dt], [0, 1]]``)."""
-    F = np.eye(order)
-    for i in range(order):
-        for j in range(i + 1, order):
-            F[i, j] = dt ** (j - i) / math.factorial(j - i)
-    return F
-
-
-def process_noise(dt: float, process_std: float, order: int = 2) -> np.ndarray:
-    """``Q = q^2 Gamma Gamma^T`` of the white-noise model, ``Gamma_i = dt^(n-i) / (n-i)!``
-    (order 2: ``[dt^2/2, dt]``, order 3: ``[dt^3/6, dt^2/2, dt]``)."""
-    gamma = np.array([dt ** (order - i) / math.factorial(order - i) for i in range(order)])
-    return process_std ** 2 * np.outer(gamma, gamma)
 
 
 def init(previous: np.ndarray, current: np.ndarray, dt: float, process_std: float, noise_std: float,
