@@ -370,7 +370,8 @@ class GPSpec(Strict):
         "smoothed: each finished episode's measured ball positions re-estimated by a Rauch-Tung-Striebel "
         "smoother (constant-acceleration model, jerk std system.kalman_jerk_std) into the positions and "
         "velocities the GP sees -- the filter's velocity lags and the camera's noise dominate one-step "
-        "changes, the smoother uses the whole episode (ball and plate; not in the thesis)")
+        "changes, the smoother uses the whole episode (ball and plate; not in the thesis).  For plans without "
+        "feedback: a feedback acts on the filter's estimate, which the smoothed states do not describe")
     contact_margin_steps: Annotated[int, Field(ge=0)] | Literal["auto"] | None = Field(
         2, description="leave transitions in fence contact, and this many after one, out of the GP's "
         "training data (plants that report contact); auto: as many as the velocity estimate needs to "

@@ -15,6 +15,12 @@ algorithm: pirem-ilqr-closed
 system:
   ball: sponge
   sponge_vertices: 162
+  # a faster velocity filter than the plate's (0.5): behind the arm's 0.2 s of delay and lag the
+  # filter's lag at the braking stop made the feedback over-tilt and roll the ball back through the
+  # centre.  The model plan held 6, 22, 26, 28 and 9 of 35 evaluation episodes (seeds 0-4) at
+  # 0.5, 5, 7, 10 and 20 m/s^2 (at 2: 5 of 21, seeds 0-2; above 10 the noise takes over); 7 sits
+  # inside the plateau
+  kalman_accel_std: 7.0
 cost:
   width: 0.25
   variance_weight: 0.0
