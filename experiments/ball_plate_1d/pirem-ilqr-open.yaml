@@ -34,10 +34,10 @@ gp:
   residual_prior: model  # the model's linearisation as the residual's prior mean (not in the thesis)
   # the GP learns from states smoothed after each episode (an RTS smoother over the measured
   # positions, not in the thesis): the camera's 2 mm noise and the Kalman filter's lag are most of
-  # a one-step change of the measured state.  On seed 6's data the velocity GP explained 19 % of
-  # its targets' variance from the measured states and 94 % from the smoothed ones; along a
-  # held-out rollout its predictions erred by 1.7 cm and 3.5 cm/s (RMS), against 0.8 cm and
-  # 1.2 cm/s (docs/notebook.md).  Seeds 0-4: 4/5 (5, 3, 4, -, 3 rollouts) against 3/5 measured.
+  # a one-step change of the measured state.  On seed 6's data the velocity GP explained 18 % of
+  # its targets' variance from the measured states and 91 % from the smoothed ones; along a
+  # held-out rollout its predictions erred by 10.7 cm and 13.4 cm/s (RMS), against 3.3 cm and
+  # 2.1 cm/s (benchmarks/training_states.py, docs/notebook.md).  Seeds 0-4: 4/5 (5, 3, 4, -, 3 rollouts) against 3/5 measured.
   # The closed-loop specs keep the measured states: their feedback acts on the filter's estimate,
   # which a GP of smoothed states does not describe (robot, seed 0: the learned plans held 5, 0, 0
   # and 0 of 7 from smoothed states, the first one 6 of 7 from measured ones)
