@@ -68,25 +68,31 @@ def test_robot_runs_are_recognised_by_ball(runs):
 
 
 def test_table_rollouts_to_success_and_policy_search_times_are_those_stored(runs):
-    rows = {(r.ball, r.algorithm): r for r in robot.robot_rows(collect(runs))}
-    for (ball, algorithm), row in rows.items():
-        names = sorted(p.name for p in runs.iterdir() if p.name.startswith(ball)
-                       and ("pilco" in p.name) == (algorithm == "pilco-ilqr"))
-        summaries = [reader(runs, n).summaries() for n in names]
+    """One row per ball, algorithm and settings: the two sponge closed-loop runs (other horizon and
+    start) get a row each, labelled by what sets them apart."""
+    records = collect(runs)
+    table = robot.robot_rows(records)
+    for row in table:
+        members = sorted((r for r in records if r.algorithm == row.algorithm and r.settings_hash == row.settings_hash
+                          and robot.robot_ball(r.system) == row.ball), key=lambda r: r.seed)
+        assert row.seeds == [r.seed for r in members]
+        summaries = [RunReader(r.path).summaries() for r in members]
         expected = [s[-1]["real_rollouts"] if s[-1]["success"] else None for s in summaries]
         assert row.rollouts_to_success == expected
         times = [[s["policy_search_s"] for s in ss] for ss in summaries]
         assert row.policy_search_s == pytest.approx([sum(t) for t in times], rel=1e-12)
         for k, median in enumerate(row.search_medians):
             assert median == pytest.approx(np.median([t[k] for t in times if k < len(t)]), rel=1e-12)
-    sponge = rows[("sponge", "pirem-ilqr-closed")]
-    assert sponge.rollouts_to_success == [None, 1]          # seed 0 fails, seed 1 succeeds at once
-    assert sponge.median_rollouts_to_success == 1.0 and sponge.successes == 1
-    assert sponge.growth is None                             # the 10th iteration not reached
-    first = [reader(runs, n).summaries()[0]["policy_search_s"] for n in ("sponge-closed-s0", "sponge-closed-s1")]
-    second = reader(runs, "sponge-closed-s0").summaries()[1]["policy_search_s"]   # seed 1 stopped after one
-    t0, t1 = np.median(first), second
-    assert robot.growth_ratio(sponge.search_medians, late=2, early=1) == pytest.approx(t1 / t0, rel=1e-12)
+    closed = {tuple(r.seeds): r for r in table if (r.ball, r.algorithm) == ("sponge", "pirem-ilqr-closed")}
+    assert sorted(closed) == [(0,), (1,)]
+    assert closed[(0,)].rollouts_to_success == [None]        # seed 0 fails
+    assert closed[(1,)].rollouts_to_success == [1]           # seed 1 succeeds at once
+    assert closed[(1,)].median_rollouts_to_success == 1.0 and closed[(1,)].successes == 1
+    assert "horizon" in closed[(0,)].variant and "horizon" in closed[(1,)].variant
+    assert closed[(0,)].growth is None                       # the 10th iteration not reached
+    first, second = (reader(runs, "sponge-closed-s0").summaries()[k]["policy_search_s"] for k in (0, 1))
+    assert robot.growth_ratio(closed[(0,)].search_medians, late=2, early=1) == pytest.approx(second / first, rel=1e-12)
+    rows = {(r.ball, r.algorithm): r for r in table if r.algorithm != "pirem-ilqr-closed" or r.ball != "sponge"}
     assert rows[("rice", "pirem-ilqr-closed")].judged_by == ["evaluation_mean"]
     assert rows[("sponge", "pilco-ilqr")].judged_by == ["rollout"]
 
@@ -95,17 +101,21 @@ def test_markdown_and_csv_sections(runs):
     records = collect(runs)
     md = render(records, "md")
     section = md[md.index("## Robot study (thesis 3.2.2)"):]
-    assert "| sponge | pirem-ilqr-closed | 1 / 2 | s0: ✗, s1: 1 | 1 |" in section
+    closed = [line for line in section.splitlines() if line.startswith("| sponge | pirem-ilqr-closed (")]
+    assert len(closed) == 2 and any("| 0 / 1 | s0: ✗ | ✗ |" in line for line in closed)
+    assert any("| 1 / 1 | s1: 1 | 1 |" in line for line in closed)
     assert "| sponge | pilco-ilqr | 0 / 1 | s0: ✗ | ✗ |" in section
     assert "converged in 4 rollouts" in section and "8.5 h" in section and "2 h for the 11th" in section
     assert "– (10th iteration not reached)" in section
     rice = section[section.index("### Robot, rice ball"):]
     assert "pirem-ilqr-closed: the 1 run on the mean of the evaluation episodes" in rice
     assert "judged_by" in rice
-    rows = {(r["system"], r["algorithm"]): r for r in csv.DictReader(io.StringIO(render(records, "csv")))}
-    closed = rows[("ball_plate_1d_sponge_kuka", "pirem-ilqr-closed")]
-    assert closed["robot_rollouts_to_success"] == "x;1" and float(closed["robot_median_rollouts_to_success"]) == 1
-    assert closed["robot_search_growth_10_3"] == ""
+    table = list(csv.DictReader(io.StringIO(render(records, "csv"))))
+    closed = {r["robot_rollouts_to_success"]: r for r in table
+              if (r["system"], r["algorithm"]) == ("ball_plate_1d_sponge_kuka", "pirem-ilqr-closed")}
+    assert sorted(closed) == ["1", "x"] and float(closed["1"]["robot_median_rollouts_to_success"]) == 1
+    assert closed["x"]["robot_search_growth_10_3"] == ""
+    rows = {(r["system"], r["algorithm"]): r for r in table}
     assert rows[("ball_plate_1d_rice_kuka", "pirem-ilqr-closed")]["robot_success_judged_by"] == "evaluation_mean"
     judged = {r["name"]: r["success_judged_by"] for r in json.loads(render(records, "json"))}
     assert judged["rice-closed-s0"] == "evaluation_mean" and judged["sponge-closed-s0"] == "rollout"

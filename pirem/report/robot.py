@@ -362,7 +362,8 @@ def write_robot_figures(records: list[RunRecord], out_dir: Path) -> list[Path]:
 
 @dataclass
 class RobotRow:
-    """One ball and algorithm over its complete runs (seed order).  ``rollouts_to_success``:
+    """One ball, algorithm and settings over its complete runs (seed order; ``variant``: the settings
+    that set it apart from the ball's other runs of the algorithm, "" when alone).  ``rollouts_to_success``:
     per run the real rollouts of its successful iteration, ``None`` for a run that did not
     succeed; ``search_medians``: per iteration index the median policy-search time [s] over
     the seeds that reached it; ``growth``: ``search_medians[GROWTH_LATE] /
@@ -372,6 +373,8 @@ class RobotRow:
     system: str
     ball: str
     algorithm: str
+    variant: str
+    settings_hash: str
     seeds: list[int]
     rollouts_to_success: list[int | None]
     policy_search_s: list[float]
@@ -400,15 +403,15 @@ def growth_ratio(medians: list[float | None], late: int = GROWTH_LATE, early: in
 
 
 def robot_rows(records: list[RunRecord]) -> list[RobotRow]:
-    """The table's rows: per ball and algorithm of the robot runs, complete runs only."""
+    """The table's rows: per ball, algorithm and settings of the robot runs, complete runs only."""
     rows = []
     for ball, runs in robot_records(records).items():
-        for algorithm, every in _by_algorithm(runs).items():
+        for (algorithm, _), every in _by_settings(runs).items():
             rs = [r for r in every if not r.not_counted]
             if not rs:
                 continue
             medians = [m for m, _ in per_iteration_medians([r.policy_search_s_per_iteration for r in rs])]
-            rows.append(RobotRow(rs[0].system, ball, algorithm, [r.seed for r in rs],
+            rows.append(RobotRow(rs[0].system, ball, algorithm, rs[0].variant, rs[0].settings_hash, [r.seed for r in rs],
                                  [r.real_rollouts if r.success else None for r in rs],
                                  [r.policy_search_s for r in rs], medians, growth_ratio(medians),
                                  [r.success_judged_by for r in rs], len(every) - len(rs)))
@@ -454,7 +457,8 @@ def robot_markdown(records: list[RunRecord]) -> list[str]:
             verdict = "meets" if row.growth <= GROWTH_TARGET else f"misses by {row.growth - GROWTH_TARGET:.2g}"
             growth = f"{row.growth:.2f} ({verdict} ≤ {GROWTH_TARGET:g})"
         search = [row.search_medians[n - 1] if n <= len(row.search_medians) else None for n in (GROWTH_EARLY, GROWTH_LATE)]
-        body.append([row.ball, report_label(row.algorithm), f"{row.successes} / {len(row.seeds)}", cells,
+        label = report_label(row.algorithm) + (f" ({row.variant})" if row.variant else "")
+        body.append([row.ball, label, f"{row.successes} / {len(row.seeds)}", cells,
                      "✗" if median is None else f"{median:g}", _mean_std(row.policy_search_s),
                      _seconds(search[0]), _seconds(search[1]), growth, _judged_text(row.judged_by),
                      thesis_outcome(row.ball, row.algorithm)])
@@ -466,7 +470,8 @@ def robot_markdown(records: list[RunRecord]) -> list[str]:
         ours = [r for r in rows if r.ball == ball]
         width = max(len(r.search_medians) for r in ours)
         out += ["", f"### Robot, {ball} ball: policy-search time per iteration [s] (median over seeds)", ""]
-        body = [[r.algorithm, *map(_seconds, r.search_medians), *[""] * (width - len(r.search_medians))]
+        body = [[r.algorithm + (f" ({r.variant})" if r.variant else ""), *map(_seconds, r.search_medians),
+                 *[""] * (width - len(r.search_medians))]
                 for r in ours]
         out += _markdown(["algorithm", *map(str, range(width))], body)
         judged = sorted({j for r in ours for j in r.judged_by})
@@ -497,11 +502,11 @@ def _judged_sentence(ball: str, rows: list[RobotRow]) -> str:
             "without the key) the training rollout.  " + "; ".join(parts) + ".")
 
 
-def robot_csv_columns(records: list[RunRecord]) -> dict[tuple[str, str], dict]:
-    """Extra CSV columns of the robot systems' rows, keyed by (system, algorithm)."""
+def robot_csv_columns(records: list[RunRecord]) -> dict[tuple[str, str, str], dict]:
+    """Extra CSV columns of the robot systems' rows, keyed by (system, algorithm, settings hash)."""
     out = {}
     for row in robot_rows(records):
-        out[(row.system, row.algorithm)] = {
+        out[(row.system, row.algorithm, row.settings_hash)] = {
             "robot_rollouts_to_success": ";".join("x" if n is None else str(n) for n in row.rollouts_to_success),
             "robot_median_rollouts_to_success": "" if row.median_rollouts_to_success is None
             else row.median_rollouts_to_success,
@@ -522,6 +527,14 @@ def _by_algorithm(runs: list[RunRecord]) -> dict[str, list[RunRecord]]:
     out: dict[str, list[RunRecord]] = {}
     for r in sorted(runs, key=_order):
         out.setdefault(r.algorithm, []).append(r)
+    return out
+
+
+def _by_settings(runs: list[RunRecord]) -> dict[tuple[str, str], list[RunRecord]]:
+    """Runs by algorithm and settings hash (report order, then variant, then seed)."""
+    out: dict[tuple[str, str], list[RunRecord]] = {}
+    for r in sorted(runs, key=lambda r: (report_rank(r.algorithm), r.algorithm, r.variant, r.seed, r.name)):
+        out.setdefault((r.algorithm, r.settings_hash), []).append(r)
     return out
 
 

@@ -494,7 +494,8 @@ def csv_rows(records: list[RunRecord]) -> list[dict]:
     """:func:`group_rows` with the robot study's columns
     (:func:`pirem.report.robot.robot_csv_columns`) on the robot runs' rows."""
     robot = robot_csv_columns(records)
-    return [{**row, **robot.get((row["system"], row["algorithm"]), {})} for row in group_rows(records)]
+    return [{**row, **robot.get((row["system"], row["algorithm"], row["settings_hash"]), {})}
+            for row in group_rows(records)]
 
 
 def render(records: list[RunRecord], fmt: str, not_counted: list[str] | None = None) -> str:
