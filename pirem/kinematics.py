@@ -16,9 +16,9 @@ import numpy as np
 
 __all__ = ["transition", "process_noise", "smooth", "SMOOTHER_PRIOR_STD"]
 
-#: Prior std of ``[p - z_0, v, a]`` at the first measurement of :func:`smooth` ([m, m/s, m/s^2]):
-#: broad against a ball on a plate (|v| < 1 m/s, |a| < 5/7 g sin 6 deg ~ 0.7 m/s^2).
-SMOOTHER_PRIOR_STD = (None, 1.0, 1.0)
+#: Prior std of ``[v, a]`` at the first measurement of :func:`smooth` ([m/s, m/s^2]; the position's is
+#: the measurement's): broad against a ball on a plate (|v| < 1 m/s, |a| < 5/7 g sin 6 deg ~ 0.7 m/s^2).
+SMOOTHER_PRIOR_STD = (1.0, 1.0)
 
 
 def transition(dt: float, order: int = 2) -> np.ndarray:
@@ -53,7 +53,7 @@ def smooth(z: np.ndarray, dt: float, process_std: float, noise_std: float, order
     F, Q, r = transition(dt, order), process_noise(dt, process_std, order), noise_std ** 2
     m = np.zeros((d, order))
     m[:, 0] = z[0]
-    P = np.broadcast_to(np.diag([r] + [s * s for s in SMOOTHER_PRIOR_STD[1:order]]), (d, order, order)).copy()
+    P = np.broadcast_to(np.diag([r] + [s * s for s in SMOOTHER_PRIOR_STD[:order - 1]]), (d, order, order)).copy()
     filtered, filtered_cov, predicted, predicted_cov = [], [], [], []
     for k in range(K):
         if k:

@@ -28,7 +28,7 @@ def batch_posterior(z: np.ndarray, q: float, order: int) -> np.ndarray:
     F, gamma = zoh[:order, :order], zoh[:order, order]
     K = z.size
     n_theta = order + K - 1
-    prior_std = np.array([SIGMA] + [s for s in SMOOTHER_PRIOR_STD[1:order]])
+    prior_std = np.array([SIGMA, *SMOOTHER_PRIOR_STD[:order - 1]])
     rows = [np.hstack([np.diag(1.0 / prior_std), np.zeros((order, K - 1))]),
             np.hstack([np.zeros((K - 1, order)), np.eye(K - 1) / q])]
     rhs = [np.concatenate([[z[0] / SIGMA], np.zeros(order - 1)]), np.zeros(K - 1)]
