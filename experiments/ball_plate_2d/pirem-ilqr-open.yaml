@@ -38,3 +38,7 @@ gp:
   sparse_above: 400      # FITC with 100 pseudo-inputs above 400 points: flat cost per rollout
   n_inducing: 100
   residual_prior: model  # the model's linearisation as the residual's prior mean (not in the thesis)
+  # the GP learns from states smoothed after each episode (an RTS smoother over the measured
+  # positions; not in the thesis, ../ball_plate_1d/pirem-ilqr-open.yaml says why).  Seeds 0-4:
+  # 4/5 (-, 5, 4, 4, 3 rollouts); unseen seeds not yet run
+  training_states: smoothed
