@@ -12,11 +12,10 @@ from the stored rollouts (:func:`dataset_from_record`).
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 from typing import Any, Sequence
 
 import numpy as np
-
-from dataclasses import replace
 
 from .features import augment
 from .kinematics import smooth
@@ -201,15 +200,16 @@ def dataset_from_record(record: dict, rollouts: dict) -> tuple[np.ndarray, np.nd
     return residual_dataset(used, record["x_a"], record["u_a"], None if prior is None else prior["G"], excluded)
 
 
-def training_set(rollouts: Sequence, kind: str, contact_margin: int | None, **kw) -> tuple[np.ndarray, np.ndarray, dict]:
+def training_set(rollouts: Sequence, kind: str, contact_margin: int | None, smoother: dict | None = None,
+                 **kw) -> tuple[np.ndarray, np.ndarray, dict]:
     """``(X, Y, record)`` of the GP training set of ``rollouts``: the :func:`training_record`
     (``kw``: ``angle_idx`` or ``x_a, u_a, prior``) with the fence-contact transitions left
     out (:func:`contact_exclusions`; ``contact_margin=None`` keeps them; with a ``smoother`` as many
     before a contact as after it), and the data built from that record, the same way
     :func:`pirem.store.load_gp` rebuilds it."""
-    before = contact_margin if kw.get("smoother") is not None and contact_margin is not None else 0
-    excluded = [] if contact_margin is None else contact_exclusions(rollouts, contact_margin, before)
-    record = training_record(rollouts, kind, excluded=excluded, **kw)
+    excluded = [] if contact_margin is None else contact_exclusions(
+        rollouts, contact_margin, before=0 if smoother is None else contact_margin)
+    record = training_record(rollouts, kind, excluded=excluded, smoother=smoother, **kw)
     X, Y = dataset_from_record(record, dict(enumerate(rollouts)))
     return X, Y, record
 

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-__all__ = ["transition", "process_noise", "smooth", "SMOOTHER_PRIOR_STD"]
+__all__ = ["transition", "process_noise", "predict", "correct", "smooth", "SMOOTHER_PRIOR_STD"]
 
 #: Prior std of ``[v, a]`` at the first measurement of :func:`smooth` ([m/s, m/s^2]; the position's is
 #: the measurement's): broad against a ball on a plate (|v| < 1 m/s, |a| < 5/7 g sin 6 deg ~ 0.7 m/s^2).
@@ -37,9 +37,28 @@ def process_noise(dt: float, process_std: float, order: int = 2) -> np.ndarray:
     return process_std ** 2 * np.outer(gamma, gamma)
 
 
+def predict(mean: np.ndarray, cov: np.ndarray, F: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One step of the model for ``d`` axes at once: ``mean (d, n) -> mean F^T``, ``cov (d, n, n) -> F P F^T + Q``."""
+    return mean @ F.T, F @ cov @ F.T + Q
+
+
+def correct(mean: np.ndarray, cov: np.ndarray, z: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
+    """The Kalman correction with the positions ``z (d,)`` of variance ``r``, in Joseph form
+    ``P = (I - K H) P^- (I - K H)^T + K R K^T`` (symmetric and positive definite); the innovation
+    variance ``S = P^-_pp + R`` is a scalar per axis, so ``K = P^- H^T / S`` is its (1x1) solve."""
+    n = mean.shape[-1]
+    S = cov[:, 0, 0] + r
+    K = cov[:, :, 0] / S[:, None]
+    innovation = np.asarray(z, dtype=float) - mean[:, 0]
+    mean = mean + K * innovation[:, None]
+    A = np.eye(n) - K[:, :, None] * np.eye(n)[0]
+    return mean, A @ cov @ np.swapaxes(A, -1, -2) + r * K[:, :, None] * K[:, None, :]
+
+
 def smooth(z: np.ndarray, dt: float, process_std: float, noise_std: float, order: int = 3) -> np.ndarray:
     """Posterior means ``(K, d, order)`` of ``[p, v(, a)]`` given all measurements ``z (K, d)``
-    of ``d`` independent axes: a Kalman filter forward, then the RTS backward pass
+    of ``d`` independent axes: the Kalman filter forward (:func:`predict`, :func:`correct`), then
+    the RTS backward pass
     ``m_k = m_k|k + C_k (m_{k+1} - m_{k+1|k})``, ``C_k = P_k|k F^T P_{k+1|k}^{-1}`` (a solve).
 
     The prior at the first measurement is ``N([z_0, 0, 0], diag(sigma^2, 1, 1))``
@@ -57,13 +76,10 @@ def smooth(z: np.ndarray, dt: float, process_std: float, noise_std: float, order
     filtered, filtered_cov, predicted, predicted_cov = [], [], [], []
     for k in range(K):
         if k:
-            m, P = m @ F.T, F @ P @ F.T + Q
+            m, P = predict(m, P, F, Q)
         predicted.append(m)
         predicted_cov.append(P)
-        gain = P[:, :, 0] / (P[:, 0, 0] + r)[:, None]
-        m = m + gain * (z[k] - m[:, 0])[:, None]
-        P = P - gain[:, :, None] * P[:, None, 0, :]
-        P = 0.5 * (P + np.swapaxes(P, -1, -2))
+        m, P = correct(m, P, z[k], r)
         filtered.append(m)
         filtered_cov.append(P)
     out = np.empty((K, d, order))

@@ -523,19 +523,22 @@ def thesis_outcome(ball: str, algorithm: str) -> str:
     return (entry.robot.get(ball) if entry else None) or "not run in the thesis"
 
 
-def _by_algorithm(runs: list[RunRecord]) -> dict[str, list[RunRecord]]:
-    out: dict[str, list[RunRecord]] = {}
-    for r in sorted(runs, key=_order):
-        out.setdefault(r.algorithm, []).append(r)
+def _grouped(runs: list[RunRecord], key, order=_order) -> dict:
+    """``runs`` sorted by ``order`` and grouped by ``key``, in order of first appearance."""
+    out: dict = {}
+    for r in sorted(runs, key=order):
+        out.setdefault(key(r), []).append(r)
     return out
+
+
+def _by_algorithm(runs: list[RunRecord]) -> dict[str, list[RunRecord]]:
+    return _grouped(runs, lambda r: r.algorithm)
 
 
 def _by_settings(runs: list[RunRecord]) -> dict[tuple[str, str], list[RunRecord]]:
     """Runs by algorithm and settings hash (report order, then variant, then seed)."""
-    out: dict[tuple[str, str], list[RunRecord]] = {}
-    for r in sorted(runs, key=lambda r: (report_rank(r.algorithm), r.algorithm, r.variant, r.seed, r.name)):
-        out.setdefault((r.algorithm, r.settings_hash), []).append(r)
-    return out
+    return _grouped(runs, lambda r: (r.algorithm, r.settings_hash),
+                    lambda r: (report_rank(r.algorithm), r.algorithm, r.variant, r.seed, r.name))
 
 
 def _save(fig, path: Path) -> Path:

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from ..kinematics import process_noise, transition
+from ..kinematics import correct, predict, process_noise, transition
 
 #: std of the unknown initial acceleration of the order-3 filter [m/s^2]: about 5/7 g sin 2.5 deg.
 #: With 1.0 the filter that tracked a ball at rest through the plant's 0.2 s settling phase
@@ -81,24 +81,13 @@ def init(previous: np.ndarray, current: np.ndarray, dt: float, process_std: floa
 
 
 def update(state: VelocityFilter, measurement: np.ndarray) -> tuple[VelocityFilter, np.ndarray]:
-    """Predict one step and correct with the position ``measurement (d,)``; returns the new
-    filter and its velocity estimate ``(d,)``.
-
-    Joseph form ``P = (I - K H) P^- (I - K H)^T + K R K^T`` keeps the covariance symmetric and
-    positive definite; the innovation variance ``S = P^-_pp + R`` is a scalar per axis, so
-    ``K = P^- H^T / S`` is its (1x1) solve.
-    """
+    """Predict one step and correct with the position ``measurement (d,)``
+    (:func:`pirem.kinematics.predict`, :func:`pirem.kinematics.correct`: Joseph form); returns the
+    new filter and its velocity estimate ``(d,)``."""
     n = state.order
-    F = transition(state.dt, n)
-    mean = state.mean @ F.T
-    cov = F @ state.cov @ F.T + process_noise(state.dt, state.process_std, n)
-    r = state.noise_std ** 2
-    S = cov[:, 0, 0] + r
-    K = cov[:, :, 0] / S[:, None]
-    innovation = np.asarray(measurement, dtype=float) - mean[:, 0]
-    mean = mean + K * innovation[:, None]
-    A = np.eye(n) - K[:, :, None] * np.eye(n)[0]
-    cov = A @ cov @ np.swapaxes(A, -1, -2) + r * K[:, :, None] * K[:, None, :]
+    mean, cov = predict(state.mean, state.cov, transition(state.dt, n),
+                        process_noise(state.dt, state.process_std, n))
+    mean, cov = correct(mean, cov, measurement, state.noise_std ** 2)
     new = VelocityFilter(mean, cov, state.dt, state.process_std, state.noise_std)
     return new, mean[:, 1].copy()
 
