@@ -1,12 +1,13 @@
 # closed-loop PIREM-iLQR (thesis Algorithm 4, section 2.6) on the KUKA-held plate with the rice-filled balloon (a lumpy rigid polyhedron: the hull of 300 points drawn on the sphere every episode)
 # Approximate model: tanh friction with a 3 deg rolling threshold (thesis fig. 3.3) and a rolling
 # resistance of 1 deg once the ball moves (system.friction_kinetic_deg; the thesis' model takes it
-# equal to the threshold).  Set down on the tilted KUKA plate the sponge accelerates at 1.00, 0.61
-# and 0.55 times 5/7 g sin(theta) at 2, 4 and 6 deg (0-2.7 deg of resistance), where the thesis'
-# model gives 0, 0.25 and 0.50; with it closed-loop PIREM-iLQR seed 0 missed in 10 rollouts, with
-# 1 deg it succeeded in 4.  At rest below the threshold the model has no gradient in the tilt, so
-# iLQR starts from a ramp towards the centre (ilqr.init_control: -0.0013 rad per step, half the
-# rate limit); from zero it stops at once.
+# equal to the threshold).  One model for every ball; its 1 deg was matched on the sponge, which,
+# set down on the tilted KUKA plate, accelerates at 1.00, 0.61 and 0.55 times 5/7 g sin(theta) at
+# 2, 4 and 6 deg (0-2.7 deg of resistance), where the thesis' model gives 0, 0.25 and 0.50; with it
+# closed-loop PIREM-iLQR seed 0 missed in 10 rollouts, with 1 deg it succeeded in 4.  At rest below
+# the threshold the model has no gradient in the tilt, so iLQR starts from a ramp towards the
+# centre (ilqr.init_control: -0.0013 rad per step, half the rate limit); from zero it stops at
+# once.
 extends: _base.yaml
 name: robot-rice-pirem-ilqr-closed
 algorithm: pirem-ilqr-closed
