@@ -29,7 +29,10 @@ ilqr:
   belief_proximal_weight: 1.0e+5
   belief_feedback_init: model      # first residual search: the model plan's gains (not in the thesis)
 gp:
-  sparse_above: 400      # FITC with 100 pseudo-inputs above 400 points: flat cost per rollout
+  # FITC with 100 pseudo-inputs above 200 points, i.e. from the second rollout on: the exact GP on
+  # 320 points made 46-99 % of the search with 400 (seeds 0-4: 5/5 hold after 4, 5, 3, 4, 4 rollouts
+  # and 33 s median search, against 4/5 after 5, 3, 4, -, 3 and 86 s)
+  sparse_above: 200
   n_inducing: 100
   residual_prior: model  # the model's linearisation as the residual's prior mean (not in the thesis)
   # the GP learns from states smoothed after each episode (an RTS smoother over the measured
