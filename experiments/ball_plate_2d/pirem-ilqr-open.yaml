@@ -40,5 +40,5 @@ gp:
   residual_prior: model  # the model's linearisation as the residual's prior mean (not in the thesis)
   # the GP learns from states smoothed after each episode (an RTS smoother over the measured
   # positions; not in the thesis, ../ball_plate_1d/pirem-ilqr-open.yaml says why).  Seeds 0-4:
-  # 4/5 (-, 5, 4, 4, 3 rollouts); unseen seeds not yet run
+  # 4/5 (-, 5, 4, 4, 3 rollouts); unseen seeds 5-9, the spec frozen: 5/5 (6, 4, 5, 4, 5)
   training_states: smoothed
