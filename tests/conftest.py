@@ -3,7 +3,4 @@
 Every matrix in pirem is small; multi-threaded OpenBLAS only adds contention on a
 2-core machine (GP fits measured 5-60x slower).  An explicit setting wins.
 """
-import os
-
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import pirem  # noqa: F401  (first: one BLAS thread, pirem/__init__.py)

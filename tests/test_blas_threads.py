@@ -10,9 +10,10 @@ import sys
 
 import pytest
 
+from pirem import BLAS_THREAD_VARS
+
 pytestmark = pytest.mark.fast
 
-VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 CHILD = """
 import json, numpy, threadpoolctl
 threadpoolctl.threadpool_limits(limits=2, user_api="blas")
@@ -24,7 +25,7 @@ print(json.dumps([before, after]))
 
 
 def _threads(env_extra: dict) -> list[int]:
-    env = {k: v for k, v in os.environ.items() if k not in VARS}
+    env = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARS}
     env.update(env_extra)
     out = subprocess.run([sys.executable, "-c", CHILD], env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])

@@ -14,13 +14,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from .. import BLAS_THREAD_VARS
 from ..registry import learns
 from ..store import RunReader, StoreError
 from ..store.claim import claim_run, folder_state, run_lock
 
 #: Environment of a worker process: single-threaded BLAS (the matrices are small and
 #: several runs share the cores).  Must be set before numpy is imported.
-SINGLE_THREAD_BLAS = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+SINGLE_THREAD_BLAS = {var: "1" for var in BLAS_THREAD_VARS}
 
 #: Event callback of a task: ``{"event": "started" | "iteration", "run": name, ...}``.
 Events = Callable[[dict[str, Any]], None]
