@@ -70,7 +70,7 @@ def rows(study):
 
 #: Seeds out of 0-4 whose closed-loop PIREM-iLQR policy holds (6 of 7 evaluation episodes at rest
 #: at the centre, true state) within the spec's 10 rollouts, as measured with the shipped specs
-#: (README, docs/results.md).  Rice is not yet measured under the hold rule: no entry.
+#: (README, docs/results.md).  Rice holds on none of seeds 0-9: no entry.
 MIN_HOLDS = {"water": 5}
 
 
