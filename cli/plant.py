@@ -74,7 +74,9 @@ def serve(
                               "(or set PIREM_PLANT_TOKEN)"])
         if record is not None and (record.suffix != ".mcap" or not record.parent.is_dir()):
             raise InputError([f"--record {record}: expected a .mcap file in an existing folder"])
-        embedded = spec.model_copy(update={"system": spec.system.model_copy(update={"remote": None})})
+        # the plant as it is: a client compensates the delay on its side (system.delay_compensation_steps)
+        served = {"remote": None, "delay_compensation_steps": 0} if spec.system.kind == "ball_plate" else {"remote": None}
+        embedded = spec.model_copy(update={"system": spec.system.model_copy(update=served)})
         plant, _ = make_system(embedded)
 
         def episode_ended(e: dict) -> None:

@@ -209,6 +209,10 @@ class BallPlateSystem(Strict):
         1.0, gt=0.0, allow_inf_nan=False, description="std of the white-noise jerk of the kalman_ca "
         "filter's constant-acceleration model [m/s^3] (the rolling ball's jerk at the 6 deg/s tilt "
         "rate limit is 0.73 m/s^3)")
+    delay_compensation_steps: int = Field(
+        0, ge=0, description="the learner's state is the measured state predicted this many control steps "
+        "ahead through the approximate model and the commands in flight (a Smith predictor for the "
+        "actuator's delay; not in the thesis; 0: the measured state)")
     remote: RemoteSpec | None = Field(None, description="serve the plant over the network (default: embedded)")
 
     @model_validator(mode="after")

@@ -6,6 +6,7 @@ import numpy as np
 from ..spec import BallPlateSystem, ExperimentSpec, PendulumSystem
 from .ball_plate import model_from_spec
 from .base import Model, Plant, Rollout, run_episode
+from .delay import DelayCompensatedPlant
 from .pendulum import Pendulum, PendulumPlant
 from .plant_protocol import served_system
 from .remote_plant import RemotePlant
@@ -75,7 +76,14 @@ def state_names(spec: ExperimentSpec) -> list[str]:
 
 
 def make_system(spec: ExperimentSpec) -> tuple[Plant, Model]:
-    """The real plant and the approximate model of ``spec`` (``system.remote``: a served plant)."""
+    """The real plant and the approximate model of ``spec`` (``system.remote``: a served plant;
+    ``system.delay_compensation_steps``: the plant seen through :class:`DelayCompensatedPlant`)."""
+    plant, model = _plant_and_model(spec)
+    steps = spec.system.delay_compensation_steps if isinstance(spec.system, BallPlateSystem) else 0
+    return (DelayCompensatedPlant(plant, model, steps), model) if steps else (plant, model)
+
+
+def _plant_and_model(spec: ExperimentSpec) -> tuple[Plant, Model]:
     system = spec.system
     if system.remote is not None:
         r = system.remote

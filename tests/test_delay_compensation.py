@@ -1,0 +1,67 @@
+"""The delay-compensated state (Smith predictor) against its closed form: on a plant that is the
+model behind a pure input delay, the predicted state is exactly the delay-free system's."""
+import numpy as np
+import pytest
+
+from pirem.spec import load_spec
+from pirem.systems import make_system
+from pirem.systems.ball_plate import BallPlateModel
+from pirem.systems.delay import DelayCompensatedPlant
+
+pytestmark = pytest.mark.fast
+
+
+class DelayedModelPlant:
+    """The model itself, each control acting ``delay`` steps after it is sent (zeros before)."""
+
+    def __init__(self, model, x0, delay):
+        self.model, self.x0, self.delay = model, np.asarray(x0, float), delay
+        self.state_dim, self.control_dim, self.dt = model.state_dim, model.control_dim, model.dt
+
+    def reset(self, rng):
+        self.x = self.x0.copy()
+        self.sent = [np.zeros(self.control_dim)] * self.delay
+        return self.x.copy()
+
+    def step(self, u):
+        self.sent.append(np.asarray(u, float))
+        self.x = self.model.step(self.x[None], self.sent.pop(0)[None])[0]
+        return self.x.copy(), {"status": "ok", "true_state": self.x.copy()}
+
+    def close(self):
+        pass
+
+
+@pytest.mark.parametrize("dims,delay", [(1, 4), (2, 3), (1, 1)])
+def test_predicted_state_is_the_delay_free_system(dims, delay):
+    """``x~_{t+1} = f(x~_t, u_t)`` to rounding, and the measurement is kept beside it."""
+    model = BallPlateModel(dims=dims, kind="rolling")
+    x0 = np.zeros(3 * dims)
+    x0[:dims] = 0.3
+    plant = DelayCompensatedPlant(DelayedModelPlant(model, x0, delay), model, delay)
+    rng = np.random.default_rng(delay)
+    x = plant.reset(rng)
+    np.testing.assert_allclose(x, x0, rtol=0, atol=0)        # nothing in flight: the measurement
+    lim = model.u_max
+    for _ in range(40):
+        u = rng.uniform(-lim, lim)
+        x_next, info = plant.step(u)
+        np.testing.assert_allclose(x_next, model.step(x[None], u[None])[0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(info["measured_state"], info["true_state"], rtol=0, atol=0)
+        x = x_next
+    # the measured state lags the predicted one by the delay: different while the ball moves
+    assert np.max(np.abs(info["measured_state"] - x)) > 1e-3
+
+
+def test_spec_key_wraps_the_plate_plant_only(tmp_path):
+    """``system.delay_compensation_steps`` gives the compensated plant; 0 the plant itself."""
+    base = tmp_path / "s.yaml"
+    base.write_text("name: d\nalgorithm: pirem-ilqr-open\ndt: 0.025\nhorizon: 10\n"
+                    "system: {kind: ball_plate, dims: 1, ball: rigid, delay_compensation_steps: 3}\n"
+                    "start: {mean: [0.3, 0.0, 0.0]}\ntarget: [0.0, 0.0, 0.0]\ncost: {kind: saturating}\n")
+    plant, model = make_system(load_spec(base))
+    try:
+        assert isinstance(plant, DelayCompensatedPlant) and plant.steps == 3
+        assert plant.state_dim == model.state_dim == 3
+    finally:
+        plant.close()
