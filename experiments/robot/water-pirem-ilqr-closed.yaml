@@ -15,12 +15,12 @@ name: robot-water-pirem-ilqr-closed
 algorithm: pirem-ilqr-closed
 system:
   ball: water
-  # a faster velocity filter than the plate's 0.5 m/s^2, as the sponge's (7): behind the arm's 0.2 s
-  # of delay and lag the slow filter's estimate lags the braking ball and the feedback over-tilts.
-  # The model plan held 1, 17, 22, 14, 0, 2 and 7 of 35 evaluation episodes (seeds 0-4) at 0.5, 1,
-  # 2, 3, 5, 7 and 10 m/s^2: 2 sits inside the plateau 1-3 (at 5-7 the ball still rolls at
-  # 15-21 cm/s at the end)
-  kalman_accel_std: 2.0
+  # the learner's state is the measurement predicted over the 4 commands in flight (the arm's 0.1 s
+  # command delay; a Smith predictor, pirem/systems/delay.py), with the plate's velocity filter
+  # (0.5 m/s^2).  The model plan held 35 of 35 evaluation episodes (seeds 0-4) this way, and 16 and
+  # 0 of 35 predicting over 4 with a 2 m/s^2 filter and over 8 steps (delay and lag); without the
+  # prediction it held 1, 17, 22, 14, 0, 2 and 7 of 35 at filters of 0.5, 1, 2, 3, 5, 7 and 10 m/s^2
+  delay_compensation_steps: 4
 cost:
   width: 0.25
   variance_weight: 0.0
