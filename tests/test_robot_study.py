@@ -70,8 +70,9 @@ def rows(study):
 
 #: Seeds out of 0-4 whose closed-loop PIREM-iLQR policy holds (6 of 7 evaluation episodes at rest
 #: at the centre, true state) within the spec's 10 rollouts, as measured with the shipped specs
-#: (README, docs/results.md).  Rice holds on none of seeds 0-9: no entry.
-MIN_HOLDS = {"water": 5}
+#: (README, docs/results.md): sponge 2, 1, 2, 2, 10 rollouts, water 1 on every seed (the model plan,
+#: on the delay-compensated state).  Rice holds on none of seeds 0-9: no entry.
+MIN_HOLDS = {"sponge": 5, "water": 5}
 
 
 @pytest.mark.parametrize("ball", sorted(MIN_HOLDS))
