@@ -65,3 +65,40 @@ def test_spec_key_wraps_the_plate_plant_only(tmp_path):
         assert plant.state_dim == model.state_dim == 3
     finally:
         plant.close()
+
+
+def test_admission_times_the_prediction_with_the_policy():
+    """A served plant's admission test sees the policy behind the prediction; a plant without
+    one admits everything (0 s)."""
+    model = BallPlateModel(dims=1, kind="rolling")
+    seen = []
+
+    class Served(DelayedModelPlant):
+        def admit(self, policy, x, horizon):
+            seen.append(policy(x, 0))
+            return 0.01
+
+    x0 = np.array([0.3, 0.0, 0.0])
+    served = DelayCompensatedPlant(Served(model, x0, 2), model, 2)
+    served.reset(np.random.default_rng(0))
+    served.step(model.u_max)
+    served.step(model.u_max)
+    x = np.array([0.3, 0.1, 0.02])
+    assert served.admit(lambda xp, t: xp, x, 10) == 0.01
+    np.testing.assert_allclose(seen[0], model.rollout(x, np.repeat(model.u_max[None], 2, axis=0))[-1], atol=1e-15)
+    bare = DelayCompensatedPlant(DelayedModelPlant(model, x0, 2), model, 2)
+    assert bare.admit(lambda xp, t: xp, x, 10) == 0.0
+
+
+def test_a_failed_step_is_handed_on_unpredicted():
+    """A NaN measurement (a failed episode) is returned as it is, not run through the model."""
+    model = BallPlateModel(dims=1, kind="rolling")
+
+    class Failing(DelayedModelPlant):
+        def step(self, u):
+            return np.full(3, np.nan), {"status": "nan"}
+
+    plant = DelayCompensatedPlant(Failing(model, np.array([0.3, 0.0, 0.0]), 1), model, 1)
+    plant.reset(np.random.default_rng(0))
+    x, info = plant.step(np.zeros(1))
+    assert np.all(np.isnan(x)) and np.all(np.isnan(info["measured_state"])) and info["status"] == "nan"

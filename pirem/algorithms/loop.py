@@ -24,7 +24,7 @@ from ..control.policies import policy_from_dict
 from ..spec import ExperimentSpec
 from ..store import RunReader, StoreError
 from ..store.reader import rollout_from_record
-from ..systems import Model, Plant, RemotePlant, Rollout, angle_dims, control_limit, run_episode
+from ..systems import DelayCompensatedPlant, Model, Plant, RemotePlant, Rollout, angle_dims, control_limit, run_episode
 from .parallel_searches import run_searches
 
 #: Progress callback: receives small dicts such as ``{"stage": "plan", "iteration": 2}``.
@@ -295,9 +295,10 @@ def rollout_cost(exp: Experiment, rollout: Rollout) -> np.ndarray:
 
 def execute(exp: Experiment, policy: Any, rng: np.random.Generator) -> Rollout:
     """Run ``policy`` once on the real plant with the experiment's limits; a served plant first
-    times the policy and refuses one that cannot keep its period (``RemotePlant.admit``)."""
+    times the policy and refuses one that cannot keep its period (``RemotePlant.admit``, also
+    through a ``DelayCompensatedPlant``)."""
     u_max = exp.u_max
-    if isinstance(exp.plant, RemotePlant):
+    if isinstance(exp.plant, (RemotePlant, DelayCompensatedPlant)):
         exp.plant.admit(policy, np.asarray(exp.spec.start.mean, dtype=float), exp.spec.horizon)
     return run_episode(exp.plant, policy, exp.spec.horizon, rng, -u_max, u_max)
 

@@ -13,7 +13,7 @@ from .remote_plant import RemotePlant
 from .velocity import kalman_model, settling_steps
 
 __all__ = ["Model", "Plant", "Rollout", "run_episode", "make_system", "control_limit", "angle_dims", "state_names",
-           "contact_margin", "training_smoother", "RemotePlant"]
+           "contact_margin", "training_smoother", "RemotePlant", "DelayCompensatedPlant"]
 
 
 def control_limit(spec: ExperimentSpec) -> np.ndarray:

@@ -14,7 +14,7 @@ The plant's measured state stays in ``info["measured_state"]`` (stored with the 
 from __future__ import annotations
 
 from collections import deque
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -22,7 +22,8 @@ from .base import Model, Plant
 
 
 class DelayCompensatedPlant:
-    """A :class:`~pirem.systems.base.Plant` whose state is the prediction ``steps`` control steps ahead."""
+    """A :class:`~pirem.systems.base.Plant` whose state is the prediction ``steps`` control steps
+    ahead; ``model`` clips a control to the rate limit as the plant does (``model_from_spec``'s)."""
 
     def __init__(self, plant: Plant, model: Model, steps: int):
         if steps < 1:
@@ -57,11 +58,13 @@ class DelayCompensatedPlant:
             return x, info
         return self.predict(x), info
 
+    def admit(self, policy: Callable[[np.ndarray, int], np.ndarray], x: np.ndarray, horizon: int) -> float:
+        """A served plant's admission test (:meth:`~pirem.systems.RemotePlant.admit`) of the
+        prediction and ``policy`` together: the period must fit both.  0 for a plant without one."""
+        admit = getattr(self.plant, "admit", None)
+        if admit is None:
+            return 0.0
+        return admit(lambda xm, t: policy(self.predict(xm), t), x, horizon)
+
     def close(self) -> None:
         self.plant.close()
-
-    def __getattr__(self, name: str) -> Any:
-        """Everything else (``cfg``, ``tilt``, ...) is the plant's."""
-        if name == "plant":
-            raise AttributeError(name)
-        return getattr(self.plant, name)
