@@ -2,7 +2,8 @@
 
 The rice balloon (``pirem/systems/bullet/balls.py``) is the convex hull of 300 points drawn on the
 sphere at every reset, so every episode has a ball of its own.  Per hull (reset seed), on the
-KUKA-held plate of ``experiments/robot/`` from 0.30 m: the ball settles as at an episode's start,
+plant of ``experiments/robot/rice-pirem-ilqr-closed.yaml`` (the KUKA-held plate, a start drawn from
+N(0.30 m, 1 cm)): the ball settles as at an episode's start,
 then the plate tilts from level towards the centre at 3 deg/s (half the robot's rate limit) until
 the ball's true centre has moved 1 cm; the tilt then is its breakaway tilt.  Also the ball's true
 speed when it has settled (a hull that still rocks at the start).
@@ -24,10 +25,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pirem.systems.bullet.plant import BulletBallPlate, BulletConfig  # noqa: E402
+from pirem.spec import load_spec  # noqa: E402
+from pirem.systems.bullet.plant import BulletBallPlate, plant_from_spec  # noqa: E402
 
-#: the KUKA-held plate of experiments/robot/_base.yaml (1 m square, 10 cm fence, 0.1 s lag, 0.1 s delay)
-KUKA = dict(mount="kuka", half_extent=0.5, fence_height=0.10, lag_s=0.1, delay_steps=4)
+SPEC = Path(__file__).resolve().parents[1] / "experiments" / "robot" / "rice-pirem-ilqr-closed.yaml"
 
 
 def _step(plant: BulletBallPlate, du: np.ndarray, seed: int) -> dict:
@@ -43,13 +44,13 @@ def breakaway(seed: int, rate_deg_s: float = 3.0, moved: float = 0.01, max_deg: 
     the hull drawn by reset seed ``seed``: the level plate is held until the ball's true speed has
     stayed under ``rest`` for ``rest_steps`` control steps (``nan`` tilt: not moved by
     ``max_deg``; ``nan`` tilt and time: not at rest within ``max_settle_s``)."""
-    cfg = BulletConfig(dims=1, ball="rice", start_mean=(0.3, 0.0, 0.0), **KUKA)
-    plant = BulletBallPlate(cfg)
+    plant = plant_from_spec(load_spec(SPEC))
+    cfg = plant.cfg
     try:
         plant.reset(np.random.default_rng(seed))
         level, calm, speed0 = np.zeros(1), 0, None
         for k in range(int(max_settle_s / cfg.dt)):
-            v = _step(plant, level, seed)["true_state"][1]
+            x0, v = _step(plant, level, seed)["true_state"][:2]
             speed0 = abs(v) if speed0 is None else speed0
             calm = calm + 1 if abs(v) < rest else 0
             if calm == rest_steps:
@@ -58,12 +59,9 @@ def breakaway(seed: int, rate_deg_s: float = 3.0, moved: float = 0.01, max_deg: 
             return float("nan"), float(speed0), float("nan")
         settle_s = (k + 1) * cfg.dt
         du = np.array([-np.deg2rad(rate_deg_s) * cfg.dt])
-        x0 = None
-        for _ in range(int(max_deg / (rate_deg_s * cfg.dt)) + 8):   # + the arm's delay
+        for _ in range(int(max_deg / (rate_deg_s * cfg.dt)) + cfg.delay_steps):
             info = _step(plant, du, seed)
-            x = info["true_state"][0]
-            x0 = x if x0 is None else x0
-            if abs(x - x0) > moved:
+            if abs(info["true_state"][0] - x0) > moved:
                 return float(np.degrees(abs(info["tilt"][0]))), float(speed0), settle_s
         return float("nan"), float(speed0), settle_s
     finally:
@@ -78,7 +76,7 @@ def main() -> None:
     tilts, speeds, settle = np.array([breakaway(s) for s in range(args.hulls)]).T
     rested = np.isfinite(settle)
     stuck = rested & ~np.isfinite(tilts)
-    print(f"rice balloon, {args.hulls} hulls on the KUKA-held plate, tilting at 3 deg/s "
+    print(f"rice balloon, {args.hulls} hulls on the plant of {SPEC.name}, tilting at 3 deg/s "
           f"({time.perf_counter() - t0:.0f} s)")
     print(f"after the plant's reset: median speed {100 * np.median(speeds):.1f} cm/s, over 5 cm/s on "
           f"{np.mean(speeds > 0.05):.0%} of the hulls; at rest after a median {np.median(settle[rested]):.2f} s "

@@ -74,10 +74,8 @@ def serve(
                               "(or set PIREM_PLANT_TOKEN)"])
         if record is not None and (record.suffix != ".mcap" or not record.parent.is_dir()):
             raise InputError([f"--record {record}: expected a .mcap file in an existing folder"])
-        # the plant as it is: a client compensates the delay on its side (system.delay_compensation_steps)
-        served = {"remote": None, "delay_compensation_steps": 0} if spec.system.kind == "ball_plate" else {"remote": None}
-        embedded = spec.model_copy(update={"system": spec.system.model_copy(update=served)})
-        plant, _ = make_system(embedded)
+        embedded = spec.model_copy(update={"system": spec.system.model_copy(update={"remote": None})})
+        plant, _ = make_system(embedded, compensate_delay=False)   # a client predicts on its side
 
         def episode_ended(e: dict) -> None:
             out.print(f"episode {e['episode']}: {e['steps']} steps, {e['late']} late, {e['clipped']} clipped "

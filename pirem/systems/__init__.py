@@ -75,12 +75,13 @@ def state_names(spec: ExperimentSpec) -> list[str]:
     return ["x", "y", "vx", "vy", "θx", "θy"]
 
 
-def make_system(spec: ExperimentSpec) -> tuple[Plant, Model]:
+def make_system(spec: ExperimentSpec, compensate_delay: bool = True) -> tuple[Plant, Model]:
     """The real plant and the approximate model of ``spec`` (``system.remote``: a served plant;
-    ``system.delay_compensation_steps``: the plant seen through :class:`DelayCompensatedPlant`)."""
+    ``system.delay_compensation_steps``: the plant seen through :class:`DelayCompensatedPlant`
+    unless ``compensate_delay`` is false, as for the plant a server serves)."""
     plant, model = _plant_and_model(spec)
     steps = spec.system.delay_compensation_steps if isinstance(spec.system, BallPlateSystem) else 0
-    return (DelayCompensatedPlant(plant, model, steps), model) if steps else (plant, model)
+    return (DelayCompensatedPlant(plant, model, steps), model) if steps and compensate_delay else (plant, model)
 
 
 def _plant_and_model(spec: ExperimentSpec) -> tuple[Plant, Model]:

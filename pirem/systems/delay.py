@@ -42,9 +42,7 @@ class DelayCompensatedPlant:
         """Reset the plant; nothing is in flight (zero commands), so the ball at rest on a level
         plate is where it is measured."""
         x = np.asarray(self.plant.reset(rng), dtype=float)
-        self._in_flight.clear()
-        for _ in range(self.steps):
-            self._in_flight.append(np.zeros(self.control_dim))
+        self._in_flight.extend(np.zeros((self.steps, self.control_dim)))
         return self.predict(x)
 
     def step(self, u: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
