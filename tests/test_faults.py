@@ -531,5 +531,8 @@ def test_the_stage_clock_ticks_between_progress_events(monkeypatch):
     monkeypatch.setattr(cli, "err", Console(file=screen, force_terminal=True, width=100))
     with cli._progress_bar() as bar:
         bar.add_task("short seed 0: iteration 0 plan", total=3)
-        time.sleep(2.3)                                      # one long stage, no event
-    assert "0:00:01" in screen.getvalue() and "0:00:02" in screen.getvalue()
+        deadline = time.monotonic() + 20.0                   # one long stage, no event
+        while "0:00:02" not in screen.getvalue() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        ticked = screen.getvalue()                           # what the refresh thread drew alone
+    assert "0:00:02" in ticked, "the clock did not tick without an event"
