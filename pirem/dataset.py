@@ -96,8 +96,8 @@ def transition_columns(n: int, m: int, angle_idx=()) -> list[str]:
             + [f"u{j}" for j in range(m)])
 
 
-def residual_dataset(rollouts: Sequence, x_a, u_a, prior=None, excluded: Sequence[dict] = ()
-                     ) -> tuple[np.ndarray, np.ndarray]:
+def residual_dataset(rollouts: Sequence, x_a, u_a, prior=None, excluded: Sequence[dict] = (),
+                     inputs: str = "nominal") -> tuple[np.ndarray, np.ndarray]:
     """PIREM's residual set against the approximate-model trajectory (eqs. 2.59-2.62).
 
     ``x_a (T+1, n)``, ``u_a (T, m)``: the nominal trajectory of the approximate model.
@@ -110,6 +110,10 @@ def residual_dataset(rollouts: Sequence, x_a, u_a, prior=None, excluded: Sequenc
     without wrapping (both trajectories are continuous).  With a linear prior mean
     ``prior = G (T, n, n+m)`` the target is ``Dx_{t+1} - Dx_t - G_t [Dx_t; Du_t]`` (the GP
     models what the prior does not explain).  ``excluded`` as in :func:`transition_dataset`.
+    ``inputs="state"`` (``gp.residual_inputs``, not in the thesis): the input is the real
+    ``[x^r_t | u^r_t] = [x^a_t + Dx_t | u^a_t + Du_t]`` instead of ``xi_t``; with the model's
+    linearisation as ``prior`` the target is then, to first order, the model's mismatch
+    ``f^r(x^r_t, u^r_t) - f^a(x^r_t, u^r_t)``, a function of the real state alone.
     """
     x_a = np.asarray(x_a, dtype=np.float64)
     u_a = np.asarray(u_a, dtype=np.float64).reshape(x_a.shape[0] - 1, -1)
@@ -124,7 +128,8 @@ def residual_dataset(rollouts: Sequence, x_a, u_a, prior=None, excluded: Sequenc
             continue
         dx = x[:T + 1] - x_a[:T + 1]
         du = u[:T] - u_a[:T]
-        xs.append(np.concatenate([x_a[:T], u_a[:T], dx[:T], du], axis=1)[keep])
+        rows = [x[:T], u[:T]] if inputs == "state" else [x_a[:T], u_a[:T], dx[:T], du]
+        xs.append(np.concatenate(rows, axis=1)[keep])
         y = dx[1:T + 1] - dx[:T]
         if prior is not None:
             y = y - np.einsum("tiq,tq->ti", np.asarray(prior)[:T], np.concatenate([dx[:T], du], axis=1))
@@ -134,8 +139,10 @@ def residual_dataset(rollouts: Sequence, x_a, u_a, prior=None, excluded: Sequenc
     return np.concatenate(xs), np.concatenate(ys)
 
 
-def residual_columns(n: int, m: int) -> list[str]:
+def residual_columns(n: int, m: int, inputs: str = "nominal") -> list[str]:
     """Names of the columns of :func:`residual_dataset`."""
+    if inputs == "state":
+        return transition_columns(n, m)
     return ([f"xa{i}" for i in range(n)] + [f"ua{j}" for j in range(m)] + [f"dx{i}" for i in range(n)]
             + [f"du{j}" for j in range(m)])
 
@@ -158,11 +165,12 @@ def smoothed_rollouts(rollouts: Sequence, smoother: dict | None) -> list:
 
 
 def training_record(rollouts: Sequence, kind: str, *, angle_idx=(), x_a=None, u_a=None, prior=None,
-                    excluded: Sequence[dict] = (), smoother: dict | None = None) -> dict:
+                    inputs: str = "nominal", excluded: Sequence[dict] = (), smoother: dict | None = None) -> dict:
     """The composition of a training set: ``kind`` (``transition`` or ``residual``), the
     rollouts (index ``i`` = the train rollout of iteration ``i``) and the steps each gave,
     ``angle_idx`` or the nominal trajectory ``x_a, u_a`` and the prior mean ``G``, the
-    column names, the transitions left out with the reason (``excluded``) and the
+    column names (a residual set's ``inputs``: ``nominal`` or ``state``, as
+    :func:`residual_dataset`), the transitions left out with the reason (``excluded``) and the
     ``smoother`` of the states (:func:`smoothed_rollouts`; None: the measured states)."""
     T_a = None if u_a is None else np.asarray(u_a).shape[0]
     used = []
@@ -175,13 +183,15 @@ def training_record(rollouts: Sequence, kind: str, *, angle_idx=(), x_a=None, u_
         rec["smoother"] = dict(smoother)
     first = next(r for r in rollouts if np.asarray(r.u).shape[0])
     n, m = np.asarray(first.x).shape[1], np.asarray(first.u).reshape(np.asarray(first.u).shape[0], -1).shape[1]
-    rec["columns"] = transition_columns(n, m, angle_idx) if kind == "transition" else residual_columns(n, m)
+    rec["columns"] = transition_columns(n, m, angle_idx) if kind == "transition" else residual_columns(n, m, inputs)
     if kind == "transition":
         rec["angle_idx"] = [int(i) for i in angle_idx]
     else:
         rec["x_a"] = np.asarray(x_a, dtype=np.float64).tolist()
         rec["u_a"] = np.asarray(u_a, dtype=np.float64).tolist()
         rec["prior_mean"] = None if prior is None else {"kind": "linear", "G": np.asarray(prior).tolist()}
+        if inputs != "nominal":
+            rec["inputs"] = inputs
     return rec
 
 
@@ -197,7 +207,8 @@ def dataset_from_record(record: dict, rollouts: dict) -> tuple[np.ndarray, np.nd
     if record["kind"] == "transition":
         return transition_dataset(used, record["angle_idx"], excluded)
     prior = record.get("prior_mean")
-    return residual_dataset(used, record["x_a"], record["u_a"], None if prior is None else prior["G"], excluded)
+    return residual_dataset(used, record["x_a"], record["u_a"], None if prior is None else prior["G"], excluded,
+                            record.get("inputs", "nominal"))
 
 
 def training_set(rollouts: Sequence, kind: str, contact_margin: int | None, smoother: dict | None = None,

@@ -359,8 +359,14 @@ class GPSpec(Strict):
         True, description="start each iteration's hyperparameter fit from the previous iteration's "
         "hyperparameters (the reference PILCO code); false: from the data initialisation every time")
     residual_prior: Literal["zero", "model"] = Field(
-        "zero", description="prior mean of the PIREM-iLQR residual GP: zero (thesis) or the approximate "
-        "model's linearisation [A_t - I, B_t] [dx; du] along its plan")
+        "zero", description="prior mean of the residual GP (PIREM and PIREM-iLQR): zero (thesis) or the "
+        "approximate model's linearisation [A_t - I, B_t] [dx; du] along its plan")
+    residual_inputs: Literal["nominal", "state"] = Field(
+        "nominal", description="what PIREM's residual GP reads: the nominal state and control with the "
+        "deviation from them, [x^a, u^a, dx, du] (thesis eq. 2.61), or the real state and control "
+        "[x^a + dx, u^a + du] (not in the thesis; needs residual_prior: model): with the model's "
+        "linearisation as prior mean the GP then learns the model's mismatch f^r(x, u) - f^a(x, u), a "
+        "function of the real state that one rollout's data describe beyond its own path")
     input_groups: list[InputGroup] | None = Field(
         None, description="per-output input subsets: the GP of the change of a state listed in a group "
         "sees only the inputs derived from that group's states and controls (every state in exactly one "
@@ -606,9 +612,16 @@ def _check_algorithm_keys(spec: ExperimentSpec) -> None:
                                                       and spec.system.position_noise_std > 0.0):
         raise ValueError("gp.training_states: smoothed re-estimates the measured ball positions: it needs "
                          "system.kind: ball_plate with position_noise_std > 0")
-    if spec.gp.residual_prior != "zero" and not algorithm.startswith("pirem-ilqr"):
-        raise ValueError(f"gp.residual_prior: {spec.gp.residual_prior} is the PIREM-iLQR residual GP's prior, "
+    if spec.gp.residual_prior != "zero" and not algorithm.startswith("pirem"):
+        raise ValueError(f"gp.residual_prior: {spec.gp.residual_prior} is the PIREM residual GP's prior, "
                          f"not {algorithm}'s")
+    if spec.gp.residual_inputs != "nominal":
+        if algorithm != "pirem":
+            raise ValueError(f"gp.residual_inputs: {spec.gp.residual_inputs} is PIREM's (algorithm: pirem), "
+                             f"not {algorithm}'s")
+        if spec.gp.residual_prior != "model":
+            raise ValueError("gp.residual_inputs: state needs gp.residual_prior: model (the GP learns the "
+                             "model's mismatch; the model's response to the deviation is its linearisation)")
     if p.input_groups and family != "rbf":
         raise ValueError(f"policy.input_groups shapes the RBF policy of pilco and pirem, not {algorithm}'s")
 

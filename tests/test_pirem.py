@@ -41,6 +41,92 @@ def test_residual_dataset_by_hand():
     np.testing.assert_allclose(Y2, expected_Y[:1])
 
 
+def test_residual_dataset_on_the_real_state_by_hand():
+    """``gp.residual_inputs: state``: the inputs are the real ``[x, u]``, the targets those of
+    the prior ``G_t``; on a plant that is a linear model plus a constant mismatch ``c`` the
+    targets are ``c`` exactly (the model's response to the deviation is its linearisation)."""
+    A, B, c = np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.0], [0.2]]), np.array([0.03, -0.05])
+    x_a, u_a = np.zeros((4, 2)), np.array([[1.0], [-0.5], [0.2]])
+    for t in range(3):
+        x_a[t + 1] = A @ x_a[t] + B @ u_a[t]
+    u = np.array([[0.7], [0.1], [-0.4]])
+    x = np.zeros((4, 2))
+    x[0] = [0.05, -0.02]
+    for t in range(3):
+        x[t + 1] = A @ x[t] + B @ u[t] + c
+    G = np.tile(np.concatenate([A - np.eye(2), B], axis=1), (3, 1, 1))
+    X, Y = residual_dataset([Rollout(x=x, u=u, t=np.arange(4) * 0.1)], x_a, u_a, G, inputs="state")
+    np.testing.assert_allclose(X, np.concatenate([x[:3], u], axis=1), atol=1e-15)
+    np.testing.assert_allclose(Y, np.tile(c, (3, 1)), atol=1e-14)
+    assert residual_columns(2, 1, "state") == ["x0", "x1", "u0"]
+
+
+def state_input_problem(seed=0, N=25, nb=4, T=4):
+    """A residual task whose GP reads the real ``[x, u]`` with a linear prior ``G_t``."""
+    gp, pol, cost, task = residual_problem(seed=seed, N=N, nb=nb, T=T)
+    rng = np.random.default_rng(seed + 100)
+    Xin = np.column_stack([rng.normal(1, 1, N), rng.normal(1.5, 1, N), rng.uniform(-3, 3, N)])
+    Y = np.column_stack([0.05 * np.sin(Xin[:, 1]), -0.1 * Xin[:, 0] + 0.05 * Xin[:, 2]])
+    Y = Y + 0.01 * rng.standard_normal(Y.shape)
+    lh = np.tile(np.r_[np.log([1.5, 1.5, 2.0]), np.log(0.2), np.log(0.02)], (2, 1))
+    G = rng.normal(0, 0.1, (T, 2, 3))
+    return (ExactGP.from_log_hyp(Xin, Y, lh), pol, cost,
+            dataclasses.replace(task, prior=G, state_inputs=True))
+
+
+@pytest.mark.parametrize("state_inputs", [False, True])
+def test_residual_gradient_with_the_model_prior_matches_central_differences(state_inputs):
+    gp, pol, cost, task = state_input_problem(seed=3)
+    if not state_inputs:
+        gp = residual_problem(seed=3, N=25, T=4)[0]
+        task = dataclasses.replace(task, state_inputs=False)
+    m0, s0 = np.array([0.02, -0.01]), np.diag([0.01, 0.02])
+    J, g = expected_cost(pol, gp, m0, s0, 4, cost, residual=task)
+    th, h = pol.get_params(), 1e-5
+    fd = np.empty_like(th)
+    for i in range(th.size):
+        e = np.zeros_like(th)
+        e[i] = h
+        pol.set_params(th + e)
+        a = expected_cost(pol, gp, m0, s0, 4, cost, residual=task, gradient=False)
+        pol.set_params(th - e)
+        b = expected_cost(pol, gp, m0, s0, 4, cost, residual=task, gradient=False)
+        fd[i] = (a - b) / (2 * h)
+    pol.set_params(th)
+    assert np.linalg.norm(g - fd) / np.linalg.norm(fd) <= 1e-5
+
+
+@pytest.mark.parametrize("state_inputs", [False, True])
+def test_residual_prediction_with_the_model_prior_against_monte_carlo(state_inputs):
+    """Sampled ``dx' = dx + G_t [dx; du] + f(input)``, the GP read at ``[x_a, u_a, dx, du]`` or
+    at the real ``[x_a + dx, u]``: the moment-matched cost and mean agree within sampling error."""
+    gp, pol, cost, task = state_input_problem(seed=5)
+    if not state_inputs:
+        gp = residual_problem(seed=5, N=25, T=4)[0]
+        task = dataclasses.replace(task, state_inputs=False)
+    m0, s0 = np.zeros(2), np.diag([0.005, 0.005])
+    T, S = 3, 40000
+    rng = np.random.default_rng(1)
+    dx = rng.multivariate_normal(m0, s0, size=S)
+    sn2 = np.exp(2 * np.asarray(gp.log_hyp)[:, -1])
+    total = np.zeros(S)
+    for t in range(T):
+        u = squash(task.p_a[t] + pol._prelim_eval(dx), 3.0)
+        du = u - task.u_a[t]
+        inp = (np.column_stack([task.x_a[t] + dx, u]) if state_inputs else
+               np.column_stack([np.tile(task.x_a[t], (S, 1)), np.tile(task.u_a[t], (S, 1)), dx, du]))
+        mu, var = gp.predict(inp)
+        lin = np.concatenate([dx, du], axis=1) @ task.prior[t].T
+        dx = dx + lin + mu + np.sqrt(var + sn2) * rng.standard_normal(mu.shape)
+        total += cost(task.x_a[t + 1] + dx)
+    J = expected_cost(pol, gp, m0, s0, T, cost, residual=task, gradient=False)
+    assert abs(J - total.mean()) <= 4 * total.std() / np.sqrt(S) + 2e-3 * abs(J)
+    mean, cov, _ = predict_trajectory(pol, gp, m0, s0, T, cost, residual=task)
+    np.testing.assert_allclose(mean[-1], task.x_a[T] + dx.mean(0), atol=4 * dx.std(0).max() / np.sqrt(S) + 2e-3)
+    scale = np.sqrt(np.outer(np.diag(cov[-1]), np.diag(cov[-1])))   # sqrt(s_ii s_jj)
+    np.testing.assert_array_less(np.abs(cov[-1] - np.cov(dx.T)), 0.03 * scale)
+
+
 def residual_problem(seed=0, N=20, nb=4, T=5):
     rng = np.random.default_rng(seed)
     x_a = np.column_stack([np.linspace(0, 2, T + 1), np.linspace(0, 3, T + 1)])

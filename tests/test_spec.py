@@ -102,13 +102,27 @@ def test_a_folder_is_not_a_spec(tmp_path):
     assert e.value.lines == [f"{tmp_path} is a folder; expected an experiment YAML file (see experiments/)"]
 
 
-@pytest.mark.parametrize("algorithm, ok", [("ilqr", False), ("pirem", False), ("pilco-ilqr", False),
+@pytest.mark.parametrize("algorithm, ok", [("ilqr", False), ("pirem", True), ("pilco-ilqr", False),
                                            ("pirem-ilqr-open", True), ("pirem-ilqr-closed", True)])
-def test_the_residual_prior_belongs_to_pirem_ilqr(tmp_path, algorithm, ok):
+def test_the_residual_prior_belongs_to_pirem(tmp_path, algorithm, ok):
     text = GOOD.replace("algorithm: ilqr", f"algorithm: {algorithm}") + "gp: {residual_prior: model}\n"
     if ok:
         assert load_spec(write(tmp_path, text)).gp.residual_prior == "model"
         return
-    with pytest.raises(SpecError) as e:      # PIREM's RBF search would ignore it
+    with pytest.raises(SpecError) as e:      # a transition GP has no residual prior
         load_spec(write(tmp_path, text))
-    assert any("gp.residual_prior: model is the PIREM-iLQR residual GP's prior" in line for line in e.value.lines)
+    assert any("gp.residual_prior: model is the PIREM residual GP's prior" in line for line in e.value.lines)
+
+
+@pytest.mark.parametrize("algorithm, gp, message", [
+    ("pirem", "{residual_inputs: state, residual_prior: model}", None),
+    ("pirem", "{residual_inputs: state}", "needs gp.residual_prior: model"),
+    ("pirem-ilqr-closed", "{residual_inputs: state, residual_prior: model}", "is PIREM's (algorithm: pirem)")])
+def test_the_residual_gp_on_the_real_state_is_pirems_with_the_model_prior(tmp_path, algorithm, gp, message):
+    text = GOOD.replace("algorithm: ilqr", f"algorithm: {algorithm}") + f"gp: {gp}\n"
+    if message is None:
+        assert load_spec(write(tmp_path, text)).gp.residual_inputs == "state"
+        return
+    with pytest.raises(SpecError) as e:
+        load_spec(write(tmp_path, text))
+    assert any(message in line for line in e.value.lines), e.value.lines

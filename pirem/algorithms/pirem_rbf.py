@@ -20,7 +20,11 @@ rollouts trains the GP; the residual ``Dx_t ~ N(mu_t, Sigma_t)`` is predicted by
 matching with the deterministic ``x^a_t, u^a_t`` inputs (zero variance), the cost is the
 saturating cost of ``x^a_t + Dx_t`` (the moving target of eq. 2.67), and the residual
 RBF policy ``pi~_r(Dx)`` is optimised by L-BFGS-B with the analytic gradient, warm-started from
-the previous iteration's; with ``policy.restarts`` (not in the thesis) further searches start
+the previous iteration's.  Not in the thesis: with ``gp.residual_prior: model`` the GP's prior
+mean is the model's linearisation along the nominal, and with ``gp.residual_inputs: state`` the
+GP reads the real state and control ``[x^a + Dx, u^a + Du]`` and so learns the model's mismatch
+as a function of the real state (:class:`~pirem.algorithms.policy_search.ResidualTask`).  With
+``policy.restarts`` (not in the thesis) further searches start
 from fresh random residual policies and the lowest expected cost wins (as PILCO's), in
 ``policy.search_workers`` processes (:mod:`~pirem.algorithms.parallel_searches`, the same result
 for any number).
@@ -39,6 +43,7 @@ import time
 import numpy as np
 
 from ..control.cost import saturating
+from ..control.ilqr import finite_difference_derivatives
 from ..control.policies import RBFPolicy, ResidualPolicy
 from ..control.squash import inverse_squash
 from ..gp.exact import pin_inactive
@@ -161,7 +166,13 @@ class Pirem:
         m0 = np.asarray(self.spec.start.mean, dtype=np.float64)
         out = deterministic_cost_and_grad(pi_a, self.model, m0[None], self.spec.horizon, self.cost,
                                           gradient=False, keep=True)
-        self.nominal = ResidualTask(x_a=out["x"][0], u_a=out["u"][0], p_a=out["p"][0])
+        x_a, u_a = out["x"][0], out["u"][0]
+        prior = None
+        if self.spec.gp.residual_prior == "model":       # G_t = [A_t - I, B_t] along the nominal
+            A, B = finite_difference_derivatives(self.model.step, x_a[:-1], u_a)
+            prior = np.concatenate([A - np.eye(x_a.shape[1]), B], axis=2)
+        self.nominal = ResidualTask(x_a=x_a, u_a=u_a, p_a=out["p"][0], prior=prior,
+                                    state_inputs=self.spec.gp.residual_inputs == "state")
         self.pi_a = pi_a
         return res, time.perf_counter() - t0, float(out["J"])
 
@@ -188,7 +199,7 @@ class Pirem:
         nom = self.nominal
         t0 = time.perf_counter()
         X, Y, data = training_set(history, "residual", contact_margin(spec), x_a=nom.x_a, u_a=nom.u_a,
-                                  smoother=training_smoother(spec))
+                                  prior=nom.prior, inputs=spec.gp.residual_inputs, smoother=training_smoother(spec))
         gp = fit_dynamics_gp(spec, X, Y, rng, self.log_hyp, data["columns"])
         t_gp = time.perf_counter() - t0
         self.log_hyp = np.array(gp.log_hyp)

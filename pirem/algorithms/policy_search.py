@@ -21,8 +21,8 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import minimize
 
-from ..belief import (Belief, expected_cost as expected_state_cost, gp_moments, next_state, policy_step_input,
-                      residual_input, trig_features)
+from ..belief import (Belief, expected_cost as expected_state_cost, gp_moments, linear_prior, next_state,
+                      policy_step_input, residual_input, trig_features)
 from ..control.policies import RBFPolicy, TrigInputPolicy
 from ..control.squash import squash, squash_slope
 from ..control.trig_cost import TrigSaturatingCost
@@ -56,12 +56,30 @@ class ResidualTask:
     ``[x_a, u_a, dx, du]`` (column order of :func:`~pirem.algorithms.dataset.residual_dataset`)
     and the control is ``u = u_max sigma(p_a + pi~_r(dx))``, ``du = u - u_a``.
     ``proximal_weight`` ``w`` adds ``w/2 |E[u_t] - u_a,t|^2`` per step to ``J``: a trust region
-    around the nominal controls (``policy.residual_proximal_weight``, not in the thesis)."""
+    around the nominal controls (``policy.residual_proximal_weight``, not in the thesis).
+    ``prior (T,n,n+m)``: the GP's linear prior mean ``G_t [dx; du]`` (``gp.residual_prior:
+    model``); ``state_inputs``: the GP reads the real ``[x_a + dx, u_a + du]``
+    (``gp.residual_inputs: state``)."""
 
     x_a: np.ndarray
     u_a: np.ndarray
     p_a: np.ndarray
     proximal_weight: float = 0.0
+    prior: np.ndarray | None = None
+    state_inputs: bool = False
+
+    def increment(self, g: SEFunction, z: Belief, t: int):
+        """Moments of ``dx_{t+1} - dx_t`` from the GP input ``z = [x_a, u_a, dx, du]``
+        (:func:`~pirem.belief.residual_input`), ``C`` over the rows ``dx``."""
+        n, m = self.x_a.shape[1], self.u_a.shape[1]
+        dev, dx = slice(n + m, 2 * n + 2 * m), slice(n + m, 2 * n + m)
+        if self.prior is None:
+            return gp_moments(g, z, np.arange(n + m, 2 * n + m))
+        if not self.state_inputs:
+            return linear_prior(gp_moments(g, z), z, self.prior[t][None], dev, dx)
+        d = z.take(np.arange(n + m, 2 * n + 2 * m))           # [dx, du]
+        real = Belief(d.m + np.concatenate([self.x_a[t], self.u_a[t]])[None], d.s, d.dm, d.ds)
+        return linear_prior(gp_moments(g, real), d, self.prior[t][None], slice(0, n + m), slice(0, n))
 
 
 def _start(m0, s0, K: int, gradient: bool) -> Belief:
@@ -90,7 +108,7 @@ def _rollout(policy: RBFPolicy | TrigInputPolicy, gp, m0, s0, horizon, cost: Tri
     x = _start(m0, s0, policy.n_raw, gradient)
     J, dJ = 0.0, np.zeros(policy.n_raw)
     offset = np.zeros((horizon + 1, n)) if residual is None else residual.x_a
-    rows = np.arange(n) if residual is None else n + residual.u_a.shape[1] + np.arange(n)
+    rows = np.arange(n)
     means, covs = [offset[0] + x.m[0]], [x.s[0].copy()]
     for t in range(horizon):
         if residual is None:
@@ -107,7 +125,7 @@ def _rollout(policy: RBFPolicy | TrigInputPolicy, gp, m0, s0, horizon, cost: Tri
                 J += 0.5 * residual.proximal_weight * float(du @ du)
                 if gradient:
                     dJ += residual.proximal_weight * (du @ u.dM[0])
-        x = next_state(x, gp_moments(g, z, rows), g.sn2)
+        x = next_state(x, gp_moments(g, z, rows) if residual is None else residual.increment(g, z, t), g.sn2)
         real = Belief(offset[t + 1] + x.m if residual is not None else x.m, x.s, x.dm, x.ds)
         if residual is not None or t == horizon - 1:
             # the Gaussian of the real state (eq. 2.50)
