@@ -67,3 +67,26 @@ def test_residual_gp_with_model_prior_rebuilt_from_the_store(tmp_path):
         load_gp(run, 0)
     with pytest.raises(StoreError, match="no finished iteration 7"):
         load_gp(run, 7)
+
+
+def test_pirem_gp_on_the_real_state_rebuilt_from_the_store_predicts_the_stored_trajectory(tmp_path):
+    """``gp.residual_inputs: state``: the snapshot names the inputs; the rebuilt GP and the
+    stored nominal, prior and policy give the stored prediction."""
+    spec, run = _run(tmp_path, "pirem", horizon=8, gp={"residual_prior": "model", "residual_inputs": "state",
+                                                         "max_iter": 15, "restarts": 0},
+                     policy={"n_basis": 4, "max_iter": 3, "approx_max_iter": 3}, stop={"max_rollouts": 2})
+    snap, gp = _check_probe(run, 1)
+    data = snap["data"]
+    assert data["inputs"] == "state" and data["columns"] == ["x0", "x1", "u0"]
+    assert data["prior_mean"]["kind"] == "linear"
+    reader = RunReader(run)
+    pred = [m.data for m in reader.messages("/prediction", iteration=1)]
+    policy = policy_from_message([m.data for m in reader.messages("/policy", iteration=1)][-1])
+    exp = build_experiment(spec)
+    alg = exp.algorithm
+    alg.plan(0, [], np.random.default_rng([spec.seed, 0]))       # the nominal trajectory and prior
+    m0 = np.asarray(spec.start.mean) - alg.nominal.x_a[0]
+    std = np.asarray(spec.start.std_vector())
+    mean, cov, _ = predict_trajectory(policy.inner, gp, m0, np.diag(std**2), spec.horizon, alg.cost,
+                                      residual=alg.nominal)
+    np.testing.assert_allclose(mean, [p["mean"] for p in pred], rtol=1e-10, atol=1e-12)
