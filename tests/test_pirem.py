@@ -61,72 +61,6 @@ def test_residual_dataset_on_the_real_state_by_hand():
     assert residual_columns(2, 1, "state") == ["x0", "x1", "u0"]
 
 
-def state_input_problem(seed=0, N=25, nb=4, T=4):
-    """A residual task whose GP reads the real ``[x, u]`` with a linear prior ``G_t``."""
-    gp, pol, cost, task = residual_problem(seed=seed, N=N, nb=nb, T=T)
-    rng = np.random.default_rng(seed + 100)
-    Xin = np.column_stack([rng.normal(1, 1, N), rng.normal(1.5, 1, N), rng.uniform(-3, 3, N)])
-    Y = np.column_stack([0.05 * np.sin(Xin[:, 1]), -0.1 * Xin[:, 0] + 0.05 * Xin[:, 2]])
-    Y = Y + 0.01 * rng.standard_normal(Y.shape)
-    lh = np.tile(np.r_[np.log([1.5, 1.5, 2.0]), np.log(0.2), np.log(0.02)], (2, 1))
-    G = rng.normal(0, 0.1, (T, 2, 3))
-    return (ExactGP.from_log_hyp(Xin, Y, lh), pol, cost,
-            dataclasses.replace(task, prior=G, state_inputs=True))
-
-
-@pytest.mark.parametrize("state_inputs", [False, True])
-def test_residual_gradient_with_the_model_prior_matches_central_differences(state_inputs):
-    gp, pol, cost, task = state_input_problem(seed=3)
-    if not state_inputs:
-        gp = residual_problem(seed=3, N=25, T=4)[0]
-        task = dataclasses.replace(task, state_inputs=False)
-    m0, s0 = np.array([0.02, -0.01]), np.diag([0.01, 0.02])
-    J, g = expected_cost(pol, gp, m0, s0, 4, cost, residual=task)
-    th, h = pol.get_params(), 1e-5
-    fd = np.empty_like(th)
-    for i in range(th.size):
-        e = np.zeros_like(th)
-        e[i] = h
-        pol.set_params(th + e)
-        a = expected_cost(pol, gp, m0, s0, 4, cost, residual=task, gradient=False)
-        pol.set_params(th - e)
-        b = expected_cost(pol, gp, m0, s0, 4, cost, residual=task, gradient=False)
-        fd[i] = (a - b) / (2 * h)
-    pol.set_params(th)
-    assert np.linalg.norm(g - fd) / np.linalg.norm(fd) <= 1e-5
-
-
-@pytest.mark.parametrize("state_inputs", [False, True])
-def test_residual_prediction_with_the_model_prior_against_monte_carlo(state_inputs):
-    """Sampled ``dx' = dx + G_t [dx; du] + f(input)``, the GP read at ``[x_a, u_a, dx, du]`` or
-    at the real ``[x_a + dx, u]``: the moment-matched cost and mean agree within sampling error."""
-    gp, pol, cost, task = state_input_problem(seed=5)
-    if not state_inputs:
-        gp = residual_problem(seed=5, N=25, T=4)[0]
-        task = dataclasses.replace(task, state_inputs=False)
-    m0, s0 = np.zeros(2), np.diag([0.005, 0.005])
-    T, S = 3, 40000
-    rng = np.random.default_rng(1)
-    dx = rng.multivariate_normal(m0, s0, size=S)
-    sn2 = np.exp(2 * np.asarray(gp.log_hyp)[:, -1])
-    total = np.zeros(S)
-    for t in range(T):
-        u = squash(task.p_a[t] + pol._prelim_eval(dx), 3.0)
-        du = u - task.u_a[t]
-        inp = (np.column_stack([task.x_a[t] + dx, u]) if state_inputs else
-               np.column_stack([np.tile(task.x_a[t], (S, 1)), np.tile(task.u_a[t], (S, 1)), dx, du]))
-        mu, var = gp.predict(inp)
-        lin = np.concatenate([dx, du], axis=1) @ task.prior[t].T
-        dx = dx + lin + mu + np.sqrt(var + sn2) * rng.standard_normal(mu.shape)
-        total += cost(task.x_a[t + 1] + dx)
-    J = expected_cost(pol, gp, m0, s0, T, cost, residual=task, gradient=False)
-    assert abs(J - total.mean()) <= 4 * total.std() / np.sqrt(S) + 2e-3 * abs(J)
-    mean, cov, _ = predict_trajectory(pol, gp, m0, s0, T, cost, residual=task)
-    np.testing.assert_allclose(mean[-1], task.x_a[T] + dx.mean(0), atol=4 * dx.std(0).max() / np.sqrt(S) + 2e-3)
-    scale = np.sqrt(np.outer(np.diag(cov[-1]), np.diag(cov[-1])))   # sqrt(s_ii s_jj)
-    np.testing.assert_array_less(np.abs(cov[-1] - np.cov(dx.T)), 0.03 * scale)
-
-
 def residual_problem(seed=0, N=20, nb=4, T=5):
     rng = np.random.default_rng(seed)
     x_a = np.column_stack([np.linspace(0, 2, T + 1), np.linspace(0, 3, T + 1)])
@@ -142,12 +76,39 @@ def residual_problem(seed=0, N=20, nb=4, T=5):
     return gp, pol, cost, ResidualTask(x_a=x_a, u_a=u_a, p_a=p_a)
 
 
-@pytest.mark.parametrize("proximal_weight", [0.0, 3.0])
-def test_residual_gradient_matches_central_differences(proximal_weight):
-    gp, pol, cost, task = residual_problem(seed=2)
+def state_input_problem(seed=0, N=25, nb=4, T=4):
+    """A residual task whose GP reads the real ``[x, u]`` with a linear prior ``G_t``."""
+    gp, pol, cost, task = residual_problem(seed=seed, N=N, nb=nb, T=T)
+    rng = np.random.default_rng(seed + 100)
+    Xin = np.column_stack([rng.normal(1, 1, N), rng.normal(1.5, 1, N), rng.uniform(-3, 3, N)])
+    Y = np.column_stack([0.05 * np.sin(Xin[:, 1]), -0.1 * Xin[:, 0] + 0.05 * Xin[:, 2]])
+    Y = Y + 0.01 * rng.standard_normal(Y.shape)
+    lh = np.tile(np.r_[np.log([1.5, 1.5, 2.0]), np.log(0.2), np.log(0.02)], (2, 1))
+    G = rng.normal(0, 0.1, (T, 2, 3))
+    return (ExactGP.from_log_hyp(Xin, Y, lh), pol, cost,
+            dataclasses.replace(task, prior=G, state_inputs=True))
+
+
+def residual_variant(variant: str, seed: int):
+    """The residual problem of thesis eq. 2.61 (``nominal``), with the linear prior ``G_t``
+    (``prior``), and with the GP on the real state (``state``)."""
+    if variant == "state":
+        return state_input_problem(seed=seed)
+    gp, pol, cost, task = residual_problem(seed=seed, N=25 if variant == "prior" else 20,
+                                           T=4 if variant == "prior" else 5)
+    if variant == "prior":
+        task = dataclasses.replace(task, prior=np.random.default_rng(seed + 100).normal(0, 0.1, (4, 2, 3)))
+    return gp, pol, cost, task
+
+
+@pytest.mark.parametrize("variant, proximal_weight", [("nominal", 0.0), ("nominal", 3.0), ("prior", 0.0),
+                                                      ("state", 0.0), ("state", 3.0)])
+def test_residual_gradient_matches_central_differences(variant, proximal_weight):
+    gp, pol, cost, task = residual_variant(variant, seed=2)
     task = dataclasses.replace(task, proximal_weight=proximal_weight)
-    m0, s0 = np.zeros(2), np.diag([0.01, 0.02])
-    J, g = expected_cost(pol, gp, m0, s0, 5, cost, residual=task)
+    T = task.u_a.shape[0]
+    m0, s0 = np.array([0.02, -0.01]), np.diag([0.01, 0.02])
+    J, g = expected_cost(pol, gp, m0, s0, T, cost, residual=task)
     th = pol.get_params()
     h = 1e-5
     fd = np.empty_like(th)
@@ -155,18 +116,21 @@ def test_residual_gradient_matches_central_differences(proximal_weight):
         e = np.zeros_like(th)
         e[i] = h
         pol.set_params(th + e)
-        a = expected_cost(pol, gp, m0, s0, 5, cost, residual=task, gradient=False)
+        a = expected_cost(pol, gp, m0, s0, T, cost, residual=task, gradient=False)
         pol.set_params(th - e)
-        b = expected_cost(pol, gp, m0, s0, 5, cost, residual=task, gradient=False)
+        b = expected_cost(pol, gp, m0, s0, T, cost, residual=task, gradient=False)
         fd[i] = (a - b) / (2 * h)
     pol.set_params(th)
     assert np.linalg.norm(g - fd) / np.linalg.norm(fd) <= 1e-5
 
 
-def test_residual_prediction_against_monte_carlo():
-    """Sample residual trajectories through the GP with u = u_max sigma(p_a + pi~(dx));
-    the moment-matched cost of x_a + dx and the predicted mean agree within sampling error."""
-    gp, pol, cost, task = residual_problem(seed=4)
+@pytest.mark.parametrize("variant", ["nominal", "prior", "state"])
+def test_residual_prediction_against_monte_carlo(variant):
+    """Sample residual trajectories ``dx' = dx + G_t [dx; du] + f(input)`` with ``u = u_max
+    sigma(p_a + pi~(dx))``, the GP read at ``[x_a, u_a, dx, du]`` or (``state``) at the real
+    ``[x_a + dx, u]``, ``G = 0`` without a prior: the moment-matched cost of ``x_a + dx`` and the
+    predicted mean and covariance agree within sampling error."""
+    gp, pol, cost, task = residual_variant(variant, seed=4)
     m0, s0 = np.zeros(2), np.diag([0.005, 0.005])
     T, S = 3, 40000
     rng = np.random.default_rng(1)
@@ -175,14 +139,19 @@ def test_residual_prediction_against_monte_carlo():
     total = np.zeros(S)
     for t in range(T):
         u = squash(task.p_a[t] + pol._prelim_eval(dx), 3.0)
-        inp = np.column_stack([np.tile(task.x_a[t], (S, 1)), np.tile(task.u_a[t], (S, 1)), dx, u - task.u_a[t]])
+        du = u - task.u_a[t]
+        inp = (np.column_stack([task.x_a[t] + dx, u]) if task.state_inputs else
+               np.column_stack([np.tile(task.x_a[t], (S, 1)), np.tile(task.u_a[t], (S, 1)), dx, du]))
         mu, var = gp.predict(inp)
-        dx = dx + mu + np.sqrt(var + sn2) * rng.standard_normal(mu.shape)
+        lin = 0.0 if task.prior is None else np.concatenate([dx, du], axis=1) @ task.prior[t].T
+        dx = dx + lin + mu + np.sqrt(var + sn2) * rng.standard_normal(mu.shape)
         total += cost(task.x_a[t + 1] + dx)
     J = expected_cost(pol, gp, m0, s0, T, cost, residual=task, gradient=False)
     assert abs(J - total.mean()) <= 4 * total.std() / np.sqrt(S) + 2e-3 * abs(J)
     mean, cov, _ = predict_trajectory(pol, gp, m0, s0, T, cost, residual=task)
     np.testing.assert_allclose(mean[-1], task.x_a[T] + dx.mean(0), atol=4 * dx.std(0).max() / np.sqrt(S) + 2e-3)
+    scale = np.sqrt(np.outer(np.diag(cov[-1]), np.diag(cov[-1])))   # sqrt(s_ii s_jj)
+    np.testing.assert_array_less(np.abs(cov[-1] - np.cov(dx.T)), 0.03 * scale)
 
 
 def test_deterministic_gradient_matches_central_differences():
