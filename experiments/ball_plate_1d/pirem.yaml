@@ -5,7 +5,7 @@ extends: _base.yaml
 name: ball-plate-1d-pirem
 algorithm: pirem
 cost:
-  width: 0.5
+  width: [0.1, 0.5]              # a scale mixture, as the 2D plate's: 0.5 for a gradient far away, 0.1 to tell 10 cm from the centre (width 0.5 alone: the balls came to rest 8-14 cm off)
   final_weight: 30.0             # the ball at rest at the end (not in the thesis)
 ilqr:                            # iLQR seed of the approximate-model RBF policy
   max_iter: 200
@@ -17,6 +17,17 @@ ilqr:                            # iLQR seed of the approximate-model RBF policy
 gp:
   sparse_above: 400      # FITC with 100 pseudo-inputs above 400 points: flat cost per rollout
   n_inducing: 100
+  # The residual GP reads the real state and control and learns the rolling model's mismatch, the
+  # model's response to the deviation from its plan being its linearisation (not in the thesis).
+  # With the thesis' inputs [x^a, u^a, dx, du] one rollout's data fix length-scales of 0.001-0.008
+  # on them: off its path the GP predicts the model's fast rigid ball, the learned plans brake early
+  # and leave the sponge stuck under its breakaway at 0.40-0.47 m (seeds 0-4: 0/5; docs/notebook.md).
+  residual_prior: model
+  residual_inputs: state
+  # The GP's noise is the camera's and the filter's, not the ball's: not added to the belief per
+  # step (process noise made the predicted position spread +-11-14 cm at the end, and the plans
+  # stopped the ball 8-14 cm short).
+  noise: measurement
   # hyperparameters fitted from the data initialisation every iteration, not from the last
   # iteration's: warm-started, seed 4's velocity residual GP kept length-scales of 0.0004-0.004
   # on some inputs while its noise std fell from 0.011 to 0.002 m/s, and its search predicted
