@@ -54,10 +54,9 @@ THESIS_ROLLOUTS = {1: {"pilco": 4, "pirem": 4, "pilco-ilqr": 4, "pirem-ilqr-open
                    2: {"pilco": 10, "pirem": 10, "pilco-ilqr": 10, "pirem-ilqr-open": 10, "pirem-ilqr-closed": 2}}
 
 
-#: Seeds out of 0-4 whose policy holds within the spec's 10 rollouts, as measured with the shipped
-#: spec (README, docs/results.md); the other algorithms and the 2D plate are not yet measured under
-#: the hold rule, so they have no entry here.
-MIN_HOLDS = {(1, "pirem-ilqr-closed"): 3}
+#: Seeds out of 0-4 whose policy holds within the spec's 10 rollouts, at least (README,
+#: docs/results.md: closed-loop PIREM-iLQR 5/5, PIREM 4/5 measured with the shipped specs).
+MIN_HOLDS = {(1, "pirem-ilqr-closed"): 3, (1, "pirem"): 3}
 
 
 @pytest.mark.slow
