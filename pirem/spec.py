@@ -362,7 +362,7 @@ class GPSpec(Strict):
         "zero", description="prior mean of the residual GP (PIREM and PIREM-iLQR): zero (thesis) or the "
         "approximate model's linearisation [A_t - I, B_t] [dx; du] along its plan")
     residual_inputs: Literal["nominal", "state"] = Field(
-        "nominal", description="what PIREM's residual GP reads: the nominal state and control with the "
+        "nominal", description="what the residual GP (PIREM and PIREM-iLQR) reads: the nominal state and control with the "
         "deviation from them, [x^a, u^a, dx, du] (thesis eq. 2.61), or the real state and control "
         "[x^a + dx, u^a + du] (not in the thesis; needs residual_prior: model): with the model's "
         "linearisation as prior mean the GP then learns the model's mismatch f^r(x, u) - f^a(x, u), a "
@@ -616,8 +616,8 @@ def _check_algorithm_keys(spec: ExperimentSpec) -> None:
         raise ValueError(f"gp.residual_prior: {spec.gp.residual_prior} is the PIREM residual GP's prior, "
                          f"not {algorithm}'s")
     if spec.gp.residual_inputs != "nominal":
-        if algorithm != "pirem":
-            raise ValueError(f"gp.residual_inputs: {spec.gp.residual_inputs} is PIREM's (algorithm: pirem), "
+        if not algorithm.startswith("pirem"):
+            raise ValueError(f"gp.residual_inputs: {spec.gp.residual_inputs} is the PIREM residual GP's, "
                              f"not {algorithm}'s")
         if spec.gp.residual_prior != "model":
             raise ValueError("gp.residual_inputs: state needs gp.residual_prior: model (the GP learns the "

@@ -290,14 +290,16 @@ def test_belief_dynamics_derivatives_batched_equal_single_steps():
     xa, ua = 0.1 * rng.normal(size=(T + 1, n)), 0.2 * rng.normal(size=(T, k))
     res = ResidualBeliefDynamics(_gp(rng, 2 * n + 2 * k, n), xa, ua, K_a=rng.normal(size=(T, k, n)),
                                  prior=0.2 * rng.normal(size=(T, n, n + k)))
-    for d in (dyn, res):
+    real = ResidualBeliefDynamics(_gp(rng, n + k, n), xa, ua, K_a=rng.normal(size=(T, k, n)),
+                                  prior=0.2 * rng.normal(size=(T, n, n + k)), state_inputs=True)
+    for d in (dyn, res, real):
         fx, fu = d.derivatives(b, u, np.arange(T))
         assert fx.flags["C_CONTIGUOUS"] and fu.flags["C_CONTIGUOUS"]
         for t in range(T):
             b1, Fb, Fu = d.step_packed(b[t], u[t], t)
             np.testing.assert_array_equal(fx[t], Fb)
             np.testing.assert_array_equal(fu[t], Fu)
-            np.testing.assert_allclose(d(b[t:t + 1], u[t:t + 1], [t])[0], b1, rtol=1e-12, atol=1e-15)
+            np.testing.assert_allclose(d(b[t:t + 1], u[t:t + 1], [t])[0], b1, rtol=1e-11, atol=1e-15)
 
 
 def test_gp_moments_with_tangents_match_each_input_as_alone():

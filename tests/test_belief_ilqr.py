@@ -281,13 +281,17 @@ def test_gp_belief_dynamics_with_feedback_covariance():
     assert _rel(Fu, _central_fd(lambda z: dyn.step_packed(b, z, t)[0], u)) <= 1e-6
 
 
-def test_residual_linear_prior_mean_jacobians_and_monte_carlo():
+@pytest.mark.parametrize("state_inputs", [False, True])
+def test_residual_linear_prior_mean_jacobians_and_monte_carlo(state_inputs):
+    """The residual GP with the linear prior ``G_t [dx; du]``, read at ``[x_a, u_a, dx, du]`` or
+    (``state_inputs``) at the real ``[x_a + dx, u_a + du]``: Jacobians against central differences,
+    the next belief against Monte Carlo."""
     rng = np.random.default_rng(10)
     n, k, T = 2, 1, 3
-    gp = _gp(rng, 25, 2 * n + 2 * k, n, scale=0.3)
+    gp = _gp(rng, 25, n + k if state_inputs else 2 * n + 2 * k, n, scale=0.3)
     x_a, u_a = rng.normal(size=(T + 1, n)), rng.normal(size=(T, k))
     Ka, G = rng.normal(size=(T, k, n)), 0.5 * rng.normal(size=(T, n, n + k))
-    dyn = ResidualBeliefDynamics(gp, x_a, u_a, Ka, prior=G)
+    dyn = ResidualBeliefDynamics(gp, x_a, u_a, Ka, prior=G, state_inputs=state_inputs)
     mu, Sig, w, t = np.array([0.2, -0.1]), np.array([[0.05, 0.01], [0.01, 0.03]]), np.array([0.3]), 1
     b = pack(mu, Sig)
     b1, Fb, Fw = dyn.step_packed(b, w, t)
@@ -297,7 +301,8 @@ def test_residual_linear_prior_mean_jacobians_and_monte_carlo():
     S = 300_000
     dx = rng.multivariate_normal(mu, Sig, size=S)
     du = dx @ Ka[t].T + (w - u_a[t])
-    xi = np.column_stack([np.tile(x_a[t], (S, 1)), np.tile(u_a[t], (S, 1)), dx, du])
+    xi = (np.column_stack([x_a[t] + dx, u_a[t] + du]) if state_inputs else
+          np.column_stack([np.tile(x_a[t], (S, 1)), np.tile(u_a[t], (S, 1)), dx, du]))
     mean, var = gp.predict(xi)
     sn2 = np.exp(2 * np.asarray(gp.log_hyp)[:, -1])
     x1 = dx + mean + np.sqrt(var + sn2) * rng.standard_normal((S, n)) + np.column_stack([dx, du]) @ G[t].T

@@ -117,7 +117,8 @@ def test_the_residual_prior_belongs_to_pirem(tmp_path, algorithm, ok):
 @pytest.mark.parametrize("algorithm, gp, message", [
     ("pirem", "{residual_inputs: state, residual_prior: model}", None),
     ("pirem", "{residual_inputs: state}", "needs gp.residual_prior: model"),
-    ("pirem-ilqr-closed", "{residual_inputs: state, residual_prior: model}", "is PIREM's (algorithm: pirem)")])
+    ("pirem-ilqr-closed", "{residual_inputs: state, residual_prior: model}", None),
+    ("pilco", "{residual_inputs: state, residual_prior: model}", "is the PIREM residual GP's")])
 def test_the_residual_gp_on_the_real_state_is_pirems_with_the_model_prior(tmp_path, algorithm, gp, message):
     text = GOOD.replace("algorithm: ilqr", f"algorithm: {algorithm}") + f"gp: {gp}\n"
     if message is None:

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..belief import (Belief, gp_moments, gp_transition_input, linear_prior, next_state, packed_jacobian,
+from ..belief import (Belief, gp_moments, gp_transition_input, next_state, packed_jacobian, residual_increment,
                       superposed_belief, unit_tangents)
 from ..control.ilqr import ILQRResult, NonFiniteRolloutError, ilqr
 from ..control.trig_cost import TrigSaturatingCost
@@ -330,32 +330,36 @@ class ResidualBeliefDynamics(_PackedDynamics):
     ``mu' = mu + M``, ``Sigma' = Sigma + S + C_dx + C_dx^T + diag(sn^2)`` with
     ``C_dx = cov[Delta x, y]`` the ``Delta x`` rows of the GP's ``C``.  With ``prior (T,n,n+m)``
     the GP models ``y - G_t [Delta x; Delta u]`` (a linear prior mean, e.g. the approximate
-    model's linearisation ``G_t = [A_t - I, B_t]``), added exactly to the moments.  The deterministic
-    inputs ``x^a, u^a`` are constants: only derivatives w.r.t. ``(mu, Sigma, w)`` are formed.
+    model's linearisation ``G_t = [A_t - I, B_t]``), added exactly to the moments; with
+    ``state_inputs`` the GP reads the real ``[x^a_t + Delta x, u^a_t + Delta u]`` instead
+    (:func:`~pirem.belief.residual_increment`).  The deterministic inputs ``x^a, u^a`` are
+    constants: only derivatives w.r.t. ``(mu, Sigma, w)`` are formed.
     """
 
-    def __init__(self, gp, x_a, u_a, K_a=None, K_c=None, prior=None, process_noise: bool = True):
+    def __init__(self, gp, x_a, u_a, K_a=None, K_c=None, prior=None, process_noise: bool = True,
+                 state_inputs: bool = False):
         self.gp = se_function_of(gp, process_noise=process_noise)
         self.x_a = np.asarray(x_a, dtype=np.float64)
         self.u_a = np.asarray(u_a, dtype=np.float64)
         self.K_a = None if K_a is None else np.asarray(K_a, dtype=np.float64)
         self.K_c = None if K_c is None else np.asarray(K_c, dtype=np.float64)
         self.prior = None if prior is None else np.asarray(prior, dtype=np.float64)
+        if state_inputs and self.prior is None:
+            raise ValueError("a residual GP on the real state needs the model's linear prior mean")
+        self.state_inputs = bool(state_inputs)
         self.n = self.x_a.shape[1]
         self.m = self.u_a.shape[1]
         self._dx = slice(self.n + self.m, 2 * self.n + self.m)
-        self._z = slice(self.n + self.m, 2 * self.n + 2 * self.m)
         self.failures: list[str] = []
 
     def _next(self, x: Belief, w, dw, t) -> Belief:
         Ka = None if self.K_a is None else self.K_a[t]
         Kc = None if self.K_c is None else self.K_c[t]
         z = superposed_belief(self.x_a[t], self.u_a[t], x, w - self.u_a[t], dw, Ka, Kc)
-        f = gp_moments(self.gp, z)
         if self.prior is None:
-            f = f.rows(self._dx)
+            f = gp_moments(self.gp, z).rows(self._dx)
         else:                                          # linear prior mean G_t [dx; du]
-            f = linear_prior(f, z, self.prior[t], self._z, self._dx)
+            f = residual_increment(self.gp, z, self.x_a[t], self.u_a[t], self.prior[t], self.state_inputs)
         return next_state(x, f, self.gp.sn2, grouped=False)
 
     def __call__(self, b, w, t) -> np.ndarray:

@@ -140,7 +140,7 @@ class PiremIlqr:
         G = self.prior_gains() if spec.gp.residual_prior == "model" else None
         X, Y, data = training_set(history, "residual", contact_margin(spec),  # the GP models
                                   x_a=x_a, u_a=u_a, prior=G,                 # y - G_t [dx; du]
-                                  smoother=training_smoother(spec))
+                                  inputs=spec.gp.residual_inputs, smoother=training_smoother(spec))
         gp = fit_dynamics_gp(spec, X, Y, rng, self._log_hyp, data["columns"])
         t_gp = time.perf_counter() - t0
         K_c = self._Kr_prev if spec.ilqr.belief_feedback else None
@@ -154,7 +154,8 @@ class PiremIlqr:
             K_mean = K_a
             if K_c is None and spec.ilqr.belief_feedback and spec.ilqr.belief_feedback_init == "model":
                 K_c = res_a.K                   # first residual search: the model plan's gains
-        dyn = ResidualBeliefDynamics(gp, x_a, u_a, K_mean, K_c, prior=G, process_noise=spec.gp.noise == "process")
+        dyn = ResidualBeliefDynamics(gp, x_a, u_a, K_mean, K_c, prior=G, process_noise=spec.gp.noise == "process",
+                                     state_inputs=spec.gp.residual_inputs == "state")
         b0 = start_belief(spec)
         b0[:n] -= x_a[0]
         w_init = u_a if self._w_prev is None else self._w_prev

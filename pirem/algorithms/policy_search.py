@@ -21,8 +21,8 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import minimize
 
-from ..belief import (Belief, expected_cost as expected_state_cost, gp_moments, linear_prior, next_state,
-                      policy_step_input, residual_input, trig_features)
+from ..belief import (Belief, expected_cost as expected_state_cost, gp_moments, next_state, policy_step_input,
+                      residual_increment, residual_input, trig_features)
 from ..control.policies import RBFPolicy, TrigInputPolicy
 from ..control.squash import squash, squash_slope
 from ..control.trig_cost import TrigSaturatingCost
@@ -71,15 +71,10 @@ class ResidualTask:
     def increment(self, g: SEFunction, z: Belief, t: int):
         """Moments of ``dx_{t+1} - dx_t`` from the GP input ``z = [x_a, u_a, dx, du]``
         (:func:`~pirem.belief.residual_input`), ``C`` over the rows ``dx``."""
-        n, m = self.x_a.shape[1], self.u_a.shape[1]
-        dev, dx = slice(n + m, 2 * n + 2 * m), slice(n + m, 2 * n + m)
         if self.prior is None:
+            n, m = self.x_a.shape[1], self.u_a.shape[1]
             return gp_moments(g, z, np.arange(n + m, 2 * n + m))
-        if not self.state_inputs:
-            return linear_prior(gp_moments(g, z), z, self.prior[t][None], dev, dx)
-        d = z.take(np.arange(n + m, 2 * n + 2 * m))           # [dx, du]
-        real = Belief(d.m + np.concatenate([self.x_a[t], self.u_a[t]])[None], d.s, d.dm, d.ds)
-        return linear_prior(gp_moments(g, real), d, self.prior[t][None], slice(0, n + m), slice(0, n))
+        return residual_increment(g, z, self.x_a[t][None], self.u_a[t][None], self.prior[t][None], self.state_inputs)
 
 
 def _start(m0, s0, K: int, gradient: bool) -> Belief:

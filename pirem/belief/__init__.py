@@ -10,10 +10,10 @@ belief-space iLQR the unit tangents of the packed belief and the control (its Ja
 """
 from .blocks import (affine_control, constants_first, expected_cost, gp_moments, linear_prior, next_state,
                      policy_moments, trig_features)
-from .chain import (gp_transition_input, packed_jacobian, policy_step_input, residual_input, superposed_belief,
-                    unit_tangents)
+from .chain import (gp_transition_input, packed_jacobian, policy_step_input, residual_increment, residual_input,
+                    superposed_belief, unit_tangents)
 from .tangents import Belief, Moments, joint
 
 __all__ = ["Belief", "Moments", "joint", "trig_features", "policy_moments", "affine_control", "constants_first",
            "gp_moments", "linear_prior", "next_state", "expected_cost", "policy_step_input", "residual_input",
-           "gp_transition_input", "superposed_belief", "unit_tangents", "packed_jacobian"]
+           "gp_transition_input", "superposed_belief", "residual_increment", "unit_tangents", "packed_jacobian"]

@@ -7,6 +7,8 @@
 * :func:`gp_transition_input` -- the same GP input as the first for a given control with
   optional feedback on ``x - m`` (PILCO-iLQR), :func:`superposed_belief` the residual one for
   an affine control (PIREM-iLQR);
+* :func:`residual_increment` -- the residual GP's increment with a linear prior mean, read at
+  ``[x^a, u^a, dx, du]`` or at the real ``[x^a + dx, u^a + du]`` (PIREM and PIREM-iLQR);
 * :func:`unit_tangents`, :func:`packed_jacobian` -- tangents of a packed belief
   ``b = [m, vech s]`` and a control (iLQR's Jacobians are the tangents of the next belief).
 """
@@ -18,11 +20,11 @@ import numpy as np
 
 from ..control.policies import TrigInputPolicy
 from ..gaussian import belief_dim, pack, unpack, unpack_jacobian
-from .blocks import affine_control, constants_first, policy_moments, trig_features
+from .blocks import affine_control, constants_first, gp_moments, linear_prior, policy_moments, trig_features
 from .tangents import Belief, Moments, joint
 
 __all__ = ["transition_order", "policy_step_input", "residual_input", "gp_transition_input", "superposed_belief",
-           "unit_tangents", "packed_jacobian"]
+           "residual_increment", "unit_tangents", "packed_jacobian"]
 
 
 @lru_cache(maxsize=None)
@@ -81,6 +83,20 @@ def superposed_belief(x_a, u_a, x: Belief, v, dv=None, K_a=None, K_c=None) -> Be
         K_cov = sum(K for K in (K_a, K_c) if K is not None)
     j = affine_control(x, v, dv, K_a, K_cov)
     return constants_first(np.concatenate([x_a, u_a], axis=1), j)
+
+
+def residual_increment(g, z: Belief, x_a: np.ndarray, u_a: np.ndarray, G: np.ndarray, state_inputs: bool) -> Moments:
+    """Moments of ``dx_{t+1} - dx_t = G_t [dx; du] + f(.)`` for the residual GP input ``z =
+    [x^a, u^a, dx, du]`` (:func:`residual_input`, :func:`superposed_belief`; ``x_a (B,n)``,
+    ``u_a (B,m)``, ``G (B,n,n+m)``), ``C`` over the rows ``dx``.  ``state_inputs``: the GP reads
+    the real ``[x^a + dx, u^a + du]``, a shift of ``[dx, du]`` with the same covariance, so
+    ``cov[[dx, du], f]`` is the GP's own cross-covariance (``gp.residual_inputs: state``)."""
+    n, m = x_a.shape[1], u_a.shape[1]
+    if not state_inputs:
+        return linear_prior(gp_moments(g, z), z, G, slice(n + m, 2 * n + 2 * m), slice(n + m, 2 * n + m))
+    d = z.take(np.arange(n + m, 2 * n + 2 * m))
+    real = Belief(d.m + np.concatenate([x_a, u_a], axis=1), d.s, d.dm, d.ds)
+    return linear_prior(gp_moments(g, real), d, G, slice(0, n + m), slice(0, n))
 
 
 def unit_tangents(b: np.ndarray, k: int) -> tuple[Belief, np.ndarray]:
