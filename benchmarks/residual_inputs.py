@@ -17,18 +17,13 @@ Run: ``python benchmarks/residual_inputs.py RUN_FOLDER ITERATION``.
 """
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
-
 import numpy as np
+from training_states import held_out_split   # the run and its held-out rollout, read the same way
 
 from pirem.algorithms.build import build_experiment
 from pirem.algorithms.pilco import fit_dynamics_gp
 from pirem.control.ilqr import finite_difference_derivatives
 from pirem.dataset import training_set
-from pirem.spec import parse_spec
-from pirem.store import RunReader
-from pirem.store.reader import rollout_from_record
 from pirem.systems import contact_margin, training_smoother
 
 #: variant -> (gp.residual_inputs, with the model's linear prior)
@@ -54,14 +49,7 @@ def rms(a: np.ndarray) -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("run", type=Path)
-    ap.add_argument("iteration", type=int)
-    args = ap.parse_args()
-    reader = RunReader(args.run)
-    spec = parse_spec(reader.metadata()["spec"])
-    if spec.algorithm != "pirem":
-        raise SystemExit(f"{args.run} is a {spec.algorithm} run; this compares PIREM's residual GP inputs")
+    args, spec, history, held_out, truth = held_out_split(__doc__.splitlines()[0], ("pirem",))
     exp = build_experiment(spec)
     try:
         alg = exp.algorithm
@@ -69,12 +57,6 @@ def main() -> None:
         x_a, u_a = alg.nominal.x_a, alg.nominal.u_a
         A, B = finite_difference_derivatives(alg.model.step, x_a[:-1], u_a)
         G = np.concatenate([A - np.eye(x_a.shape[1]), B], axis=2)
-        train = {r["iteration"]: rollout_from_record(r) for r in reader.rollouts(kind="train")}
-        if args.iteration not in train or args.iteration < 1:
-            raise SystemExit(f"iteration {args.iteration} needs a train rollout and one before it")
-        history = [train[k] for k in range(args.iteration)]
-        held_out = train[args.iteration]
-        truth = np.asarray(held_out.extras["true_state"])[1:]
         T = min(len(truth), u_a.shape[0])
         d = spec.system.dims
         pos, vel = list(range(d)), list(range(d, 2 * d))

@@ -40,26 +40,33 @@ def propagate(gp, x_a, u_a, G, x0, u):
     return np.array(out)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def held_out_split(description: str, algorithms: tuple[str, ...]):
+    """``(args, spec, train rollouts 0..k-1, rollout k, its true states)`` of the command line's
+    ``RUN ITERATION`` for a run of one of ``algorithms``."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("run", type=Path)
     ap.add_argument("iteration", type=int)
     args = ap.parse_args()
     reader = RunReader(args.run)
     spec = parse_spec(reader.metadata()["spec"])
-    if not spec.algorithm.startswith("pirem-ilqr"):
-        raise SystemExit(f"{args.run} is a {spec.algorithm} run; this compares PIREM-iLQR's residual GP")
+    if spec.algorithm not in algorithms:
+        raise SystemExit(f"{args.run} is a {spec.algorithm} run; this compares the residual GP of {algorithms}")
+    train = {r["iteration"]: rollout_from_record(r) for r in reader.rollouts(kind="train")}
+    if args.iteration not in train or args.iteration < 1:
+        raise SystemExit(f"iteration {args.iteration} needs a train rollout and one before it")
+    held_out = train[args.iteration]
+    return (args, spec, [train[k] for k in range(args.iteration)], held_out,
+            np.asarray(held_out.extras["true_state"])[1:])
+
+
+def main() -> None:
+    args, spec, history, held_out, truth = held_out_split(__doc__.splitlines()[0],
+                                                          ("pirem-ilqr-open", "pirem-ilqr-closed"))
     exp = build_experiment(spec)
     try:
         alg = exp.algorithm
         nominal = alg.nominal()[0]
         G = alg.prior_gains()
-        train = {r["iteration"]: rollout_from_record(r) for r in reader.rollouts(kind="train")}
-        if args.iteration not in train or args.iteration < 1:
-            raise SystemExit(f"iteration {args.iteration} needs a train rollout and one before it")
-        history = [train[k] for k in range(args.iteration)]
-        held_out = train[args.iteration]
-        truth = np.asarray(held_out.extras["true_state"])[1:]
         smoothed = spec.model_copy(update={"gp": spec.gp.model_copy(update={"training_states": "smoothed"})})
         variants = {"measured": None, "smoothed": training_smoother(smoothed)}
         d = spec.system.dims
