@@ -21,8 +21,8 @@ import numpy as np
 from training_states import held_out_split   # the run and its held-out rollout, read the same way
 
 from pirem.algorithms.build import build_experiment
+from pirem.algorithms.ilqr_plan import model_prior
 from pirem.algorithms.pilco import fit_dynamics_gp
-from pirem.control.ilqr import finite_difference_derivatives
 from pirem.dataset import training_set
 from pirem.systems import contact_margin, training_smoother
 
@@ -55,8 +55,7 @@ def main() -> None:
         alg = exp.algorithm
         alg.plan(0, [], np.random.default_rng([spec.seed, 0]))   # the nominal trajectory, as the run made it
         x_a, u_a = alg.nominal.x_a, alg.nominal.u_a
-        A, B = finite_difference_derivatives(alg.model.step, x_a[:-1], u_a)
-        G = np.concatenate([A - np.eye(x_a.shape[1]), B], axis=2)
+        G = model_prior(alg.model, x_a, u_a)
         T = min(len(truth), u_a.shape[0])
         d = spec.system.dims
         pos, vel = list(range(d)), list(range(d, 2 * d))

@@ -115,6 +115,8 @@ def residual_dataset(rollouts: Sequence, x_a, u_a, prior=None, excluded: Sequenc
     linearisation as ``prior`` the target is then, to first order, the model's mismatch
     ``f^r(x^r_t, u^r_t) - f^a(x^r_t, u^r_t)``, a function of the real state alone.
     """
+    if inputs not in ("nominal", "state"):
+        raise ValueError(f"residual inputs {inputs!r}: expected 'nominal' or 'state'")
     x_a = np.asarray(x_a, dtype=np.float64)
     u_a = np.asarray(u_a, dtype=np.float64).reshape(x_a.shape[0] - 1, -1)
     skip = {e["iteration"]: e for e in excluded}

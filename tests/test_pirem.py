@@ -59,6 +59,8 @@ def test_residual_dataset_on_the_real_state_by_hand():
     np.testing.assert_allclose(X, np.concatenate([x[:3], u], axis=1), atol=1e-15)
     np.testing.assert_allclose(Y, np.tile(c, (3, 1)), atol=1e-14)
     assert residual_columns(2, 1, "state") == ["x0", "x1", "u0"]
+    with pytest.raises(ValueError, match="expected 'nominal' or 'state'"):
+        residual_dataset([Rollout(x=x, u=u, t=np.arange(4) * 0.1)], x_a, u_a, G, inputs="real")
 
 
 def residual_problem(seed=0, N=20, nb=4, T=5):

@@ -12,12 +12,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..control.ilqr import ilqr
+from ..control.ilqr import finite_difference_derivatives, ilqr
 from ..control.policies import TimeVaryingAffinePolicy
 from ..spec import ExperimentSpec
 from ..systems import Model, Rollout
 from .costs import DeterministicCost
 from .loop import Plan, PlanRecord
+
+
+def model_prior(model: Model, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``G_t = [A_t - I, B_t] (T, n, n+m)``: the approximate model's linearisation along the
+    trajectory ``x (T+1, n)``, ``u (T, m)`` (central differences), the residual GP's prior mean
+    ``G_t [dx; du]`` (``gp.residual_prior: model``)."""
+    A, B = finite_difference_derivatives(model.step, x[:-1], u)
+    return np.concatenate([A - np.eye(x.shape[1]), B], axis=2)
 
 
 def ilqr_record(kind: str, res, gp_fit_s: float | None, improve_s: float, n_data: int | None = None,

@@ -40,14 +40,13 @@ import time
 
 import numpy as np
 
-from ..control.ilqr import finite_difference_derivatives
 from ..control.policies import SuperposedPolicy, TimeVaryingAffinePolicy
 from ..spec import ExperimentSpec
 from ..systems import Model, Rollout, contact_margin, training_smoother
 from .belief_ilqr import ResidualBeliefDynamics, belief_cost_from_spec, belief_ilqr_restarts, start_belief
 from .costs import DeterministicCost, deterministic_cost
 from ..dataset import gp_snapshot, training_set
-from .ilqr_plan import belief_record, ilqr_record, plan_on_model
+from .ilqr_plan import belief_record, ilqr_record, model_prior, plan_on_model
 from .loop import Plan, is_success
 from .pilco import fit_dynamics_gp
 
@@ -119,8 +118,7 @@ class PiremIlqr:
         its plan (central differences), the residual GP's prior mean ``G_t [dx; du]``."""
         if self._prior is None:
             res = self.nominal()[0]
-            A, B = finite_difference_derivatives(self.model.step, res.x[:-1], res.u)
-            self._prior = np.concatenate([A - np.eye(self.n), B], axis=2)
+            self._prior = model_prior(self.model, res.x, res.u)
         return self._prior
 
     def plan(self, iteration: int, history: list[Rollout], rng: np.random.Generator) -> Plan:

@@ -43,7 +43,6 @@ import time
 import numpy as np
 
 from ..control.cost import saturating
-from ..control.ilqr import finite_difference_derivatives
 from ..control.policies import RBFPolicy, ResidualPolicy
 from ..control.squash import inverse_squash
 from ..gp.exact import pin_inactive
@@ -51,7 +50,7 @@ from ..spec import ExperimentSpec, SaturatingCostSpec
 from ..systems import Model, Rollout, angle_dims, contact_margin, training_smoother
 from .costs import DeterministicCost, deterministic_cost, saturating_cost
 from ..dataset import gp_snapshot, training_set
-from .ilqr_plan import plan_on_model
+from .ilqr_plan import model_prior, plan_on_model
 from .loop import Plan
 from .parallel_searches import run_searches
 from .pilco import (best_search, fit_dynamics_gp, init_rbf_policy, optimise_policy, policy_input_mask,
@@ -167,10 +166,7 @@ class Pirem:
         out = deterministic_cost_and_grad(pi_a, self.model, m0[None], self.spec.horizon, self.cost,
                                           gradient=False, keep=True)
         x_a, u_a = out["x"][0], out["u"][0]
-        prior = None
-        if self.spec.gp.residual_prior == "model":       # G_t = [A_t - I, B_t] along the nominal
-            A, B = finite_difference_derivatives(self.model.step, x_a[:-1], u_a)
-            prior = np.concatenate([A - np.eye(x_a.shape[1]), B], axis=2)
+        prior = model_prior(self.model, x_a, u_a) if self.spec.gp.residual_prior == "model" else None
         self.nominal = ResidualTask(x_a=x_a, u_a=u_a, p_a=out["p"][0], prior=prior,
                                     state_inputs=self.spec.gp.residual_inputs == "state")
         self.pi_a = pi_a

@@ -68,6 +68,10 @@ class ResidualTask:
     prior: np.ndarray | None = None
     state_inputs: bool = False
 
+    def __post_init__(self):
+        if self.state_inputs and self.prior is None:
+            raise ValueError("a residual GP on the real state needs the model's linear prior mean")
+
     def increment(self, g: SEFunction, z: Belief, t: int):
         """Moments of ``dx_{t+1} - dx_t`` from the GP input ``z = [x_a, u_a, dx, du]``
         (:func:`~pirem.belief.residual_input`), ``C`` over the rows ``dx``."""
